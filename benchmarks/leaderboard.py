@@ -44,8 +44,11 @@ def entries() -> list[tuple[str, str, dict]]:
         with open(meta, encoding="utf-8") as f:
             info = json.load(f)
         env = info.get("env", {})
-        kwargs = {"camera": {"width": env["camera_size"][0], "height": env["camera_size"][1]}} \
-            if env.get("camera_size") else {}
+        kwargs = (
+            {"camera": {"width": env["camera_size"][0], "height": env["camera_size"][1]}}
+            if env.get("camera_size")
+            else {}
+        )
         out.append((f"{info['algo']}:{meta[:-5]}.zip", env.get("obs_type", "features"), kwargs))
     return out
 
@@ -54,35 +57,52 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--speed", type=float, default=0.1, help="forward speed [m/s]")
     parser.add_argument("--seed", type=int, default=0, help="reset seed of the paper run")
-    parser.add_argument("--random-seeds", type=int, default=10,
-                        help="number of held-out random paths")
-    parser.add_argument("--out", default="benchmarks/results/leaderboard.md",
-                        help="Markdown file to write")
+    parser.add_argument(
+        "--random-seeds", type=int, default=10, help="number of held-out random paths"
+    )
+    parser.add_argument(
+        "--out", default="benchmarks/results/leaderboard.md", help="Markdown file to write"
+    )
     args = parser.parse_args()
 
     rows = []
     for spec, obs, env_kwargs in entries():
         trace, _, _ = episode(spec, args.speed, args.seed, obs, env_kwargs=env_kwargs)
         paper = episode_metrics(trace)
-        held_out = [episode_metrics(episode(spec, args.speed, HELD_OUT_SEED + k, obs,
-                                            path="random",
-                                            env_kwargs={**env_kwargs,
-                                                        "path_options": RANDOM_OPTIONS})[0])
-                    for k in range(args.random_seeds)]
-        cmd = f"vpf-gym run --agent {spec} --obs {obs} --path paper --speed {args.speed:g} " \
-              f"--seed {args.seed}"
+        held_out = [
+            episode_metrics(
+                episode(
+                    spec,
+                    args.speed,
+                    HELD_OUT_SEED + k,
+                    obs,
+                    path="random",
+                    env_kwargs={**env_kwargs, "path_options": RANDOM_OPTIONS},
+                )[0]
+            )
+            for k in range(args.random_seeds)
+        ]
+        cmd = (
+            f"vpf-gym run --agent {spec} --obs {obs} --path paper --speed {args.speed:g} "
+            f"--seed {args.seed}"
+        )
         if env_kwargs:
             cmd += " --camera-size {width} {height}".format(**env_kwargs["camera"])
-        rows.append({
-            "agent": spec, "obs": obs,
-            "paper: completed": int(paper["completed"]),
-            "Z_IAE": paper["Z_IAE"], "theta_IAE": paper["theta_IAE"],
-            "omega_TV": paper["omega_TV"], "max_abs_Z": paper["max_abs_Z"],
-            "compute_ms": paper.get("compute_median_ms", float("nan")),
-            "random: completed": float(np.mean([m["completed"] for m in held_out])),
-            "random: Z_IAE": float(np.mean([m["Z_IAE"] for m in held_out])),
-            "command": f"`{cmd}`",
-        })
+        rows.append(
+            {
+                "agent": spec,
+                "obs": obs,
+                "paper: completed": int(paper["completed"]),
+                "Z_IAE": paper["Z_IAE"],
+                "theta_IAE": paper["theta_IAE"],
+                "omega_TV": paper["omega_TV"],
+                "max_abs_Z": paper["max_abs_Z"],
+                "compute_ms": paper.get("compute_median_ms", float("nan")),
+                "random: completed": float(np.mean([m["completed"] for m in held_out])),
+                "random: Z_IAE": float(np.mean([m["Z_IAE"] for m in held_out])),
+                "command": f"`{cmd}`",
+            }
+        )
         print(rows[-1])
     text = [
         "# Leaderboard",

@@ -45,7 +45,8 @@ def steps_per_second(env: gym.Env, steps: int, seed: int) -> float:
 
 def vector_steps_per_second(steps: int, seed: int, workers: int = 2) -> float:
     envs = gym.vector.AsyncVectorEnv(
-        [lambda: gym.make("VisualPathFollow-v0") for _ in range(workers)])
+        [lambda: gym.make("VisualPathFollow-v0") for _ in range(workers)]
+    )
     envs.action_space.seed(seed)
     envs.reset(seed=seed)
     t0 = time.perf_counter()
@@ -64,8 +65,14 @@ def warp_per_second(frames: int, seed: int) -> float:
     size = (camera.width, camera.height)
     t0 = time.perf_counter()
     for _ in range(frames):
-        cv2.warpPerspective(floor.rgb, m, size, flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
-                            borderMode=cv2.BORDER_CONSTANT, borderValue=(206, 200, 188))
+        cv2.warpPerspective(
+            floor.rgb,
+            m,
+            size,
+            flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
+            borderMode=cv2.BORDER_CONSTANT,
+            borderValue=(206, 200, 188),
+        )
     return frames / (time.perf_counter() - t0)
 
 
@@ -73,18 +80,28 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=3000, help="env steps per measurement")
     parser.add_argument("--seed", type=int, default=0, help="seed of resets and actions")
-    parser.add_argument("--out", default="benchmarks/results/throughput.md",
-                        help="Markdown file for the table")
+    parser.add_argument(
+        "--out", default="benchmarks/results/throughput.md", help="Markdown file for the table"
+    )
     args = parser.parse_args()
 
     rows: list[tuple[str, float]] = []
     default = steps_per_second(gym.make("VisualPathFollow-v0"), args.steps, args.seed)
     rows.append(("VisualPathFollow-v0 (rgb 96x128, omega)", default))
-    rows.append(("VisualPathFollow-v0 (features, no image)",
-                 steps_per_second(gym.make("VisualPathFollow-v0", obs_type="features"),
-                                  args.steps, args.seed)))
-    rows.append(("VisualPathFollow-v0, AsyncVectorEnv x2 (total)",
-                 vector_steps_per_second(args.steps, args.seed)))
+    rows.append(
+        (
+            "VisualPathFollow-v0 (features, no image)",
+            steps_per_second(
+                gym.make("VisualPathFollow-v0", obs_type="features"), args.steps, args.seed
+            ),
+        )
+    )
+    rows.append(
+        (
+            "VisualPathFollow-v0, AsyncVectorEnv x2 (total)",
+            vector_steps_per_second(args.steps, args.seed),
+        )
+    )
     warp = warp_per_second(10 * args.steps, args.seed)
     rows.append(("bare cv2.warpPerspective of one frame", warp))
     car = None

@@ -88,8 +88,7 @@ def read_csv(filename: str) -> list[dict[str, float]]:
         return [{k: float(v) for k, v in row.items()} for row in csv.DictReader(f)]
 
 
-def write_binned_curve(episodes: list[dict[str, float]], filename: str,
-                       width: int = 5_000) -> None:
+def write_binned_curve(episodes: list[dict[str, float]], filename: str, width: int = 5_000) -> None:
     """Episodes finished in each bin of ``width`` env steps: count, mean return, success
     rate, mean length, and the training wall time [s] at the bin's last episode."""
     bins: dict[int, list[dict[str, float]]] = {}
@@ -97,17 +96,29 @@ def write_binned_curve(episodes: list[dict[str, float]], filename: str,
         bins.setdefault(int(e["timesteps"] // width), []).append(e)
     with open(filename, "w", newline="", encoding="utf-8") as f:
         writer = csv.writer(f)
-        writer.writerow(["timesteps_end", "wall_time", "episodes", "mean_return",
-                         "success_rate", "mean_length"])
+        writer.writerow(
+            ["timesteps_end", "wall_time", "episodes", "mean_return", "success_rate", "mean_length"]
+        )
         for b, rows in sorted(bins.items()):
-            writer.writerow([(b + 1) * width, f"{rows[-1]['wall_time']:.1f}", len(rows),
-                             f"{np.mean([r['return'] for r in rows]):.3f}",
-                             f"{np.mean([r['success'] for r in rows]):.3f}",
-                             f"{np.mean([r['length'] for r in rows]):.1f}"])
+            writer.writerow(
+                [
+                    (b + 1) * width,
+                    f"{rows[-1]['wall_time']:.1f}",
+                    len(rows),
+                    f"{np.mean([r['return'] for r in rows]):.3f}",
+                    f"{np.mean([r['success'] for r in rows]):.3f}",
+                    f"{np.mean([r['length'] for r in rows]):.1f}",
+                ]
+            )
 
 
-def plot_curves(name: str, episodes: list[dict[str, float]], evals: list[dict[str, float]],
-                filename: str, window: int = 50) -> None:
+def plot_curves(
+    name: str,
+    episodes: list[dict[str, float]],
+    evals: list[dict[str, float]],
+    filename: str,
+    window: int = 50,
+) -> None:
     """Return and success rate (moving average over ``window`` episodes) and the paper
     path's completion / Z_IAE, against env steps (top) and training wall time (bottom)."""
     import matplotlib
@@ -145,27 +156,43 @@ def plot_curves(name: str, episodes: list[dict[str, float]], evals: list[dict[st
 
 
 def cmd_train(args: argparse.Namespace) -> int:
-    reward = {**TRAIN_REWARD, "lateral": args.reward_lateral,
-              "action_change": args.reward_action_change, "path_lost": args.reward_path_lost}
-    cfg = TrainConfig(algo=args.algo, obs_type=args.obs, steps=args.steps, seed=args.seed,
-                      out=os.path.join(args.run_dir, args.algo + "_" + args.obs
-                                       + (f"_{args.tag}" if args.tag else "")),
-                      reward=reward, tag=args.tag,
-                      n_envs=args.n_envs,
-                      camera_size=tuple(args.camera_size) if args.camera_size else None,
-                      checkpoint_every=args.checkpoint_every, eval_every=args.eval_every,
-                      threads=args.threads, resample_steps=args.resample_steps)
+    reward = {
+        **TRAIN_REWARD,
+        "lateral": args.reward_lateral,
+        "action_change": args.reward_action_change,
+        "path_lost": args.reward_path_lost,
+    }
+    cfg = TrainConfig(
+        algo=args.algo,
+        obs_type=args.obs,
+        steps=args.steps,
+        seed=args.seed,
+        out=os.path.join(
+            args.run_dir, args.algo + "_" + args.obs + (f"_{args.tag}" if args.tag else "")
+        ),
+        reward=reward,
+        tag=args.tag,
+        n_envs=args.n_envs,
+        camera_size=tuple(args.camera_size) if args.camera_size else None,
+        checkpoint_every=args.checkpoint_every,
+        eval_every=args.eval_every,
+        threads=args.threads,
+        resample_steps=args.resample_steps,
+    )
     result = train(cfg)
-    print(f"{cfg.name}: {result.steps} env steps in {result.train_time:.0f} s "
-          f"(wall time without the paper-path evaluations)")
+    print(
+        f"{cfg.name}: {result.steps} env steps in {result.train_time:.0f} s "
+        f"(wall time without the paper-path evaluations)"
+    )
     os.makedirs(args.models, exist_ok=True)
     stem = os.path.join(cfg.out, cfg.name)
     for suffix in (".zip", ".json", "_paper_evals.csv"):
         shutil.copy(stem + suffix, os.path.join(args.models, cfg.name + suffix))
     # The per-episode log has tens of thousands of rows (early episodes last ~3 steps);
     # the committed curve is binned by env steps.
-    write_binned_curve(read_csv(result.episodes_csv),
-                       os.path.join(args.models, cfg.name + "_curve.csv"))
+    write_binned_curve(
+        read_csv(result.episodes_csv), os.path.join(args.models, cfg.name + "_curve.csv")
+    )
     os.makedirs(args.results, exist_ok=True)
     png = os.path.join(args.results, f"rl_{cfg.name}.png")
     plot_curves(cfg.name, read_csv(result.episodes_csv), read_csv(result.evals_csv), png)
@@ -204,9 +231,9 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         settings = {
             "paper": (lambda spec=spec: spec.make("paper"), [0]),
             f"random x{len(held_out)}": (
-                lambda spec=spec, meta=meta: spec.make("random",
-                                                       path_options=meta["path_options"]),
-                held_out),
+                lambda spec=spec, meta=meta: spec.make("random", path_options=meta["path_options"]),
+                held_out,
+            ),
         }
         for setting, (make_env, seeds) in settings.items():
             key = (spec, setting)
@@ -214,44 +241,75 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
                 t0 = time.perf_counter()
                 fc_cache[key] = evaluate_agent(make_env, lambda env: make_agent("fc", env), seeds)
                 print(f"FC, {obs}, {setting}: {time.perf_counter() - t0:.0f} s")
-                rows.append({"agent": "FC", "obs": obs, "path": setting, "train steps": "-",
-                             "train time [s]": "-", **fc_cache[key]})
+                rows.append(
+                    {
+                        "agent": "FC",
+                        "obs": obs,
+                        "path": setting,
+                        "train steps": "-",
+                        "train time [s]": "-",
+                        **fc_cache[key],
+                    }
+                )
             res = evaluate_agent(make_env, lambda env, model=model: model, seeds)
-            rows.append({"agent": name, "obs": obs, "path": setting,
-                         "train steps": meta["steps"], "train time [s]": meta["train_time_s"],
-                         **res})
+            rows.append(
+                {
+                    "agent": name,
+                    "obs": obs,
+                    "path": setting,
+                    "train steps": meta["steps"],
+                    "train time [s]": meta["train_time_s"],
+                    **res,
+                }
+            )
         fc = fc_cache[(spec, "paper")]
         evals_csv = file[:-4] + "_paper_evals.csv"
         curve = read_csv(evals_csv) if os.path.exists(evals_csv) else []
         # Completion alone can come with a sloppy Z; also: completed with FC's Z_IAE or less.
         good = [r for r in curve if r["Z_IAE"] <= fc["Z_IAE"] or r["completed"] < fc["completed"]]
         cells = []
-        for hit in (first_reach(curve, "completed", fc["completed"]),
-                    first_reach(good, "completed", fc["completed"])):
-            cells.append(f"{hit['wall_time']:.0f} s ({int(hit['timesteps'])} steps)" if hit else
-                         f"not reached within {meta['steps']} steps "
-                         f"({meta['train_time_s']:.0f} s)")
-        reach.append(f"| {name} | {fc['completed']:g} | {fc['Z_IAE']:.3g} | "
-                     + " | ".join(cells) + " |")
+        for hit in (
+            first_reach(curve, "completed", fc["completed"]),
+            first_reach(good, "completed", fc["completed"]),
+        ):
+            cells.append(
+                f"{hit['wall_time']:.0f} s ({int(hit['timesteps'])} steps)"
+                if hit
+                else f"not reached within {meta['steps']} steps ({meta['train_time_s']:.0f} s)"
+            )
+        reach.append(
+            f"| {name} | {fc['completed']:g} | {fc['Z_IAE']:.3g} | " + " | ".join(cells) + " |"
+        )
 
     cols = ["agent", "obs", "path", "train steps", "train time [s]", *METRICS, "steps"]
     lines = ["| " + " | ".join(cols) + " |", "|" + "---|" * len(cols)]
     for r in rows:
-        lines.append("| " + " | ".join(
-            f"{r[c]:.4g}" if isinstance(r[c], float) else str(r[c]) for c in cols) + " |")
+        lines.append(
+            "| "
+            + " | ".join(f"{r[c]:.4g}" if isinstance(r[c], float) else str(r[c]) for c in cols)
+            + " |"
+        )
     table = "\n".join(lines)
-    reach_table = "\n".join(["| policy | FC completion on paper @ 0.1 m/s | FC Z_IAE [m s] | "
-                             "training wall time to first match FC's completion | ... with "
-                             "Z_IAE <= FC's |", "|---|---|---|---|---|", *reach])
-    section = (f"{BEGIN}\nCommand: `python benchmarks/train_rl.py evaluate --episodes "
-               f"{args.episodes} --speed {args.speed:g}`; paper path: reset seed 0; held-out "
-               f"random paths: reset seeds {held_out[0]}-{held_out[-1]}. Metric columns are "
-               f"means over the episodes (`completed` is the completion rate).\n\n{table}\n\n"
-               f"{reach_table}\n{END}")
+    reach_table = "\n".join(
+        [
+            "| policy | FC completion on paper @ 0.1 m/s | FC Z_IAE [m s] | "
+            "training wall time to first match FC's completion | ... with "
+            "Z_IAE <= FC's |",
+            "|---|---|---|---|---|",
+            *reach,
+        ]
+    )
+    section = (
+        f"{BEGIN}\nCommand: `python benchmarks/train_rl.py evaluate --episodes "
+        f"{args.episodes} --speed {args.speed:g}`; paper path: reset seed 0; held-out "
+        f"random paths: reset seeds {held_out[0]}-{held_out[-1]}. Metric columns are "
+        f"means over the episodes (`completed` is the completion rate).\n\n{table}\n\n"
+        f"{reach_table}\n{END}"
+    )
     print(section)
     text = open(args.out, encoding="utf-8").read() if os.path.exists(args.out) else ""
     if BEGIN in text and END in text:
-        text = text[:text.index(BEGIN)] + section + text[text.index(END) + len(END):]
+        text = text[: text.index(BEGIN)] + section + text[text.index(END) + len(END) :]
     else:
         text = (text + "\n\n" if text else "# RL baselines\n\n") + section + "\n"
     with open(args.out, "w", encoding="utf-8") as f:
@@ -261,45 +319,77 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 
 
 def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
-                                     formatter_class=argparse.RawDescriptionHelpFormatter,
-                                     epilog="See the module docstring for the full story.")
+    parser = argparse.ArgumentParser(
+        description=__doc__.split("\n\n")[0],
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog="See the module docstring for the full story.",
+    )
     sub = parser.add_subparsers(dest="command", required=True)
     fmt = argparse.ArgumentDefaultsHelpFormatter
 
-    t = sub.add_parser("train", help="train one policy, save it and its learning curves",
-                       formatter_class=fmt)
+    t = sub.add_parser(
+        "train", help="train one policy, save it and its learning curves", formatter_class=fmt
+    )
     t.add_argument("--algo", default="ppo", choices=ALGOS, help="SB3 algorithm")
-    t.add_argument("--obs", default="features", choices=OBS_TYPES,
-                   help="features (MlpPolicy) or camera image (CnnPolicy)")
+    t.add_argument(
+        "--obs",
+        default="features",
+        choices=OBS_TYPES,
+        help="features (MlpPolicy) or camera image (CnnPolicy)",
+    )
     t.add_argument("--steps", type=int, default=300_000, help="env steps over all envs")
     t.add_argument("--seed", type=int, default=0, help="seed of the model and the envs")
-    t.add_argument("--n-envs", type=int, default=None,
-                   help="parallel envs; None: 4 for PPO, 1 for SAC")
-    t.add_argument("--camera-size", type=int, nargs=2, metavar=("W", "H"), default=None,
-                   help="image size [px] for image observations; None: 128 x 96")
-    t.add_argument("--eval-every", type=int, default=10_000,
-                   help="env steps between deterministic paper-path episodes")
-    t.add_argument("--checkpoint-every", type=int, default=50_000,
-                   help="env steps between checkpoints")
-    t.add_argument("--resample-steps", type=int, default=1_000,
-                   help="env steps a random training path is kept")
+    t.add_argument(
+        "--n-envs", type=int, default=None, help="parallel envs; None: 4 for PPO, 1 for SAC"
+    )
+    t.add_argument(
+        "--camera-size",
+        type=int,
+        nargs=2,
+        metavar=("W", "H"),
+        default=None,
+        help="image size [px] for image observations; None: 128 x 96",
+    )
+    t.add_argument(
+        "--eval-every",
+        type=int,
+        default=10_000,
+        help="env steps between deterministic paper-path episodes",
+    )
+    t.add_argument(
+        "--checkpoint-every", type=int, default=50_000, help="env steps between checkpoints"
+    )
+    t.add_argument(
+        "--resample-steps", type=int, default=1_000, help="env steps a random training path is kept"
+    )
     t.add_argument("--threads", type=int, default=1, help="torch CPU threads")
-    t.add_argument("--reward-lateral", type=float, default=TRAIN_REWARD["lateral"],
-                   help="training reward weight of |Z| / 0.1 m per step (env default 0.1)")
-    t.add_argument("--reward-action-change", type=float,
-                   default=TRAIN_REWARD["action_change"],
-                   help="training reward weight of |a_k - a_(k-1)| (env default 0.05)")
-    t.add_argument("--reward-path-lost", type=float, default=10.0,
-                   help="training reward's one-off penalty when the path is lost (env default)")
+    t.add_argument(
+        "--reward-lateral",
+        type=float,
+        default=TRAIN_REWARD["lateral"],
+        help="training reward weight of |Z| / 0.1 m per step (env default 0.1)",
+    )
+    t.add_argument(
+        "--reward-action-change",
+        type=float,
+        default=TRAIN_REWARD["action_change"],
+        help="training reward weight of |a_k - a_(k-1)| (env default 0.05)",
+    )
+    t.add_argument(
+        "--reward-path-lost",
+        type=float,
+        default=10.0,
+        help="training reward's one-off penalty when the path is lost (env default)",
+    )
     t.add_argument("--tag", default="", help="suffix of the policy name: <algo>_<obs>_<tag>")
     t.add_argument("--run-dir", default="runs/rl", help="scratch folder (checkpoints)")
     t.add_argument("--models", default="models", help="where the final policy goes")
     t.add_argument("--results", default="benchmarks/results", help="where the PNG goes")
     t.set_defaults(func=cmd_train)
 
-    e = sub.add_parser("evaluate", help="evaluate committed policies and FC, write the table",
-                       formatter_class=fmt)
+    e = sub.add_parser(
+        "evaluate", help="evaluate committed policies and FC, write the table", formatter_class=fmt
+    )
     e.add_argument("--models", default="models", help="folder of <name>.zip + <name>.json")
     e.add_argument("--names", nargs="*", default=None, help="only these policy names")
     e.add_argument("--episodes", type=int, default=20, help="held-out random paths")

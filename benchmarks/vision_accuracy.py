@@ -50,8 +50,14 @@ from vpf_gym.vision.features import METHODS, extract
 
 CONDITIONS = {
     "clean": {},
-    "randomized": {"image_noise": 8.0, "blur": 1.0, "brightness": 0.3, "contrast": 0.4,
-                   "floor_texture": 10.0, "line_width": 0.3},
+    "randomized": {
+        "image_noise": 8.0,
+        "blur": 1.0,
+        "brightness": 0.3,
+        "contrast": 0.4,
+        "floor_texture": 10.0,
+        "line_width": 0.3,
+    },
 }
 HOT_FRAMES = 200  # frames kept for the back-to-back timing
 HOT_REPEATS = 5  # passes over them
@@ -64,19 +70,30 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--seed", type=int, default=0, help="base seed")
     p.add_argument("--samples", type=int, default=1000, help="poses per image condition")
     p.add_argument("--per-path", type=int, default=20, help="poses per random path")
-    p.add_argument("--max-offset", type=float, default=0.12,
-                   help="[m] |Z| range of poses (the view spans Z in about -0.20..+0.10)")
+    p.add_argument(
+        "--max-offset",
+        type=float,
+        default=0.12,
+        help="[m] |Z| range of poses (the view spans Z in about -0.20..+0.10)",
+    )
     p.add_argument("--max-heading", type=float, default=0.7, help="[rad] |theta_r| range")
-    p.add_argument("--out", default="benchmarks/results/vision.md",
-                   help="Markdown output file, '-' for stdout only")
+    p.add_argument(
+        "--out",
+        default="benchmarks/results/vision.md",
+        help="Markdown output file, '-' for stdout only",
+    )
     return p.parse_args(argv)
 
 
 def run_condition(name: str, args: argparse.Namespace, rng: np.random.Generator) -> dict:
     """Poses, truths, estimates and timings for one image condition."""
-    env = gym.make("VisualPathFollow-v0", path="random", obs_type="rgb",
-                   path_options={"max_curvature": 2.5, "length": 4.0, "lead": 0.1},
-                   randomization=CONDITIONS[name])
+    env = gym.make(
+        "VisualPathFollow-v0",
+        path="random",
+        obs_type="rgb",
+        path_options={"max_curvature": 2.5, "length": 4.0, "lead": 0.1},
+        randomization=CONDITIONS[name],
+    )
     u = env.unwrapped
     truth, est, ahead = [], {m: [] for m in METHODS}, []
     t_extract, t_step, frames = [], [], []
@@ -92,8 +109,9 @@ def run_condition(name: str, args: argparse.Namespace, rng: np.random.Generator)
             t0 = time.perf_counter()
             obs, _, _, _, info = env.step(np.zeros(1, np.float32))
             t_step.append(time.perf_counter() - t0)
-            truth.append((info["Z"], info["theta_r"], info["curvature"],
-                          float(info["path_visible"])))
+            truth.append(
+                (info["Z"], info["theta_r"], info["curvature"], float(info["path_visible"]))
+            )
             for m in METHODS:
                 t0 = time.perf_counter()
                 f = extract(obs, cam, method=m)
@@ -104,8 +122,9 @@ def run_condition(name: str, args: argparse.Namespace, rng: np.random.Generator)
             if info["path_visible"]:
                 f = extract(obs, cam, lookahead=LOOKAHEAD, lookahead_step=LOOKAHEAD_STEP)
                 s_ahead = info["s"] + f.lookahead_s
-                true_c = np.where(s_ahead <= path.length, path.curvature(
-                    np.minimum(s_ahead, path.length)), np.nan)
+                true_c = np.where(
+                    s_ahead <= path.length, path.curvature(np.minimum(s_ahead, path.length)), np.nan
+                )
                 ahead.append(np.abs(f.lookahead_curvature - true_c))
             if len(frames) < HOT_FRAMES:
                 frames.append(obs)
@@ -121,10 +140,15 @@ def run_condition(name: str, args: argparse.Namespace, rng: np.random.Generator)
             cv2.warpPerspective(frame, warp_m, (cam.width, cam.height))
             t_warp.append(time.perf_counter() - t0)
     env.close()
-    return {"truth": np.array(truth), "est": {m: np.array(v) for m, v in est.items()},
-            "ahead": np.array(ahead).reshape(-1, LOOKAHEAD),
-            "t_extract": np.array(t_extract), "t_step": np.array(t_step),
-            "t_warp": np.array(t_warp), "t_hot": np.array(t_hot)}
+    return {
+        "truth": np.array(truth),
+        "est": {m: np.array(v) for m, v in est.items()},
+        "ahead": np.array(ahead).reshape(-1, LOOKAHEAD),
+        "t_extract": np.array(t_extract),
+        "t_step": np.array(t_step),
+        "t_warp": np.array(t_warp),
+        "t_hot": np.array(t_hot),
+    }
 
 
 def accuracy_rows(name: str, res: dict) -> list[str]:
@@ -142,7 +166,8 @@ def accuracy_rows(name: str, res: dict) -> list[str]:
         rows.append(
             f"| {name} | {m} | {len(truth)} | {seen.sum()} | {detection:.1f} "
             f"| {(vis & ~seen).sum()} | {1e3 * med[0]:.2f} / {1e3 * p95[0]:.2f} "
-            f"| {med[1]:.4f} / {p95[1]:.4f} | {med[2]:.3f} / {p95[2]:.3f} |")
+            f"| {med[1]:.4f} / {p95[1]:.4f} | {med[2]:.3f} / {p95[2]:.3f} |"
+        )
     return rows
 
 
@@ -158,7 +183,7 @@ def main(argv: list[str] | None = None) -> int:
         f"{args.samples} --per-path {args.per_path} --max-offset {args.max_offset} "
         f"--max-heading {args.max_heading}`",
         "",
-        "Random paths (`path=\"random\"`, max |c| = 2.5 1/m), random poses "
+        'Random paths (`path="random"`, max |c| = 2.5 1/m), random poses '
         f"(|Z| <= {args.max_offset} m, |theta_r| <= {args.max_heading} rad), default 96x128 "
         "camera. Errors over poses where both the env (`info['path_visible']`) and the "
         "extractor see the path; detection = % of env-visible poses the extractor sees; "
@@ -184,13 +209,16 @@ def main(argv: list[str] | None = None) -> int:
         for k in range(LOOKAHEAD):
             col = res["ahead"][:, k]
             ok = np.isfinite(col)
-            med, p95 = (np.median(col[ok]), np.percentile(col[ok], 95)) if ok.any() else (
-                np.nan, np.nan)
-            lines.append(f"| {name} | {k + 1} | {(k + 1) * LOOKAHEAD_STEP:.2f} | "
-                         f"{100 * ok.mean():.1f} | {med:.3f} / {p95:.3f} |")
+            med, p95 = (
+                (np.median(col[ok]), np.percentile(col[ok], 95)) if ok.any() else (np.nan, np.nan)
+            )
+            lines.append(
+                f"| {name} | {k + 1} | {(k + 1) * LOOKAHEAD_STEP:.2f} | "
+                f"{100 * ok.mean():.1f} | {med:.3f} / {p95:.3f} |"
+            )
     lines += [
         "",
-        "Timing (same run, wall clock, `method=\"lsq\"`, RGB input incl. grey conversion): "
+        'Timing (same run, wall clock, `method="lsq"`, RGB input incl. grey conversion): '
         "*in loop* = each extraction right after its `env.step` (cold caches, as an agent "
         "sees it); *back-to-back* = the first "
         f"{HOT_FRAMES} frames extracted {HOT_REPEATS} times in a row, each followed by one "
@@ -201,12 +229,14 @@ def main(argv: list[str] | None = None) -> int:
         "|---|---|---|---|---|---|---|",
     ]
     for name, res in results.items():
-        te, ts, th, tw = (np.median(res[k]) * 1e6 for k in ("t_extract", "t_step", "t_hot",
-                                                             "t_warp"))
+        te, ts, th, tw = (
+            np.median(res[k]) * 1e6 for k in ("t_extract", "t_step", "t_hot", "t_warp")
+        )
         lines.append(
             f"| {name} | {te:.0f} / {np.percentile(res['t_extract'], 99) * 1e6:.0f} "
             f"| {ts:.0f} | {te / ts:.2f} | {th:.0f} / {np.percentile(res['t_hot'], 99) * 1e6:.0f}"
-            f" | {tw:.0f} | {th / tw:.1f} |")
+            f" | {tw:.0f} | {th / tw:.1f} |"
+        )
     lines += [
         "",
         f"Platform: Python {platform.python_version()}, NumPy {np.__version__}, OpenCV "

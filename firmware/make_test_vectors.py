@@ -16,25 +16,54 @@ from vpf_gym.real import bridge_protocol as bp
 
 def main() -> None:
     rng = random.Random(20240601)
-    crc = [{"data": d.hex(), "crc": f"{bp.crc16_ccitt_false(d):04x}"}
-           for d in [b"", b"123456789", b"\x00", b"\xff", bytes(range(32))]
-           + [bytes(rng.randrange(256) for _ in range(rng.randrange(1, 40))) for _ in range(6)]]
-    raws = [b"\x00", b"\x00\x00", bytes.fromhex("11220033"), bytes.fromhex("11223344"),
-            bytes.fromhex("11000000"), bytes(range(1, 255)), bytes(range(0, 255)),
-            bytes(range(1, 256)), bytes(range(2, 256)) + b"\x00", b"\x01" * 300]
-    raws += [bytes(rng.choice([0, rng.randrange(256)]) for _ in range(rng.randrange(1, 60)))
-             for _ in range(6)]
+    crc = [
+        {"data": d.hex(), "crc": f"{bp.crc16_ccitt_false(d):04x}"}
+        for d in [b"", b"123456789", b"\x00", b"\xff", bytes(range(32))]
+        + [bytes(rng.randrange(256) for _ in range(rng.randrange(1, 40))) for _ in range(6)]
+    ]
+    raws = [
+        b"\x00",
+        b"\x00\x00",
+        bytes.fromhex("11220033"),
+        bytes.fromhex("11223344"),
+        bytes.fromhex("11000000"),
+        bytes(range(1, 255)),
+        bytes(range(0, 255)),
+        bytes(range(1, 256)),
+        bytes(range(2, 256)) + b"\x00",
+        b"\x01" * 300,
+    ]
+    raws += [
+        bytes(rng.choice([0, rng.randrange(256)]) for _ in range(rng.randrange(1, 60)))
+        for _ in range(6)
+    ]
     cobs = [{"raw": r.hex(), "encoded": bp.cobs_encode(r).hex()} for r in raws]
     msgs: list[bp.Message] = [
-        bp.Hello(0), bp.Hello(255, 7), bp.HelloReply(1, 1, 100, 360),
-        bp.SetRefs(5, 1500, -1500, 300), bp.SetRefs(6, 32767, -32768, 65535),
-        bp.SetRefs(0, 0, 0, 0), bp.SetRefs.from_rad_s(7, 3.5714, 3.5714, 0.3), bp.Stop(9),
-        bp.State(9, -123456, 2**31 - 1, -32768, 32767, bp.FLAG_WATCHDOG | bp.FLAG_STOPPED, 9,
-                 2**32 - 1, 65535),
+        bp.Hello(0),
+        bp.Hello(255, 7),
+        bp.HelloReply(1, 1, 100, 360),
+        bp.SetRefs(5, 1500, -1500, 300),
+        bp.SetRefs(6, 32767, -32768, 65535),
+        bp.SetRefs(0, 0, 0, 0),
+        bp.SetRefs.from_rad_s(7, 3.5714, 3.5714, 0.3),
+        bp.Stop(9),
+        bp.State(
+            9,
+            -123456,
+            2**31 - 1,
+            -32768,
+            32767,
+            bp.FLAG_WATCHDOG | bp.FLAG_STOPPED,
+            9,
+            2**32 - 1,
+            65535,
+        ),
         bp.State(0, 0, 0, 0, 0, 0, 0, 0, 0),
     ]
-    messages = [{"text": m.to_text(), "payload": bp.encode_message(m).hex(),
-                 "wire": bp.encode(m).hex()} for m in msgs]
+    messages = [
+        {"text": m.to_text(), "payload": bp.encode_message(m).hex(), "wire": bp.encode(m).hex()}
+        for m in msgs
+    ]
     good = bp.encode(bp.SetRefs(5, 1500, -1500, 300))[:-1]
     flipped = bytearray(good)
     flipped[3] ^= 0x01
@@ -56,13 +85,18 @@ def main() -> None:
 
     def feed(ms: int, data: bytes) -> None:
         outs = core.feed(data, ms, meas)
-        session.append({"cmd": f"feed {ms} {data.hex()}",
-                        "out": [f"OUT {o.hex()}" for o in outs] + ["END"]})
+        session.append(
+            {"cmd": f"feed {ms} {data.hex()}", "out": [f"OUT {o.hex()}" for o in outs] + ["END"]}
+        )
 
     def tick(ms: int) -> None:
         expired = core.tick(ms)
-        session.append({"cmd": f"tick {ms}", "out": [
-            f"REFS {core.ref1_mrad} {core.ref2_mrad} {core.flags} {int(expired)}"]})
+        session.append(
+            {
+                "cmd": f"tick {ms}",
+                "out": [f"REFS {core.ref1_mrad} {core.ref2_mrad} {core.flags} {int(expired)}"],
+            }
+        )
 
     def measure(t1: int, t2: int, s1: int, s2: int) -> None:
         meas.tacho1, meas.tacho2, meas.speed1_mrad, meas.speed2_mrad = t1, t2, s1, s2
@@ -85,8 +119,14 @@ def main() -> None:
     feed(2**32 - 20, bp.encode(bp.SetRefs(7, 500, 500, 40)))  # lease across the ms wrap
     tick(10)
     tick(21)
-    vectors = {"description": __doc__.splitlines()[0], "crc": crc, "cobs": cobs,
-               "messages": messages, "bad_frames": bad_frames, "core_session": session}
+    vectors = {
+        "description": __doc__.splitlines()[0],
+        "crc": crc,
+        "cobs": cobs,
+        "messages": messages,
+        "bad_frames": bad_frames,
+        "core_session": session,
+    }
     path = Path(__file__).with_name("test_vectors.json")
     path.write_text(json.dumps(vectors, indent=1) + "\n", encoding="utf-8")
 

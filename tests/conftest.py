@@ -11,8 +11,9 @@ os.environ.setdefault("SDL_AUDIODRIVER", "dummy")
 
 
 def pytest_addoption(parser: pytest.Parser) -> None:
-    parser.addoption("--hardware", action="store_true",
-                     help="run tests that need a real EV3 robot and webcam")
+    parser.addoption(
+        "--hardware", action="store_true", help="run tests that need a real EV3 robot and webcam"
+    )
 
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:

@@ -18,13 +18,16 @@ def test_unknown_key_names_the_key_and_the_allowed_ones():
         RobotConfig.from_dict({"mas": 1.0})
 
 
-@pytest.mark.parametrize(("cls", "field", "value", "pattern"), [
-    (TaskConfig, "speed", -0.1, r"TaskConfig.speed must be in \[0.0, 10.0\] m/s, got -0.1"),
-    (RobotConfig, "mass", 0.0, r"RobotConfig.mass must be in \(0.0, 100.0\] kg"),
-    (RobotConfig, "control_rate", 50.0, r"control_rate must be in \[100.0"),
-    (CameraConfig, "tilt", 2.0, r"CameraConfig.tilt"),
-    (RandomizationConfig, "blur", float("nan"), r"RandomizationConfig.blur"),
-])
+@pytest.mark.parametrize(
+    ("cls", "field", "value", "pattern"),
+    [
+        (TaskConfig, "speed", -0.1, r"TaskConfig.speed must be in \[0.0, 10.0\] m/s, got -0.1"),
+        (RobotConfig, "mass", 0.0, r"RobotConfig.mass must be in \(0.0, 100.0\] kg"),
+        (RobotConfig, "control_rate", 50.0, r"control_rate must be in \[100.0"),
+        (CameraConfig, "tilt", 2.0, r"CameraConfig.tilt"),
+        (RandomizationConfig, "blur", float("nan"), r"RandomizationConfig.blur"),
+    ],
+)
 def test_out_of_range_values_raise_naming_field_and_range(cls, field, value, pattern):
     with pytest.raises(ValueError, match=pattern):
         cls(**{field: value})

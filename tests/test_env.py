@@ -15,8 +15,18 @@ import vpf_gym
 from vpf_gym.envs.observations import FEATURE_NAMES
 from vpf_gym.paths import circle_path, line_path
 
-INFO_KEYS = {"Z", "theta_r", "curvature", "s", "progress", "path_visible", "v", "omega",
-             "wheel_speeds", "is_success"}
+INFO_KEYS = {
+    "Z",
+    "theta_r",
+    "curvature",
+    "s",
+    "progress",
+    "path_visible",
+    "v",
+    "omega",
+    "wheel_speeds",
+    "is_success",
+}
 
 
 def make(**kwargs):
@@ -45,12 +55,20 @@ def test_spaces_and_info():
     assert INFO_KEYS <= set(info)
     obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
     assert INFO_KEYS <= set(info) and set(info["reward_terms"]) == {
-        "progress", "lateral", "heading", "action_change", "path_lost"}
+        "progress",
+        "lateral",
+        "heading",
+        "action_change",
+        "path_lost",
+    }
     assert reward == pytest.approx(sum(info["reward_terms"].values()))
     assert env.unwrapped.camera.H == pytest.approx(0.25)
     assert env.unwrapped.path.length == pytest.approx(5.5)
-    assert make(obs_type="gray", camera={"width": 64, "height": 48}).observation_space.shape \
-        == (48, 64, 1)
+    assert make(obs_type="gray", camera={"width": 64, "height": 48}).observation_space.shape == (
+        48,
+        64,
+        1,
+    )
     assert env.spec.max_episode_steps == vpf_gym.MAX_EPISODE_STEPS
 
 
@@ -66,8 +84,7 @@ def test_features_observation_is_the_ground_truth():
 
 
 def rollout_digest(seed: int, steps: int = 15, **kwargs) -> str:
-    env = make(path="random", randomization={"image_noise": 4.0, "start_offset": 0.02},
-               **kwargs)
+    env = make(path="random", randomization={"image_noise": 4.0, "start_offset": 0.02}, **kwargs)
     obs, info = env.reset(seed=seed)
     h = hashlib.sha256(obs.tobytes())
     rng = np.random.default_rng(seed)
@@ -86,8 +103,13 @@ def test_same_seed_same_actions_are_byte_identical_also_across_processes():
     assert rollout_digest(7) == here
     assert rollout_digest(8) != here
     code = "from tests.test_env import rollout_digest; print(rollout_digest(7))"
-    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                         check=True, cwd=str(__import__("pathlib").Path(__file__).parents[1]))
+    out = subprocess.run(
+        [sys.executable, "-c", code],
+        capture_output=True,
+        text=True,
+        check=True,
+        cwd=str(__import__("pathlib").Path(__file__).parents[1]),
+    )
     assert out.stdout.strip() == here
 
 
@@ -175,8 +197,9 @@ def test_pd_on_ground_truth_completes_the_paper_path():
 
 def test_reset_options_and_place_set_the_starting_errors():
     env = make(path="circle", obs_type="features").unwrapped
-    _, info = env.reset(seed=0, options={"start_s": 1.0, "start_offset": 0.04,
-                                         "start_heading": -0.2})
+    _, info = env.reset(
+        seed=0, options={"start_s": 1.0, "start_offset": 0.04, "start_heading": -0.2}
+    )
     assert (info["s"], info["Z"], info["theta_r"]) == pytest.approx((1.0, 0.04, -0.2), abs=1e-6)
     _, info = env.place(2.0, -0.05, 0.1)
     assert (info["s"], info["Z"], info["theta_r"]) == pytest.approx((2.0, -0.05, 0.1), abs=1e-6)
@@ -196,8 +219,16 @@ def test_random_path_changes_with_the_reset_seed():
 
 def test_randomization_changes_images_deterministically():
     clean = make(path="line")
-    noisy = make(path="line", randomization={"image_noise": 8, "blur": 1.5, "brightness": 0.2,
-                                             "contrast": 0.2, "camera_jitter": 0.005})
+    noisy = make(
+        path="line",
+        randomization={
+            "image_noise": 8,
+            "blur": 1.5,
+            "brightness": 0.2,
+            "contrast": 0.2,
+            "camera_jitter": 0.005,
+        },
+    )
     a, _ = clean.reset(seed=0)
     b, _ = noisy.reset(seed=0)
     c, _ = noisy.reset(seed=0)

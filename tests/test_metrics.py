@@ -24,9 +24,18 @@ def make_trace() -> Trace:
         (0.03, 0.2, 0.1, 0.1, 0, 0.3),
     ]
     for k, (z, th, v, om, vis, prog) in enumerate(series):
-        trace.record({"time": 0.2 * k, "Z": z, "theta_r": th, "v": v, "omega": om,
-                      "path_visible": vis, "progress": prog},
-                     {"compute_time": 0.001 * k})
+        trace.record(
+            {
+                "time": 0.2 * k,
+                "Z": z,
+                "theta_r": th,
+                "v": v,
+                "omega": om,
+                "path_visible": vis,
+                "progress": prog,
+            },
+            {"compute_time": 0.001 * k},
+        )
     return trace
 
 
@@ -49,11 +58,12 @@ def test_episode_metrics_of_a_known_trace():
 
 def test_harness_is_deterministic_per_seed():
     def once(seed):
-        env = gym.make("VisualPathFollow-v0", path="random", speed=0.2,
-                       path_options={"length": 1.5})
+        env = gym.make(
+            "VisualPathFollow-v0", path="random", speed=0.2, path_options={"length": 1.5}
+        )
         trace = run_episode(env, make_agent("fc", env), seed=seed, max_steps=25)
-        return {k: v for k, v in trace.columns.items() if k not in ("compute_time",
-                                                                    "solve_time")}
+        return {k: v for k, v in trace.columns.items() if k not in ("compute_time", "solve_time")}
+
     a, b, c = once(5), once(5), once(6)
     assert a == b
     assert a["x"] != c["x"]

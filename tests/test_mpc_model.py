@@ -28,7 +28,7 @@ def circle_features(pose: np.ndarray, radius: float) -> tuple[float, float]:
     yr = np.array([-xr[1], xr[0]])
     q = np.array([x, y]) + H * xr
     # |q + t yr|^2 = R^2  ->  t^2 + 2 (q.yr) t + |q|^2 - R^2 = 0
-    b, cc = q @ yr, q @ q - radius ** 2
+    b, cc = q @ yr, q @ q - radius**2
     disc = b * b - cc
     assert disc > 0, "horizon line misses the circle"
     roots = (-b - math.sqrt(disc), -b + math.sqrt(disc))
@@ -52,8 +52,10 @@ def pose_for(z: float, th: float, radius: float) -> np.ndarray:
 
 def unicycle(pose: np.ndarray, v: float, omega_fn, dt: float, n: int = 400) -> np.ndarray:
     """Integrate eq 1 with RK4 and a fine step; ``omega_fn(pose)`` [rad/s]."""
+
     def f(s: np.ndarray) -> np.ndarray:
         return np.array([v * math.cos(s[2]), v * math.sin(s[2]), omega_fn(s)])
+
     h = dt / n
     s = pose.astype(float)
     for _ in range(n):
@@ -65,14 +67,20 @@ def unicycle(pose: np.ndarray, v: float, omega_fn, dt: float, n: int = 400) -> n
     return s
 
 
-CASES = [(0.0, 0.0, 0.1, 0.3), (0.03, -0.2, 0.05, 0.1), (-0.04, 0.25, 0.2, -0.15),
-         (0.08, 0.6, 0.1, 0.0), (-0.09, -0.7, 0.2, 0.2)]
+CASES = [
+    (0.0, 0.0, 0.1, 0.3),
+    (0.03, -0.2, 0.05, 0.1),
+    (-0.04, 0.25, 0.2, -0.15),
+    (0.08, 0.6, 0.1, 0.0),
+    (-0.09, -0.7, 0.2, 0.2),
+]
 
 
 @pytest.mark.parametrize("radius", [0.5, 1.5])
 @pytest.mark.parametrize(("z", "th", "v", "u"), CASES)
-def test_u_hold_matches_exact_kinematics(radius: float, z: float, th: float, v: float,
-                                         u: float) -> None:
+def test_u_hold_matches_exact_kinematics(
+    radius: float, z: float, th: float, v: float, u: float
+) -> None:
     """Eq 15 with u held: the robot steered by eq 40 from the true geometry."""
     c = 1.0 / radius
     pose = pose_for(z, th, radius)
@@ -91,8 +99,9 @@ def test_u_hold_matches_exact_kinematics(radius: float, z: float, th: float, v: 
 
 @pytest.mark.parametrize("radius", [0.5, 1.5])
 @pytest.mark.parametrize(("z", "th", "v", "u"), CASES)
-def test_omega_hold_matches_exact_kinematics(radius: float, z: float, th: float, v: float,
-                                             u: float) -> None:
+def test_omega_hold_matches_exact_kinematics(
+    radius: float, z: float, th: float, v: float, u: float
+) -> None:
     """Eqs 9-10 with omega held (what the robot executes) against an exact arc."""
     c = 1.0 / radius
     om = m.omega_from_u(u, z, th, c, v)
@@ -128,8 +137,7 @@ def test_equilibrium_is_minus_asin_hc(z: float, c: float) -> None:
     rhs = m.error_rhs(np.array([z, th]), 0.0, c, 0.1, H)
     np.testing.assert_allclose(rhs, 0.0, atol=1e-14)
     # The corrected eq 12: omega = c v / (cos theta_r - c Z).
-    assert m.omega_from_u(0.0, z, th, c, 0.1) == pytest.approx(
-        c * 0.1 / (math.cos(th) - c * z))
+    assert m.omega_from_u(0.0, z, th, c, 0.1) == pytest.approx(c * 0.1 / (math.cos(th) - c * z))
     # The printed sign is not an equilibrium.
     assert abs(m.error_rhs(np.array([z, -th]), 0.0, c, 0.1, H)[0]) > 1e-4
 
@@ -162,16 +170,24 @@ def test_model_validation() -> None:
         m.ErrorModel(dt=-1.0)
 
 
-@pytest.mark.parametrize(("path", "action", "heading"), [
-    ("line", 0.0, 0.05), ("line", 0.04, 0.05), ("circle", 0.09, -0.4), ("paper", 0.02, 0.05)])
+@pytest.mark.parametrize(
+    ("path", "action", "heading"),
+    [("line", 0.0, 0.05), ("line", 0.04, 0.05), ("circle", 0.09, -0.4), ("paper", 0.02, 0.05)],
+)
 def test_model_matches_simulator_ground_truth(path: str, action: float, heading: float) -> None:
     """Finite differences of the env's ground truth (Z, theta_r) obey eqs 9-10.
 
     The simulated robot has motors and an inner PID loop, so its speeds are taken from
     its encoders (info v, omega); a constant command keeps them steady over a step.
     """
-    env = gym.make("VisualPathFollow-v0", obs_type="features", path=path, speed=0.1,
-                   start_offset=0.02, start_heading=heading)
+    env = gym.make(
+        "VisualPathFollow-v0",
+        obs_type="features",
+        path=path,
+        speed=0.1,
+        start_offset=0.02,
+        start_heading=heading,
+    )
     _, info = env.reset(seed=0)
     hist = []
     for _ in range(10):
@@ -189,7 +205,8 @@ def test_model_matches_simulator_ground_truth(path: str, action: float, heading:
         assert dth == pytest.approx(rhs[1], abs=1e-2)
         # and one step of the discrete model from the previous sample
         u = m.u_from_omega(cur["omega"], cur["Z"], cur["theta_r"], cur["curvature"], cur["v"])
-        step = m.ErrorModel(TS, 4, "omega").step(x, u, cur["curvature"], cur["v"],
-                                                 env.unwrapped.camera.H)
+        step = m.ErrorModel(TS, 4, "omega").step(
+            x, u, cur["curvature"], cur["v"], env.unwrapped.camera.H
+        )
         assert step[0] == pytest.approx(nxt["Z"], abs=1e-3)
         assert step[1] == pytest.approx(nxt["theta_r"], abs=5e-3)

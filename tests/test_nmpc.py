@@ -28,8 +28,9 @@ def controllers() -> dict[str, NMPCController]:
     return out
 
 
-def random_states(n: int, seed: int, z: float = 0.05, th: float = 0.3,
-                  c: float = 1.2) -> np.ndarray:
+def random_states(
+    n: int, seed: int, z: float = 0.05, th: float = 0.3, c: float = 1.2
+) -> np.ndarray:
     rng = np.random.default_rng(seed)
     return rng.uniform([-z, -th, -c], [z, th, c], size=(n, 3))
 
@@ -250,8 +251,16 @@ def test_cache_is_keyed_and_safe_under_concurrent_builds(tmp_path: Path) -> None
     if codegen.find_compiler() is None:
         pytest.skip("no C compiler")
     env = {**os.environ, codegen.CACHE_ENV: str(tmp_path)}
-    procs = [subprocess.Popen([sys.executable, "-c", _BUILD], env=env, stdout=subprocess.PIPE,
-                              stderr=subprocess.PIPE, text=True) for _ in range(2)]
+    procs = [
+        subprocess.Popen(
+            [sys.executable, "-c", _BUILD],
+            env=env,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        for _ in range(2)
+    ]
     outs = [p.communicate(timeout=120) for p in procs]
     for p, (out, err) in zip(procs, outs, strict=True):
         assert p.returncode == 0, err

@@ -55,8 +55,7 @@ def test_queries_interpolate_and_clamp():
     paper = paper_path()
     for s in (-1.0, 0.0, 0.0013, 1.2345, 3.3, paper.length, 9.0):
         assert paper.heading(s) == pytest.approx(paper.heading(np.array([s]))[0], abs=1e-12)
-        assert paper.curvature(s) == pytest.approx(paper.curvature(np.array([s]))[0],
-                                                   abs=1e-12)
+        assert paper.curvature(s) == pytest.approx(paper.curvature(np.array([s]))[0], abs=1e-12)
 
 
 def test_paper_path_length_and_curvature_envelope():

@@ -22,8 +22,9 @@ class Harness:
     """The compiled ``bridge_host`` filter, one request line -> its reply lines."""
 
     def __init__(self, exe: Path) -> None:
-        self.proc = subprocess.Popen([str(exe)], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
-                                     text=True, bufsize=1)
+        self.proc = subprocess.Popen(
+            [str(exe)], stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, bufsize=1
+        )
 
     def ask(self, line: str, until: str | None = None) -> list[str]:
         assert self.proc.stdin is not None and self.proc.stdout is not None
@@ -46,9 +47,24 @@ def harness(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Harness]:
     if gcc is None:
         pytest.skip("gcc not found: the C core cannot be built on this machine")
     exe = tmp_path_factory.mktemp("firmware") / "bridge_host"
-    subprocess.run([gcc, "-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-O2",
-                    str(FIRMWARE / "bridge_core.c"), str(FIRMWARE / "bridge_host.c"), "-o",
-                    str(exe)], check=True, capture_output=True, timeout=60)
+    subprocess.run(
+        [
+            gcc,
+            "-std=c99",
+            "-Wall",
+            "-Wextra",
+            "-Werror",
+            "-pedantic",
+            "-O2",
+            str(FIRMWARE / "bridge_core.c"),
+            str(FIRMWARE / "bridge_host.c"),
+            "-o",
+            str(exe),
+        ],
+        check=True,
+        capture_output=True,
+        timeout=60,
+    )
     h = Harness(exe)
     yield h
     h.close()

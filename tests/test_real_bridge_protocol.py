@@ -10,8 +10,9 @@ import pytest
 
 from vpf_gym.real import bridge_protocol as bp
 
-VECTORS = json.loads((Path(__file__).parents[1] / "firmware" / "test_vectors.json")
-                     .read_text(encoding="utf-8"))
+VECTORS = json.loads(
+    (Path(__file__).parents[1] / "firmware" / "test_vectors.json").read_text(encoding="utf-8")
+)
 
 
 def test_crc_standard_check_value() -> None:
@@ -21,11 +22,17 @@ def test_crc_standard_check_value() -> None:
         assert f"{bp.crc16_ccitt_false(bytes.fromhex(v['data'])):04x}" == v["crc"]
 
 
-@pytest.mark.parametrize(("raw", "encoded"), [
-    # Cheshire & Baker examples as tabulated on Wikipedia's COBS page (delimiter dropped)
-    ("00", "0101"), ("0000", "010101"), ("11220033", "0311220233"),
-    ("11223344", "0511223344"), ("11000000", "0211010101"),
-])
+@pytest.mark.parametrize(
+    ("raw", "encoded"),
+    [
+        # Cheshire & Baker examples as tabulated on Wikipedia's COBS page (delimiter dropped)
+        ("00", "0101"),
+        ("0000", "010101"),
+        ("11220033", "0311220233"),
+        ("11223344", "0511223344"),
+        ("11000000", "0211010101"),
+    ],
+)
 def test_cobs_published_examples(raw: str, encoded: str) -> None:
     assert bp.cobs_encode(bytes.fromhex(raw)).hex() == encoded
     assert bp.cobs_decode(bytes.fromhex(encoded)).hex() == raw
@@ -82,7 +89,7 @@ def test_stream_decoder_split_merged_and_garbage() -> None:
     i = 0
     while i < len(stream):  # random split points, frames merged across chunks
         n = rng.randrange(1, 9)
-        got += dec.feed(stream[i:i + n])
+        got += dec.feed(stream[i : i + n])
         i += n
     assert got == msgs and dec.errors == 0
     # garbage between frames costs at most the frame it lands in

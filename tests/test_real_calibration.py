@@ -77,8 +77,22 @@ def test_cli_writes_a_file_the_camera_model_loads(tmp_path) -> None:  # type: ig
     parser = argparse.ArgumentParser()
     register_cli(parser.add_subparsers())
     out = tmp_path / "cam.yaml"
-    args = parser.parse_args(["calibrate", str(png), "--pattern", "7x5", "--square", "0.02",
-                              "--centre", "0.27,0", "--size", "128x96", "--out", str(out)])
+    args = parser.parse_args(
+        [
+            "calibrate",
+            str(png),
+            "--pattern",
+            "7x5",
+            "--square",
+            "0.02",
+            "--centre",
+            "0.27,0",
+            "--size",
+            "128x96",
+            "--out",
+            str(out),
+        ]
+    )
     assert args.func(args) == 0
     cam = Camera.load(out)
     assert (cam.width, cam.height) == (128, 96)

@@ -14,8 +14,9 @@ from vpf_gym.real import ev3_protocol as ev3
 from vpf_gym.real.devices import Faults, SimBridgeFirmware, SimEV3Brick
 
 
-def _exchange(port: serial.SerialBase, data: bytes, want: int, timeout: float = 0.5,
-              frame: bool = False) -> bytes:
+def _exchange(
+    port: serial.SerialBase, data: bytes, want: int, timeout: float = 0.5, frame: bool = False
+) -> bytes:
     """Write, then read ``want`` bytes (or up to a 0x00 delimiter if ``frame``)."""
     port.write(data)
     out = b""
@@ -46,7 +47,8 @@ def test_ev3_brick_answers_tacho_reads_and_errors() -> None:
     with SimEV3Brick() as brick:
         port = serial.serial_for_url(brick.url, timeout=0.05)
         ops = ev3.op_output_get_count("B", 0) + ev3.op_input_device_ready_si(
-            ev3.motor_sensor_port("C"), 4)
+            ev3.motor_sensor_port("C"), 4
+        )
         raw = _exchange(port, ev3.direct_command(ops, 0x2F, global_bytes=8), 13)
         rep = ev3.parse_direct_reply(raw)
         assert rep.counter == 0x2F and rep.ok and rep.int32(0) == 0 and rep.float32(4) == 0.0
@@ -59,8 +61,7 @@ def test_ev3_brick_answers_tacho_reads_and_errors() -> None:
 def test_bridge_firmware_watchdog_and_bad_frames() -> None:
     with SimBridgeFirmware() as fw:
         port = serial.serial_for_url(fw.url, timeout=0.05)
-        wire = _exchange(port, bp.encode(bp.SetRefs.from_rad_s(3, 2.0, -2.0, 0.15)), 40,
-                         frame=True)
+        wire = _exchange(port, bp.encode(bp.SetRefs.from_rad_s(3, 2.0, -2.0, 0.15)), 40, frame=True)
         state = bp.FrameDecoder().feed(wire)[0]
         assert isinstance(state, bp.State) and state.echo_seq == 3
         assert fw.drive.snapshot().ref1 == pytest.approx(2.0)

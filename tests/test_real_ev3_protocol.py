@@ -21,27 +21,32 @@ def hx(text: str) -> bytes:
 def test_time_speed_and_start_match_ev3_dc_log() -> None:
     # examples_motor.rst, "Unlimited Motor Movements", first command:
     # 0x|15:00|2C:00|80|00:00|AF:00:02:0A:81:64:83:FF:FF:FF:7F:00:00:A6:00:02|
-    ops = (ev3.op_output_time_speed("B", 10, 100, 2**31 - 1, 0, brake=False)
-           + ev3.op_output_start("B"))
+    ops = ev3.op_output_time_speed("B", 10, 100, 2**31 - 1, 0, brake=False) + ev3.op_output_start(
+        "B"
+    )
     msg = ev3.direct_command(ops, counter=0x2C, reply=False)
     assert msg == hx("15:00|2C:00|80|00:00|AF:00:02:0A:81:64:83:FF:FF:FF:7F:00:00:A6:00:02")
 
 
 def test_negative_short_constant_matches_log() -> None:
     # examples_motor.rst: ...|2D:00|80|00:00|AF:00:02:36:81:64:... (speed -10 as LC0 0x36)
-    ops = (ev3.op_output_time_speed("B", -10, 100, 2**31 - 1, 0, brake=False)
-           + ev3.op_output_start("B"))
+    ops = ev3.op_output_time_speed("B", -10, 100, 2**31 - 1, 0, brake=False) + ev3.op_output_start(
+        "B"
+    )
     assert ev3.direct_command(ops, 0x2D, reply=False) == hx(
-        "15:00|2D:00|80|00:00|AF:00:02:36:81:64:83:FF:FF:FF:7F:00:00:A6:00:02")
+        "15:00|2D:00|80|00:00|AF:00:02:36:81:64:83:FF:FF:FF:7F:00:00:A6:00:02"
+    )
 
 
 def test_stop_matches_log() -> None:
     # examples_motor.rst: Sent 0x|09:00|2E:00|80|00:00|A3:00:02:00|
     assert ev3.direct_command(ev3.op_output_stop("B", brake=False), 0x2E, reply=False) == hx(
-        "09:00|2E:00|80|00:00|A3:00:02:00")
+        "09:00|2E:00|80|00:00|A3:00:02:00"
+    )
     # with reply requested: Sent 0x|09:00|39:00|00|00:00|A3:00:02:00|, Recv 0x|03:00|39:00|02|
     assert ev3.direct_command(ev3.op_output_stop("B", brake=False), 0x39) == hx(
-        "09:00|39:00|00|00:00|A3:00:02:00")
+        "09:00|39:00|00|00:00|A3:00:02:00"
+    )
     rep = ev3.parse_direct_reply(hx("03:00|39:00|02"))
     assert rep == ev3.DirectReply(0x39, True, b"")
 
@@ -51,7 +56,8 @@ def test_tacho_read_as_sensor_matches_log() -> None:
     #                     Recv 0x|07:00|2F:00|02|00:00:60:41|  -> 14 degrees
     ops = ev3.op_input_device_ready_si(ev3.motor_sensor_port("B"), 0, device_type=8, mode=0)
     assert ev3.direct_command(ops, 0x2F, global_bytes=4) == hx(
-        "0D:00|2F:00|00|04:00|99:1D:00:11:08:00:01:60")
+        "0D:00|2F:00|00|04:00|99:1D:00:11:08:00:01:60"
+    )
     rep = ev3.parse_direct_reply(hx("07:00|2F:00|02|00:00:60:41"))
     assert rep.counter == 0x2F and rep.ok
     assert rep.float32(0) == 14.0
@@ -62,11 +68,13 @@ def test_nop_and_memory_header_with_locals() -> None:
     assert ev3.direct_command(bytes([ev3.OP_NOP]), 0x2A) == hx("06:00|2A:00|00|00:00|01")
     # examples_motor.rst header 0x|01:04| = 1 global byte, 1 local byte
     assert ev3.memory_header(1, 1) == hx("01:04")
-    cmd = ev3.parse_direct_command(hx(
-        "18:00|2A:00|00|01:04|99:05:00:11:60:40:A2:00:02:B2:00:02:A5:00:02:0A:A6:00:02"))
+    cmd = ev3.parse_direct_command(
+        hx("18:00|2A:00|00|01:04|99:05:00:11:60:40:A2:00:02:B2:00:02:A5:00:02:0A:A6:00:02")
+    )
     assert (cmd.counter, cmd.reply, cmd.global_bytes, cmd.local_bytes) == (0x2A, True, 1, 1)
-    assert cmd.ops.endswith(ev3.op_output_clr_count("B") + ev3.op_output_speed("B", 10)
-                            + ev3.op_output_start("B"))
+    assert cmd.ops.endswith(
+        ev3.op_output_clr_count("B") + ev3.op_output_speed("B", 10) + ev3.op_output_start("B")
+    )
 
 
 def test_two_values_reply_parses_int_and_float() -> None:
@@ -82,10 +90,21 @@ def test_lcs_and_get_count() -> None:
     assert ev3.op_output_get_count("C", 4) == hx("B3:00:02:64")
 
 
-@pytest.mark.parametrize(("value", "encoded"), [
-    (0, "00"), (31, "1F"), (-1, "3F"), (-32, "20"), (32, "81:20"), (-33, "81:DF"),
-    (127, "81:7F"), (128, "82:80:00"), (-32768, "82:00:80"), (40000, "83:40:9C:00:00"),
-])
+@pytest.mark.parametrize(
+    ("value", "encoded"),
+    [
+        (0, "00"),
+        (31, "1F"),
+        (-1, "3F"),
+        (-32, "20"),
+        (32, "81:20"),
+        (-33, "81:DF"),
+        (127, "81:7F"),
+        (128, "82:80:00"),
+        (-32768, "82:00:80"),
+        (40000, "83:40:9C:00:00"),
+    ],
+)
 def test_lcx_boundaries(value: int, encoded: str) -> None:
     assert ev3.LCX(value) == hx(encoded)
 
@@ -108,7 +127,7 @@ def test_reader_splits_merged_and_split_replies() -> None:
     reader = ev3.ReplyReader()
     got = []
     for i in range(len(stream)):  # byte by byte
-        got += reader.feed_replies(stream[i:i + 1])
+        got += reader.feed_replies(stream[i : i + 1])
     assert [r.counter for r in got] == [1, 2]
     assert [r.counter for r in ev3.ReplyReader().feed_replies(stream)] == [1, 2]
 

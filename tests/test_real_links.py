@@ -18,24 +18,30 @@ from vpf_gym.real.links import (
 )
 
 
-@pytest.mark.parametrize(("spec", "expected"), [
-    ("sim", ("sim", "")),
-    ("ev3:/dev/rfcomm0", ("ev3", "/dev/rfcomm0")),
-    ("EV3:COM4", ("ev3", "COM4")),
-    ("bridge:socket://localhost:5000", ("bridge", "socket://localhost:5000")),
-    ("bridge:loop://", ("bridge", "loop://")),
-])
+@pytest.mark.parametrize(
+    ("spec", "expected"),
+    [
+        ("sim", ("sim", "")),
+        ("ev3:/dev/rfcomm0", ("ev3", "/dev/rfcomm0")),
+        ("EV3:COM4", ("ev3", "COM4")),
+        ("bridge:socket://localhost:5000", ("bridge", "socket://localhost:5000")),
+        ("bridge:loop://", ("bridge", "loop://")),
+    ],
+)
 def test_parse_link_spec(spec: str, expected: tuple[str, str]) -> None:
     assert parse_link_spec(spec) == expected
 
 
-@pytest.mark.parametrize(("spec", "message"), [
-    ("", "non-empty string"),
-    ("wifi:1.2.3.4", "unknown link type 'wifi'"),
-    ("ev3", "'ev3' needs a port"),
-    ("bridge:", "'bridge' needs a port"),
-    ("sim:/dev/tty0", "'sim' takes no port"),
-])
+@pytest.mark.parametrize(
+    ("spec", "message"),
+    [
+        ("", "non-empty string"),
+        ("wifi:1.2.3.4", "unknown link type 'wifi'"),
+        ("ev3", "'ev3' needs a port"),
+        ("bridge:", "'bridge' needs a port"),
+        ("sim:/dev/tty0", "'sim' takes no port"),
+    ],
+)
 def test_parse_link_spec_errors(spec: str, message: str) -> None:
     with pytest.raises(LinkError, match=message):
         parse_link_spec(spec)

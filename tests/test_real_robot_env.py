@@ -27,17 +27,21 @@ FLOOR = Floor(PATH, 0.019, np.random.default_rng(0))
 
 
 @contextmanager
-def rig(backend: str = "bridge", offset: float = 0.02, **env_kwargs: object
-        ) -> Iterator[tuple[RealRobotEnv, SimDevice, SyntheticSource]]:
+def rig(
+    backend: str = "bridge", offset: float = 0.02, **env_kwargs: object
+) -> Iterator[tuple[RealRobotEnv, SimDevice, SyntheticSource]]:
     drive = SimDrive(t0=time.monotonic())
     cls = SimBridgeFirmware if backend == "bridge" else SimEV3Brick
     with cls(drive=drive) as dev:
         src = SyntheticSource(drive, CAMERA, FLOOR, fps=30)
-        kwargs = {"obs_type": "features", "dt": 0.1, "handle_sigint": False,
-                  "reset_routine": SimReset.on_path(drive, PATH, CAMERA, 0.05, offset)}
+        kwargs = {
+            "obs_type": "features",
+            "dt": 0.1,
+            "handle_sigint": False,
+            "reset_routine": SimReset.on_path(drive, PATH, CAMERA, 0.05, offset),
+        }
         kwargs.update(env_kwargs)
-        env = RealRobotEnv(link=f"{backend}:{dev.url}", camera=src, calibration=CAMERA,
-                           **kwargs)  # type: ignore[arg-type]
+        env = RealRobotEnv(link=f"{backend}:{dev.url}", camera=src, calibration=CAMERA, **kwargs)  # type: ignore[arg-type]
         try:
             yield env, dev, src
         finally:
@@ -119,7 +123,8 @@ def test_sigint_and_atexit_send_stop() -> None:
         env._atexit()  # what the interpreter runs at exit
         assert dev.drive.snapshot().ref1 == 0.0
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler or callable(
-        signal.getsignal(signal.SIGINT))
+        signal.getsignal(signal.SIGINT)
+    )
 
 
 def test_close_is_idempotent_and_context_manager_stops() -> None:
@@ -148,7 +153,13 @@ def test_reset_fails_when_the_path_is_not_in_view() -> None:
     with SimBridgeFirmware(drive=drive) as dev:
         src = SyntheticSource(drive, CAMERA, FLOOR, fps=30)
         away = SimReset(drive, (1.0, 1.0, 0.0))  # 1 m beside the tape
-        with RealRobotEnv(link=f"bridge:{dev.url}", camera=src, calibration=CAMERA,
-                          reset_routine=away, reset_timeout=0.3, handle_sigint=False) as env:
+        with RealRobotEnv(
+            link=f"bridge:{dev.url}",
+            camera=src,
+            calibration=CAMERA,
+            reset_routine=away,
+            reset_timeout=0.3,
+            handle_sigint=False,
+        ) as env:
             with pytest.raises(ResetError, match="not visible"):
                 env.reset()

@@ -29,8 +29,17 @@ MODELS = os.path.join(os.path.dirname(os.path.dirname(__file__)), "models")
 
 
 def test_ppo_smoke_training_saves_a_model_that_loads_and_evaluates_deterministically(tmp_path):
-    cfg = TrainConfig(algo="ppo", obs_type="features", steps=2_000, seed=3, out=str(tmp_path),
-                      n_envs=1, eval_every=1_000, checkpoint_every=1_000, progress_bar=False)
+    cfg = TrainConfig(
+        algo="ppo",
+        obs_type="features",
+        steps=2_000,
+        seed=3,
+        out=str(tmp_path),
+        n_envs=1,
+        eval_every=1_000,
+        checkpoint_every=1_000,
+        progress_bar=False,
+    )
     result = train(cfg)
     assert result.steps >= 2_000
     assert os.path.exists(result.model_path)
@@ -63,9 +72,15 @@ def test_same_seed_same_training(tmp_path):
     """Two trainings with the same seed produce the same policy (CPU, 1 thread)."""
     out = []
     for run in ("a", "b"):
-        cfg = TrainConfig(steps=512, seed=1, out=str(tmp_path / run), n_envs=1,
-                          eval_every=10**9, progress_bar=False,
-                          hyperparams={"n_steps": 256, "batch_size": 64, "n_epochs": 2})
+        cfg = TrainConfig(
+            steps=512,
+            seed=1,
+            out=str(tmp_path / run),
+            n_envs=1,
+            eval_every=10**9,
+            progress_bar=False,
+            hyperparams={"n_steps": 256, "batch_size": 64, "n_epochs": 2},
+        )
         model, _, _ = load_policy(train(cfg).model_path)
         obs = np.array([0.02, -0.1, 0.5, 0.1, 0.0], dtype=np.float32)
         out.append(model.predict(obs, deterministic=True)[0])
@@ -144,20 +159,27 @@ def test_load_policy_needs_its_env_settings(tmp_path):
 
 
 def test_first_reach():
-    rows = [{"completed": 0.0, "wall_time": 1.0}, {"completed": float("nan"), "wall_time": 2.0},
-            {"completed": 1.0, "wall_time": 3.0}, {"completed": 1.0, "wall_time": 4.0}]
+    rows = [
+        {"completed": 0.0, "wall_time": 1.0},
+        {"completed": float("nan"), "wall_time": 2.0},
+        {"completed": 1.0, "wall_time": 3.0},
+        {"completed": 1.0, "wall_time": 4.0},
+    ]
     assert first_reach(rows, "completed", 1.0)["wall_time"] == 3.0
     assert first_reach(rows[:2], "completed", 1.0) is None
 
 
 def test_module_import_does_not_import_torch_and_cli_parses():
-    code = "import sys, vpf_gym.rl; assert 'torch' not in sys.modules, 'torch imported'; " \
-           "assert 'stable_baselines3' not in sys.modules"
+    code = (
+        "import sys, vpf_gym.rl; assert 'torch' not in sys.modules, 'torch imported'; "
+        "assert 'stable_baselines3' not in sys.modules"
+    )
     subprocess.run([sys.executable, "-c", code], check=True)
     parser = argparse.ArgumentParser()
     register_cli(parser.add_subparsers(dest="command"))
-    args = parser.parse_args(["train", "--algo", "sac", "--obs", "gray", "--steps", "10",
-                              "--camera-size", "64", "48"])
+    args = parser.parse_args(
+        ["train", "--algo", "sac", "--obs", "gray", "--steps", "10", "--camera-size", "64", "48"]
+    )
     assert (args.algo, args.obs, args.steps, args.camera_size) == ("sac", "gray", 10, [64, 48])
     with pytest.raises(SystemExit):
         parser.parse_args(["train", "--algo", "dqn"])

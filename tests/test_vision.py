@@ -29,8 +29,9 @@ def render(points: np.ndarray, **kw) -> np.ndarray:
 
 
 # ----------------------------------------------------------------- known geometry
-@pytest.mark.parametrize(("z", "theta"), [(0.0, 0.0), (0.03, 0.2), (-0.05, -0.3),
-                                          (0.08, -0.5), (-0.12, 0.4), (0.0, 0.7)])
+@pytest.mark.parametrize(
+    ("z", "theta"), [(0.0, 0.0), (0.03, 0.2), (-0.05, -0.3), (0.08, -0.5), (-0.12, 0.4), (0.0, 0.7)]
+)
 def test_straight_line_at_known_offset_and_angle(z, theta):
     f = extract(render(line_points(z, theta, H=H)), CAM)
     assert f.visible, f.reason
@@ -39,9 +40,10 @@ def test_straight_line_at_known_offset_and_angle(z, theta):
     assert abs(f.curvature) < TOL_C
 
 
-@pytest.mark.parametrize(("z", "theta", "c"), [(0.0, 0.0, 1.0), (0.02, 0.1, -2.0),
-                                               (0.05, 0.5, 2.5), (-0.1, 0.2, 1.0),
-                                               (-0.04, -0.4, -1.5)])
+@pytest.mark.parametrize(
+    ("z", "theta", "c"),
+    [(0.0, 0.0, 1.0), (0.02, 0.1, -2.0), (0.05, 0.5, 2.5), (-0.1, 0.2, 1.0), (-0.04, -0.4, -1.5)],
+)
 def test_circle_of_known_radius(z, theta, c):
     img = render(arc_points(z, theta, c, H=H))
     f = extract(img, CAM)
@@ -121,9 +123,11 @@ def test_hairpin_crossing_twice_in_one_component():
 
 def test_stray_blobs_and_a_gap_do_not_move_the_estimate():
     base = extract(render(arc_points(0.03, 0.15, 0.8, H=H)), CAM)
-    blobs = [np.array([[H, 0.0], [H + 0.004, 0.0]]),  # a dot on the horizon, nearer the axis
-             np.array([[0.2, 0.08], [0.21, 0.09]]),  # a short mark beside the tape
-             np.array([[0.35, -0.05], [0.36, -0.055]])]  # a mark touching the tape
+    blobs = [
+        np.array([[H, 0.0], [H + 0.004, 0.0]]),  # a dot on the horizon, nearer the axis
+        np.array([[0.2, 0.08], [0.21, 0.09]]),  # a short mark beside the tape
+        np.array([[0.35, -0.05], [0.36, -0.055]]),
+    ]  # a mark touching the tape
     f = extract(render(arc_points(0.03, 0.15, 0.8, H=H), extra=blobs, line_width=0.019), CAM)
     assert f.visible
     assert f.Z == pytest.approx(base.Z, abs=0.5e-3)
@@ -150,8 +154,13 @@ def test_line_running_out_of_the_side_of_the_image():
 
 # ----------------------------------------------------------------- not visible
 def _invisible(f: PathFeatures) -> bool:
-    return (not f.visible and f.confidence == 0.0 and len(f.points) == 0
-            and all(math.isnan(v) for v in (f.Z, f.theta_r, f.curvature)) and f.reason != "")
+    return (
+        not f.visible
+        and f.confidence == 0.0
+        and len(f.points) == 0
+        and all(math.isnan(v) for v in (f.Z, f.theta_r, f.curvature))
+        and f.reason != ""
+    )
 
 
 @pytest.mark.parametrize("name", ["blank", "dark", "noise", "side", "short", "across"])
@@ -179,8 +188,12 @@ def test_not_visible_says_so(name):
 def test_brightness_contrast_and_noise():
     img = render(arc_points(-0.03, -0.2, 1.0, H=H)).astype(np.float32)
     rng = np.random.default_rng(0)
-    for gain, bias, sigma in [(0.4, 60.0, 0.0), (1.2, -40.0, 0.0), (1.0, 0.0, 10.0),
-                              (0.5, 30.0, 6.0)]:
+    for gain, bias, sigma in [
+        (0.4, 60.0, 0.0),
+        (1.2, -40.0, 0.0),
+        (1.0, 0.0, 10.0),
+        (0.5, 30.0, 6.0),
+    ]:
         out = np.clip((img - 128) * gain + 128 + bias + rng.normal(0, sigma, img.shape), 0, 255)
         f = extract(out.astype(np.uint8), CAM)
         assert f.visible, (gain, bias, sigma, f.reason)
@@ -236,8 +249,13 @@ def test_bad_input_raises_clear_errors():
 # ----------------------------------------------------------------- env ground truth
 @pytest.mark.parametrize("obs_type", ["rgb", "gray"])
 def test_features_agree_with_env_ground_truth_on_a_circle(obs_type):
-    env = gym.make("VisualPathFollow-v0", obs_type=obs_type, path=circle_path(0.6, turns=1),
-                   start_offset=0.03, start_heading=0.2)
+    env = gym.make(
+        "VisualPathFollow-v0",
+        obs_type=obs_type,
+        path=circle_path(0.6, turns=1),
+        start_offset=0.03,
+        start_heading=0.2,
+    )
     obs, info = env.reset(seed=0)
     cam = env.unwrapped.camera
     for k in range(8):
@@ -248,16 +266,23 @@ def test_features_agree_with_env_ground_truth_on_a_circle(obs_type):
         assert f.curvature == pytest.approx(info["curvature"], abs=0.25)
         # Steer with the truth (the test is about the features): eq 40 plus feedback.
         v, c = 0.1, info["curvature"]
-        omega = c * v / (math.cos(info["theta_r"]) - c * info["Z"]) \
-            - 2.0 * info["Z"] - 1.0 * info["theta_r"]
+        omega = (
+            c * v / (math.cos(info["theta_r"]) - c * info["Z"])
+            - 2.0 * info["Z"]
+            - 1.0 * info["theta_r"]
+        )
         obs, _, terminated, _, info = env.step(np.array([omega / 2.0], np.float32))
         assert not terminated
     env.close()
 
 
 def test_features_agree_with_env_ground_truth_on_random_paths():
-    env = gym.make("VisualPathFollow-v0", obs_type="rgb", path="random",
-                   path_options={"max_curvature": 2.0, "length": 3.0, "lead": 0.1})
+    env = gym.make(
+        "VisualPathFollow-v0",
+        obs_type="rgb",
+        path="random",
+        path_options={"max_curvature": 2.0, "length": 3.0, "lead": 0.1},
+    )
     u = env.unwrapped
     rng = np.random.default_rng(3)
     errs = []

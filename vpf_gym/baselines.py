@@ -41,9 +41,16 @@ from vpf_gym.mpc_agents.agent import (
 class _Classical(EnvAgent):
     """Shared plumbing: observation -> features, omega -> action, held command."""
 
-    def __init__(self, H: float, speed: float, robot: RobotConfig | None = None,
-                 camera: Any = None, dt: float = 0.2, action_type: str = "omega",
-                 source: str = "auto") -> None:
+    def __init__(
+        self,
+        H: float,
+        speed: float,
+        robot: RobotConfig | None = None,
+        camera: Any = None,
+        dt: float = 0.2,
+        action_type: str = "omega",
+        source: str = "auto",
+    ) -> None:
         if not (isinstance(H, (int, float)) and 0 < H < 5):
             raise ValueError(f"H must be a horizon distance in (0, 5) m, got {H!r}")
         if not (isinstance(dt, (int, float)) and dt > 0):
@@ -77,8 +84,13 @@ class _Classical(EnvAgent):
         self._last_omega = om
         return om
 
-    def predict(self, observation: Any, state: Any = None, episode_start: Any = None,
-                deterministic: bool = True) -> tuple[np.ndarray, Any]:
+    def predict(
+        self,
+        observation: Any,
+        state: Any = None,
+        episode_start: Any = None,
+        deterministic: bool = True,
+    ) -> tuple[np.ndarray, Any]:
         """SB3-style ``(action, state)``; ``episode_start`` resets the controller."""
         obs, batched = _unbatch(observation)
         if episode_start is not None and bool(np.asarray(episode_start).reshape(-1)[0]):
@@ -94,18 +106,34 @@ class PIDController(_Classical):
     ``dtheta_r/dt ~ omega - c v``) to be well damped at 0.05-0.2 m/s with Ts = 0.2 s.
     """
 
-    def __init__(self, H: float, speed: float, robot: RobotConfig | None = None,
-                 camera: Any = None, dt: float = 0.2, action_type: str = "omega",
-                 source: str = "auto", kp_z: float = 6.0, ki_z: float = 1.0,
-                 kd_z: float = 0.0, kp_theta: float = 1.5, kd_theta: float = 0.0,
-                 integral_limit: float = 0.2, feedforward: bool = False) -> None:
+    def __init__(
+        self,
+        H: float,
+        speed: float,
+        robot: RobotConfig | None = None,
+        camera: Any = None,
+        dt: float = 0.2,
+        action_type: str = "omega",
+        source: str = "auto",
+        kp_z: float = 6.0,
+        ki_z: float = 1.0,
+        kd_z: float = 0.0,
+        kp_theta: float = 1.5,
+        kd_theta: float = 0.0,
+        integral_limit: float = 0.2,
+        feedforward: bool = False,
+    ) -> None:
         super().__init__(H, speed, robot, camera, dt, action_type, source)
-        for name, val in (("kp_z", kp_z), ("ki_z", ki_z), ("kd_z", kd_z),
-                          ("kp_theta", kp_theta), ("kd_theta", kd_theta),
-                          ("integral_limit", integral_limit)):
+        for name, val in (
+            ("kp_z", kp_z),
+            ("ki_z", ki_z),
+            ("kd_z", kd_z),
+            ("kp_theta", kp_theta),
+            ("kd_theta", kd_theta),
+            ("integral_limit", integral_limit),
+        ):
             if not (isinstance(val, (int, float)) and val >= 0 and math.isfinite(val)):
-                raise ValueError(f"PIDController.{name} must be a finite number >= 0, "
-                                 f"got {val!r}")
+                raise ValueError(f"PIDController.{name} must be a finite number >= 0, got {val!r}")
         self.kp_z, self.ki_z, self.kd_z = float(kp_z), float(ki_z), float(kd_z)  # [1/(m s)],...
         self.kp_theta, self.kd_theta = float(kp_theta), float(kd_theta)  # [1/s], [-]
         self.integral_limit = float(integral_limit)  # [m s] |int Z dt| clamp
@@ -118,8 +146,9 @@ class PIDController(_Classical):
         self._prev: tuple[float, float] | None = None
 
     def _omega(self, o: Observation) -> float:
-        self._integral = float(np.clip(self._integral + o.Z * self.dt,
-                                       -self.integral_limit, self.integral_limit))
+        self._integral = float(
+            np.clip(self._integral + o.Z * self.dt, -self.integral_limit, self.integral_limit)
+        )
         dz = dth = 0.0
         if self._prev is not None:
             dz = (o.Z - self._prev[0]) / self.dt
@@ -140,9 +169,18 @@ class PurePursuit(_Classical):
     reliably.
     """
 
-    def __init__(self, H: float, speed: float, robot: RobotConfig | None = None,
-                 camera: Any = None, dt: float = 0.2, action_type: str = "omega",
-                 source: str = "auto", lookahead: float = 0.3, min_points: int = 5) -> None:
+    def __init__(
+        self,
+        H: float,
+        speed: float,
+        robot: RobotConfig | None = None,
+        camera: Any = None,
+        dt: float = 0.2,
+        action_type: str = "omega",
+        source: str = "auto",
+        lookahead: float = 0.3,
+        min_points: int = 5,
+    ) -> None:
         super().__init__(H, speed, robot, camera, dt, action_type, source)
         if not (isinstance(lookahead, (int, float)) and 0 < lookahead < 5):
             raise ValueError(f"PurePursuit.lookahead must be in (0, 5) m, got {lookahead!r}")
@@ -174,12 +212,12 @@ def arc_point(H: float, Z: float, theta_r: float, c: float, s: float) -> np.ndar
     a = -theta_r
     if abs(c) < 1e-9:
         return np.array([H + s * math.cos(a), -Z + s * math.sin(a)])
-    return np.array([H + (math.sin(a + c * s) - math.sin(a)) / c,
-                     -Z - (math.cos(a + c * s) - math.cos(a)) / c])
+    return np.array(
+        [H + (math.sin(a + c * s) - math.sin(a)) / c, -Z - (math.cos(a + c * s) - math.cos(a)) / c]
+    )
 
 
-def arc_target(H: float, Z: float, theta_r: float, c: float,
-               lookahead: float) -> np.ndarray:
+def arc_target(H: float, Z: float, theta_r: float, c: float, lookahead: float) -> np.ndarray:
     """First point of the local arc at distance ``lookahead`` [m] from P (bisection).
 
     Falls back to the farthest point of the first metre of arc if none is that far.

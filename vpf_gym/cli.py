@@ -28,19 +28,35 @@ def _run(args: argparse.Namespace) -> int:
     from vpf_gym.metrics import episode_metrics
     from vpf_gym.plotting import format_table, plot_episode
 
-    camera = {"width": args.camera_size[0], "height": args.camera_size[1]} \
-        if args.camera_size else None
-    env = gym.make("VisualPathFollow-v0", speed=args.speed, path=args.path, obs_type=args.obs,
-                   camera=camera)
+    camera = (
+        {"width": args.camera_size[0], "height": args.camera_size[1]} if args.camera_size else None
+    )
+    env = gym.make(
+        "VisualPathFollow-v0", speed=args.speed, path=args.path, obs_type=args.obs, camera=camera
+    )
     agent = make_agent(args.agent, env)
     trace = run_episode(env, agent, seed=args.seed, max_steps=args.max_steps)
     metrics = episode_metrics(trace, samples=args.samples)
-    label = f"{args.agent.upper()} on '{args.path}' at v = {args.speed} m/s, {args.obs} obs, " \
-            f"seed {args.seed}"
+    label = (
+        f"{args.agent.upper()} on '{args.path}' at v = {args.speed} m/s, {args.obs} obs, "
+        f"seed {args.seed}"
+    )
     print(label)
-    cols = ["steps", "completed", "progress", "Z_IAE", "theta_IAE", "v_TV", "omega_TV",
-            "max_abs_Z", "Z_violations", "theta_violations", "time_to_loss",
-            "compute_median_ms", "compute_p99_ms"]
+    cols = [
+        "steps",
+        "completed",
+        "progress",
+        "Z_IAE",
+        "theta_IAE",
+        "v_TV",
+        "omega_TV",
+        "max_abs_Z",
+        "Z_violations",
+        "theta_violations",
+        "time_to_loss",
+        "compute_median_ms",
+        "compute_p99_ms",
+    ]
     print(format_table([metrics], cols))
     counters = getattr(getattr(agent, "controller", None), "counters", None)
     if counters is not None:
@@ -70,8 +86,14 @@ def _bench(args: argparse.Namespace) -> int:
         experiments.run_paper(args.out, obs=args.obs, seed=args.seed, speeds=args.speeds)
         print(f"wrote {os.path.join(args.out, 'paper.md')}")
     else:
-        experiments.run_latency(args.out, agents=args.agents, speeds=args.speeds,
-                                delays=args.delays, obs=args.obs, seed=args.seed)
+        experiments.run_latency(
+            args.out,
+            agents=args.agents,
+            speeds=args.speeds,
+            delays=args.delays,
+            obs=args.obs,
+            seed=args.seed,
+        )
         print(f"wrote {os.path.join(args.out, 'latency.md')}")
     return 0
 
@@ -79,8 +101,15 @@ def _bench(args: argparse.Namespace) -> int:
 def _evaluate(args: argparse.Namespace) -> int:
     from vpf_gym import experiments
 
-    experiments.run_evaluation(args.agents, args.out, speeds=args.speeds, paths=args.paths,
-                               seeds=args.seeds, obs=args.obs, stem=args.stem)
+    experiments.run_evaluation(
+        args.agents,
+        args.out,
+        speeds=args.speeds,
+        paths=args.paths,
+        seeds=args.seeds,
+        obs=args.obs,
+        stem=args.stem,
+    )
     with open(os.path.join(args.out, f"{args.stem}.md"), encoding="utf-8") as f:
         print(f.read())
     return 0
@@ -90,59 +119,109 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="vpf-gym",
         description="Visual path following benchmark: run agents, rerun the paper's "
-                    "experiments, train RL policies, calibrate a real camera.")
+        "experiments, train RL policies, calibrate a real camera.",
+    )
     parser.add_argument("-v", "--verbose", action="store_true", help="log at DEBUG level")
     sub = parser.add_subparsers(dest="command", required=True)
 
-    run = sub.add_parser("run", help="run one agent on a path, print metrics, write a figure",
-                         formatter_class=argparse.ArgumentDefaultsHelpFormatter)
-    run.add_argument("--agent", default="fc",
-                     help="nc, sc, fc (NMPC: nominal, stable, feasible), nc_eq, sc_eq, fc_eq "
-                          "(regulating theta_r to the curve equilibrium), pid, pure_pursuit, "
-                          "or <algo>:<model.zip> (Stable-Baselines3)")
+    run = sub.add_parser(
+        "run",
+        help="run one agent on a path, print metrics, write a figure",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    run.add_argument(
+        "--agent",
+        default="fc",
+        help="nc, sc, fc (NMPC: nominal, stable, feasible), nc_eq, sc_eq, fc_eq "
+        "(regulating theta_r to the curve equilibrium), pid, pure_pursuit, "
+        "or <algo>:<model.zip> (Stable-Baselines3)",
+    )
     run.add_argument("--speed", type=float, default=0.1, help="forward speed v [m/s]")
-    run.add_argument("--path", default="paper",
-                     help="paper, line, circle, s_curve, figure_eight or random")
-    run.add_argument("--obs", default="rgb", choices=["rgb", "gray", "features", "dict"],
-                     help="what the agent sees: camera image or ground-truth features")
-    run.add_argument("--camera-size", type=int, nargs=2, metavar=("W", "H"), default=None,
-                     help="camera image size [px] (default 128 96); a policy trained on "
-                          "images needs the size it was trained with")
+    run.add_argument(
+        "--path", default="paper", help="paper, line, circle, s_curve, figure_eight or random"
+    )
+    run.add_argument(
+        "--obs",
+        default="rgb",
+        choices=["rgb", "gray", "features", "dict"],
+        help="what the agent sees: camera image or ground-truth features",
+    )
+    run.add_argument(
+        "--camera-size",
+        type=int,
+        nargs=2,
+        metavar=("W", "H"),
+        default=None,
+        help="camera image size [px] (default 128 96); a policy trained on "
+        "images needs the size it was trained with",
+    )
     run.add_argument("--seed", type=int, default=0, help="reset seed")
-    run.add_argument("--samples", type=int, default=None,
-                     help="compute the metrics over the first N samples only (Table 3: 60)")
+    run.add_argument(
+        "--samples",
+        type=int,
+        default=None,
+        help="compute the metrics over the first N samples only (Table 3: 60)",
+    )
     run.add_argument("--max-steps", type=int, default=None, help="stop after N steps")
     run.add_argument("--out", default="vpf_gym_out", help="folder for the figure and the CSV")
     run.set_defaults(func=_run)
 
-    bench = sub.add_parser("bench", help="rerun the paper's experiments or the latency sweep",
-                           formatter_class=argparse.ArgumentDefaultsHelpFormatter)
-    bench.add_argument("which", choices=["paper", "latency"],
-                       help="paper: NC/SC/FC at 0.05, 0.1, 0.2 m/s (Tables 1-4, figures); "
-                            "latency: completion against compute delay and speed")
-    bench.add_argument("--obs", default="rgb", choices=["rgb", "features"],
-                       help="camera images (through the vision module) or ground truth")
+    bench = sub.add_parser(
+        "bench",
+        help="rerun the paper's experiments or the latency sweep",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    bench.add_argument(
+        "which",
+        choices=["paper", "latency"],
+        help="paper: NC/SC/FC at 0.05, 0.1, 0.2 m/s (Tables 1-4, figures); "
+        "latency: completion against compute delay and speed",
+    )
+    bench.add_argument(
+        "--obs",
+        default="rgb",
+        choices=["rgb", "features"],
+        help="camera images (through the vision module) or ground truth",
+    )
     bench.add_argument("--seed", type=int, default=0, help="reset seed")
-    bench.add_argument("--speeds", type=_csv(float), default=[0.05, 0.1, 0.2],
-                       help="comma-separated speeds [m/s]")
-    bench.add_argument("--agents", type=_csv(str), default=["nc", "sc", "fc", "pid",
-                                                           "pure_pursuit"],
-                       help="latency: comma-separated agent names")
-    bench.add_argument("--delays", type=_csv(float),
-                       default=[0.0, 0.05, 0.1, 0.15, 0.2, 0.3, 0.4, 0.6, 0.8],
-                       help="latency: comma-separated compute delays [s]")
+    bench.add_argument(
+        "--speeds", type=_csv(float), default=[0.05, 0.1, 0.2], help="comma-separated speeds [m/s]"
+    )
+    bench.add_argument(
+        "--agents",
+        type=_csv(str),
+        default=["nc", "sc", "fc", "pid", "pure_pursuit"],
+        help="latency: comma-separated agent names",
+    )
+    bench.add_argument(
+        "--delays",
+        type=_csv(float),
+        default=[0.0, 0.05, 0.1, 0.15, 0.2, 0.3, 0.4, 0.6, 0.8],
+        help="latency: comma-separated compute delays [s]",
+    )
     bench.add_argument("--out", default="benchmarks/results", help="output folder")
     bench.set_defaults(func=_bench)
 
-    ev = sub.add_parser("evaluate", help="evaluate agents on paths, speeds and seeds",
-                        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
-    ev.add_argument("--agents", type=_csv(str), default=["fc", "pid"],
-                    help="comma-separated: nc, sc, fc, pid, pure_pursuit or <algo>:<model.zip>")
+    ev = sub.add_parser(
+        "evaluate",
+        help="evaluate agents on paths, speeds and seeds",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    ev.add_argument(
+        "--agents",
+        type=_csv(str),
+        default=["fc", "pid"],
+        help="comma-separated: nc, sc, fc, pid, pure_pursuit or <algo>:<model.zip>",
+    )
     ev.add_argument("--paths", type=_csv(str), default=["paper"], help="comma-separated paths")
     ev.add_argument("--speeds", type=_csv(float), default=[0.1], help="comma-separated [m/s]")
     ev.add_argument("--seeds", type=_csv(int), default=[0], help="comma-separated reset seeds")
-    ev.add_argument("--obs", default="rgb", choices=["rgb", "gray", "features", "dict"],
-                    help="observation type (must match what a loaded model was trained on)")
+    ev.add_argument(
+        "--obs",
+        default="rgb",
+        choices=["rgb", "gray", "features", "dict"],
+        help="observation type (must match what a loaded model was trained on)",
+    )
     ev.add_argument("--out", default="vpf_gym_out", help="output folder")
     ev.add_argument("--stem", default="evaluation", help="file name stem of the outputs")
     ev.set_defaults(func=_evaluate)
@@ -159,8 +238,10 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
-    logging.basicConfig(level=logging.DEBUG if args.verbose else logging.WARNING,
-                        format="%(levelname)s %(name)s: %(message)s")
+    logging.basicConfig(
+        level=logging.DEBUG if args.verbose else logging.WARNING,
+        format="%(levelname)s %(name)s: %(message)s",
+    )
     return int(args.func(args) or 0)
 
 

@@ -21,8 +21,14 @@ C = TypeVar("C", bound="_Config")
 
 
 def check_range(
-    owner: str, name: str, value: float, lo: float, hi: float, unit: str = "",
-    lo_open: bool = False, hi_open: bool = False,
+    owner: str,
+    name: str,
+    value: float,
+    lo: float,
+    hi: float,
+    unit: str = "",
+    lo_open: bool = False,
+    hi_open: bool = False,
 ) -> None:
     """Raise ``ValueError`` unless ``lo <= value <= hi`` (open ends where asked) and finite."""
     if isinstance(value, bool) or not isinstance(value, (int, float)):
@@ -47,8 +53,9 @@ class _Config:
 
     def __post_init__(self) -> None:
         for name, (lo, hi, unit, lo_open, hi_open) in self._ranges.items():
-            check_range(type(self).__name__, name, getattr(self, name), lo, hi, unit,
-                        lo_open, hi_open)
+            check_range(
+                type(self).__name__, name, getattr(self, name), lo, hi, unit, lo_open, hi_open
+            )
         self._validate()
 
     def _validate(self) -> None:
@@ -189,7 +196,8 @@ class CameraConfig(_Config):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or not 8 <= value <= 4096:
                 raise ValueError(
-                    f"CameraConfig.{name} must be an int in [8, 4096] px, got {value!r}")
+                    f"CameraConfig.{name} must be an int in [8, 4096] px, got {value!r}"
+                )
         vfov_half = math.atan(math.tan(self.hfov / 2) * self.height / self.width)
         if vfov_half >= self.tilt:
             raise ValueError(
@@ -209,8 +217,10 @@ class RewardConfig(_Config):
     action_change: float = 0.05  # [-] penalty per unit change of the normalised action
     path_lost: float = 10.0  # [-] one-off penalty when the path leaves the view
 
-    _ranges = {name: _r(0.0, INF) for name in
-               ("progress", "lateral", "heading", "action_change", "path_lost")}
+    _ranges = {
+        name: _r(0.0, INF)
+        for name in ("progress", "lateral", "heading", "action_change", "path_lost")
+    }
 
 
 @dataclasses.dataclass(frozen=True)

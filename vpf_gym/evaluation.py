@@ -28,6 +28,7 @@ def _nmpc(variant: str, reference: str = "zero") -> Callable[..., Any]:
         cls = {"nc": agent.NominalNMPC, "sc": agent.StableNMPC, "fc": agent.FeasibleNMPC}
         kwargs.setdefault("reference", reference)
         return cls[variant].from_env(env, **kwargs)
+
     return build
 
 
@@ -36,6 +37,7 @@ def _baseline(name: str) -> Callable[..., Any]:
         from vpf_gym import baselines
 
         return getattr(baselines, name).from_env(env, **kwargs)
+
     return build
 
 
@@ -66,15 +68,18 @@ def make_agent(name: str, env: gym.Env, **kwargs: Any) -> Any:
     algo, _, model_path = name.partition(":")
     if model_path:
         if algo not in SB3_ALGOS:
-            raise ValueError(f"unknown SB3 algorithm {algo!r} in {name!r}; "
-                             f"allowed: {', '.join(SB3_ALGOS)}")
+            raise ValueError(
+                f"unknown SB3 algorithm {algo!r} in {name!r}; allowed: {', '.join(SB3_ALGOS)}"
+            )
         import stable_baselines3
 
         cls = getattr(stable_baselines3, algo.upper())
         return cls.load(model_path, device="cpu", **kwargs)
     if name not in AGENTS:
-        raise ValueError(f"unknown agent {name!r}; allowed: {', '.join(AGENTS)} or "
-                         "<algo>:<model.zip> for a Stable-Baselines3 model")
+        raise ValueError(
+            f"unknown agent {name!r}; allowed: {', '.join(AGENTS)} or "
+            "<algo>:<model.zip> for a Stable-Baselines3 model"
+        )
     return AGENTS[name](env, **kwargs)
 
 
@@ -84,15 +89,27 @@ def _report_columns(agent: Any) -> dict[str, float]:
     if not hasattr(agent, "last_report"):
         return {}
     if rep is None:
-        return {"cost": math.nan, "u": math.nan, "solve_time": math.nan,
-                "relax_Z": math.nan, "relax_theta": math.nan, "solver_ok": 0.0}
-    return {"cost": float(rep.cost), "u": float(rep.u), "solve_time": float(rep.solve_time),
-            "relax_Z": float(rep.relaxation[0]), "relax_theta": float(rep.relaxation[1]),
-            "solver_ok": float(rep.success)}
+        return {
+            "cost": math.nan,
+            "u": math.nan,
+            "solve_time": math.nan,
+            "relax_Z": math.nan,
+            "relax_theta": math.nan,
+            "solver_ok": 0.0,
+        }
+    return {
+        "cost": float(rep.cost),
+        "u": float(rep.u),
+        "solve_time": float(rep.solve_time),
+        "relax_Z": float(rep.relaxation[0]),
+        "relax_theta": float(rep.relaxation[1]),
+        "solver_ok": float(rep.success),
+    }
 
 
-def run_episode(env: gym.Env, agent: Any, seed: int | None = None,
-                max_steps: int | None = None) -> Trace:
+def run_episode(
+    env: gym.Env, agent: Any, seed: int | None = None, max_steps: int | None = None
+) -> Trace:
     """Run one episode of ``agent`` in ``env`` from ``reset(seed=seed)``.
 
     Stops at termination, truncation or ``max_steps``. ``compute_time`` [s] is the wall
@@ -107,8 +124,9 @@ def run_episode(env: gym.Env, agent: Any, seed: int | None = None,
     steps = 0
     while max_steps is None or steps < max_steps:
         t0 = time.perf_counter()
-        action, state = agent.predict(obs, state=state, episode_start=np.array([start]),
-                                      deterministic=True)
+        action, state = agent.predict(
+            obs, state=state, episode_start=np.array([start]), deterministic=True
+        )
         compute = time.perf_counter() - t0
         start = False
         obs, _, terminated, truncated, info = env.step(action)

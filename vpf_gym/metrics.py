@@ -45,8 +45,22 @@ class Trace:
     terminated: bool = False
     truncated: bool = False
 
-    KEYS = ("time", "Z", "theta_r", "curvature", "s", "progress", "v", "omega", "v_cmd",
-            "omega_cmd", "x", "y", "heading", "path_visible")
+    KEYS = (
+        "time",
+        "Z",
+        "theta_r",
+        "curvature",
+        "s",
+        "progress",
+        "v",
+        "omega",
+        "v_cmd",
+        "omega_cmd",
+        "x",
+        "y",
+        "heading",
+        "path_visible",
+    )
 
     def record(self, info: Mapping[str, object], extra: Mapping[str, float] | None = None) -> None:
         row = {k: float(info[k]) for k in self.KEYS if k in info}
@@ -66,8 +80,9 @@ class Trace:
         return len(self.columns.get("time", []))
 
 
-def episode_metrics(trace: Trace, samples: int | None = None,
-                    z_bound: float = 0.05, theta_bound: float = 0.3) -> dict[str, float]:
+def episode_metrics(
+    trace: Trace, samples: int | None = None, z_bound: float = 0.05, theta_bound: float = 0.3
+) -> dict[str, float]:
     """Metrics of one episode, optionally over its first ``samples`` steps only.
 
     ``samples`` reproduces the paper's cut (Table 3 uses the first 60 samples). The

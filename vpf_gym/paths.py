@@ -61,8 +61,11 @@ class Path:
         n = len(self.s)
         if n < 2:
             raise ValueError(f"a Path needs at least 2 samples, got {n}")
-        for name, arr, shape in (("xy", self.xy, (n, 2)), ("psi", self.psi, (n,)),
-                                 ("kappa", self.kappa, (n,))):
+        for name, arr, shape in (
+            ("xy", self.xy, (n, 2)),
+            ("psi", self.psi, (n,)),
+            ("kappa", self.kappa, (n,)),
+        ):
             if np.shape(arr) != shape:
                 raise ValueError(f"Path.{name} must have shape {shape}, got {np.shape(arr)}")
         for name in ("s", "xy", "psi", "kappa"):
@@ -102,8 +105,10 @@ class Path:
         else:
             sk, ck = (np.asarray(a, dtype=float) for a in curvature)
             if sk.shape != ck.shape or sk.ndim != 1 or np.any(np.diff(sk) <= 0):
-                raise ValueError("curvature knots must be two equal-length 1-D sequences "
-                                 "with strictly increasing s")
+                raise ValueError(
+                    "curvature knots must be two equal-length 1-D sequences "
+                    "with strictly increasing s"
+                )
             kappa = np.interp(s, sk, ck)
         ds = np.diff(s)
         psi = heading + np.concatenate([[0.0], np.cumsum(0.5 * (kappa[1:] + kappa[:-1]) * ds)])
@@ -167,8 +172,10 @@ class Path:
     def position(self, s: float | np.ndarray) -> np.ndarray:
         """Point(s) [m] at arc length ``s`` (clamped to [0, length]); shape (2,) or (M, 2)."""
         s_arr = np.clip(np.asarray(s, dtype=float), 0.0, self.length)
-        out = np.stack([np.interp(s_arr, self.s, self.xy[:, 0]),
-                        np.interp(s_arr, self.s, self.xy[:, 1])], axis=-1)
+        out = np.stack(
+            [np.interp(s_arr, self.s, self.xy[:, 0]), np.interp(s_arr, self.s, self.xy[:, 1])],
+            axis=-1,
+        )
         return out
 
     def heading(self, s: float | np.ndarray) -> np.ndarray | float:
@@ -223,8 +230,9 @@ class Path:
         offset = side * np.sqrt(d2[rows, k])
         return (s[0], offset[0]) if single else (s, offset)
 
-    def line_crossings(self, origin: np.ndarray, direction: np.ndarray,
-                       max_distance: float = math.inf) -> list[Crossing]:
+    def line_crossings(
+        self, origin: np.ndarray, direction: np.ndarray, max_distance: float = math.inf
+    ) -> list[Crossing]:
         """Points where the path crosses the line ``origin + t * direction``, in order of s.
 
         ``direction`` must be a unit vector. With ``max_distance`` [m] only crossings
@@ -232,8 +240,9 @@ class Path:
         come that close to ``origin`` are searched (a coarse pre-filter keeps long
         paths cheap).
         """
-        lo_hi = self._near(origin, max_distance) if math.isfinite(max_distance) else [
-            (0, len(self.s))]
+        lo_hi = (
+            self._near(origin, max_distance) if math.isfinite(max_distance) else [(0, len(self.s))]
+        )
         normal = np.array([-direction[1], direction[0]])
         out = []
         for lo, hi in lo_hi:
@@ -245,14 +254,15 @@ class Path:
                 t = float((point - origin) @ direction)
                 if abs(t) <= max_distance:
                     k = lo + i
-                    out.append(Crossing(float(self.s[k] + alpha * (self.s[k + 1] - self.s[k])),
-                                        point, t))
+                    out.append(
+                        Crossing(float(self.s[k] + alpha * (self.s[k + 1] - self.s[k])), point, t)
+                    )
         return out
 
     def _near(self, origin: np.ndarray, radius: float) -> list[tuple[int, int]]:
         """Index ranges [lo, hi) of samples that may lie within ``radius`` of ``origin``."""
         block = _BLOCK
-        centres = self.xy[block // 2::block]
+        centres = self.xy[block // 2 :: block]
         reach = radius + 0.5 * block * self.spacing
         near = np.nonzero(np.sum((centres - origin) ** 2, axis=1) <= reach * reach)[0]
         ranges: list[tuple[int, int]] = []
@@ -316,12 +326,21 @@ def circle_path(radius: float = 0.6, turns: float = 1.0, spacing: float = DEFAUL
     """A counter-clockwise circle of ``radius`` [m], ``turns`` times round."""
     if not radius > 0:
         raise ValueError(f"circle radius must be > 0 m, got {radius}")
-    return Path.from_curvature(lambda s: 0.0 * s + 1.0 / radius, 2 * math.pi * radius * turns,
-                               spacing=spacing, name="circle")
+    return Path.from_curvature(
+        lambda s: 0.0 * s + 1.0 / radius,
+        2 * math.pi * radius * turns,
+        spacing=spacing,
+        name="circle",
+    )
 
 
-def s_curve_path(radius: float = 0.6, angle: float = math.pi / 2, lead: float = 0.4,
-                 ramp: float = 0.1, spacing: float = DEFAULT_SPACING) -> Path:
+def s_curve_path(
+    radius: float = 0.6,
+    angle: float = math.pi / 2,
+    lead: float = 0.4,
+    ramp: float = 0.1,
+    spacing: float = DEFAULT_SPACING,
+) -> Path:
     """A straight lead-in, a left arc and a right arc of ``radius`` [m] and ``angle`` [rad].
 
     Curvature ramps linearly over ``ramp`` [m] between segments (continuous curvature).
@@ -329,15 +348,23 @@ def s_curve_path(radius: float = 0.6, angle: float = math.pi / 2, lead: float = 
     if not radius > 0:
         raise ValueError(f"s_curve radius must be > 0 m, got {radius}")
     c, arc = 1.0 / radius, radius * angle
-    knots = [(0.0, 0.0), (lead, 0.0), (lead + ramp, c), (lead + arc, c),
-             (lead + arc + 2 * ramp, -c), (lead + 2 * arc + ramp, -c),
-             (lead + 2 * arc + 2 * ramp, 0.0), (2 * lead + 2 * arc + 2 * ramp, 0.0)]
+    knots = [
+        (0.0, 0.0),
+        (lead, 0.0),
+        (lead + ramp, c),
+        (lead + arc, c),
+        (lead + arc + 2 * ramp, -c),
+        (lead + 2 * arc + ramp, -c),
+        (lead + 2 * arc + 2 * ramp, 0.0),
+        (2 * lead + 2 * arc + 2 * ramp, 0.0),
+    ]
     sk, ck = zip(*knots, strict=True)
     return Path.from_curvature((sk, ck), sk[-1], spacing=spacing, name="s_curve")
 
 
-def figure_eight_path(radius: float = 0.5, ramp: float = 0.1,
-                      spacing: float = DEFAULT_SPACING) -> Path:
+def figure_eight_path(
+    radius: float = 0.5, ramp: float = 0.1, spacing: float = DEFAULT_SPACING
+) -> Path:
     """A figure eight: two 270 deg arcs of ``radius`` [m] joined by diagonals crossing at 90 deg.
 
     Curvature ramps linearly over ``ramp`` [m] into and out of each arc. At the centre
@@ -355,8 +382,9 @@ def figure_eight_path(radius: float = 0.5, ramp: float = 0.1,
         knots.append((s, 0.0))
     knots.append((s + radius, 0.0))
     sk, ck = zip(*knots, strict=True)
-    return Path.from_curvature((sk, ck), sk[-1], heading=math.pi / 4, spacing=spacing,
-                               name="figure_eight")
+    return Path.from_curvature(
+        (sk, ck), sk[-1], heading=math.pi / 4, spacing=spacing, name="figure_eight"
+    )
 
 
 def random_path(
@@ -379,7 +407,8 @@ def random_path(
     """
     if not length > lead + 0.2:
         raise ValueError(
-            f"random path length must exceed lead + 0.2 m ({lead + 0.2}), got {length}")
+            f"random path length must exceed lead + 0.2 m ({lead + 0.2}), got {length}"
+        )
     if not max_curvature >= 0:
         raise ValueError(f"max_curvature must be >= 0 1/m, got {max_curvature}")
     if not curvature_rate > 0:
@@ -398,8 +427,11 @@ def random_path(
     sk, ck = zip(*knots, strict=True)
     path = Path.from_curvature((sk, ck), length, spacing=spacing, name="random")
     if line_width is not None:
-        width = (float(rng.uniform(*line_width)) if isinstance(line_width, Sequence)
-                 else float(line_width))
+        width = (
+            float(rng.uniform(*line_width))
+            if isinstance(line_width, Sequence)
+            else float(line_width)
+        )
         path = Path(path.s, path.xy, path.psi, path.kappa, name="random", line_width=width)
     return path
 
@@ -414,8 +446,9 @@ GENERATORS: dict[str, Callable[..., Path]] = {
 }
 
 
-def make_path(spec: Any, rng: np.random.Generator | None = None,
-              options: Mapping[str, Any] | None = None) -> Path:
+def make_path(
+    spec: Any, rng: np.random.Generator | None = None, options: Mapping[str, Any] | None = None
+) -> Path:
     """Resolve a path spec: a generator name, a :class:`Path` or (N, 2) waypoints [m].
 
     ``options`` are keyword arguments of the generator; ``"random"`` draws from ``rng``.
@@ -427,19 +460,24 @@ def make_path(spec: Any, rng: np.random.Generator | None = None,
         return spec
     if isinstance(spec, str):
         if spec not in GENERATORS:
-            raise ValueError(f"unknown path {spec!r}; allowed: {', '.join(GENERATORS)}, "
-                             "a vpf_gym.paths.Path or an (N, 2) array of waypoints in metres")
+            raise ValueError(
+                f"unknown path {spec!r}; allowed: {', '.join(GENERATORS)}, "
+                "a vpf_gym.paths.Path or an (N, 2) array of waypoints in metres"
+            )
         gen = GENERATORS[spec]
         allowed = [p for p in gen.__code__.co_varnames[: gen.__code__.co_argcount] if p != "rng"]
         unknown = sorted(set(options) - set(allowed))
         if unknown:
-            raise TypeError(f"unknown path_options {unknown} for path {spec!r}; "
-                            f"allowed: {', '.join(allowed)}")
+            raise TypeError(
+                f"unknown path_options {unknown} for path {spec!r}; allowed: {', '.join(allowed)}"
+            )
         if spec == "random":
             return gen(rng if rng is not None else np.random.default_rng(), **options)
         return gen(**options)
     arr = np.asarray(spec, dtype=float) if not isinstance(spec, (dict, set)) else None
     if arr is None or arr.ndim != 2 or arr.shape[1] != 2:
-        raise ValueError(f"path must be a name ({', '.join(GENERATORS)}), a Path or an (N, 2) "
-                         f"array of waypoints in metres, got {spec!r}")
+        raise ValueError(
+            f"path must be a name ({', '.join(GENERATORS)}), a Path or an (N, 2) "
+            f"array of waypoints in metres, got {spec!r}"
+        )
     return Path.from_waypoints(arr, **options)

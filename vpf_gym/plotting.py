@@ -10,8 +10,14 @@ from vpf_gym.metrics import Trace
 from vpf_gym.paths import Path
 
 
-def plot_episode(trace: Trace, path: Path, filename: str | os.PathLike[str], title: str = "",
-                 z_bound: float = 0.05, theta_bound: float = 0.3) -> None:
+def plot_episode(
+    trace: Trace,
+    path: Path,
+    filename: str | os.PathLike[str],
+    title: str = "",
+    z_bound: float = 0.05,
+    theta_bound: float = 0.3,
+) -> None:
     """Write a PNG: (a) path and trajectory, (b) Z and theta_r with the paper's bounds,
     (c) the control actions v and omega, (d) the agent's compute time per frame."""
     import matplotlib
@@ -59,10 +65,12 @@ def plot_episode(trace: Trace, path: Path, filename: str | os.PathLike[str], tit
 
 def format_table(rows: list[dict[str, object]], columns: list[str]) -> str:
     """A Markdown table of ``rows`` (dicts) with the given columns, floats to 4 digits."""
+
     def cell(v: object) -> str:
         if isinstance(v, float):
             return "nan" if np.isnan(v) else f"{v:.4g}"
         return str(v)
+
     lines = ["| " + " | ".join(columns) + " |", "|" + "---|" * len(columns)]
     lines += ["| " + " | ".join(cell(r.get(c, "")) for c in columns) + " |" for r in rows]
     return "\n".join(lines)

@@ -70,8 +70,9 @@ class EnvSpec:
         if self.camera_size is not None:
             w, h = self.camera_size
             if min(w, h) < 36:
-                raise ValueError(f"camera_size must be >= 36 x 36 px for SB3's NatureCNN, "
-                                 f"got {self.camera_size}")
+                raise ValueError(
+                    f"camera_size must be >= 36 x 36 px for SB3's NatureCNN, got {self.camera_size}"
+                )
             object.__setattr__(self, "camera_size", (int(w), int(h)))
 
     def make(self, path: Any = "paper", **kwargs: Any) -> gym.Env:
@@ -82,18 +83,30 @@ class EnvSpec:
         camera = None
         if self.camera_size is not None:
             camera = {"width": self.camera_size[0], "height": self.camera_size[1]}
-        return gym.make("VisualPathFollow-v0", obs_type=self.obs_type, speed=self.speed,
-                        path=path, camera=camera, **kwargs)
+        return gym.make(
+            "VisualPathFollow-v0",
+            obs_type=self.obs_type,
+            speed=self.speed,
+            path=path,
+            camera=camera,
+            **kwargs,
+        )
 
     def to_dict(self) -> dict[str, Any]:
-        return {"obs_type": self.obs_type, "speed": self.speed,
-                "camera_size": list(self.camera_size) if self.camera_size else None}
+        return {
+            "obs_type": self.obs_type,
+            "speed": self.speed,
+            "camera_size": list(self.camera_size) if self.camera_size else None,
+        }
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any]) -> EnvSpec:
         size = data.get("camera_size")
-        return cls(obs_type=data["obs_type"], speed=float(data["speed"]),
-                   camera_size=tuple(size) if size else None)
+        return cls(
+            obs_type=data["obs_type"],
+            speed=float(data["speed"]),
+            camera_size=tuple(size) if size else None,
+        )
 
 
 def default_hyperparams(algo: str, obs_type: str) -> dict[str, Any]:
@@ -105,20 +118,51 @@ def default_hyperparams(algo: str, obs_type: str) -> dict[str, Any]:
     fewer epochs and shorter rollouts to fit a CPU budget.
     """
     if algo == "ppo" and obs_type == "features":
-        return {"n_steps": 512, "batch_size": 256, "n_epochs": 10, "learning_rate": 3e-4,
-                "gamma": 0.99, "gae_lambda": 0.95, "clip_range": 0.2, "ent_coef": 0.0,
-                "policy_kwargs": {"net_arch": [64, 64], "log_std_init": -0.5}}
+        return {
+            "n_steps": 512,
+            "batch_size": 256,
+            "n_epochs": 10,
+            "learning_rate": 3e-4,
+            "gamma": 0.99,
+            "gae_lambda": 0.95,
+            "clip_range": 0.2,
+            "ent_coef": 0.0,
+            "policy_kwargs": {"net_arch": [64, 64], "log_std_init": -0.5},
+        }
     if algo == "ppo":
-        return {"n_steps": 256, "batch_size": 256, "n_epochs": 4, "learning_rate": 2.5e-4,
-                "gamma": 0.99, "gae_lambda": 0.95, "clip_range": 0.2, "ent_coef": 0.0,
-                "policy_kwargs": {"log_std_init": -0.5}}
+        return {
+            "n_steps": 256,
+            "batch_size": 256,
+            "n_epochs": 4,
+            "learning_rate": 2.5e-4,
+            "gamma": 0.99,
+            "gae_lambda": 0.95,
+            "clip_range": 0.2,
+            "ent_coef": 0.0,
+            "policy_kwargs": {"log_std_init": -0.5},
+        }
     if algo == "sac" and obs_type == "features":
-        return {"buffer_size": 100_000, "learning_starts": 1_000, "batch_size": 256,
-                "learning_rate": 3e-4, "gamma": 0.99, "tau": 0.005, "train_freq": 1,
-                "gradient_steps": 1, "policy_kwargs": {"net_arch": [128, 128]}}
+        return {
+            "buffer_size": 100_000,
+            "learning_starts": 1_000,
+            "batch_size": 256,
+            "learning_rate": 3e-4,
+            "gamma": 0.99,
+            "tau": 0.005,
+            "train_freq": 1,
+            "gradient_steps": 1,
+            "policy_kwargs": {"net_arch": [128, 128]},
+        }
     if algo == "sac":
-        return {"buffer_size": 20_000, "learning_starts": 1_000, "batch_size": 64,
-                "learning_rate": 3e-4, "gamma": 0.99, "train_freq": 1, "gradient_steps": 1}
+        return {
+            "buffer_size": 20_000,
+            "learning_starts": 1_000,
+            "batch_size": 64,
+            "learning_rate": 3e-4,
+            "gamma": 0.99,
+            "train_freq": 1,
+            "gradient_steps": 1,
+        }
     raise ValueError(f"algo must be one of {ALGOS}, got {algo!r}")
 
 
@@ -139,9 +183,11 @@ class TrainConfig:
     threads: int = 1  # torch CPU threads
     resample_steps: int = 1_000  # [env steps] a training path is kept this long
     path_options: Mapping[str, Any] = dataclasses.field(
-        default_factory=lambda: dict(TRAIN_PATH_OPTIONS))
+        default_factory=lambda: dict(TRAIN_PATH_OPTIONS)
+    )
     randomization: Mapping[str, float] = dataclasses.field(
-        default_factory=lambda: dict(TRAIN_RANDOMIZATION))
+        default_factory=lambda: dict(TRAIN_RANDOMIZATION)
+    )
     reward: Mapping[str, float] = dataclasses.field(default_factory=lambda: dict(TRAIN_REWARD))
     hyperparams: Mapping[str, Any] = dataclasses.field(default_factory=dict)  # overrides
     progress_bar: bool = True
@@ -196,10 +242,15 @@ class _EpisodeLog:
         for info in locals_.get("infos", ()):
             ep = info.get("episode")
             if ep is not None:
-                self.rows.append({"timesteps": model.num_timesteps,
-                                  "wall_time": self.clock.elapsed(),
-                                  "return": float(ep["r"]), "length": int(ep["l"]),
-                                  "success": float(bool(ep.get("is_success", False)))})
+                self.rows.append(
+                    {
+                        "timesteps": model.num_timesteps,
+                        "wall_time": self.clock.elapsed(),
+                        "return": float(ep["r"]),
+                        "length": int(ep["l"]),
+                        "success": float(bool(ep.get("is_success", False))),
+                    }
+                )
         return True
 
 
@@ -217,8 +268,16 @@ class _Clock:
 class _PaperEval:
     """Every ``every`` env steps, one deterministic episode on the paper path."""
 
-    FIELDS = ("timesteps", "wall_time", "completed", "progress", "Z_IAE", "theta_IAE",
-              "omega_TV", "steps")
+    FIELDS = (
+        "timesteps",
+        "wall_time",
+        "completed",
+        "progress",
+        "Z_IAE",
+        "theta_IAE",
+        "omega_TV",
+        "steps",
+    )
 
     def __init__(self, env: gym.Env, every: int, clock: _Clock) -> None:
         self.env, self.every, self.clock = env, every, clock
@@ -281,8 +340,13 @@ class RandomPathEnv(gym.Env):
 
     metadata = {"render_modes": []}
 
-    def __init__(self, spec: EnvSpec, path_options: Mapping[str, Any] | None = None,
-                 resample_steps: int = 1_000, **env_kwargs: Any) -> None:
+    def __init__(
+        self,
+        spec: EnvSpec,
+        path_options: Mapping[str, Any] | None = None,
+        resample_steps: int = 1_000,
+        **env_kwargs: Any,
+    ) -> None:
         import numpy as np
 
         if resample_steps < 1:
@@ -333,9 +397,17 @@ def make_vec_env(cfg: TrainConfig) -> Any:
     spec = cfg.env_spec
     n_envs = cfg.n_envs or (4 if cfg.algo == "ppo" else 1)
     return sb3_make_vec_env(
-        lambda: RandomPathEnv(spec, cfg.path_options, cfg.resample_steps,
-                              randomization=dict(cfg.randomization), reward=dict(cfg.reward)),
-        n_envs=n_envs, seed=cfg.seed, monitor_kwargs={"info_keywords": ("is_success",)})
+        lambda: RandomPathEnv(
+            spec,
+            cfg.path_options,
+            cfg.resample_steps,
+            randomization=dict(cfg.randomization),
+            reward=dict(cfg.reward),
+        ),
+        n_envs=n_envs,
+        seed=cfg.seed,
+        monitor_kwargs={"info_keywords": ("is_success",)},
+    )
 
 
 def train(cfg: TrainConfig) -> TrainResult:
@@ -361,10 +433,15 @@ def train(cfg: TrainConfig) -> TrainResult:
     episodes = _EpisodeLog(clock)
     paper_env = cfg.env_spec.make("paper")
     evals = _PaperEval(paper_env, cfg.eval_every, clock)
-    callbacks = [ConvertCallback(episodes), ConvertCallback(evals),
-                 CheckpointCallback(save_freq=max(cfg.checkpoint_every // venv.num_envs, 1),
-                                    save_path=os.path.join(cfg.out, "checkpoints"),
-                                    name_prefix=cfg.name)]
+    callbacks = [
+        ConvertCallback(episodes),
+        ConvertCallback(evals),
+        CheckpointCallback(
+            save_freq=max(cfg.checkpoint_every // venv.num_envs, 1),
+            save_path=os.path.join(cfg.out, "checkpoints"),
+            name_prefix=cfg.name,
+        ),
+    ]
     bar = _ProgressBar(cfg.steps, cfg.name) if cfg.progress_bar else None
     if bar is not None:
         callbacks.append(ConvertCallback(bar))
@@ -380,20 +457,33 @@ def train(cfg: TrainConfig) -> TrainResult:
 
     stem = os.path.join(cfg.out, cfg.name)
     model.save(stem + ".zip")
-    meta = {"algo": cfg.algo, "env": cfg.env_spec.to_dict(), "seed": cfg.seed,
-            "steps": int(model.num_timesteps), "n_envs": venv.num_envs,
-            "train_time_s": round(train_time, 1), "torch_threads": cfg.threads,
-            "path_options": dict(cfg.path_options), "resample_steps": cfg.resample_steps,
-            "randomization": dict(cfg.randomization),
-            "reward": {**TRAIN_REWARD, **dict(cfg.reward)}, "hyperparams": _jsonable(params)}
+    meta = {
+        "algo": cfg.algo,
+        "env": cfg.env_spec.to_dict(),
+        "seed": cfg.seed,
+        "steps": int(model.num_timesteps),
+        "n_envs": venv.num_envs,
+        "train_time_s": round(train_time, 1),
+        "torch_threads": cfg.threads,
+        "path_options": dict(cfg.path_options),
+        "resample_steps": cfg.resample_steps,
+        "randomization": dict(cfg.randomization),
+        "reward": {**TRAIN_REWARD, **dict(cfg.reward)},
+        "hyperparams": _jsonable(params),
+    }
     with open(stem + ".json", "w", encoding="utf-8") as f:
         json.dump(meta, f, indent=2)
     _write_csv(stem + "_episodes.csv", _EpisodeLog.FIELDS, episodes.rows)
     _write_csv(stem + "_paper_evals.csv", _PaperEval.FIELDS, evals.rows)
     venv.close()
     paper_env.close()
-    return TrainResult(stem + ".zip", stem + "_episodes.csv", stem + "_paper_evals.csv",
-                       train_time, int(model.num_timesteps))
+    return TrainResult(
+        stem + ".zip",
+        stem + "_episodes.csv",
+        stem + "_paper_evals.csv",
+        train_time,
+        int(model.num_timesteps),
+    )
 
 
 def _jsonable(value: Any) -> Any:
@@ -419,8 +509,10 @@ def load_policy(model_path: str | os.PathLike[str]) -> tuple[Any, EnvSpec, dict[
     if not os.path.exists(stem + ".zip"):
         raise FileNotFoundError(f"no SB3 model {stem + '.zip'}")
     if not os.path.exists(meta_file):
-        raise FileNotFoundError(f"{stem + '.zip'} has no {meta_file} (written by vpf_gym.rl.train)"
-                                " naming the env settings it was trained with")
+        raise FileNotFoundError(
+            f"{stem + '.zip'} has no {meta_file} (written by vpf_gym.rl.train)"
+            " naming the env settings it was trained with"
+        )
     with open(meta_file, encoding="utf-8") as f:
         meta = json.load(f)
     algo = meta.get("algo")
@@ -430,8 +522,9 @@ def load_policy(model_path: str | os.PathLike[str]) -> tuple[Any, EnvSpec, dict[
     return model, EnvSpec.from_dict(meta["env"]), meta
 
 
-def first_reach(rows: list[Mapping[str, float]], key: str,
-                target: float) -> Mapping[str, float] | None:
+def first_reach(
+    rows: list[Mapping[str, float]], key: str, target: float
+) -> Mapping[str, float] | None:
     """First row whose ``key`` is >= ``target`` (e.g. the first paper-path evaluation
     that completes), or None. Used for "wall time to reach FC's completion rate"."""
     for row in rows:
@@ -444,8 +537,15 @@ def first_reach(rows: list[Mapping[str, float]], key: str,
 # ---------------------------------------------------------------------------- CLI
 def _train_cmd(args: argparse.Namespace) -> int:
     size = tuple(args.camera_size) if args.camera_size else None
-    cfg = TrainConfig(algo=args.algo, obs_type=args.obs, steps=args.steps, seed=args.seed,
-                      out=args.out, camera_size=size, threads=args.threads)
+    cfg = TrainConfig(
+        algo=args.algo,
+        obs_type=args.obs,
+        steps=args.steps,
+        seed=args.seed,
+        out=args.out,
+        camera_size=size,
+        threads=args.threads,
+    )
     result = train(cfg)
     print(f"{cfg.name}: {result.steps} steps in {result.train_time:.0f} s -> {result.model_path}")
     return 0
@@ -454,17 +554,29 @@ def _train_cmd(args: argparse.Namespace) -> int:
 def register_cli(subparsers: Any) -> None:
     """Add ``vpf-gym train`` (SB3 PPO/SAC on random paths, see :func:`train`)."""
     p = subparsers.add_parser(
-        "train", help="train an SB3 policy (PPO/SAC) on random paths",
+        "train",
+        help="train an SB3 policy (PPO/SAC) on random paths",
         description="Train a Stable-Baselines3 policy on VisualPathFollow-v0 random paths. "
-                    "benchmarks/train_rl.py runs the same training and also evaluates.",
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+        "benchmarks/train_rl.py runs the same training and also evaluates.",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
     p.add_argument("--algo", default="ppo", choices=ALGOS, help="SB3 algorithm")
-    p.add_argument("--obs", default="features", choices=OBS_TYPES,
-                   help="features (MlpPolicy) or camera image (CnnPolicy)")
+    p.add_argument(
+        "--obs",
+        default="features",
+        choices=OBS_TYPES,
+        help="features (MlpPolicy) or camera image (CnnPolicy)",
+    )
     p.add_argument("--steps", type=int, default=200_000, help="env steps over all envs")
     p.add_argument("--seed", type=int, default=0, help="seed of the model and the envs")
     p.add_argument("--out", default="runs/rl", help="output folder")
-    p.add_argument("--camera-size", type=int, nargs=2, metavar=("W", "H"), default=None,
-                   help="image size [px] for image observations; None: 128 x 96")
+    p.add_argument(
+        "--camera-size",
+        type=int,
+        nargs=2,
+        metavar=("W", "H"),
+        default=None,
+        help="image size [px] for image observations; None: 128 x 96",
+    )
     p.add_argument("--threads", type=int, default=1, help="torch CPU threads")
     p.set_defaults(func=_train_cmd)

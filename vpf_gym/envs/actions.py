@@ -44,8 +44,10 @@ class ActionType:
         """Flatten, check the shape and finiteness, clip to [-1, 1]."""
         a = np.asarray(action, dtype=np.float64).reshape(-1)
         if a.shape != (self.size,):
-            raise ValueError(f"{self.name!r} action must have {self.size} value(s) in [-1, 1], "
-                             f"got shape {np.shape(action)}")
+            raise ValueError(
+                f"{self.name!r} action must have {self.size} value(s) in [-1, 1], "
+                f"got shape {np.shape(action)}"
+            )
         if not np.all(np.isfinite(a)):
             raise ValueError(f"action must be finite, got {action!r}")
         return np.clip(a, -1.0, 1.0)
@@ -76,8 +78,9 @@ class UnicycleAction(ActionType):
 
     def to_command(self, action: np.ndarray | float) -> WheelCommand:
         a = self.validate(action)
-        return self._from_velocities(float(a[0]) * self.robot.v_max,
-                                     float(a[1]) * self.robot.omega_max, a)
+        return self._from_velocities(
+            float(a[0]) * self.robot.v_max, float(a[1]) * self.robot.omega_max, a
+        )
 
 
 class WheelsAction(ActionType):

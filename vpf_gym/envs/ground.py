@@ -26,29 +26,43 @@ _SUBPIXEL_BITS = 4  # cv2 drawing shift: 1/16 texel precision
 class Floor:
     """The floor raster of one path and the images a camera sees on it."""
 
-    def __init__(self, path: Path, line_width: float, rng: np.random.Generator,
-                 texture_std: float = FLOOR_TEXTURE_STD) -> None:
+    def __init__(
+        self,
+        path: Path,
+        line_width: float,
+        rng: np.random.Generator,
+        texture_std: float = FLOOR_TEXTURE_STD,
+    ) -> None:
         lo, hi = path.bounds
         self.origin = lo - MARGIN  # [m] world point of texel (0, 0)'s corner (x min, y max side)
         size = np.ceil((hi - lo + 2 * MARGIN) / RESOLUTION).astype(int)
         width, height = int(size[0]), int(size[1])
         self.top = float(lo[1] - MARGIN + height * RESOLUTION)  # [m] world y of row 0
         # World (x, y) [m] -> texel (col, row); rows grow downwards (y up in the world).
-        self.world_to_texel = np.array([
-            [1.0 / RESOLUTION, 0.0, -self.origin[0] / RESOLUTION],
-            [0.0, -1.0 / RESOLUTION, self.top / RESOLUTION],
-            [0.0, 0.0, 1.0],
-        ])
+        self.world_to_texel = np.array(
+            [
+                [1.0 / RESOLUTION, 0.0, -self.origin[0] / RESOLUTION],
+                [0.0, -1.0 / RESOLUTION, self.top / RESOLUTION],
+                [0.0, 0.0, 1.0],
+            ]
+        )
         self.rgb = _floor_texture(width, height, rng, texture_std)
         pts = self.to_texel(path.xy)
         thickness = max(1, round(line_width / RESOLUTION))
-        cv2.polylines(self.rgb, [np.round(pts * (1 << _SUBPIXEL_BITS)).astype(np.int32)],
-                      isClosed=False, color=TAPE_RGB, thickness=thickness,
-                      lineType=cv2.LINE_AA, shift=_SUBPIXEL_BITS)
+        cv2.polylines(
+            self.rgb,
+            [np.round(pts * (1 << _SUBPIXEL_BITS)).astype(np.int32)],
+            isClosed=False,
+            color=TAPE_RGB,
+            thickness=thickness,
+            lineType=cv2.LINE_AA,
+            shift=_SUBPIXEL_BITS,
+        )
         self.gray = cv2.cvtColor(self.rgb, cv2.COLOR_RGB2GRAY)
         # Grey level of the bare floor, for the view beyond the raster's edge.
-        self.floor_gray = int(cv2.cvtColor(np.array([[FLOOR_RGB]], np.uint8),
-                                           cv2.COLOR_RGB2GRAY)[0, 0])
+        self.floor_gray = int(
+            cv2.cvtColor(np.array([[FLOOR_RGB]], np.uint8), cv2.COLOR_RGB2GRAY)[0, 0]
+        )
 
     def to_texel(self, xy: np.ndarray) -> np.ndarray:
         """World points (N, 2) [m] -> texel coordinates (N, 2)."""
@@ -62,20 +76,25 @@ class Floor:
         robot_to_world = np.array([[c, -s, x], [s, c, y], [0.0, 0.0, 1.0]])
         return self.world_to_texel @ robot_to_world @ camera.inverse
 
-    def camera_image(self, camera: Camera, pose: tuple[float, float, float],
-                     gray: bool = False) -> np.ndarray:
+    def camera_image(
+        self, camera: Camera, pose: tuple[float, float, float], gray: bool = False
+    ) -> np.ndarray:
         """The camera's view of the floor: (h, w, 3) RGB or (h, w) grey uint8."""
         src = self.gray if gray else self.rgb
         border = self.floor_gray if gray else FLOOR_RGB
         return cv2.warpPerspective(
-            src, self.image_to_texel(camera, pose), (camera.width, camera.height),
+            src,
+            self.image_to_texel(camera, pose),
+            (camera.width, camera.height),
             flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
-            borderMode=cv2.BORDER_CONSTANT, borderValue=border,
+            borderMode=cv2.BORDER_CONSTANT,
+            borderValue=border,
         )
 
 
-def _floor_texture(width: int, height: int, rng: np.random.Generator,
-                   texture_std: float) -> np.ndarray:
+def _floor_texture(
+    width: int, height: int, rng: np.random.Generator, texture_std: float
+) -> np.ndarray:
     """Light floor with low-frequency mottling: noise drawn at 1/8 scale, upsampled."""
     if texture_std <= 0:
         floor = np.empty((height, width, 3), np.uint8)
@@ -96,8 +115,14 @@ def _floor_texture(width: int, height: int, rng: np.random.Generator,
     return cv2.merge(channels)
 
 
-def perturb_image(image: np.ndarray, rng: np.random.Generator, noise: float, blur: float,
-                  brightness: float, contrast: float) -> np.ndarray:
+def perturb_image(
+    image: np.ndarray,
+    rng: np.random.Generator,
+    noise: float,
+    blur: float,
+    brightness: float,
+    contrast: float,
+) -> np.ndarray:
     """Seeded photometric randomization of one camera image (see RandomizationConfig)."""
     out = image
     if blur > 0:

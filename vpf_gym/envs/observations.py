@@ -104,8 +104,7 @@ class DictObservation(ObservationType):
 
 
 OBSERVATION_TYPES: dict[str, type[ObservationType]] = {
-    cls.name: cls
-    for cls in (RGBObservation, GrayObservation, FeaturesObservation, DictObservation)
+    cls.name: cls for cls in (RGBObservation, GrayObservation, FeaturesObservation, DictObservation)
 }
 
 

@@ -19,8 +19,12 @@ from vpf_gym.vision.camera import Camera
 
 MAX_SIDE = 640  # [px] longest side of the picture
 BODY_LENGTH, BODY_WIDTH = 0.18, 0.12  # [m] drawn robot body
-TRAIL_RGB, ROBOT_RGB, FOOTPRINT_RGB, HORIZON_RGB = (30, 110, 230), (220, 60, 40), \
-    (40, 170, 80), (250, 170, 0)
+TRAIL_RGB, ROBOT_RGB, FOOTPRINT_RGB, HORIZON_RGB = (
+    (30, 110, 230),
+    (220, 60, 40),
+    (40, 170, 80),
+    (250, 170, 0),
+)
 
 
 class TopDownRenderer:
@@ -37,8 +41,14 @@ class TopDownRenderer:
     def _px(self, xy: np.ndarray) -> np.ndarray:
         return np.round(self.floor.to_texel(np.atleast_2d(xy)) * self.scale).astype(np.int32)
 
-    def draw(self, pose: tuple[float, float, float], trail: Sequence[tuple[float, float]],
-             camera: Camera, camera_image: np.ndarray, truth: dict[str, Any]) -> np.ndarray:
+    def draw(
+        self,
+        pose: tuple[float, float, float],
+        trail: Sequence[tuple[float, float]],
+        camera: Camera,
+        camera_image: np.ndarray,
+        truth: dict[str, Any],
+    ) -> np.ndarray:
         x, y, theta = pose
         c, s = np.cos(theta), np.sin(theta)
         to_world = np.array([[c, -s], [s, c]])
@@ -50,8 +60,14 @@ class TopDownRenderer:
         y_min, y_max = camera.horizon_y_range
         horizon = np.array([[camera.H, y_min], [camera.H, y_max]]) @ to_world.T + (x, y)
         cv2.line(frame, *map(tuple, self._px(horizon)), HORIZON_RGB, 1, cv2.LINE_AA)
-        body = np.array([[-BODY_LENGTH / 2, -BODY_WIDTH / 2], [BODY_LENGTH / 2, -BODY_WIDTH / 2],
-                         [BODY_LENGTH / 2, BODY_WIDTH / 2], [-BODY_LENGTH / 2, BODY_WIDTH / 2]])
+        body = np.array(
+            [
+                [-BODY_LENGTH / 2, -BODY_WIDTH / 2],
+                [BODY_LENGTH / 2, -BODY_WIDTH / 2],
+                [BODY_LENGTH / 2, BODY_WIDTH / 2],
+                [-BODY_LENGTH / 2, BODY_WIDTH / 2],
+            ]
+        )
         cv2.fillPoly(frame, [self._px(body @ to_world.T + (x, y))], ROBOT_RGB, cv2.LINE_AA)
         nose = np.array([[0.0, 0.0], [BODY_LENGTH / 2, 0.0]]) @ to_world.T + (x, y)
         cv2.line(frame, *map(tuple, self._px(nose)), (255, 255, 255), 2, cv2.LINE_AA)
@@ -72,7 +88,7 @@ class TopDownRenderer:
         row = round((camera.horizon_row + 0.5) * zoom)
         cv2.line(inset, (0, row), (inset.shape[1] - 1, row), HORIZON_RGB, 1)
         ih, iw = min(inset.shape[0], h - 4), min(inset.shape[1], w - 4)
-        frame[2:2 + ih, 2:2 + iw] = inset[:ih, :iw]
+        frame[2 : 2 + ih, 2 : 2 + iw] = inset[:ih, :iw]
         cv2.rectangle(frame, (1, 1), (iw + 2, ih + 2), (0, 0, 0), 1)
 
     def _show(self, frame: np.ndarray) -> None:
@@ -99,5 +115,3 @@ class TopDownRenderer:
 
             pygame.display.quit()
             self._window = None
-
-

@@ -127,20 +127,33 @@ class VisualPathFollowEnv(gym.Env):
     ) -> None:
         unknown = sorted(set(task_fields) - set(TaskConfig.field_names()))
         if unknown:
-            allowed = ["render_mode", "obs_type", "action_type", "robot", "camera",
-                       "randomization", "task", *TaskConfig.field_names()]
-            raise TypeError(f"unknown VisualPathFollowEnv argument(s) {unknown}; "
-                            f"allowed: {', '.join(allowed)}")
+            allowed = [
+                "render_mode",
+                "obs_type",
+                "action_type",
+                "robot",
+                "camera",
+                "randomization",
+                "task",
+                *TaskConfig.field_names(),
+            ]
+            raise TypeError(
+                f"unknown VisualPathFollowEnv argument(s) {unknown}; allowed: {', '.join(allowed)}"
+            )
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(f"render_mode must be None or one of "
-                             f"{self.metadata['render_modes']}, got {render_mode!r}")
+            raise ValueError(
+                f"render_mode must be None or one of "
+                f"{self.metadata['render_modes']}, got {render_mode!r}"
+            )
         self.task = TaskConfig.coerce(task).replace(**task_fields)
         self.robot_config = RobotConfig.coerce(robot)
         self.camera_config = CameraConfig.coerce(camera)
         self.randomization = RandomizationConfig.coerce(randomization)
         if self.task.speed > self.robot_config.v_max:
-            raise ValueError(f"speed must be in [0, robot.v_max = {self.robot_config.v_max}] "
-                             f"m/s, got {self.task.speed}")
+            raise ValueError(
+                f"speed must be in [0, robot.v_max = {self.robot_config.v_max}] "
+                f"m/s, got {self.task.speed}"
+            )
         self.render_mode = render_mode
         self.metadata = {**self.metadata, "render_fps": 1.0 / self.task.dt}
 
@@ -153,8 +166,9 @@ class VisualPathFollowEnv(gym.Env):
 
         # A fixed path is built once; "random" draws a new one each reset.
         self._random_path = isinstance(self.task.path, str) and self.task.path == "random"
-        self.path: Path = make_path(self.task.path, np.random.default_rng(0),
-                                    self.task.path_options)
+        self.path: Path = make_path(
+            self.task.path, np.random.default_rng(0), self.task.path_options
+        )
         self.robot = DiffDriveRobot(self.robot_config)
         self._floor: Floor | None = None
         self._floor_recipe: tuple[float, float, int] | None = None  # width, texture, seed
@@ -168,8 +182,9 @@ class VisualPathFollowEnv(gym.Env):
         start = {k: getattr(self.task, k) for k in RESET_OPTIONS}
         unknown = sorted(set(options or {}) - set(RESET_OPTIONS))
         if unknown:
-            raise ValueError(f"unknown reset option(s) {unknown}; allowed: "
-                             f"{', '.join(RESET_OPTIONS)}")
+            raise ValueError(
+                f"unknown reset option(s) {unknown}; allowed: {', '.join(RESET_OPTIONS)}"
+            )
         start.update(options or {})
         rng, rnd = self.np_random, self.randomization
         # The floor is redrawn only when something about it is random. Its recipe is
@@ -268,10 +283,12 @@ class VisualPathFollowEnv(gym.Env):
         if self._renderer is None or self._renderer.floor is not self.floor:
             if self._renderer is not None:
                 self._renderer.close()
-            self._renderer = TopDownRenderer(self.floor, self.path, self.robot_config,
-                                             self.render_mode)
-        frame = self._renderer.draw(self.robot.pose, self._trail, self.camera,
-                                    self.camera_image(), self._last)
+            self._renderer = TopDownRenderer(
+                self.floor, self.path, self.robot_config, self.render_mode
+            )
+        frame = self._renderer.draw(
+            self.robot.pose, self._trail, self.camera, self.camera_image(), self._last
+        )
         return frame if self.render_mode == "rgb_array" else None
 
     def close(self) -> None:
@@ -313,14 +330,17 @@ class VisualPathFollowEnv(gym.Env):
         camera = self.camera
         if rnd.camera_jitter > 0:
             cfg = self.camera_config
-            camera = Camera.from_config(cfg.replace(
-                z=max(1e-3, cfg.z + rng.normal(0.0, rnd.camera_jitter)),
-                tilt=float(np.clip(cfg.tilt + rng.normal(0.0, rnd.camera_jitter), 0.05, 1.5)),
-            ))
+            camera = Camera.from_config(
+                cfg.replace(
+                    z=max(1e-3, cfg.z + rng.normal(0.0, rnd.camera_jitter)),
+                    tilt=float(np.clip(cfg.tilt + rng.normal(0.0, rnd.camera_jitter), 0.05, 1.5)),
+                )
+            )
         image = self.floor.camera_image(camera, self.robot.pose, gray=gray)
         if rnd.image_noise or rnd.blur or rnd.brightness or rnd.contrast:
-            image = perturb_image(image, rng, rnd.image_noise, rnd.blur, rnd.brightness,
-                                  rnd.contrast)
+            image = perturb_image(
+                image, rng, rnd.image_noise, rnd.blur, rnd.brightness, rnd.contrast
+            )
         return image
 
     def _observe(self, truth: dict[str, Any]):
@@ -337,8 +357,7 @@ class VisualPathFollowEnv(gym.Env):
         centre = np.array([x, y]) + self.camera.H * x_r
         y_min, y_max = self.camera.horizon_y_range
         reach = max(abs(y_min), abs(y_max))
-        visible = [c for c in self.path.line_crossings(centre, y_r, reach)
-                   if y_min <= c.t <= y_max]
+        visible = [c for c in self.path.line_crossings(centre, y_r, reach) if y_min <= c.t <= y_max]
         if visible:
             best = min(visible, key=lambda c: abs(c.t))
             s, z = best.s, -best.t
@@ -347,8 +366,14 @@ class VisualPathFollowEnv(gym.Env):
             s = float(self.path.project(centre)[0])
             z = -float((self.path.position(s) - centre) @ y_r)
         theta_r = _wrap(theta - float(self.path.heading(s)))
-        return {"Z": float(z), "theta_r": theta_r, "curvature": float(self.path.curvature(s)),
-                "s": float(s), "visible": bool(visible), "horizon_centre": centre}
+        return {
+            "Z": float(z),
+            "theta_r": theta_r,
+            "curvature": float(self.path.curvature(s)),
+            "s": float(s),
+            "visible": bool(visible),
+            "horizon_centre": centre,
+        }
 
     def _reached_end(self, truth: dict[str, Any], prev_s: float) -> bool:
         """P_r arrived (continuously, not by a branch jump) within tolerance of the end."""

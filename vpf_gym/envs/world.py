@@ -56,8 +56,16 @@ class DiffDriveRobot:
         self._det = self._k_diag**2 - self._k_off**2
         self._f_max = cfg.friction * cfg.mass * GRAVITY / 2.0  # [N] per wheel
         self._f_lat_max = cfg.friction * cfg.mass * GRAVITY  # [N] at the axle
-        self._constants = (r, jw, cfg.pid_kp, cfg.pid_ki, cfg.pid_kd, cfg.motor_stall_torque,
-                           cfg.motor_no_load_speed, cfg.mass)
+        self._constants = (
+            r,
+            jw,
+            cfg.pid_kp,
+            cfg.pid_ki,
+            cfg.pid_kd,
+            cfg.motor_stall_torque,
+            cfg.motor_no_load_speed,
+            cfg.mass,
+        )
         self.reset(0.0, 0.0, 0.0)
 
     def reset(self, x: float, y: float, theta: float) -> None:

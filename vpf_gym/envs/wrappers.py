@@ -50,8 +50,9 @@ class ComputeLatency(gym.Wrapper):
 
     def step(self, action):
         received = time.perf_counter()
-        delay = self.fixed if self.fixed is not None else \
-            self.slowdown * (received - self._handed_out)
+        delay = (
+            self.fixed if self.fixed is not None else self.slowdown * (received - self._handed_out)
+        )
         base = self.env.unwrapped
         dt = base.task.dt
         dropped = int(delay // dt)

@@ -63,8 +63,13 @@ def env_settings(env: Any) -> dict[str, Any]:
     ``.action_type``; the real robot env exposes the same attributes.
     """
     u = env.unwrapped
-    return {"camera": u.camera, "robot": u.robot_config, "speed": float(u.task.speed),
-            "dt": float(u.task.dt), "action_type": u.action_type}
+    return {
+        "camera": u.camera,
+        "robot": u.robot_config,
+        "speed": float(u.task.speed),
+        "dt": float(u.task.dt),
+        "action_type": u.action_type,
+    }
 
 
 class ActionMapper:
@@ -82,8 +87,10 @@ class ActionMapper:
         if self.action_type == "omega":
             return np.array([np.clip(omega / r.omega_max, -1.0, 1.0)], dtype=np.float32)
         if self.action_type == "unicycle":
-            return np.array([np.clip(self.speed / r.v_max, -1.0, 1.0),
-                             np.clip(omega / r.omega_max, -1.0, 1.0)], dtype=np.float32)
+            return np.array(
+                [np.clip(self.speed / r.v_max, -1.0, 1.0), np.clip(omega / r.omega_max, -1.0, 1.0)],
+                dtype=np.float32,
+            )
         om = float(np.clip(omega, -r.omega_max, r.omega_max))
         w1, w2 = inverse_kinematics(self.speed, om, r)
         return np.clip(np.array([w1, w2]) / r.wheel_speed_limit, -1.0, 1.0).astype(np.float32)
@@ -92,8 +99,9 @@ class ActionMapper:
 class FeatureReader:
     """Turns an observation into :class:`Observation` (vision for images)."""
 
-    def __init__(self, camera: Any = None, source: str = "auto", preview: int = 0,
-                 preview_step: float = 0.02) -> None:
+    def __init__(
+        self, camera: Any = None, source: str = "auto", preview: int = 0, preview_step: float = 0.02
+    ) -> None:
         if source not in SOURCES:
             raise ValueError(f"source must be one of {SOURCES}, got {source!r}")
         self.camera = camera
@@ -125,17 +133,24 @@ class FeatureReader:
 
     def _image(self, image: np.ndarray) -> Observation:
         if self.camera is None:
-            raise ValueError("image observations need the camera: build the agent with "
-                             "from_env(env) or pass camera=")
+            raise ValueError(
+                "image observations need the camera: build the agent with "
+                "from_env(env) or pass camera="
+            )
         from vpf_gym.vision.features import extract  # vision is optional for feature obs
 
         if self.preview > 0:
-            f = extract(image, self.camera, lookahead=self.preview,
-                        lookahead_step=self.preview_step)
+            f = extract(
+                image, self.camera, lookahead=self.preview, lookahead_step=self.preview_step
+            )
         else:
             f = extract(image, self.camera)
-        ok = bool(f.visible and math.isfinite(f.Z) and math.isfinite(f.theta_r)
-                  and math.isfinite(f.curvature))
+        ok = bool(
+            f.visible
+            and math.isfinite(f.Z)
+            and math.isfinite(f.theta_r)
+            and math.isfinite(f.curvature)
+        )
         prev = None
         if ok and self.preview > 0:
             la = np.asarray(f.lookahead_curvature, dtype=np.float64)
@@ -170,9 +185,18 @@ class NMPCAgent(EnvAgent):
 
     variant: ClassVar[str] = "NC"
 
-    def __init__(self, H: float, speed: float, robot: RobotConfig | None = None,
-                 camera: Any = None, dt: float = 0.2, action_type: str = "omega",
-                 source: str = "auto", preview: bool = False, **config: Any) -> None:
+    def __init__(
+        self,
+        H: float,
+        speed: float,
+        robot: RobotConfig | None = None,
+        camera: Any = None,
+        dt: float = 0.2,
+        action_type: str = "omega",
+        source: str = "auto",
+        preview: bool = False,
+        **config: Any,
+    ) -> None:
         if not (isinstance(H, (int, float)) and 0 < H < 5):
             raise ValueError(f"H must be a horizon distance in (0, 5) m, got {H!r}")
         if not (isinstance(speed, (int, float)) and 0 <= speed < 10):
@@ -180,12 +204,17 @@ class NMPCAgent(EnvAgent):
         self.H = float(H)
         self.speed = float(speed)
         self.robot = robot or RobotConfig()
-        cfg = NMPCConfig(variant=self.variant, dt=dt,  # type: ignore[arg-type]
-                         omega_max=self.robot.omega_max, **config)
+        cfg = NMPCConfig(
+            variant=self.variant,
+            dt=dt,  # type: ignore[arg-type]
+            omega_max=self.robot.omega_max,
+            **config,
+        )
         self.controller = NMPCController(cfg)
         tp = cfg.horizon
-        self.reader = FeatureReader(camera, source, tp - 1 if preview else 0,
-                                    max(0.005, min(0.5, self.speed * cfg.dt)))
+        self.reader = FeatureReader(
+            camera, source, tp - 1 if preview else 0, max(0.005, min(0.5, self.speed * cfg.dt))
+        )
         self.act = ActionMapper(action_type, self.robot, self.speed)
         self.last_report: SolveReport | None = None
         self.last_observation: Observation | None = None
@@ -223,8 +252,13 @@ class NMPCAgent(EnvAgent):
         self._last_omega = rep.omega
         return rep.omega
 
-    def predict(self, observation: Any, state: Any = None, episode_start: Any = None,
-                deterministic: bool = True) -> tuple[np.ndarray, Any]:
+    def predict(
+        self,
+        observation: Any,
+        state: Any = None,
+        episode_start: Any = None,
+        deterministic: bool = True,
+    ) -> tuple[np.ndarray, Any]:
         """SB3-style: ``(action, state)`` for one observation (or a batch of one).
 
         ``episode_start`` (bool or array of one bool) resets the warm start. The agent

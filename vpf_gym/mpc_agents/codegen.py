@@ -51,9 +51,12 @@ def find_compiler() -> str | None:
     return shutil.which(os.environ.get("CC", "gcc"))
 
 
-def build_library(functions: Sequence[ca.Function], name: str,
-                  patch: Callable[[str], str] | None = None,
-                  compiler: str | None = None) -> Path | None:
+def build_library(
+    functions: Sequence[ca.Function],
+    name: str,
+    patch: Callable[[str], str] | None = None,
+    compiler: str | None = None,
+) -> Path | None:
     """Generate C for ``functions`` into one library ``name``, compile it, cache it.
 
     ``patch`` may edit the generated source before hashing and compiling. Returns the
@@ -88,19 +91,28 @@ def build_library(functions: Sequence[ca.Function], name: str,
         fd, so_tmp = tempfile.mkstemp(prefix=f".{name}_", suffix=".so", dir=out_dir)
         os.close(fd)
         try:
-            proc = subprocess.run([cc, *CFLAGS, src_tmp, "-o", so_tmp, "-lm"],
-                                  capture_output=True, text=True, check=False)
+            proc = subprocess.run(
+                [cc, *CFLAGS, src_tmp, "-o", so_tmp, "-lm"],
+                capture_output=True,
+                text=True,
+                check=False,
+            )
             if proc.returncode != 0:
-                LOG.warning("compiling %s failed (%s); using uncompiled functions:\n%s",
-                            name, cc, proc.stderr[-2000:])
+                LOG.warning(
+                    "compiling %s failed (%s); using uncompiled functions:\n%s",
+                    name,
+                    cc,
+                    proc.stderr[-2000:],
+                )
                 os.unlink(so_tmp)
                 return None
             os.replace(so_tmp, target)  # atomic: readers see the old file or the whole new one
         finally:
             os.unlink(src_tmp)
     except OSError as exc:
-        LOG.warning("cannot write the solver cache in %s (%s); using uncompiled functions",
-                    out_dir, exc)
+        LOG.warning(
+            "cannot write the solver cache in %s (%s); using uncompiled functions", out_dir, exc
+        )
         return None
     return target
 
@@ -161,10 +173,20 @@ class CompiledFunction:
         weakref.finalize(self, getattr(library, f"{name}_release"), self._mem)
         self._fn = getattr(library, name)
         self._fn.restype = ctypes.c_int
-        self._fn.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p,
-                             ctypes.c_void_p, ctypes.c_int]
-        self._args = (ctypes.addressof(self._arg), ctypes.addressof(self._res),
-                      self._iw.ctypes.data, self._w.ctypes.data, self._mem)
+        self._fn.argtypes = [
+            ctypes.c_void_p,
+            ctypes.c_void_p,
+            ctypes.c_void_p,
+            ctypes.c_void_p,
+            ctypes.c_int,
+        ]
+        self._args = (
+            ctypes.addressof(self._arg),
+            ctypes.addressof(self._res),
+            self._iw.ctypes.data,
+            self._w.ctypes.data,
+            self._mem,
+        )
 
     def __call__(self) -> int:
         """Evaluate on ``self.inputs`` into ``self.outputs``; returns the C return code."""

@@ -138,8 +138,17 @@ def _rk4(rhs: Callable[[Any], Any], x: Any, dt: float, n_sub: int) -> Any:
     return x
 
 
-def discrete_step(x: Any, u: Any, c: Any, v: Any, H: Any, dt: float,
-                  n_sub: int = 2, hold: Hold = "u", xp: _Backend = _NP) -> Any:
+def discrete_step(
+    x: Any,
+    u: Any,
+    c: Any,
+    v: Any,
+    H: Any,
+    dt: float,
+    n_sub: int = 2,
+    hold: Hold = "u",
+    xp: _Backend = _NP,
+) -> Any:
     """One sampling period ``dt`` [s] of the error model, RK4 with ``n_sub`` sub-steps.
 
     ``hold="u"`` integrates eq 15 with ``u`` held; ``hold="omega"`` computes omega by
@@ -179,11 +188,21 @@ class ErrorModel:
     # NumPy --------------------------------------------------------------------------
     def step(self, x: np.ndarray, u: float, c: float, v: float, H: float) -> np.ndarray:
         """Next state ``[Z, theta_r]`` after one period (NumPy)."""
-        return discrete_step(np.asarray(x, dtype=np.float64), float(u), float(c), float(v),
-                             float(H), self.dt, self.n_sub, self.hold, _NP)
+        return discrete_step(
+            np.asarray(x, dtype=np.float64),
+            float(u),
+            float(c),
+            float(v),
+            float(H),
+            self.dt,
+            self.n_sub,
+            self.hold,
+            _NP,
+        )
 
-    def rollout(self, x0: np.ndarray, u_seq: np.ndarray, c: float | np.ndarray, v: float,
-                H: float) -> np.ndarray:
+    def rollout(
+        self, x0: np.ndarray, u_seq: np.ndarray, c: float | np.ndarray, v: float, H: float
+    ) -> np.ndarray:
         """States ``(len(u_seq) + 1, 2)`` from ``x0`` under ``u_seq`` (NumPy).
 
         ``c`` is a scalar (held over the horizon) or one curvature per step.
@@ -205,8 +224,13 @@ class ErrorModel:
         """``F(x[2], u, c, v, H) -> x_next[2]`` as a CasADi SX Function."""
         x = ca.SX.sym("x", 2)
         u, c, v, H = (ca.SX.sym(n) for n in ("u", "c", "v", "H"))
-        return ca.Function("error_step", [x, u, c, v, H], [self.casadi_step(x, u, c, v, H)],
-                           ["x", "u", "c", "v", "H"], ["x_next"])
+        return ca.Function(
+            "error_step",
+            [x, u, c, v, H],
+            [self.casadi_step(x, u, c, v, H)],
+            ["x", "u", "c", "v", "H"],
+            ["x_next"],
+        )
 
 
 CA_BACKEND = _CA

@@ -129,18 +129,24 @@ class NMPCConfig:
 
     def __post_init__(self) -> None:
         _check(self.variant in VARIANTS, "variant", f"one of {VARIANTS}", self.variant)
-        _check(self.reference in REFERENCES, "reference", f"one of {REFERENCES}",
-               self.reference)
+        _check(self.reference in REFERENCES, "reference", f"one of {REFERENCES}", self.reference)
         _check(self.solver in SOLVERS, "solver", f"one of {SOLVERS}", self.solver)
         _check(self.hold in HOLDS, "hold", f"one of {HOLDS}", self.hold)
-        _check(self.compile in (None, True, False), "compile", "None, True or False",
-               self.compile)
+        _check(self.compile in (None, True, False), "compile", "None, True or False", self.compile)
         for name in ("horizon", "control_horizon", "n_sub", "max_iter"):
             val = getattr(self, name)
-            _check(isinstance(val, int) and not isinstance(val, bool) and val >= 1, name,
-                   "an int >= 1", val)
-        _check(self.control_horizon <= self.horizon, "control_horizon",
-               f"<= horizon ({self.horizon})", self.control_horizon)
+            _check(
+                isinstance(val, int) and not isinstance(val, bool) and val >= 1,
+                name,
+                "an int >= 1",
+                val,
+            )
+        _check(
+            self.control_horizon <= self.horizon,
+            "control_horizon",
+            f"<= horizon ({self.horizon})",
+            self.control_horizon,
+        )
         for name in ("dt", "r", "u_max", "alpha", "omega_max", "fc_u_max", "c_max", "tol"):
             val = getattr(self, name)
             _check(_num(val) and val > 0 and not math.isnan(val), name, "a number > 0", val)
@@ -150,18 +156,26 @@ class NMPCConfig:
             _check(ok, name, "a pair of numbers", val)
             lo = 0.0 if name == "x_tol" else None
             if lo is not None:
-                _check(all(e >= 0 and math.isfinite(e) for e in val), name,
-                       "a pair of finite numbers >= 0", val)
+                _check(
+                    all(e >= 0 and math.isfinite(e) for e in val),
+                    name,
+                    "a pair of finite numbers >= 0",
+                    val,
+                )
             else:
                 _check(all(e > 0 for e in val), name, "a pair of numbers > 0", val)
             object.__setattr__(self, name, (float(val[0]), float(val[1])))
         if self.variant == "FC":
-            _check(all(m <= f for m, f in zip(self.x_max, self.fov, strict=True)), "x_max",
-                   f"within the field-of-view limits fov={self.fov}", self.x_max)
+            _check(
+                all(m <= f for m, f in zip(self.x_max, self.fov, strict=True)),
+                "x_max",
+                f"within the field-of-view limits fov={self.fov}",
+                self.x_max,
+            )
         if self.variant == "SC":
             q11, q22 = self.q
             p22 = self.p[1]
-            lhs = self.alpha * p22 - q22 - self.r * self.alpha ** 2
+            lhs = self.alpha * p22 - q22 - self.r * self.alpha**2
             if lhs < q11:
                 raise ValueError(
                     "NMPCConfig: the stable case needs eq 27, alpha*p22 - q22 - r*alpha^2 >= "
@@ -258,7 +272,7 @@ def _build_problem(cfg: NMPCConfig) -> _Problem:
     n_p = _N_PARAM_FIXED + tp + (2 if cfg.variant == "SC" else 0)
     w = ca.SX.sym("u", tc)
     p = ca.SX.sym("p", n_p)
-    x0, v, h, c = p[0:2], p[2], p[3], p[4:4 + tp]
+    x0, v, h, c = p[0:2], p[2], p[3], p[4 : 4 + tp]
     q11, q22 = cfg.q
 
     def reference(ck: ca.SX) -> ca.SX:
@@ -313,23 +327,35 @@ def _build_problem(cfg: NMPCConfig) -> _Problem:
     x_bound = relax * relaxed + (1 - relax) * xb_nom
     lbg = ca.vertcat(ca.repmat(-x_bound, tp, 1), ca.DM(extra_lbg))
     ubg = ca.vertcat(ca.repmat(x_bound, tp, 1), ca.DM(extra_ubg))
-    bounds_fn = ca.Function("vpf_bounds", [w0, p, xb_nom, xb_fov, xb_tol, relax],
-                            [lbg, ubg, x_bound])
+    bounds_fn = ca.Function(
+        "vpf_bounds", [w0, p, xb_nom, xb_fov, xb_tol, relax], [lbg, ubg, x_bound]
+    )
 
     # KKT check and outputs at the returned plan.
     lam_x, lam_g = ca.SX.sym("lam_x", tc), ca.SX.sym("lam_g", n_g)
     lbx, ubx = ca.SX.sym("lbx", tc), ca.SX.sym("ubx", tc)
     lbg_s, ubg_s = ca.SX.sym("lbg", n_g), ca.SX.sym("ubg", n_g)
-    viol = ca.vertcat(ca.fmax(lbx - w, 0), ca.fmax(w - ubx, 0),
-                      ca.fmax(lbg_s - g, 0), ca.fmax(g - ubg_s, 0))
+    viol = ca.vertcat(
+        ca.fmax(lbx - w, 0), ca.fmax(w - ubx, 0), ca.fmax(lbg_s - g, 0), ca.fmax(g - ubg_s, 0)
+    )
     grad_lag = ca.gradient(cost, w) + ca.jtimes(g, w, lam_g, True) + lam_x
     omega0 = omega_from_u(w[0], x0[0], x0[1], c[0], v, CA_BACKEND)
     post_fn = ca.Function(
-        "vpf_post", [w, p, lam_x, lam_g, lbx, ubx, lbg_s, ubg_s],
+        "vpf_post",
+        [w, p, lam_x, lam_g, lbx, ubx, lbg_s, ubg_s],
         [ca.mmax(viol), ca.norm_inf(grad_lag), g_states, omega0, cost],
     )
-    return _Problem({"x": w, "p": p, "f": cost, "g": g}, bounds_fn, post_fn, tc, n_g, n_p, tp,
-                    extra_lbg, extra_ubg)
+    return _Problem(
+        {"x": w, "p": p, "f": cost, "g": g},
+        bounds_fn,
+        post_fn,
+        tc,
+        n_g,
+        n_p,
+        tp,
+        extra_lbg,
+        extra_ubg,
+    )
 
 
 def _sqp_options(cfg: NMPCConfig) -> dict[str, Any]:
@@ -337,8 +363,13 @@ def _sqp_options(cfg: NMPCConfig) -> dict[str, Any]:
         "qpsol": "qrqp",
         # qrqp's default of 1000 iterations lets a degenerate QP cycle for milliseconds;
         # 3 variables and <= 11 constraints never need more than a few dozen.
-        "qpsol_options": {"print_iter": False, "print_header": False, "print_info": False,
-                          "max_iter": 50, "error_on_fail": False},
+        "qpsol_options": {
+            "print_iter": False,
+            "print_header": False,
+            "print_info": False,
+            "max_iter": 50,
+            "error_on_fail": False,
+        },
         "hessian_approximation": "exact",
         "convexify_strategy": "eigen-clip",
         "max_iter": cfg.max_iter,
@@ -356,8 +387,14 @@ def _ipopt_options(cfg: NMPCConfig) -> dict[str, Any]:
     return {
         "print_time": False,
         "error_on_fail": False,
-        "ipopt": {"print_level": 0, "sb": "yes", "tol": 1e-12, "acceptable_tol": 1e-10,
-                  "max_iter": 500, "mu_strategy": "adaptive"},
+        "ipopt": {
+            "print_level": 0,
+            "sb": "yes",
+            "tol": 1e-12,
+            "acceptable_tol": 1e-10,
+            "max_iter": 500,
+            "mu_strategy": "adaptive",
+        },
     }
 
 
@@ -372,8 +409,7 @@ def _count_iterations_patch(source: str) -> str:
     marker = "/* MAIN OPTIMIZATION LOOP */\n  while (1) {"
     if source.count(marker) != 1:
         return source
-    source = source.replace(
-        marker, f"{_ITER_SYMBOL} = -1;\n  {marker}\n    {_ITER_SYMBOL}++;")
+    source = source.replace(marker, f"{_ITER_SYMBOL} = -1;\n  {marker}\n    {_ITER_SYMBOL}++;")
     return f"long long {_ITER_SYMBOL} = 0;\n" + source
 
 
@@ -414,15 +450,15 @@ def _step_function(solver: ca.Function, prob: _Problem) -> ca.Function:
     lay = _Layout(prob.n_u, prob.n_p, prob.n_g, prob.tp)
     n_in = lay.inputs[-1].stop
     z = ca.MX.sym("z", n_in)
-    w0, p, lbx, ubx, xb_nom, xb_fov, xb_tol, relax, lam_x0, lam_g0 = (
-        z[s] for s in lay.inputs)
+    w0, p, lbx, ubx, xb_nom, xb_fov, xb_tol, relax, lam_x0, lam_g0 = (z[s] for s in lay.inputs)
     lbg, ubg, x_bound = prob.bounds_fn(w0, p, xb_nom, xb_fov, xb_tol, relax)
-    sol = solver(x0=w0, p=p, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg, lam_x0=lam_x0,
-                 lam_g0=lam_g0)
+    sol = solver(x0=w0, p=p, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg, lam_x0=lam_x0, lam_g0=lam_g0)
     pr_inf, du_inf, x_pred, omega0, _ = prob.post_fn(
-        sol["x"], p, sol["lam_x"], sol["lam_g"], lbx, ubx, lbg, ubg)
-    out = ca.vertcat(sol["x"], sol["f"], sol["lam_x"], sol["lam_g"], pr_inf, du_inf,
-                     x_bound, x_pred, omega0)
+        sol["x"], p, sol["lam_x"], sol["lam_g"], lbx, ubx, lbg, ubg
+    )
+    out = ca.vertcat(
+        sol["x"], sol["f"], sol["lam_x"], sol["lam_g"], pr_inf, du_inf, x_bound, x_pred, omega0
+    )
     return ca.Function("vpf_step", [z], [out], ["z"], ["out"])
 
 
@@ -445,13 +481,32 @@ class NMPCController:
         lay = self._layout
         self._z = self._step.inputs[0]
         self._out = self._step.outputs[0]
-        (self._w0, self._p, lbx, ubx, xb_nom, xb_fov, xb_tol, self._relax, self._lam_x,
-         self._lam_g) = (self._z[s] for s in lay.inputs)
+        (
+            self._w0,
+            self._p,
+            lbx,
+            ubx,
+            xb_nom,
+            xb_fov,
+            xb_tol,
+            self._relax,
+            self._lam_x,
+            self._lam_g,
+        ) = (self._z[s] for s in lay.inputs)
         lbx[:], ubx[:] = -cfg.input_bound, cfg.input_bound
         self._xb_nom_in = xb_nom
         xb_nom[:], xb_fov[:], xb_tol[:] = cfg.x_max, cfg.fov, cfg.x_tol
-        (self._o_w, self._o_f, self._o_lam_x, self._o_lam_g, self._o_pr, self._o_du,
-         self._o_xb, self._o_xpred, self._o_om) = (self._out[s] for s in lay.outputs)
+        (
+            self._o_w,
+            self._o_f,
+            self._o_lam_x,
+            self._o_lam_g,
+            self._o_pr,
+            self._o_du,
+            self._o_xb,
+            self._o_xpred,
+            self._o_om,
+        ) = (self._out[s] for s in lay.outputs)
         self._xb_nom = np.array(cfg.x_max)
         self._plan: np.ndarray | None = None  # last successful plan
         self._plan_age = 0  # samples since that plan was computed
@@ -472,13 +527,16 @@ class NMPCController:
         if cfg.solver == "sqp" and cfg.compile is not False:
             lib_path = codegen.build_library([step], "vpf_nmpc", patch=_count_iterations_patch)
             if lib_path is None and cfg.compile is True:
-                LOG.warning("compile=True but no compiled solver could be built; "
-                            "using the uncompiled solver")
+                LOG.warning(
+                    "compile=True but no compiled solver could be built; "
+                    "using the uncompiled solver"
+                )
         self._stats_fn: ca.Function | None = None
         if lib_path is not None:
             lib = codegen.load_library(lib_path)
             self._step: codegen.CompiledFunction | codegen.InterpretedFunction = (
-                codegen.CompiledFunction(lib, step))
+                codegen.CompiledFunction(lib, step)
+            )
             self._iter_ref = codegen.int_symbol(lib, _ITER_SYMBOL)
             self.backend = "sqp-compiled"
         else:
@@ -497,8 +555,13 @@ class NMPCController:
         self._branch = None
         self.last_report = None
 
-    def solve(self, x0: Sequence[float] | np.ndarray, c: float | Sequence[float] | np.ndarray,
-              v: float, H: float) -> SolveReport:
+    def solve(
+        self,
+        x0: Sequence[float] | np.ndarray,
+        c: float | Sequence[float] | np.ndarray,
+        v: float,
+        H: float,
+    ) -> SolveReport:
         """Compute the input for the measured state; never raises.
 
         ``x0 = [Z, theta_r]`` [m, rad]; ``c`` [1/m] a scalar (held over the horizon) or
@@ -516,8 +579,11 @@ class NMPCController:
         if not report.success:
             self.counters.failures += 1
             self._apply_fallback(report, x0, c, v)
-        report.omega = float(np.clip(report.omega_raw, -cfg.omega_max, cfg.omega_max)) \
-            if math.isfinite(report.omega_raw) else 0.0
+        report.omega = (
+            float(np.clip(report.omega_raw, -cfg.omega_max, cfg.omega_max))
+            if math.isfinite(report.omega_raw)
+            else 0.0
+        )
         self.last_report = report
         return report
 
@@ -526,7 +592,7 @@ class NMPCController:
         p = self._p
         p[0], p[1] = x0[0], x0[1]
         p[2], p[3] = v, H
-        cs = p[_N_PARAM_FIXED:_N_PARAM_FIXED + self.config.horizon]
+        cs = p[_N_PARAM_FIXED : _N_PARAM_FIXED + self.config.horizon]
         cs[:] = c
         np.clip(cs, -self.config.c_max, self.config.c_max, out=cs)
         if not np.all(np.isfinite(p)):
@@ -547,9 +613,14 @@ class NMPCController:
             status = "Maximum_Iterations_Exceeded" if iters >= cfg.max_iter else "KKT_Not_Met"
             if ret != 0:
                 status = f"Error_{ret}"
-        ok = (ret == 0 and math.isfinite(pr_inf) and math.isfinite(du_inf)
-              and pr_inf <= cfg.kkt_tol[0] and du_inf <= cfg.kkt_tol[1]
-              and bool(np.all(np.isfinite(self._o_w))))
+        ok = (
+            ret == 0
+            and math.isfinite(pr_inf)
+            and math.isfinite(du_inf)
+            and pr_inf <= cfg.kkt_tol[0]
+            and du_inf <= cfg.kkt_tol[1]
+            and bool(np.all(np.isfinite(self._o_w)))
+        )
         if ok and self._stats_fn is None:
             status = "Solve_Succeeded"
         return iters, ok, status
@@ -559,16 +630,16 @@ class NMPCController:
         cfg, prob = self.config, self._prob
         self.counters.ipopt_rescue += 1
         if self._rescue is None:
-            self._rescue = ca.nlpsol("vpf_rescue", "ipopt", prob.solver_nlp,
-                                     _ipopt_options(cfg))
+            self._rescue = ca.nlpsol("vpf_rescue", "ipopt", prob.solver_nlp, _ipopt_options(cfg))
         w0 = np.zeros(prob.n_u)
         lbg, ubg, x_bound = prob.bounds_fn(w0, self._p, cfg.fov, cfg.fov, cfg.x_tol, 0.0)
         lbx = np.full(prob.n_u, -cfg.input_bound)
         ubx = -lbx
         sol = self._rescue(x0=w0, p=self._p, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
         stats = self._rescue.stats()
-        pr, du, x_pred, om, cost = prob.post_fn(sol["x"], self._p, sol["lam_x"],
-                                                sol["lam_g"], lbx, ubx, lbg, ubg)
+        pr, du, x_pred, om, cost = prob.post_fn(
+            sol["x"], self._p, sol["lam_x"], sol["lam_g"], lbx, ubx, lbg, ubg
+        )
         self._o_w[:] = np.asarray(sol["x"]).ravel()
         self._o_f[0] = float(cost)
         self._o_lam_x[:] = np.asarray(sol["lam_x"]).ravel()
@@ -593,7 +664,7 @@ class NMPCController:
         of x_0), and if that fails the other three, keeping the cheapest success.
         """
         tp = self.config.horizon
-        sig = self._p[_N_PARAM_FIXED + tp:_N_PARAM_FIXED + tp + 2]
+        sig = self._p[_N_PARAM_FIXED + tp : _N_PARAM_FIXED + tp + 2]
         if self._branch is None:
             self._branch = (_sign(float(x0[1])), _sign(float(x0[0])))
         order = [self._branch] + [b for b in _SC_BRANCHES if b != self._branch]
@@ -662,12 +733,22 @@ class NMPCController:
         if fc and np.any(relaxation > 0):
             self.counters.relaxed += 1
         report = SolveReport(
-            status=status, success=ok, iterations=iters, solve_time=solve_time,
-            constraint_violation=float(self._o_pr[0]), dual_residual=float(self._o_du[0]),
-            cost=float(self._o_f[0]) if ok else math.nan, u_plan=w,
-            x_pred=self._o_xpred.reshape(-1, 2).copy(), x_bound=x_bound,
-            relaxation=relaxation, second_stage=second, u=float(w[0]),
-            omega_raw=float(self._o_om[0]), omega=0.0, backend=self.backend,
+            status=status,
+            success=ok,
+            iterations=iters,
+            solve_time=solve_time,
+            constraint_violation=float(self._o_pr[0]),
+            dual_residual=float(self._o_du[0]),
+            cost=float(self._o_f[0]) if ok else math.nan,
+            u_plan=w,
+            x_pred=self._o_xpred.reshape(-1, 2).copy(),
+            x_bound=x_bound,
+            relaxation=relaxation,
+            second_stage=second,
+            u=float(w[0]),
+            omega_raw=float(self._o_om[0]),
+            omega=0.0,
+            backend=self.backend,
         )
         if ok:
             self._plan = w.copy()
@@ -686,11 +767,22 @@ class NMPCController:
         cfg = self.config
         nan2 = np.full(2, math.nan)
         return SolveReport(
-            status=status, success=False, iterations=-1, solve_time=time.perf_counter() - t0,
-            constraint_violation=math.nan, dual_residual=math.nan, cost=math.nan,
-            u_plan=np.zeros(cfg.control_horizon), x_pred=np.full((cfg.horizon, 2), math.nan),
-            x_bound=nan2, relaxation=np.zeros(2), second_stage=False, u=0.0,
-            omega_raw=math.nan, omega=0.0, backend=self.backend,
+            status=status,
+            success=False,
+            iterations=-1,
+            solve_time=time.perf_counter() - t0,
+            constraint_violation=math.nan,
+            dual_residual=math.nan,
+            cost=math.nan,
+            u_plan=np.zeros(cfg.control_horizon),
+            x_pred=np.full((cfg.horizon, 2), math.nan),
+            x_bound=nan2,
+            relaxation=np.zeros(2),
+            second_stage=False,
+            u=0.0,
+            omega_raw=math.nan,
+            omega=0.0,
+            backend=self.backend,
         )
 
     def _apply_fallback(self, report: SolveReport, x0: Any, c: Any, v: float) -> None:
@@ -698,8 +790,9 @@ class NMPCController:
         cfg = self.config
         self._plan_age += 1
         if self._plan is not None and self._plan_age < self._plan.size:
-            plan = np.concatenate([self._plan[self._plan_age:],
-                                   np.repeat(self._plan[-1], self._plan_age)])
+            plan = np.concatenate(
+                [self._plan[self._plan_age :], np.repeat(self._plan[-1], self._plan_age)]
+            )
             report.fallback = "shifted"
             self.counters.shifted += 1
         else:
@@ -717,8 +810,7 @@ class NMPCController:
         self._lam_g[:] = 0.0
 
 
-_SC_BRANCHES: tuple[tuple[float, float], ...] = ((1.0, 1.0), (1.0, -1.0), (-1.0, 1.0),
-                                                (-1.0, -1.0))
+_SC_BRANCHES: tuple[tuple[float, float], ...] = ((1.0, 1.0), (1.0, -1.0), (-1.0, 1.0), (-1.0, -1.0))
 
 
 def _sign(value: float) -> float:

@@ -106,7 +106,7 @@ def cobs_decode(data: bytes) -> bytes:
         end = i + code
         if end > n:
             raise BridgeProtocolError("COBS block runs past the end of the frame", "cobs")
-        chunk = data[i + 1:end]
+        chunk = data[i + 1 : end]
         if 0 in chunk:
             raise BridgeProtocolError("COBS data contains a zero byte", "cobs")
         out.extend(chunk)
@@ -119,8 +119,9 @@ def cobs_decode(data: bytes) -> bytes:
 def encode_frame(payload: bytes) -> bytes:
     """Frame a payload: COBS(payload + CRC16 LE) + 0x00 delimiter."""
     if not 2 <= len(payload) <= MAX_PAYLOAD:
-        raise BridgeProtocolError(f"payload length must be in [2, {MAX_PAYLOAD}], "
-                                  f"got {len(payload)}")
+        raise BridgeProtocolError(
+            f"payload length must be in [2, {MAX_PAYLOAD}], got {len(payload)}"
+        )
     crc = crc16_ccitt_false(payload)
     return cobs_encode(payload + struct.pack("<H", crc)) + b"\x00"
 
@@ -135,12 +136,12 @@ def decode_frame(frame: bytes) -> bytes:
         raise BridgeProtocolError(f"frame of {len(frame)} bytes exceeds {MAX_FRAME}", "long")
     raw = cobs_decode(frame)
     if len(raw) < 4:
-        raise BridgeProtocolError(f"frame too short ({len(raw)} decoded bytes, need >= 4)",
-                                  "short")
+        raise BridgeProtocolError(f"frame too short ({len(raw)} decoded bytes, need >= 4)", "short")
     payload, (crc,) = raw[:-2], struct.unpack("<H", raw[-2:])
     if crc16_ccitt_false(payload) != crc:
-        raise CRCError(f"CRC mismatch: got 0x{crc:04X}, computed "
-                       f"0x{crc16_ccitt_false(payload):04X}", "crc")
+        raise CRCError(
+            f"CRC mismatch: got 0x{crc:04X}, computed 0x{crc16_ccitt_false(payload):04X}", "crc"
+        )
     return payload
 
 
@@ -169,8 +170,9 @@ class Message:
 
     def to_text(self) -> str:
         """Canonical text form shared with the C test harness, e.g. ``STOP seq=3``."""
-        return " ".join([self.NAME, f"seq={self.seq}"]
-                        + [f"{f}={getattr(self, f)}" for f in self.FIELDS])
+        return " ".join(
+            [self.NAME, f"seq={self.seq}"] + [f"{f}={getattr(self, f)}" for f in self.FIELDS]
+        )
 
 
 @dataclass(frozen=True)
@@ -252,8 +254,16 @@ class State(Message):
     TYPE: ClassVar[int] = 0x83
     NAME: ClassVar[str] = "STATE"
     FORMAT: ClassVar[str] = "<iihhBBIH"
-    FIELDS: ClassVar[tuple[str, ...]] = ("tacho1", "tacho2", "speed1_mrad", "speed2_mrad",
-                                          "flags", "echo_seq", "time_ms", "crc_errors")
+    FIELDS: ClassVar[tuple[str, ...]] = (
+        "tacho1",
+        "tacho2",
+        "speed1_mrad",
+        "speed2_mrad",
+        "flags",
+        "echo_seq",
+        "time_ms",
+        "crc_errors",
+    )
 
     @property
     def speed1(self) -> float:
@@ -293,7 +303,8 @@ def parse_message(payload: bytes) -> Message:
     size = struct.calcsize(cls.FORMAT)
     if len(payload) != 2 + size:
         raise BridgeProtocolError(
-            f"{cls.NAME} body must be {size} bytes, got {len(payload) - 2}", "length")
+            f"{cls.NAME} body must be {size} bytes, got {len(payload) - 2}", "length"
+        )
     values = struct.unpack(cls.FORMAT, payload[2:])
     return cls(payload[1], *values)
 
@@ -396,8 +407,9 @@ class BridgeCore:
     Times are the firmware clock [ms], wrapping at 2^32 like Arduino's ``millis()``.
     """
 
-    def __init__(self, control_rate: int = 100, counts_per_rev: int = 360,
-                 limit_mrad: int = 15000) -> None:
+    def __init__(
+        self, control_rate: int = 100, counts_per_rev: int = 360, limit_mrad: int = 15000
+    ) -> None:
         self.control_rate = control_rate
         self.counts_per_rev = counts_per_rev
         self.limit_mrad = limit_mrad
@@ -422,15 +434,25 @@ class BridgeCore:
         return value
 
     def _state(self, seq: int, now_ms: int, m: Measurement) -> bytes:
-        reply = State(seq, m.tacho1, m.tacho2, m.speed1_mrad, m.speed2_mrad, self.flags, seq,
-                      now_ms & 0xFFFFFFFF, self.crc_errors & 0xFFFF)
+        reply = State(
+            seq,
+            m.tacho1,
+            m.tacho2,
+            m.speed1_mrad,
+            m.speed2_mrad,
+            self.flags,
+            seq,
+            now_ms & 0xFFFFFFFF,
+            self.crc_errors & 0xFFFF,
+        )
         self.flags &= ~FLAG_BAD_FRAME
         return encode(reply)
 
     def _handle(self, msg: Message, now_ms: int, m: Measurement) -> bytes:
         if isinstance(msg, Hello):
-            return encode(HelloReply(msg.seq, PROTOCOL_VERSION, self.control_rate,
-                                     self.counts_per_rev))
+            return encode(
+                HelloReply(msg.seq, PROTOCOL_VERSION, self.control_rate, self.counts_per_rev)
+            )
         if isinstance(msg, SetRefs):
             self.set_refs_accepted += 1
             self.flags &= ~(FLAG_SATURATED | FLAG_WATCHDOG)

@@ -52,8 +52,10 @@ class Board:
 
     def __post_init__(self) -> None:
         if self.cols < 3 or self.rows < 3 or self.cols == self.rows:
-            raise ValueError(f"board needs >= 3 inner corners each way and cols != rows, "
-                             f"got {self.cols}x{self.rows}")
+            raise ValueError(
+                f"board needs >= 3 inner corners each way and cols != rows, "
+                f"got {self.cols}x{self.rows}"
+            )
         if not 0.001 <= self.square <= 0.5:
             raise ValueError(f"board square must be in [0.001, 0.5] m, got {self.square}")
 
@@ -70,9 +72,11 @@ class Calibration:
 
     def summary(self) -> str:
         z_lo, z_hi = self.camera.z_limits
-        return (f"{self.inliers}/{self.points} corners used, reprojection error RMS "
-                f"{self.rms_error:.3f} px, max {self.max_error:.3f} px; H = "
-                f"{self.camera.H:.4f} m, Z limits on the horizon [{z_lo:.3f}, {z_hi:.3f}] m")
+        return (
+            f"{self.inliers}/{self.points} corners used, reprojection error RMS "
+            f"{self.rms_error:.3f} px, max {self.max_error:.3f} px; H = "
+            f"{self.camera.H:.4f} m, Z limits on the horizon [{z_lo:.3f}, {z_hi:.3f}] m"
+        )
 
 
 def find_corners(image: np.ndarray, board: Board) -> np.ndarray | None:
@@ -108,9 +112,13 @@ def ground_points(corners: np.ndarray, board: Board, centre: tuple[float, float]
     return np.stack([x, y], axis=-1)
 
 
-def calibrate(images: Sequence[np.ndarray], centres: Sequence[tuple[float, float]],
-              board: Board, ransac_threshold: float = 2.0,
-              max_rms: float = 2.0) -> Calibration:
+def calibrate(
+    images: Sequence[np.ndarray],
+    centres: Sequence[tuple[float, float]],
+    board: Board,
+    ransac_threshold: float = 2.0,
+    max_rms: float = 2.0,
+) -> Calibration:
     """Fit the ground-to-image homography from checkerboard images.
 
     ``centres`` [m] are the ground positions of each image's grid centre in {R}.
@@ -118,16 +126,19 @@ def calibrate(images: Sequence[np.ndarray], centres: Sequence[tuple[float, float
     reprojection error exceeds ``max_rms`` [px].
     """
     if len(images) != len(centres):
-        raise ValueError(f"need one board centre per image, got {len(images)} images and "
-                         f"{len(centres)} centres")
+        raise ValueError(
+            f"need one board centre per image, got {len(images)} images and {len(centres)} centres"
+        )
     if not images:
         raise ValueError("need at least one image")
     shape = images[0].shape[:2]
     img_pts, gnd_pts = [], []
     for k, (image, centre) in enumerate(zip(images, centres, strict=True)):
         if image.shape[:2] != shape:
-            raise ValueError(f"image {k} is {image.shape[1]}x{image.shape[0]}, the first is "
-                             f"{shape[1]}x{shape[0]}; all images must have one size")
+            raise ValueError(
+                f"image {k} is {image.shape[1]}x{image.shape[0]}, the first is "
+                f"{shape[1]}x{shape[0]}; all images must have one size"
+            )
         corners = find_corners(image, board)
         if corners is None:
             logger.warning("image %d: no %dx%d checkerboard found", k, board.cols, board.rows)
@@ -135,8 +146,9 @@ def calibrate(images: Sequence[np.ndarray], centres: Sequence[tuple[float, float
         img_pts.append(corners.reshape(-1, 2))
         gnd_pts.append(ground_points(corners, board, centre).reshape(-1, 2))
     if not img_pts:
-        raise CalibrationError(f"no {board.cols}x{board.rows} checkerboard (inner corners) "
-                               "found in any image")
+        raise CalibrationError(
+            f"no {board.cols}x{board.rows} checkerboard (inner corners) found in any image"
+        )
     img = np.concatenate(img_pts)
     gnd = np.concatenate(gnd_pts)
     g, mask = cv2.findHomography(gnd, img, cv2.RANSAC, ransac_threshold)
@@ -145,16 +157,20 @@ def calibrate(images: Sequence[np.ndarray], centres: Sequence[tuple[float, float
     inl = mask.ravel().astype(bool)
     camera = Camera.from_homography(g, shape[1], shape[0])
     err = np.linalg.norm(camera.ground_to_image(gnd[inl]) - img[inl], axis=1)
-    result = Calibration(camera, float(np.sqrt(np.mean(err**2))), float(err.max()),
-                         int(inl.sum()), len(img))
+    result = Calibration(
+        camera, float(np.sqrt(np.mean(err**2))), float(err.max()), int(inl.sum()), len(img)
+    )
     if result.rms_error > max_rms:
-        raise CalibrationError(f"reprojection error RMS {result.rms_error:.2f} px exceeds "
-                               f"{max_rms} px: check the board centre and that it lies flat")
+        raise CalibrationError(
+            f"reprojection error RMS {result.rms_error:.2f} px exceeds "
+            f"{max_rms} px: check the board centre and that it lies flat"
+        )
     return result
 
 
-def render_board(camera: Camera, board: Board, centre: tuple[float, float],
-                 texel: float = 0.0005) -> np.ndarray:
+def render_board(
+    camera: Camera, board: Board, centre: tuple[float, float], texel: float = 0.0005
+) -> np.ndarray:
     """Synthetic RGB image of a board on a light floor seen by ``camera`` (for tests)."""
     n_x, n_y = board.rows + 1, board.cols + 1  # squares along x (forward) and y (left)
     margin = board.square  # white border around the squares, as on a printed board
@@ -170,11 +186,18 @@ def render_board(camera: Camera, board: Board, centre: tuple[float, float],
     # texel (col, row) -> ground: row grows forward (+x), col grows to the right (-y)
     x0 = centre[0] - n_x * board.square / 2 - margin
     y0 = centre[1] + n_y * board.square / 2 + margin
-    texel_to_ground = np.array([[0.0, texel, x0 + 0.5 * texel],
-                                [-texel, 0.0, y0 - 0.5 * texel], [0.0, 0.0, 1.0]])
+    texel_to_ground = np.array(
+        [[0.0, texel, x0 + 0.5 * texel], [-texel, 0.0, y0 - 0.5 * texel], [0.0, 0.0, 1.0]]
+    )
     m = camera.homography @ texel_to_ground
-    gray = cv2.warpPerspective(raster, m, (camera.width, camera.height), flags=cv2.INTER_AREA,
-                               borderMode=cv2.BORDER_CONSTANT, borderValue=200)
+    gray = cv2.warpPerspective(
+        raster,
+        m,
+        (camera.width, camera.height),
+        flags=cv2.INTER_AREA,
+        borderMode=cv2.BORDER_CONSTANT,
+        borderValue=200,
+    )
     return cv2.cvtColor(gray, cv2.COLOR_GRAY2RGB)
 
 
@@ -191,33 +214,54 @@ def _pattern(text: str) -> tuple[int, int]:
     try:
         cols, rows = (int(p) for p in text.lower().split("x"))
     except ValueError as exc:
-        raise argparse.ArgumentTypeError(f"expected COLSxROWS inner corners, got {text!r}") \
-            from exc
+        raise argparse.ArgumentTypeError(f"expected COLSxROWS inner corners, got {text!r}") from exc
     return cols, rows
 
 
 def register_cli(subparsers: argparse._SubParsersAction) -> argparse.ArgumentParser:
     """Add ``calibrate`` to the ``vpf-gym`` command (the lead's ``cli.py`` calls this)."""
     p = subparsers.add_parser(
-        "calibrate", help="fit the floor homography from checkerboard images",
+        "calibrate",
+        help="fit the floor homography from checkerboard images",
         description="Fit the ground-to-image homography from images of a checkerboard "
-                    "lying on the floor, report the reprojection error and save a "
-                    "calibration file for RealRobotEnv(calibration=...).")
+        "lying on the floor, report the reprojection error and save a "
+        "calibration file for RealRobotEnv(calibration=...).",
+    )
     p.add_argument("images", nargs="*", help="image files (PNG/JPG) of the board")
-    p.add_argument("--camera", type=int, default=None,
-                   help="grab one frame from this webcam index instead of reading files")
-    p.add_argument("--pattern", type=_pattern, default=(7, 5),
-                   help="inner corners COLSxROWS (default 7x5; cols != rows)")
+    p.add_argument(
+        "--camera",
+        type=int,
+        default=None,
+        help="grab one frame from this webcam index instead of reading files",
+    )
+    p.add_argument(
+        "--pattern",
+        type=_pattern,
+        default=(7, 5),
+        help="inner corners COLSxROWS (default 7x5; cols != rows)",
+    )
     p.add_argument("--square", type=float, default=0.025, help="square side [m] (0.025)")
-    p.add_argument("--centre", type=_pair, action="append", required=True,
-                   help="X,Y [m] of the inner-corner grid centre in the robot frame "
-                        "(x forward, y left); once per image")
-    p.add_argument("--size", type=_pattern, default=None,
-                   help="save for this image size WxH (the env's image size); default: "
-                        "the images' size")
+    p.add_argument(
+        "--centre",
+        type=_pair,
+        action="append",
+        required=True,
+        help="X,Y [m] of the inner-corner grid centre in the robot frame "
+        "(x forward, y left); once per image",
+    )
+    p.add_argument(
+        "--size",
+        type=_pattern,
+        default=None,
+        help="save for this image size WxH (the env's image size); default: the images' size",
+    )
     p.add_argument("--out", required=True, help="calibration file (.yaml, .yml or .json)")
-    p.add_argument("--max-rms", type=float, default=2.0,
-                   help="fail above this RMS reprojection error [px] (2.0)")
+    p.add_argument(
+        "--max-rms",
+        type=float,
+        default=2.0,
+        help="fail above this RMS reprojection error [px] (2.0)",
+    )
     p.set_defaults(func=_run_cli)
     return p
 

@@ -143,9 +143,14 @@ class WebcamSource(FrameSource):
     nearest mode); frames are delivered at the driver's size, the env resizes them.
     """
 
-    def __init__(self, device: int | str = 0, width: int | None = None,
-                 height: int | None = None, fps: float | None = None,
-                 buffer_size: int = 1) -> None:
+    def __init__(
+        self,
+        device: int | str = 0,
+        width: int | None = None,
+        height: int | None = None,
+        fps: float | None = None,
+        buffer_size: int = 1,
+    ) -> None:
         super().__init__(f"webcam-{device}")
         self.cap = cv2.VideoCapture(device)
         if not self.cap.isOpened():
@@ -155,9 +160,13 @@ class WebcamSource(FrameSource):
         self.cap.set(cv2.CAP_PROP_BUFFERSIZE, buffer_size)
         self.buffer_size = int(self.cap.get(cv2.CAP_PROP_BUFFERSIZE))
         if self.buffer_size != buffer_size:
-            logger.warning("camera %r: CAP_PROP_BUFFERSIZE=%d requested, driver reports %d; "
-                           "relying on continuous grabbing", device, buffer_size,
-                           self.buffer_size)
+            logger.warning(
+                "camera %r: CAP_PROP_BUFFERSIZE=%d requested, driver reports %d; "
+                "relying on continuous grabbing",
+                device,
+                buffer_size,
+                self.buffer_size,
+            )
         if width:
             self.cap.set(cv2.CAP_PROP_FRAME_WIDTH, width)
         if height:
@@ -219,8 +228,15 @@ class SyntheticSource(FrameSource):
     ``latency`` [s] delays publication like a real USB camera's exposure + transfer.
     """
 
-    def __init__(self, drive: Drive, camera: Camera, floor: object, fps: float = 30.0,
-                 latency: float = 0.0, clock: Callable[[], float] = time.monotonic) -> None:
+    def __init__(
+        self,
+        drive: Drive,
+        camera: Camera,
+        floor: object,
+        fps: float = 30.0,
+        latency: float = 0.0,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
         super().__init__("synthetic-camera", clock)
         if not 0.0 < fps <= 1000.0:
             raise ValueError(f"fps must be in (0, 1000] Hz, got {fps}")

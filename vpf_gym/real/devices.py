@@ -198,9 +198,15 @@ class SimDevice:
 
     tick_period = 0.01  # [s] the firmware's control tick
 
-    def __init__(self, drive: Drive | None = None, robot: RobotConfig | None = None,
-                 transport: str = "pty", faults: Faults | None = None, seed: int = 0,
-                 clock: Callable[[], float] = time.monotonic) -> None:
+    def __init__(
+        self,
+        drive: Drive | None = None,
+        robot: RobotConfig | None = None,
+        transport: str = "pty",
+        faults: Faults | None = None,
+        seed: int = 0,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
         if transport not in ("pty", "socket"):
             raise ValueError(f"transport must be 'pty' or 'socket', got {transport!r}")
         self.clock = clock
@@ -307,7 +313,7 @@ class SimDevice:
             i = 0
             while i < len(reply):
                 n = rng.randrange(1, 4)
-                self._outbox.append((at, reply[i:i + n]))
+                self._outbox.append((at, reply[i : i + n]))
                 at += 0.001
                 i += n
         else:
@@ -339,7 +345,8 @@ class SimDevice:
         s = self.drive.snapshot()
         if abs(s.w1) < STANDSTILL and abs(s.w2) < STANDSTILL:
             self.stop_events[self.stop_events.index(ev)] = StopEvent(
-                ev.silent_since, ev.commanded_stop, now)
+                ev.silent_since, ev.commanded_stop, now
+            )
             self._pending_standstill = None
 
     # ------------------------------------------------------------ device specifics
@@ -366,9 +373,14 @@ class SimEV3Brick(SimDevice):
     brakes at its end. Unknown opcodes answer DIRECT_REPLY_ERROR, as the brick does.
     """
 
-    def __init__(self, right_port: str = "B", left_port: str = "C",
-                 polarity: tuple[int, int] = (1, 1), deg_per_s_at_full: float = 1050.0,
-                 **kwargs: object) -> None:
+    def __init__(
+        self,
+        right_port: str = "B",
+        left_port: str = "C",
+        polarity: tuple[int, int] = (1, 1),
+        deg_per_s_at_full: float = 1050.0,
+        **kwargs: object,
+    ) -> None:
         self.ports = (right_port.upper(), left_port.upper())
         self.polarity = polarity
         self.deg_per_s_at_full = deg_per_s_at_full
@@ -442,7 +454,7 @@ class SimEV3Brick(SimDevice):
             kind = b & 0x07
             if kind == 4:
                 end = ops.index(0, i + 1)
-                return ops[i + 1:end].decode("ascii"), end + 1
+                return ops[i + 1 : end].decode("ascii"), end + 1
             fmt = {1: "<b", 2: "<h", 3: "<i"}[kind]
             size = struct.calcsize(fmt)
             return struct.unpack_from(fmt, ops, i + 1)[0], i + 1 + size
@@ -538,8 +550,13 @@ class SimEV3Brick(SimDevice):
 class SimBridgeFirmware(SimDevice):
     """The bridge firmware: :class:`BridgeCore`, its watchdog and the PI wheel loop."""
 
-    def __init__(self, control_rate: int = 100, counts_per_rev: int = 360,
-                 limit_mrad: int = 15000, **kwargs: object) -> None:
+    def __init__(
+        self,
+        control_rate: int = 100,
+        counts_per_rev: int = 360,
+        limit_mrad: int = 15000,
+        **kwargs: object,
+    ) -> None:
         self.core = bp.BridgeCore(control_rate, counts_per_rev, limit_mrad)
         self.counts_per_rev = counts_per_rev
         self.tick_period = 1.0 / control_rate
@@ -554,9 +571,12 @@ class SimBridgeFirmware(SimDevice):
     def _measure(self) -> bp.Measurement:
         s = self.drive.snapshot()
         k = self.counts_per_rev / (2.0 * math.pi)
-        return bp.Measurement(round(s.tacho1 * k), round(s.tacho2 * k),
-                              max(-32767, min(32767, round(s.w1 * 1000))),
-                              max(-32767, min(32767, round(s.w2 * 1000))))
+        return bp.Measurement(
+            round(s.tacho1 * k),
+            round(s.tacho2 * k),
+            max(-32767, min(32767, round(s.w1 * 1000))),
+            max(-32767, min(32767, round(s.w2 * 1000))),
+        )
 
     def _apply(self) -> None:
         self.drive.set_refs(self.core.ref1_mrad / 1000.0, self.core.ref2_mrad / 1000.0)

@@ -159,7 +159,12 @@ def port_number(port: str) -> int:
 
 # ---------------------------------------------------------------- operations
 def op_output_time_speed(
-    ports: str, speed: int, ramp_up_ms: int, run_ms: int, ramp_down_ms: int, brake: bool,
+    ports: str,
+    speed: int,
+    ramp_up_ms: int,
+    run_ms: int,
+    ramp_down_ms: int,
+    brake: bool,
     layer: int = 0,
 ) -> bytes:
     """opOUTPUT_TIME_SPEED: regulated speed [-100..100 %] for a time, then stop.
@@ -168,11 +173,22 @@ def op_output_time_speed(
     is what makes a silent host safe: every command is a lease with a time-to-live.
     """
     _check_int("speed", speed, -100, 100)
-    for name, value in (("ramp_up_ms", ramp_up_ms), ("run_ms", run_ms),
-                        ("ramp_down_ms", ramp_down_ms)):
+    for name, value in (
+        ("ramp_up_ms", ramp_up_ms),
+        ("run_ms", run_ms),
+        ("ramp_down_ms", ramp_down_ms),
+    ):
         _check_int(name, value, 0, 2**31 - 1)
-    return (bytes([OP_OUTPUT_TIME_SPEED]) + LCX(layer) + LCX(ports_mask(ports)) + LCX(speed)
-            + LCX(ramp_up_ms) + LCX(run_ms) + LCX(ramp_down_ms) + LCX(int(bool(brake))))
+    return (
+        bytes([OP_OUTPUT_TIME_SPEED])
+        + LCX(layer)
+        + LCX(ports_mask(ports))
+        + LCX(speed)
+        + LCX(ramp_up_ms)
+        + LCX(run_ms)
+        + LCX(ramp_down_ms)
+        + LCX(int(bool(brake)))
+    )
 
 
 def op_output_speed(ports: str, speed: int, layer: int = 0) -> bytes:
@@ -202,22 +218,41 @@ def op_output_get_count(port: str, global_offset: int, layer: int = 0) -> bytes:
 
 
 def op_input_device_ready_si(
-    sensor_port: int, global_offset: int, device_type: int = 0, mode: int = 0, layer: int = 0,
+    sensor_port: int,
+    global_offset: int,
+    device_type: int = 0,
+    mode: int = 0,
+    layer: int = 0,
 ) -> bytes:
     """opINPUT_DEVICE READY_SI: one SI value (float32) of a sensor port.
 
     A motor port X is read as sensor ``16 + NO(X)``; mode 0 of a tacho motor is degrees.
     ``device_type`` 0 keeps the present type.
     """
-    return (bytes([OP_INPUT_DEVICE]) + LCX(INPUT_DEVICE_READY_SI) + LCX(layer) + LCX(sensor_port)
-            + LCX(device_type) + LCX(mode) + LCX(1) + GVX(global_offset))
+    return (
+        bytes([OP_INPUT_DEVICE])
+        + LCX(INPUT_DEVICE_READY_SI)
+        + LCX(layer)
+        + LCX(sensor_port)
+        + LCX(device_type)
+        + LCX(mode)
+        + LCX(1)
+        + GVX(global_offset)
+    )
 
 
-def op_input_readsi(sensor_port: int, global_offset: int, device_type: int = 0, mode: int = 0,
-                    layer: int = 0) -> bytes:
+def op_input_readsi(
+    sensor_port: int, global_offset: int, device_type: int = 0, mode: int = 0, layer: int = 0
+) -> bytes:
     """opINPUT_READSI: the SI value (float32) of a sensor port, without waiting for ready."""
-    return (bytes([OP_INPUT_READSI]) + LCX(layer) + LCX(sensor_port) + LCX(device_type)
-            + LCX(mode) + GVX(global_offset))
+    return (
+        bytes([OP_INPUT_READSI])
+        + LCX(layer)
+        + LCX(sensor_port)
+        + LCX(device_type)
+        + LCX(mode)
+        + GVX(global_offset)
+    )
 
 
 def motor_sensor_port(port: str) -> int:
@@ -234,13 +269,20 @@ def memory_header(global_bytes: int, local_bytes: int) -> bytes:
 
 
 def direct_command(
-    ops: bytes, counter: int, reply: bool = True, global_bytes: int = 0, local_bytes: int = 0,
+    ops: bytes,
+    counter: int,
+    reply: bool = True,
+    global_bytes: int = 0,
+    local_bytes: int = 0,
 ) -> bytes:
     """A complete direct command message (length prefix included)."""
     _check_int("counter", counter, 0, 0xFFFF)
-    body = (struct.pack("<H", counter)
-            + bytes([DIRECT_COMMAND_REPLY if reply else DIRECT_COMMAND_NO_REPLY])
-            + memory_header(global_bytes, local_bytes) + bytes(ops))
+    body = (
+        struct.pack("<H", counter)
+        + bytes([DIRECT_COMMAND_REPLY if reply else DIRECT_COMMAND_NO_REPLY])
+        + memory_header(global_bytes, local_bytes)
+        + bytes(ops)
+    )
     if len(body) + 2 > MAX_MESSAGE:
         raise EV3ProtocolError(f"direct command of {len(body) + 2} bytes exceeds {MAX_MESSAGE}")
     return struct.pack("<H", len(body)) + body
@@ -267,8 +309,9 @@ def parse_direct_command(message: bytes) -> DirectCommand:
     counter, ctype, header = struct.unpack_from("<HBH", message, 2)
     if ctype not in (DIRECT_COMMAND_REPLY, DIRECT_COMMAND_NO_REPLY):
         raise EV3ProtocolError(f"not a direct command: type 0x{ctype:02X}")
-    return DirectCommand(counter, ctype == DIRECT_COMMAND_REPLY, header & 0x3FF, header >> 10,
-                         bytes(message[7:]))
+    return DirectCommand(
+        counter, ctype == DIRECT_COMMAND_REPLY, header & 0x3FF, header >> 10, bytes(message[7:])
+    )
 
 
 @dataclass(frozen=True)

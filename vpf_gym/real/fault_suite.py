@@ -36,8 +36,18 @@ from vpf_gym.real.robot_env import RealRobotEnv, RealRobotError, SimReset
 from vpf_gym.real.sim_robot import SimDrive
 from vpf_gym.vision.camera import Camera
 
-FAULTS = ("none", "garbage", "crc", "split", "merge", "silence", "unplug", "replug", "camera",
-          "host_silent")
+FAULTS = (
+    "none",
+    "garbage",
+    "crc",
+    "split",
+    "merge",
+    "silence",
+    "unplug",
+    "replug",
+    "camera",
+    "host_silent",
+)
 BACKENDS = ("bridge", "ev3")
 STANDSTILL_LIMIT = 0.5  # [s] motors must be at rest this long after the host went silent
 
@@ -70,22 +80,28 @@ class FaultResult:
         return ok
 
 
-def _device(backend: str, drive: SimDrive, transport: str, faults: Faults,
-            seed: int) -> SimDevice:
+def _device(backend: str, drive: SimDrive, transport: str, faults: Faults, seed: int) -> SimDevice:
     cls = SimBridgeFirmware if backend == "bridge" else SimEV3Brick
     return cls(drive=drive, transport=transport, faults=faults, seed=seed)
 
 
-def run_fault(fault: str, backend: str = "bridge", transport: str = "pty", steps: int = 24,
-              dt: float = 0.1, seed: int = 0) -> FaultResult:
+def run_fault(
+    fault: str,
+    backend: str = "bridge",
+    transport: str = "pty",
+    steps: int = 24,
+    dt: float = 0.1,
+    seed: int = 0,
+) -> FaultResult:
     """Run one episode with one fault injected at step ``steps // 3``."""
     if fault not in FAULTS:
         raise ValueError(f"unknown fault {fault!r}; allowed: {', '.join(FAULTS)}")
     if backend not in BACKENDS:
         raise ValueError(f"unknown backend {backend!r}; allowed: {', '.join(BACKENDS)}")
     if fault == "replug" and transport != "socket":
-        raise ValueError("the 'replug' fault needs transport='socket' (a pty path cannot "
-                         "come back)")
+        raise ValueError(
+            "the 'replug' fault needs transport='socket' (a pty path cannot come back)"
+        )
     from vpf_gym.baselines import PIDController
     from vpf_gym.envs.ground import Floor
     from vpf_gym.paths import make_path
@@ -100,12 +116,22 @@ def run_fault(fault: str, backend: str = "bridge", transport: str = "pty", steps
     source = SyntheticSource(drive, camera, floor, fps=30)
     env = None
     try:
-        env = RealRobotEnv(link=f"{backend}:{device.url}", camera=source, calibration=camera,
-                           obs_type="features", dt=dt, handle_sigint=False,
-                           reset_routine=SimReset.on_path(drive, path, camera, 0.05, 0.01))
+        env = RealRobotEnv(
+            link=f"{backend}:{device.url}",
+            camera=source,
+            calibration=camera,
+            obs_type="features",
+            dt=dt,
+            handle_sigint=False,
+            reset_routine=SimReset.on_path(drive, path, camera, 0.05, 0.01),
+        )
         link = env.link
-        result.step_bound = (dt + env.frame_timeout + 2 * link.reply_timeout  # type: ignore[attr-defined]
-                             + 0.1)  # scheduling margin of a loaded 2-core machine
+        result.step_bound = (
+            dt
+            + env.frame_timeout
+            + 2 * link.reply_timeout  # type: ignore[attr-defined]
+            + 0.1
+        )  # scheduling margin of a loaded 2-core machine
         agent = PIDController.from_env(env)
         obs, info = env.reset(seed=seed)
         at = steps // 3
@@ -126,9 +152,19 @@ def run_fault(fault: str, backend: str = "bridge", transport: str = "pty", steps
             if terminated or truncated:
                 result.truncated_by = info["fault"] or "path lost"
                 break
-        result.info_tail = {k: float(info[k]) for k in (
-            "crc_errors", "link_timeouts", "io_errors", "reconnects", "frame_timeouts",
-            "overrun", "frame_age", "rtt")}
+        result.info_tail = {
+            k: float(info[k])
+            for k in (
+                "crc_errors",
+                "link_timeouts",
+                "io_errors",
+                "reconnects",
+                "frame_timeouts",
+                "overrun",
+                "frame_age",
+                "rtt",
+            )
+        }
         result.reported = _reported(fault, info, result, link)
     except RealRobotError as exc:  # documented, but none is expected in these runs
         result.error = f"{type(exc).__name__}: {exc}"
@@ -141,8 +177,9 @@ def run_fault(fault: str, backend: str = "bridge", transport: str = "pty", steps
             source.close()
         time.sleep(0.05)
         device.close()
-    result.injected = (sum(device.injected.values())
-                       + (1 if fault in ("camera", "host_silent", "silence") else 0))
+    result.injected = sum(device.injected.values()) + (
+        1 if fault in ("camera", "host_silent", "silence") else 0
+    )
     if fault in ("silence", "unplug", "host_silent") and device.stop_events:
         ev = device.stop_events[0]
         result.stop_latency = ev.stop_latency
@@ -150,8 +187,9 @@ def run_fault(fault: str, backend: str = "bridge", transport: str = "pty", steps
     return result
 
 
-def _inject(fault: str, device: SimDevice, source: SyntheticSource, faults: Faults,
-            result: FaultResult) -> None:
+def _inject(
+    fault: str, device: SimDevice, source: SyntheticSource, faults: Faults, result: FaultResult
+) -> None:
     if fault == "garbage":
         faults.garbage_prob = 0.5
     elif fault == "crc":
@@ -175,8 +213,13 @@ def _inject(fault: str, device: SimDevice, source: SyntheticSource, faults: Faul
 
 def _reported(fault: str, info: dict, result: FaultResult, link: object) -> bool:
     stats = link.stats  # type: ignore[attr-defined]
-    result.detected = (stats.timeouts + stats.framing_errors + stats.crc_errors
-                       + stats.stale_replies + stats.device_crc_errors)
+    result.detected = (
+        stats.timeouts
+        + stats.framing_errors
+        + stats.crc_errors
+        + stats.stale_replies
+        + stats.device_crc_errors
+    )
     if fault == "none":
         return True
     if fault == "split":
@@ -200,28 +243,38 @@ def _reported(fault: str, info: dict, result: FaultResult, link: object) -> bool
 
 def table(results: list[FaultResult]) -> str:
     """Markdown table of results."""
-    lines = ["| fault | backend | transport | steps | injected | detected | max step [s] | "
-             "bound [s] | reported | stop [s] | standstill [s] | ended by | survived |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    lines = [
+        "| fault | backend | transport | steps | injected | detected | max step [s] | "
+        "bound [s] | reported | stop [s] | standstill [s] | ended by | survived |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
     for r in results:
+
         def f(x: float) -> str:
             return "" if math.isnan(x) else f"{x:.3f}"
-        lines.append(f"| {r.fault} | {r.backend} | {r.transport} | {r.steps} | {r.injected} | "
-                     f"{r.detected} | "
-                     f"{r.max_step_time:.3f} | {r.step_bound:.3f} | {r.reported} | "
-                     f"{f(r.stop_latency)} | {f(r.standstill_latency)} | "
-                     f"{r.truncated_by or '-'} | {'yes' if r.survived else 'NO ' + r.error} |")
+
+        lines.append(
+            f"| {r.fault} | {r.backend} | {r.transport} | {r.steps} | {r.injected} | "
+            f"{r.detected} | "
+            f"{r.max_step_time:.3f} | {r.step_bound:.3f} | {r.reported} | "
+            f"{f(r.stop_latency)} | {f(r.standstill_latency)} | "
+            f"{r.truncated_by or '-'} | {'yes' if r.survived else 'NO ' + r.error} |"
+        )
     return "\n".join(lines)
 
 
 def summary(results: list[FaultResult]) -> str:
     """Markdown table per fault kind: runs, fault events injected, detected, survived."""
-    lines = ["| fault | runs | events injected | detected by the host | runs survived |",
-             "|---|---|---|---|---|"]
+    lines = [
+        "| fault | runs | events injected | detected by the host | runs survived |",
+        "|---|---|---|---|---|",
+    ]
     for fault in dict.fromkeys(r.fault for r in results):
         rs = [r for r in results if r.fault == fault]
-        lines.append(f"| {fault} | {len(rs)} | {sum(r.injected for r in rs)} | "
-                     f"{sum(r.detected for r in rs)} | {sum(r.survived for r in rs)}/{len(rs)} |")
+        lines.append(
+            f"| {fault} | {len(rs)} | {sum(r.injected for r in rs)} | "
+            f"{sum(r.detected for r in rs)} | {sum(r.survived for r in rs)}/{len(rs)} |"
+        )
     return "\n".join(lines)
 
 
@@ -229,8 +282,13 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--faults", nargs="*", default=list(FAULTS), help="faults to run")
     parser.add_argument("--backends", nargs="*", default=list(BACKENDS), help="bridge, ev3")
-    parser.add_argument("--seeds", type=int, nargs="*", default=[0],
-                        help="seeds of the fault injection (one run per seed)")
+    parser.add_argument(
+        "--seeds",
+        type=int,
+        nargs="*",
+        default=[0],
+        help="seeds of the fault injection (one run per seed)",
+    )
     args = parser.parse_args(argv)
     results = []
     for seed in args.seeds:

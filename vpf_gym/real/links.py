@@ -142,8 +142,15 @@ class Link(abc.ABC):
 class _SerialLink(Link):
     """A pyserial port that survives being unplugged: reopen on demand, count faults."""
 
-    def __init__(self, url: str, baudrate: int, reply_timeout: float, lease: float,
-                 reconnect_interval: float, open_timeout: float | None = None) -> None:
+    def __init__(
+        self,
+        url: str,
+        baudrate: int,
+        reply_timeout: float,
+        lease: float,
+        reconnect_interval: float,
+        open_timeout: float | None = None,
+    ) -> None:
         super().__init__()
         if not url:
             raise LinkError("empty port URL; give e.g. /dev/rfcomm0, COM3 or socket://host:port")
@@ -173,8 +180,9 @@ class _SerialLink(Link):
 
         self._last_open_attempt = time.monotonic()
         try:
-            port = serial.serial_for_url(self.url, baudrate=self.baudrate, timeout=0.0,
-                                         write_timeout=self.reply_timeout)
+            port = serial.serial_for_url(
+                self.url, baudrate=self.baudrate, timeout=0.0, write_timeout=self.reply_timeout
+            )
         except (serial.SerialException, OSError, ValueError) as exc:
             self._open_error = str(exc)
             return False
@@ -282,10 +290,19 @@ class EV3DirectLink(_SerialLink):
     ``reply_timeout`` [s].
     """
 
-    def __init__(self, url: str, right_port: str = "B", left_port: str = "C",
-                 polarity: tuple[int, int] = (1, 1), deg_per_s_at_full: float = 1050.0,
-                 lease: float = 0.25, reply_timeout: float = 0.1, baudrate: int = 115200,
-                 reconnect_interval: float = 0.5, max_plausible_speed: float = 40.0) -> None:
+    def __init__(
+        self,
+        url: str,
+        right_port: str = "B",
+        left_port: str = "C",
+        polarity: tuple[int, int] = (1, 1),
+        deg_per_s_at_full: float = 1050.0,
+        lease: float = 0.25,
+        reply_timeout: float = 0.1,
+        baudrate: int = 115200,
+        reconnect_interval: float = 0.5,
+        max_plausible_speed: float = 40.0,
+    ) -> None:
         ev3.port_number(right_port)
         ev3.port_number(left_port)
         if right_port.upper() == left_port.upper():
@@ -293,8 +310,9 @@ class EV3DirectLink(_SerialLink):
         if any(p not in (1, -1) for p in polarity):
             raise ValueError(f"polarity entries must be +1 or -1, got {polarity}")
         if not 100.0 <= deg_per_s_at_full <= 3000.0:
-            raise ValueError(f"deg_per_s_at_full must be in [100, 3000] deg/s, "
-                             f"got {deg_per_s_at_full}")
+            raise ValueError(
+                f"deg_per_s_at_full must be in [100, 3000] deg/s, got {deg_per_s_at_full}"
+            )
         self.ports = (right_port.upper(), left_port.upper())
         self.polarity = polarity
         self.deg_per_s_at_full = deg_per_s_at_full
@@ -376,8 +394,9 @@ class EV3DirectLink(_SerialLink):
                     self.stats.framing_errors += 1
                     return None
             self._prev = (now, deg1, deg2)
-            self._latest = WheelState(now, math.radians(deg1), math.radians(deg2), s1, s2,
-                                      self.stats.last_rtt)
+            self._latest = WheelState(
+                now, math.radians(deg1), math.radians(deg2), s1, s2, self.stats.last_rtt
+            )
             return self._latest
 
     def stop(self) -> None:
@@ -401,9 +420,15 @@ class BridgeLink(_SerialLink):
     ``ttl = lease`` answered by a ``STATE`` matched by its echoed sequence number.
     """
 
-    def __init__(self, url: str, lease: float = 0.25, reply_timeout: float = 0.1,
-                 baudrate: int = 115200, reconnect_interval: float = 0.5,
-                 hello_timeout: float = 1.0) -> None:
+    def __init__(
+        self,
+        url: str,
+        lease: float = 0.25,
+        reply_timeout: float = 0.1,
+        baudrate: int = 115200,
+        reconnect_interval: float = 0.5,
+        hello_timeout: float = 1.0,
+    ) -> None:
         self._seq = 0
         self._decoder = bp.FrameDecoder()
         self.hello_timeout = hello_timeout
@@ -424,17 +449,21 @@ class BridgeLink(_SerialLink):
         if not isinstance(reply, bp.HelloReply):
             raise LinkError(f"no HELLO_REPLY from {self.url!r} within {self.hello_timeout} s")
         if reply.version != bp.PROTOCOL_VERSION:
-            raise LinkError(f"{self.url!r} speaks bridge protocol v{reply.version}, "
-                            f"this host speaks v{bp.PROTOCOL_VERSION}")
+            raise LinkError(
+                f"{self.url!r} speaks bridge protocol v{reply.version}, "
+                f"this host speaks v{bp.PROTOCOL_VERSION}"
+            )
         self.firmware = reply
 
     def _sync_decoder_stats(self, before: tuple[int, int, int]) -> None:
         self.stats.crc_errors += self._decoder.crc_errors - before[0]
-        self.stats.framing_errors += (self._decoder.framing_errors - before[1]
-                                      + self._decoder.malformed - before[2])
+        self.stats.framing_errors += (
+            self._decoder.framing_errors - before[1] + self._decoder.malformed - before[2]
+        )
 
-    def _request(self, msg: bp.Message, want: type[bp.Message],
-                 timeout: float) -> bp.Message | None:
+    def _request(
+        self, msg: bp.Message, want: type[bp.Message], timeout: float
+    ) -> bp.Message | None:
         sent_at = time.monotonic()
         self.stats.requests += 1
         # a leading delimiter ends any partial frame garbage left in the firmware's buffer
@@ -468,9 +497,15 @@ class BridgeLink(_SerialLink):
             self.stats.watchdog_trips += 1
         self.stats.device_crc_errors = m.crc_errors
         k = 2.0 * math.pi / cpr
-        return WheelState(time.monotonic(), (m.tacho1 - self._tacho_offset[0]) * k,
-                          (m.tacho2 - self._tacho_offset[1]) * k, m.speed1, m.speed2,
-                          self.stats.last_rtt, m.flags)
+        return WheelState(
+            time.monotonic(),
+            (m.tacho1 - self._tacho_offset[0]) * k,
+            (m.tacho2 - self._tacho_offset[1]) * k,
+            m.speed1,
+            m.speed2,
+            self.stats.last_rtt,
+            m.flags,
+        )
 
     def send_wheel_refs(self, w1: float, w2: float) -> WheelState | None:
         w1, w2 = self._check_speeds(w1, w2)
@@ -502,8 +537,13 @@ class SimLink(Link):
     ``lease`` [s] emulates the device watchdog.
     """
 
-    def __init__(self, drive: Drive | None = None, robot: RobotConfig | None = None,
-                 lease: float = 0.25, clock: Callable[[], float] = time.monotonic) -> None:
+    def __init__(
+        self,
+        drive: Drive | None = None,
+        robot: RobotConfig | None = None,
+        lease: float = 0.25,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
         super().__init__()
         self.clock = clock
         self.drive = drive or SimDrive(robot, t0=clock())
@@ -568,20 +608,26 @@ def parse_link_spec(spec: str) -> tuple[str, str]:
     ``ev3:COM4`` work. Raises :class:`LinkError` naming the allowed forms.
     """
     if not isinstance(spec, str) or not spec.strip():
-        raise LinkError(f"link spec must be a non-empty string like 'ev3:/dev/rfcomm0', "
-                        f"'bridge:socket://localhost:5000' or 'sim', got {spec!r}")
+        raise LinkError(
+            f"link spec must be a non-empty string like 'ev3:/dev/rfcomm0', "
+            f"'bridge:socket://localhost:5000' or 'sim', got {spec!r}"
+        )
     scheme, sep, url = spec.strip().partition(":")
     scheme = scheme.lower()
     if scheme not in _SCHEMES:
-        raise LinkError(f"unknown link type {scheme!r} in {spec!r}; allowed: "
-                        "'ev3:<port or URL>', 'bridge:<port or URL>', 'sim'")
+        raise LinkError(
+            f"unknown link type {scheme!r} in {spec!r}; allowed: "
+            "'ev3:<port or URL>', 'bridge:<port or URL>', 'sim'"
+        )
     if scheme == "sim":
         if url:
             raise LinkError(f"'sim' takes no port, got {spec!r}")
         return scheme, ""
     if not sep or not url:
-        raise LinkError(f"{scheme!r} needs a port, e.g. '{scheme}:/dev/rfcomm0', "
-                        f"'{scheme}:COM3' or '{scheme}:socket://localhost:5000'; got {spec!r}")
+        raise LinkError(
+            f"{scheme!r} needs a port, e.g. '{scheme}:/dev/rfcomm0', "
+            f"'{scheme}:COM3' or '{scheme}:socket://localhost:5000'; got {spec!r}"
+        )
     return scheme, url
 
 

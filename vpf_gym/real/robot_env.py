@@ -161,8 +161,11 @@ class RealRobotEnv(gym.Env):
         self.robot_config = RobotConfig.coerce(robot)
         if not isinstance(lost_frames, int) or lost_frames < 1:
             raise ValueError(f"lost_frames must be an int >= 1, got {lost_frames!r}")
-        for name, value in (("link_timeout", link_timeout), ("camera_timeout", camera_timeout),
-                            ("reset_timeout", reset_timeout)):
+        for name, value in (
+            ("link_timeout", link_timeout),
+            ("camera_timeout", camera_timeout),
+            ("reset_timeout", reset_timeout),
+        ):
             if not 0.0 < value <= 60.0:
                 raise ValueError(f"{name} must be in (0, 60] s, got {value}")
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
@@ -171,8 +174,9 @@ class RealRobotEnv(gym.Env):
         self.metadata = {**self.metadata, "render_fps": 1.0 / self.task.dt}
         # A robot in the real world is not reproducible: declare it, so that checkers
         # do not demand identical observations from identical seeds.
-        self.spec = EnvSpec("vpf_gym/RealRobot-v0", "vpf_gym.real.robot_env:RealRobotEnv",
-                            nondeterministic=True)
+        self.spec = EnvSpec(
+            "vpf_gym/RealRobot-v0", "vpf_gym.real.robot_env:RealRobotEnv", nondeterministic=True
+        )
 
         self.camera = self._load_camera(calibration)
         self.action_type = action_type
@@ -214,8 +218,10 @@ class RealRobotEnv(gym.Env):
     @staticmethod
     def _load_camera(calibration: str | Camera | None) -> Camera:
         if calibration is None:
-            logger.warning("RealRobotEnv: no calibration given, using the ideal camera of "
-                           "CameraConfig() (fine for dry runs, not for a real robot)")
+            logger.warning(
+                "RealRobotEnv: no calibration given, using the ideal camera of "
+                "CameraConfig() (fine for dry runs, not for a real robot)"
+            )
             return Camera.from_config()
         if isinstance(calibration, Camera):
             return calibration
@@ -225,14 +231,14 @@ class RealRobotEnv(gym.Env):
         if isinstance(camera, FrameSource):
             return camera
         if isinstance(camera, bool) or not isinstance(camera, (int, str)):
-            raise TypeError(f"camera must be a webcam index, a video file path or a "
-                            f"FrameSource, got {camera!r}")
+            raise TypeError(
+                f"camera must be a webcam index, a video file path or a FrameSource, got {camera!r}"
+            )
         if isinstance(camera, str) and not camera.startswith("/dev/"):
             return VideoFileSource(camera)
         from vpf_gym.real.camera_source import WebcamSource
 
-        return WebcamSource(camera, width=self.camera.width, height=self.camera.height,
-                            fps=30)
+        return WebcamSource(camera, width=self.camera.width, height=self.camera.height, fps=30)
 
     def _install_safety(self, handle_sigint: bool) -> None:
         ref = weakref.ref(self)
@@ -279,8 +285,10 @@ class RealRobotEnv(gym.Env):
             raise ResetError(f"no camera frame within reset_timeout = {self.reset_timeout} s")
         if features is None or not features.visible:
             reason = getattr(features, "reason", "")
-            raise ResetError(f"the path is not visible after the reset routine ({reason}); "
-                             "place the robot so that the tape crosses the image centre row")
+            raise ResetError(
+                f"the path is not visible after the reset routine ({reason}); "
+                "place the robot so that the tape crosses the image centre row"
+            )
         self._held = np.array([features.Z, features.theta_r, features.curvature])
         self._lost = 0
         self._steps = 0
@@ -362,8 +370,10 @@ class RealRobotEnv(gym.Env):
         finally:
             self.source.close()
             atexit.unregister(self._atexit)
-            if self._previous_sigint is not None and \
-                    threading.current_thread() is threading.main_thread():
+            if (
+                self._previous_sigint is not None
+                and threading.current_thread() is threading.main_thread()
+            ):
                 signal.signal(signal.SIGINT, self._previous_sigint)
 
     # ------------------------------------------------------------------ helpers
@@ -371,16 +381,18 @@ class RealRobotEnv(gym.Env):
         assert self._frame is not None
         image = self._frame.image
         if image.shape[:2] != (self.camera.height, self.camera.width):
-            image = cv2.resize(image, (self.camera.width, self.camera.height),
-                               interpolation=cv2.INTER_AREA)
+            image = cv2.resize(
+                image, (self.camera.width, self.camera.height), interpolation=cv2.INTER_AREA
+            )
         if gray:
             return cv2.cvtColor(image, cv2.COLOR_RGB2GRAY)
         return image
 
     def _extract(self, image: np.ndarray):
         if image.shape[:2] != (self.camera.height, self.camera.width):
-            image = cv2.resize(image, (self.camera.width, self.camera.height),
-                               interpolation=cv2.INTER_AREA)
+            image = cv2.resize(
+                image, (self.camera.width, self.camera.height), interpolation=cv2.INTER_AREA
+            )
         return self._features_fn(image, self.camera)
 
     def _velocities(self) -> tuple[float, float]:
@@ -395,8 +407,16 @@ class RealRobotEnv(gym.Env):
         features = np.array([*self._held, v, omega])
         return self._obs.observe(image, features)
 
-    def _info(self, features: Any, command: Any, now: float, fresh: bool, overrun: float,
-              fault: str, terms: dict[str, float]) -> dict[str, Any]:
+    def _info(
+        self,
+        features: Any,
+        command: Any,
+        now: float,
+        fresh: bool,
+        overrun: float,
+        fault: str,
+        terms: dict[str, float],
+    ) -> dict[str, Any]:
         state = self.link.latest_state()
         v, omega = self._velocities()
         st = self.link.stats
@@ -446,8 +466,9 @@ class SimReset:
         self.pose = pose
 
     @classmethod
-    def on_path(cls, drive: Any, path: Any, camera: Camera, s: float = 0.05,
-                offset: float = 0.0) -> SimReset:
+    def on_path(
+        cls, drive: Any, path: Any, camera: Camera, s: float = 0.05, offset: float = 0.0
+    ) -> SimReset:
         psi = float(path.heading(s))
         x_r = np.array([math.cos(psi), math.sin(psi)])
         y_r = np.array([-x_r[1], x_r[0]])
@@ -462,5 +483,11 @@ class SimReset:
         env.source.read(timeout=0.5)
 
 
-__all__ = ["CameraError", "RealRobotEnv", "RealRobotError", "ResetError", "SimReset",
-           "operator_reset"]
+__all__ = [
+    "CameraError",
+    "RealRobotEnv",
+    "RealRobotError",
+    "ResetError",
+    "SimReset",
+    "operator_reset",
+]

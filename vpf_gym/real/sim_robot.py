@@ -51,8 +51,12 @@ class SimDrive:
     depend on how often it is called.
     """
 
-    def __init__(self, robot: RobotConfig | None = None, pose: tuple[float, float, float] =
-                 (0.0, 0.0, 0.0), t0: float = 0.0) -> None:
+    def __init__(
+        self,
+        robot: RobotConfig | None = None,
+        pose: tuple[float, float, float] = (0.0, 0.0, 0.0),
+        t0: float = 0.0,
+    ) -> None:
         self.robot = robot or RobotConfig()
         self._lock = threading.Lock()
         self._t = t0
@@ -126,8 +130,18 @@ class SimDrive:
 
     def snapshot(self) -> DriveSnapshot:
         with self._lock:
-            return DriveSnapshot(self._t, self._x, self._y, self._psi, self._w[0], self._w[1],
-                                 self._theta[0], self._theta[1], self._ref[0], self._ref[1])
+            return DriveSnapshot(
+                self._t,
+                self._x,
+                self._y,
+                self._psi,
+                self._w[0],
+                self._w[1],
+                self._theta[0],
+                self._theta[1],
+                self._ref[0],
+                self._ref[1],
+            )
 
 
 class PymunkDrive:
@@ -139,8 +153,12 @@ class PymunkDrive:
     pymunk robot keeps wheel speeds only.
     """
 
-    def __init__(self, robot: RobotConfig | None = None, pose: tuple[float, float, float] =
-                 (0.0, 0.0, 0.0), t0: float = 0.0) -> None:
+    def __init__(
+        self,
+        robot: RobotConfig | None = None,
+        pose: tuple[float, float, float] = (0.0, 0.0, 0.0),
+        t0: float = 0.0,
+    ) -> None:
         from vpf_gym.envs.world import DiffDriveRobot
 
         self.robot = robot or RobotConfig()
@@ -179,8 +197,7 @@ class PymunkDrive:
         with self._lock:
             x, y, psi = self._sim.pose
             (w1, w2), (r1, r2) = self._sim.wheel_speeds, self._sim.wheel_refs
-            return DriveSnapshot(self._t, x, y, psi, w1, w2, self._theta[0], self._theta[1],
-                                 r1, r2)
+            return DriveSnapshot(self._t, x, y, psi, w1, w2, self._theta[0], self._theta[1], r1, r2)
 
 
 Drive = SimDrive | PymunkDrive  # what links, device simulators and cameras accept

@@ -37,9 +37,7 @@ def intrinsic_matrix(width: int, height: int, hfov: float) -> np.ndarray:
     ``hfov`` [rad] is the full horizontal field of view across the ``width`` [px].
     """
     fx = (width / 2.0) / math.tan(hfov / 2.0)
-    return np.array(
-        [[fx, 0.0, (width - 1) / 2.0], [0.0, fx, (height - 1) / 2.0], [0.0, 0.0, 1.0]]
-    )
+    return np.array([[fx, 0.0, (width - 1) / 2.0], [0.0, fx, (height - 1) / 2.0], [0.0, 0.0, 1.0]])
 
 
 def pose_rotation(tilt: float) -> np.ndarray:
@@ -170,8 +168,15 @@ class Camera:
             fs.release()
         elif path.endswith(".json"):
             with open(path, "w", encoding="utf-8") as f:
-                json.dump({"width": int(self.width), "height": int(self.height),
-                           "homography": np.asarray(self.homography).tolist()}, f, indent=2)
+                json.dump(
+                    {
+                        "width": int(self.width),
+                        "height": int(self.height),
+                        "homography": np.asarray(self.homography).tolist(),
+                    },
+                    f,
+                    indent=2,
+                )
         else:
             raise ValueError(f"calibration file must end in .json, .yaml or .yml, got {path!r}")
 

@@ -140,8 +140,16 @@ class _Circle:
 
     __slots__ = ("B", "D", "c", "ox", "oy", "tx", "ty")
 
-    def __init__(self, ox: float, oy: float, tx: float, ty: float,
-                 c: float = 0.0, B: float = 0.0, D: float = 0.0) -> None:
+    def __init__(
+        self,
+        ox: float,
+        oy: float,
+        tx: float,
+        ty: float,
+        c: float = 0.0,
+        B: float = 0.0,
+        D: float = 0.0,
+    ) -> None:
         self.ox, self.oy, self.tx, self.ty = ox, oy, tx, ty
         self.c, self.B, self.D = c, B, D
 
@@ -180,8 +188,12 @@ class _Circle:
         m = (2.0 * self.c * a + self.B) / (2.0 - 2.0 * self.c * b)
         norm = math.hypot(1.0, m)
         tx, ty = self.tx, self.ty
-        return (self.ox + a * tx - b * ty, self.oy + a * ty + b * tx,
-                (tx - m * ty) / norm, (ty + m * tx) / norm)
+        return (
+            self.ox + a * tx - b * ty,
+            self.oy + a * ty + b * tx,
+            (tx - m * ty) / norm,
+            (ty + m * tx) / norm,
+        )
 
     def cross_x(self, x: float, a0: float = 0.0) -> float:
         """Local abscissa a where the curve crosses the ground line x = const (Newton)."""
@@ -203,8 +215,9 @@ class _Circle:
         return a
 
 
-def _fit_circle(a: np.ndarray, b: np.ndarray, r2: np.ndarray, w: np.ndarray
-                ) -> tuple[float, float, float]:
+def _fit_circle(
+    a: np.ndarray, b: np.ndarray, r2: np.ndarray, w: np.ndarray
+) -> tuple[float, float, float]:
     """Weighted LSQ of c (a^2 + b^2) + B a + D = 2 b, unknowns (c, B, D)."""
     x = np.array((r2, a, np.ones_like(a)))
     xw = x * w
@@ -271,21 +284,24 @@ class FeatureExtractor:
         max_gap: float = 0.03,
     ) -> None:
         if not isinstance(camera, Camera):
-            raise TypeError(f"camera must be a vpf_gym.vision.camera.Camera, got "
-                            f"{type(camera).__name__}")
+            raise TypeError(
+                f"camera must be a vpf_gym.vision.camera.Camera, got {type(camera).__name__}"
+            )
         if threshold not in THRESHOLDS:
             raise ValueError(f"threshold must be one of {THRESHOLDS}, got {threshold!r}")
-        for name, value, lo, hi in (("line_width", line_width, 1e-3, 0.2),
-                                    ("window", window, 0.01, 0.5),
-                                    ("spacing", spacing, 0.005, 0.3),
-                                    ("min_contrast", min_contrast, 0.0, 255.0),
-                                    ("min_separation", min_separation, 0.0, 100.0),
-                                    ("tolerance", tolerance, 1e-4, 0.05),
-                                    ("max_gap", max_gap, 0.0, 0.2)):
-            if isinstance(value, bool) or not (isinstance(value, (int, float))
-                                               and lo <= value <= hi):
-                raise ValueError(f"FeatureExtractor.{name} must be in [{lo}, {hi}], "
-                                 f"got {value!r}")
+        for name, value, lo, hi in (
+            ("line_width", line_width, 1e-3, 0.2),
+            ("window", window, 0.01, 0.5),
+            ("spacing", spacing, 0.005, 0.3),
+            ("min_contrast", min_contrast, 0.0, 255.0),
+            ("min_separation", min_separation, 0.0, 100.0),
+            ("tolerance", tolerance, 1e-4, 0.05),
+            ("max_gap", max_gap, 0.0, 0.2),
+        ):
+            if isinstance(value, bool) or not (
+                isinstance(value, (int, float)) and lo <= value <= hi
+            ):
+                raise ValueError(f"FeatureExtractor.{name} must be in [{lo}, {hi}], got {value!r}")
         self.camera = camera
         self.line_width = float(line_width)
         self.window = float(window)
@@ -318,11 +334,14 @@ class FeatureExtractor:
         elif image.ndim == 3 and image.shape[2] == 3:
             gray = None
         else:
-            raise ValueError("image must be HxW or HxWx1 grey or HxWx3 RGB, got shape "
-                             f"{image.shape}")
+            raise ValueError(
+                f"image must be HxW or HxWx1 grey or HxWx3 RGB, got shape {image.shape}"
+            )
         if image.shape[:2] != (cam.height, cam.width):
-            raise ValueError(f"image is {image.shape[0]}x{image.shape[1]} (HxW) but the camera "
-                             f"is {cam.height}x{cam.width}; use camera.resized(...)")
+            raise ValueError(
+                f"image is {image.shape[0]}x{image.shape[1]} (HxW) but the camera "
+                f"is {cam.height}x{cam.width}; use camera.resized(...)"
+            )
         if gray is None:
             gray = cv2.cvtColor(np.ascontiguousarray(image), cv2.COLOR_RGB2GRAY)
         return np.ascontiguousarray(gray)
@@ -343,8 +362,11 @@ class FeatureExtractor:
         """
         if method not in METHODS:
             raise ValueError(f"method must be one of {METHODS}, got {method!r}")
-        if isinstance(lookahead, bool) or not isinstance(lookahead, (int, np.integer)) \
-                or lookahead < 0:
+        if (
+            isinstance(lookahead, bool)
+            or not isinstance(lookahead, (int, np.integer))
+            or lookahead < 0
+        ):
             raise ValueError(f"lookahead must be an int >= 0, got {lookahead!r}")
         if not (isinstance(lookahead_step, (int, float)) and 0.005 <= lookahead_step <= 0.5):
             raise ValueError(f"lookahead_step must be in [0.005, 0.5] m, got {lookahead_step!r}")
@@ -353,8 +375,9 @@ class FeatureExtractor:
 
         def invisible(reason: str) -> PathFeatures:
             logger.debug("path not visible: %s", reason)
-            return PathFeatures(_NAN, _NAN, _NAN, False, 0.0, _EMPTY2, la_s,
-                                np.full(lookahead, _NAN), reason)
+            return PathFeatures(
+                _NAN, _NAN, _NAN, False, 0.0, _EMPTY2, la_s, np.full(lookahead, _NAN), reason
+            )
 
         tb = self._t
         g = cv2.GaussianBlur(gray, (3, 3), 0)
@@ -362,8 +385,10 @@ class FeatureExtractor:
             # Flat-field: the floor seen through a grey closing wider than the tape (the
             # tape vanishes from it), then the image divided by it, so that uneven
             # light becomes a uniform floor at grey level 200 before the global step.
-            background = cv2.blur(cv2.morphologyEx(g, cv2.MORPH_CLOSE, self._kernel),
-                                  (self._kernel.shape[1], self._kernel.shape[0]))
+            background = cv2.blur(
+                cv2.morphologyEx(g, cv2.MORPH_CLOSE, self._kernel),
+                (self._kernel.shape[1], self._kernel.shape[0]),
+            )
             g = cv2.divide(g, np.maximum(background, 1), scale=200.0)
         levels = _levels(g)
         if levels is None:
@@ -396,8 +421,10 @@ class FeatureExtractor:
                 # and several tape widths on the ground (runs are sorted by row).
                 same = (label == label[i]).nonzero()[0]
                 j, k = same[0], same[-1]
-                if row[k] - row[j] >= 4 and math.hypot(
-                        px[k] - px[j], py[k] - py[j]) >= self.min_extent:
+                if (
+                    row[k] - row[j] >= 4
+                    and math.hypot(px[k] - px[j], py[k] - py[j]) >= self.min_extent
+                ):
                     best = i
                     break
             if best >= 0:
@@ -418,8 +445,7 @@ class FeatureExtractor:
             band = band[first]
         if band.size < 3:
             return invisible("too few tape rows at the horizon")
-        tx, ty = _unit_forward(float(px[band[-1]] - px[band[0]]),
-                               float(py[band[-1]] - py[band[0]]))
+        tx, ty = _unit_forward(float(px[band[-1]] - px[band[0]]), float(py[band[-1]] - py[band[0]]))
         circle = _Circle(float(px[best]), float(py[best]), tx, ty)
         circle.c, circle.B, circle.D = _fit_circle(*circle.local(z[band]), wts[band])
         if not math.isfinite(circle.c):
@@ -469,16 +495,27 @@ class FeatureExtractor:
         r_in = res[inl]
         rms = math.sqrt(float(r_in @ r_in) / r_in.size)
         support = float(a_in[-1] - a_in[0])
-        confidence = (min(1.0, support / (2.0 * self.window))
-                      * min(1.0, (separation - self.min_separation) / 4.0 + 0.25)
-                      * math.exp(-((rms / self.tolerance) ** 2)))
+        confidence = (
+            min(1.0, support / (2.0 * self.window))
+            * min(1.0, (separation - self.min_separation) / 4.0 + 0.25)
+            * math.exp(-((rms / self.tolerance) ** 2))
+        )
         la_c = self._lookahead(final, z, wts, la_s) if lookahead else _EMPTY1
-        return PathFeatures(Z, theta_r, curvature, True, min(max(confidence, 0.0), 1.0),
-                            z[inl].view(np.float64).reshape(-1, 2), la_s, la_c)
+        return PathFeatures(
+            Z,
+            theta_r,
+            curvature,
+            True,
+            min(max(confidence, 0.0), 1.0),
+            z[inl].view(np.float64).reshape(-1, 2),
+            la_s,
+            la_c,
+        )
 
     # ------------------------------------------------------------------ steps
-    def _runs(self, g: np.ndarray, mask: np.ndarray, labels: np.ndarray, tape: float,
-              floor: float) -> tuple[np.ndarray, ...] | None:
+    def _runs(
+        self, g: np.ndarray, mask: np.ndarray, labels: np.ndarray, tape: float, floor: float
+    ) -> tuple[np.ndarray, ...] | None:
         """Dark runs: row, centre u [px], component label, ground centre [m], weight."""
         w = mask.shape[1]
         tb = self._t
@@ -536,8 +573,7 @@ class FeatureExtractor:
             # quarter of the weight.
             mpp = tb.metres_per_px[row]
             full = ~cut
-            chord = (float(np.median(m0[full] * mpp[full])) if np.any(full)
-                     else self.line_width)
+            chord = float(np.median(m0[full] * mpp[full])) if np.any(full) else self.line_width
             half = 0.5 * chord / mpp[cut]
             inner = np.where(cut_l[cut], m0[cut] - 0.5 - half, w - 0.5 - m0[cut] + half)
             uc[cut] = inner
@@ -574,8 +610,9 @@ class FeatureExtractor:
         tx, ty = _unit_forward(tx, ty)
         return _reframe(circle, x, y, tx, ty)
 
-    def _three_point(self, px: np.ndarray, py: np.ndarray, a: np.ndarray
-                     ) -> tuple[float, float, float] | None:
+    def _three_point(
+        self, px: np.ndarray, py: np.ndarray, a: np.ndarray
+    ) -> tuple[float, float, float] | None:
         """The paper's estimate from the raw centre polyline (ordered along the path)."""
         if px.size < 3:
             return None
@@ -602,8 +639,9 @@ class FeatureExtractor:
         tx, ty = _unit_forward(cx, cy)
         return -float(ys[1]), -math.atan2(ty, tx), 2.0 * (ux * vy - uy * vx) / den
 
-    def _lookahead(self, start: _Circle, z: np.ndarray, wts: np.ndarray, la_s: np.ndarray
-                   ) -> np.ndarray:
+    def _lookahead(
+        self, start: _Circle, z: np.ndarray, wts: np.ndarray, la_s: np.ndarray
+    ) -> np.ndarray:
         """Curvature at arc lengths la_s ahead of P_r by sliding the circle fit."""
         out = np.full(la_s.size, _NAN)
         circle: _Circle | None = start
@@ -728,8 +766,9 @@ def _tables_cached(width: int, height: int, g_bytes: bytes, line_width: float) -
 
 
 def _tables(camera: Camera, line_width: float) -> _Tables:
-    return _tables_cached(camera.width, camera.height,
-                          np.ascontiguousarray(camera.homography).tobytes(), line_width)
+    return _tables_cached(
+        camera.width, camera.height, np.ascontiguousarray(camera.homography).tobytes(), line_width
+    )
 
 
 def _build_tables(camera: Camera, line_width: float) -> _Tables:
@@ -752,11 +791,20 @@ def _build_tables(camera: Camera, line_width: float) -> _Tables:
     for arr in (mpp, row_x, row_y, row_d, weight, row_inv_d, row_x_ground):
         arr.setflags(write=False)
     return _Tables(
-        expected_width=line_width / mpp, metres_per_px=mpp, horizon_rows=(rows[0], rows[-1]),
+        expected_width=line_width / mpp,
+        metres_per_px=mpp,
+        horizon_rows=(rows[0], rows[-1]),
         inv_u=(float(inv[0, 0]), float(inv[1, 0]), float(inv[2, 0])),
-        row_x=row_x, row_y=row_y, row_d=row_d, weight=weight, affine_rows=bool(affine),
-        row_x_ground=row_x_ground, row_inv_d=row_inv_d,
-        y_range=camera.horizon_y_range, H=camera.H)
+        row_x=row_x,
+        row_y=row_y,
+        row_d=row_d,
+        weight=weight,
+        affine_rows=bool(affine),
+        row_x_ground=row_x_ground,
+        row_inv_d=row_inv_d,
+        y_range=camera.horizon_y_range,
+        H=camera.H,
+    )
 
 
 @functools.lru_cache(maxsize=16)
@@ -780,8 +828,10 @@ def extract(
     per camera (keyed by size and homography), so repeated calls are cheap.
     """
     if not isinstance(camera, Camera):
-        raise TypeError(f"camera must be a vpf_gym.vision.camera.Camera, got "
-                        f"{type(camera).__name__}")
-    ex = _extractor_cached(camera.width, camera.height,
-                           np.ascontiguousarray(camera.homography).tobytes())
+        raise TypeError(
+            f"camera must be a vpf_gym.vision.camera.Camera, got {type(camera).__name__}"
+        )
+    ex = _extractor_cached(
+        camera.width, camera.height, np.ascontiguousarray(camera.homography).tobytes()
+    )
     return ex(image, lookahead=lookahead, lookahead_step=lookahead_step, method=method)

@@ -43,25 +43,40 @@ def render_polyline(
     cols = int(np.ceil((hi[1] - lo[1]) / resolution))
     rows = int(np.ceil((hi[0] - lo[0]) / resolution))
     # Raster: column grows with -y (left of the image is +y), row grows with -x (far at top).
-    ground_to_texel = np.array([
-        [0.0, -1.0 / resolution, hi[1] / resolution],
-        [-1.0 / resolution, 0.0, hi[0] / resolution],
-        [0.0, 0.0, 1.0],
-    ])
+    ground_to_texel = np.array(
+        [
+            [0.0, -1.0 / resolution, hi[1] / resolution],
+            [-1.0 / resolution, 0.0, hi[0] / resolution],
+            [0.0, 0.0, 1.0],
+        ]
+    )
     raster = np.full((rows, cols), floor, np.uint8)
     thickness = max(1, round(line_width / resolution))
     for poly in [points, *(extra or [])]:
         pts = np.asarray(poly, float) @ ground_to_texel[:2, :2].T + ground_to_texel[:2, 2]
-        cv2.polylines(raster, [np.round(pts * (1 << _SHIFT)).astype(np.int32)], False,
-                      int(tape), thickness, cv2.LINE_AA, _SHIFT)
+        cv2.polylines(
+            raster,
+            [np.round(pts * (1 << _SHIFT)).astype(np.int32)],
+            False,
+            int(tape),
+            thickness,
+            cv2.LINE_AA,
+            _SHIFT,
+        )
     image_to_texel = ground_to_texel @ camera.inverse
-    return cv2.warpPerspective(raster, image_to_texel, (camera.width, camera.height),
-                               flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
-                               borderMode=cv2.BORDER_CONSTANT, borderValue=int(floor))
+    return cv2.warpPerspective(
+        raster,
+        image_to_texel,
+        (camera.width, camera.height),
+        flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
+        borderMode=cv2.BORDER_CONSTANT,
+        borderValue=int(floor),
+    )
 
 
-def line_points(Z: float, theta_r: float, *, H: float = 0.25, length: float = 1.5,
-                step: float = 0.005) -> np.ndarray:
+def line_points(
+    Z: float, theta_r: float, *, H: float = 0.25, length: float = 1.5, step: float = 0.005
+) -> np.ndarray:
     """Ground points of a straight path crossing x = H at Z [m] with angle theta_r [rad].
 
     Sign conventions as in :mod:`vpf_gym.vision.features`: the crossing is (H, -Z) and
@@ -71,8 +86,15 @@ def line_points(Z: float, theta_r: float, *, H: float = 0.25, length: float = 1.
     return np.column_stack([H + s * np.cos(theta_r), -Z - s * np.sin(theta_r)])
 
 
-def arc_points(Z: float, theta_r: float, curvature: float, *, H: float = 0.25,
-               length: float = 1.5, step: float = 0.003) -> np.ndarray:
+def arc_points(
+    Z: float,
+    theta_r: float,
+    curvature: float,
+    *,
+    H: float = 0.25,
+    length: float = 1.5,
+    step: float = 0.003,
+) -> np.ndarray:
     """Ground points of a constant-curvature path through (H, -Z) with heading -theta_r.
 
     ``curvature`` [1/m] > 0 bends left (towards +y) travelling away from the robot.
