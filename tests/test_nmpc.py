@@ -294,3 +294,32 @@ def test_equilibrium_reference_settles_on_minus_asin_hc() -> None:
     x_zero = closed_loop("zero", c)
     assert x_zero[1] == pytest.approx(float(equilibrium_theta_r(c, H)), abs=1e-2)
     assert x_zero[0] > 0.05
+
+
+def test_paper_failure_mode_holds_the_input_at_the_bound_of_u() -> None:
+    # On a curve far beyond sin(0.3)/H the hard bounds have no solution: NC fails. With
+    # on_failure="saturate" (section 3.2) the input sits at +-u_max, never in between.
+    ctl = NMPCController(NMPCConfig(variant="NC", on_failure="saturate"))
+    rep = ctl.solve((0.06, -0.35), 3.0, 0.2, 0.25)
+    assert not rep.success and rep.fallback == "saturated"
+    assert abs(rep.u) == pytest.approx(ctl.config.u_max)
+    assert ctl.counters.saturated == 1
+    assert rep.stages >= 1
+
+
+def test_stages_count_the_nlp_solves_of_one_call() -> None:
+    nc = NMPCController(NMPCConfig(variant="NC"))
+    assert nc.solve((0.0, 0.0), 0.0, 0.1, 0.25).stages == 1
+    # At the corner of the field of view FC's first stage fails and the second restarts.
+    fc = NMPCController(NMPCConfig(variant="FC"))
+    rep = fc.solve((0.095, 0.75), 4.0, 0.2, 0.25)
+    assert rep.success and rep.second_stage and rep.stages >= 2
+    # SC tries all four terminal-region branches before giving up.
+    sc = NMPCController(NMPCConfig(variant="SC"))
+    rep = sc.solve((0.04, -0.2), 1.0, 0.2, 0.25)
+    assert not rep.success and rep.stages == 4
+
+
+def test_on_failure_is_validated() -> None:
+    with pytest.raises(ValueError, match="on_failure"):
+        NMPCConfig(on_failure="hold")

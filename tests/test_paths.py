@@ -4,13 +4,15 @@ import numpy as np
 import pytest
 
 from vpf_gym.paths import (
-    PAPER_CURVATURE_KNOTS,
+    SHAPE_CURVATURE_KNOTS,
     Path,
     circle_path,
     figure_eight_path,
+    fitted_paper_values,
     line_path,
     make_path,
     paper_path,
+    paper_sharp_path,
     random_path,
 )
 
@@ -58,15 +60,31 @@ def test_queries_interpolate_and_clamp():
         assert paper.curvature(s) == pytest.approx(paper.curvature(np.array([s]))[0], abs=1e-12)
 
 
-def test_paper_path_length_and_curvature_envelope():
+def test_paper_path_rests_on_what_the_paper_says():
     path = paper_path()
     assert path.length == pytest.approx(5.5)  # 550 samples of 0.2 s at 0.05 m/s
-    c = np.abs(path.kappa)
-    assert c.max() == pytest.approx(2.0)
-    limit = math.sin(0.3) / 0.25  # where the paper's hard bounds stay feasible
-    assert 0.5 < np.mean(c <= limit) < 0.9  # mostly below, a few sharper stretches
-    assert np.all(np.abs(np.diff(path.kappa)) < 0.05)  # continuous curvature
-    assert PAPER_CURVATURE_KNOTS[-1][0] == 5.5
+    c = path.kappa
+    # NC satisfied its hard bounds at 0.05 m/s (section 4.1): no steady state needs
+    # |theta_r| > 0.3 rad, i.e. |c| <= sin(0.3) / H everywhere.
+    assert np.abs(c).max() < math.sin(0.3) / 0.25
+    # "Variable curvature": bends of both signs and of different sharpness.
+    bends = {round(float(k), 3) for k in c if abs(k) > 0.05}
+    assert np.any(c > 0.1) and np.any(c < -0.1) and len(bends) > 10
+    assert np.all(np.abs(np.diff(c)) < 0.05)  # continuous curvature
+    assert SHAPE_CURVATURE_KNOTS[-1][0] == 5.5
+
+
+def test_paper_path_scale_and_the_sharp_stress_path():
+    sharp = paper_sharp_path()
+    assert np.abs(sharp.kappa).max() == pytest.approx(2.0)
+    limit = math.sin(0.3) / 0.25  # beyond it NC and SC have no feasible steady state
+    assert 0.5 < np.mean(np.abs(sharp.kappa) <= limit) < 0.9
+    half = paper_path(curvature_scale=0.5)
+    np.testing.assert_allclose(half.kappa, 0.5 * sharp.kappa, atol=1e-12)
+    fitted = fitted_paper_values()["path"]["curvature_scale"]
+    np.testing.assert_allclose(paper_path().kappa, fitted * sharp.kappa, atol=1e-12)
+    with pytest.raises(ValueError, match="curvature_scale must be in"):
+        paper_path(curvature_scale=-0.1)
 
 
 def test_line_crossings_rule_inputs():
@@ -96,7 +114,7 @@ def test_random_path_is_seeded_and_respects_knobs():
 def test_make_path_specs_and_errors():
     assert make_path("line").name == "line"
     assert make_path(np.array([[0, 0], [1, 0], [2, 1]])).length > 2.0
-    with pytest.raises(ValueError, match="unknown path 'spiral'; allowed: paper, line"):
+    with pytest.raises(ValueError, match="unknown path 'spiral'; allowed: paper, paper_sharp, line"):
         make_path("spiral")
     with pytest.raises(TypeError, match=r"unknown path_options \['radus'\].*radius"):
         make_path("circle", options={"radus": 1.0})

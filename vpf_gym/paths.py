@@ -281,13 +281,19 @@ class Path:
 
 
 # ---------------------------------------------------------------------- generators
-# The paper's experiment (Fig 5b) used an "arbitrary path" of variable curvature whose
-# exact shape is not published. Table 1 runs 550 samples of 0.2 s at 0.05 m/s, so the
-# path is about 5.5 m long. This fixed profile reproduces those properties: curvature
-# continuous (piecewise linear in s), mostly within the |c| <= sin(0.3)/0.25 = 1.18 1/m
-# that the paper's hard bounds allow, with three sharper stretches (1.6 to 2.0 1/m)
-# where NC and SC become infeasible and FC's relaxation matters.
-PAPER_CURVATURE_KNOTS = (
+# The paper's experiment (Fig 5b) used an "arbitrary path" of "variable curvature" whose
+# shape is not published. What the paper does say: Table 1 runs 550 samples of 0.2 s at
+# 0.05 m/s, so the path is about 5.5 m long; its curvature varies along it ("the
+# variable curvature profile tends to demand more of the control actions in many
+# instants", section 4); and at 0.05 m/s NC *satisfied* its constraints (section 4.1),
+# which needs |c| <= sin(0.3)/H = 1.18 1/m everywhere (past that no steady state keeps
+# |theta_r| <= 0.3 rad). The knots below fix a shape: six bends of both signs and
+# different sharpness, joined by linear curvature ramps (continuous curvature). The
+# ``paper`` path is this shape with its curvature scaled by ``curvature_scale``, the one
+# free number, fitted to the paper's Table 1 by ``benchmarks/fit_paper.py`` and stored in
+# ``vpf_gym/paper_fit.json``. ``paper_sharp`` is the unscaled shape (peaks of 2 1/m, 25 %
+# of it beyond 1.18 1/m): a stress test where NC and SC have no feasible solution.
+SHAPE_CURVATURE_KNOTS = (
     #  s [m]   c [1/m]
     (0.00, 0.0),
     (0.40, 0.0),
@@ -311,10 +317,34 @@ PAPER_CURVATURE_KNOTS = (
 )
 
 
-def paper_path(spacing: float = DEFAULT_SPACING) -> Path:
-    """The fixed 5.5 m variable-curvature benchmark path (see PAPER_CURVATURE_KNOTS)."""
-    sk, ck = zip(*PAPER_CURVATURE_KNOTS, strict=True)
+def fitted_paper_values() -> dict[str, Any]:
+    """The values fitted to the paper's Table 1 (``vpf_gym/paper_fit.json``)."""
+    import json
+    from importlib import resources
+
+    text = resources.files("vpf_gym").joinpath("paper_fit.json").read_text(encoding="utf-8")
+    return json.loads(text)
+
+
+def paper_path(curvature_scale: float | None = None, spacing: float = DEFAULT_SPACING) -> Path:
+    """The 5.5 m variable-curvature path of the paper's experiments.
+
+    ``curvature_scale`` [-] multiplies the curvature of SHAPE_CURVATURE_KNOTS; ``None``
+    takes the value fitted to Table 1 (``fitted_paper_values()["path"]``).
+    """
+    if curvature_scale is None:
+        curvature_scale = float(fitted_paper_values()["path"]["curvature_scale"])
+    if not (math.isfinite(curvature_scale) and 0.0 <= curvature_scale <= 2.0):
+        raise ValueError(f"curvature_scale must be in [0, 2], got {curvature_scale!r}")
+    sk, ck = zip(*SHAPE_CURVATURE_KNOTS, strict=True)
+    ck = tuple(curvature_scale * c for c in ck)
     return Path.from_curvature((sk, ck), length=sk[-1], spacing=spacing, name="paper")
+
+
+def paper_sharp_path(spacing: float = DEFAULT_SPACING) -> Path:
+    """The paper path's shape at full curvature (peaks 2 1/m): NC and SC infeasible there."""
+    sk, ck = zip(*SHAPE_CURVATURE_KNOTS, strict=True)
+    return Path.from_curvature((sk, ck), length=sk[-1], spacing=spacing, name="paper_sharp")
 
 
 def line_path(length: float = 3.0, spacing: float = DEFAULT_SPACING) -> Path:
@@ -438,6 +468,7 @@ def random_path(
 
 GENERATORS: dict[str, Callable[..., Path]] = {
     "paper": paper_path,
+    "paper_sharp": paper_sharp_path,
     "line": line_path,
     "circle": circle_path,
     "s_curve": s_curve_path,

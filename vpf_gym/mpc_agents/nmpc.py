@@ -65,9 +65,20 @@ reference. Nothing is printed.
 
 Failure handling: :meth:`NMPCController.solve` never raises. When the solve fails (the
 KKT check is not met: infeasible, iteration limit, numerical trouble, or an exception)
-the controller applies the next input of the last successful plan (shifted plan) while
-one is left, then the terminal law ``u = -alpha theta_r`` (clipped to the input bound)
-as the safe fallback. Each event is counted in :attr:`NMPCController.counters`.
+``on_failure`` decides what is applied:
+
+* ``"fallback"`` (default): the next input of the last successful plan (shifted plan)
+  while one is left, then the terminal law ``u = -alpha theta_r`` (clipped to the input
+  bound). This is safer than what the paper's controllers did.
+* ``"saturate"``: the paper's behaviour. Section 3.2: "If for some reason the reference
+  path leaves the camera's field of view, the feasibility will be lost holding the
+  control actions to the limits specified in U causing instability." The input is held
+  at the bound of U in the direction of the solver's last iterate (of ``-theta_r`` when
+  that iterate is zero or not finite): ``u = +-u_max``.
+
+Each event is counted in :attr:`NMPCController.counters`; :attr:`SolveReport.stages`
+and :attr:`SolveReport.iterations` say how much solver work a call took (the platform
+compute model of :mod:`vpf_gym.platform` charges for it).
 """
 
 from __future__ import annotations
@@ -82,6 +93,7 @@ from typing import Any, Literal
 import casadi as ca
 import numpy as np
 
+from vpf_gym.config import PAPER_VIEW_WINDOW
 from vpf_gym.mpc_agents import codegen
 from vpf_gym.mpc_agents.model import CA_BACKEND, HOLDS, ErrorModel, Hold, omega_from_u, z_dot
 
@@ -91,6 +103,7 @@ Variant = Literal["NC", "SC", "FC"]
 VARIANTS: tuple[str, ...] = ("NC", "SC", "FC")
 REFERENCES: tuple[str, ...] = ("zero", "equilibrium")
 SOLVERS: tuple[str, ...] = ("sqp", "ipopt")
+ON_FAILURE: tuple[str, ...] = ("fallback", "saturate")
 
 _ITER_SYMBOL = "vpf_sqp_iterations"
 _N_PARAM_FIXED = 4  # p = [Z0, theta0, v, H, c_0 .. c_{Tp-1} (, s_theta, s_Z for SC)]
@@ -114,7 +127,7 @@ class NMPCConfig:
     p: tuple[float, float] = (100.0, 100.0)  # [-] diag P of the terminal cost (SC)
     alpha: float = 2.0  # [1/s] terminal law u = -alpha theta_r (SC, and the fallback)
     omega_max: float = 2.0  # [rad/s] eq 31 / eq 41 limit, from RobotConfig.omega_max
-    fov: tuple[float, float] = (0.1, 0.8)  # [m, rad] field-of-view limits (eq 39, FC)
+    fov: tuple[float, float] = PAPER_VIEW_WINDOW  # [m, rad] field-of-view limits (eq 39, FC)
     x_tol: tuple[float, float] = (0.01, 0.05)  # [m, rad] FC tolerance x_tol (eq 38)
     fc_u_max: float = math.inf  # [rad/s] FC's lifted |u| bound (none by default)
     c_max: float = 5.0  # [1/m] curvature clip (keeps eq 40 regular in the FOV)
@@ -126,6 +139,7 @@ class NMPCConfig:
     max_iter: int = 30  # [-] SQP iteration limit
     tol: float = 1e-9  # [-] SQP primal and dual tolerance
     kkt_tol: tuple[float, float] = (1e-6, 1e-5)  # [-] (primal, dual) residual for success
+    on_failure: Literal["fallback", "saturate"] = "fallback"  # see the module docstring
 
     def __post_init__(self) -> None:
         _check(self.variant in VARIANTS, "variant", f"one of {VARIANTS}", self.variant)
@@ -133,6 +147,7 @@ class NMPCConfig:
         _check(self.solver in SOLVERS, "solver", f"one of {SOLVERS}", self.solver)
         _check(self.hold in HOLDS, "hold", f"one of {HOLDS}", self.hold)
         _check(self.compile in (None, True, False), "compile", "None, True or False", self.compile)
+        _check(self.on_failure in ON_FAILURE, "on_failure", f"one of {ON_FAILURE}", self.on_failure)
         for name in ("horizon", "control_horizon", "n_sub", "max_iter"):
             val = getattr(self, name)
             _check(
@@ -212,7 +227,10 @@ class SolveReport:
     are the state bounds used and ``relaxation`` how far they exceed the nominal ones
     (FC). ``constraint_violation`` is the largest violation of those bounds at the
     returned plan; ``dual_residual`` the KKT stationarity residual. ``fallback`` is
-    ``None``, ``"shifted"`` (the previous plan, shifted) or ``"terminal_law"``.
+    ``None``, ``"shifted"`` (the previous plan, shifted), ``"terminal_law"`` or
+    ``"saturated"`` (``on_failure="saturate"``). ``stages`` counts the NLP solves the
+    call started (SC's terminal-region branches, FC's second-stage restarts, an IPOPT
+    rescue), ``iterations`` their SQP iterations in total.
     """
 
     status: str
@@ -232,6 +250,7 @@ class SolveReport:
     omega: float  # [rad/s] eq 41
     fallback: str | None = None
     backend: str = ""
+    stages: int = 1  # [-] NLP solves started by this call
 
 
 @dataclass
@@ -243,6 +262,7 @@ class Counters:
     exceptions: int = 0
     shifted: int = 0
     fallback: int = 0
+    saturated: int = 0
     second_stage: int = 0
     ipopt_rescue: int = 0
     relaxed: int = 0
@@ -475,6 +495,7 @@ class NMPCController:
         cfg = self.config
         self._prob = _build_problem(cfg)
         self.counters = Counters()
+        self._stages = 0  # NLP solves started by the current call
         self.backend = ""
         self._iter_ref: Any = None
         self._make_backend()
@@ -601,6 +622,7 @@ class NMPCController:
     def _solve_stage(self, relax: float) -> tuple[int, bool, str]:
         """One bounds + solve + KKT pass; returns (iterations, success, status)."""
         cfg = self.config
+        self._stages += 1
         self._relax[0] = relax
         ret = self._step()
         pr_inf, du_inf = float(self._o_pr[0]), float(self._o_du[0])
@@ -629,6 +651,7 @@ class NMPCController:
         """FC: solve the field-of-view-bounded problem with IPOPT into the output buffers."""
         cfg, prob = self.config, self._prob
         self.counters.ipopt_rescue += 1
+        self._stages += 1
         if self._rescue is None:
             self._rescue = ca.nlpsol("vpf_rescue", "ipopt", prob.solver_nlp, _ipopt_options(cfg))
         w0 = np.zeros(prob.n_u)
@@ -694,6 +717,7 @@ class NMPCController:
 
     def _solve(self, x0: Any, c: Any, v: float, H: float, t0: float) -> SolveReport:
         cfg = self.config
+        self._stages = 0
         self._set_params(x0, c, v, H)
         fc = cfg.variant == "FC"
         if cfg.variant == "SC":
@@ -749,6 +773,7 @@ class NMPCController:
             omega_raw=float(self._o_om[0]),
             omega=0.0,
             backend=self.backend,
+            stages=self._stages,
         )
         if ok:
             self._plan = w.copy()
@@ -786,10 +811,22 @@ class NMPCController:
         )
 
     def _apply_fallback(self, report: SolveReport, x0: Any, c: Any, v: float) -> None:
-        """Shifted previous plan while one is left, else the terminal law (or u = 0)."""
+        """``on_failure``: the paper's saturated input, or the shifted plan / terminal law."""
         cfg = self.config
         self._plan_age += 1
-        if self._plan is not None and self._plan_age < self._plan.size:
+        if cfg.on_failure == "saturate":
+            # The solver's last iterate says which way it was pushing; without one, the
+            # direction that reduces theta_r.
+            u0 = float(report.u_plan[0]) if report.u_plan.size else 0.0
+            if u0 == 0.0 or not math.isfinite(u0):
+                th = float(x0[1]) if len(x0) > 1 and math.isfinite(float(x0[1])) else 0.0
+                u0 = -th
+            # FC's U has no bound; its failures hold the nominal one instead.
+            bound = cfg.input_bound if math.isfinite(cfg.input_bound) else cfg.u_max
+            plan = np.full(cfg.control_horizon, _sign(u0) * bound)
+            report.fallback = "saturated"
+            self.counters.saturated += 1
+        elif self._plan is not None and self._plan_age < self._plan.size:
             plan = np.concatenate(
                 [self._plan[self._plan_age :], np.repeat(self._plan[-1], self._plan_age)]
             )

@@ -1,0 +1,112 @@
+"""The inputs of the paper's experiments (section 4) in one place, each with its evidence.
+
+:class:`PaperSetup` says how one cell of the paper experiment (an agent, a speed, a
+stage-cost reference and a seed) is run: which path, which observation, how much
+vision noise, which computer is in the loop and what NC and SC do when their problem
+becomes infeasible. Every input rests on a sentence of the paper:
+
+* **Path** ``paper``: 5.5 m ("550 samples" at 0.05 m/s, Ts = 0.2 s, Table 1), "variable
+  curvature" (section 4), NC feasible at 0.05 m/s ("the constraints have been
+  satisfied", section 4.1). Its one free number, the curvature scale, is fitted.
+* **View window**: "The visual system was calibrated considering the following limiting
+  values to state errors (limits of camera's field of view): Z = +-0.1 m; Theta_r =
+  +-0.8 rad" (section 4); the env's default ``view_window``.
+* **Measured v and omega**: the paper's v_TV of 0.8-1.3 m/s at a constant commanded v
+  (Tables 1-4) are measured signals; the robot's encoders (1 degree tacho counts) are
+  part of :class:`vpf_gym.config.RobotConfig`.
+* **Vision noise**: "peaks in processing time that are related to the low accuracy of
+  curvature data processed on line" (section 4.1): Gaussian pixel noise on the camera
+  image, its level fitted.
+* **The computer in the loop**: "the approach that provides guarantees for this
+  characteristic suffers from too high a computational cost, not allowing the
+  calculation of control actions by only Ts, not capturing new reference images"
+  (section 4.4): the ``paper_pc`` platform compute model of :mod:`vpf_gym.platform`,
+  its per-unit costs fitted.
+* **NC and SC when infeasible**: "the feasibility will be lost holding the control
+  actions to the limits specified in U causing instability" (section 3.2):
+  ``on_failure="saturate"``.
+* **Start**: a seeded start pose within a few mm and mrad of the path (the paper gives
+  none), so that outcomes are rates over seeds, not single runs.
+
+The fitted values live in ``vpf_gym/paper_fit.json``, written by
+``benchmarks/fit_paper.py`` from the paper's Table 1 only; nothing here is tuned by hand.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Mapping
+from typing import Any
+
+from vpf_gym.paths import fitted_paper_values
+
+VARIANTS = ("NC", "SC", "FC")
+SPEEDS = (0.05, 0.1, 0.2)  # [m/s] the paper's Tables 1-3
+REFERENCES = ("zero", "equilibrium")
+ON_FAILURE = ("saturate", "fallback")
+
+
+@dataclasses.dataclass(frozen=True)
+class PaperSetup:
+    """How to run one cell of the paper experiment; :meth:`fitted` gives the defaults."""
+
+    curvature_scale: float  # [-] of the ``paper`` path's shape (fitted)
+    image_noise: float  # [grey levels] std of the camera's pixel noise (fitted)
+    platform: Mapping[str, Any] | str | None  # compute model spec for vpf_gym.platform
+    obs: str = "rgb"  # what the agents see: the camera image, through the vision module
+    on_failure: str = "saturate"  # NC/SC when infeasible: the paper's, or "fallback"
+    start_offset: float = 0.003  # [m] start Z drawn uniformly in +- this per seed
+    start_heading: float = 0.005  # [rad] start theta_r drawn uniformly in +- this per seed
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.curvature_scale) and 0.0 <= self.curvature_scale <= 2.0):
+            raise ValueError(f"curvature_scale must be in [0, 2], got {self.curvature_scale!r}")
+        if not (math.isfinite(self.image_noise) and 0.0 <= self.image_noise <= 128.0):
+            raise ValueError(f"image_noise must be in [0, 128] grey levels, got {self.image_noise!r}")
+        if self.on_failure not in ON_FAILURE:
+            raise ValueError(f"on_failure must be one of {ON_FAILURE}, got {self.on_failure!r}")
+        if self.obs not in ("rgb", "gray", "features", "dict"):
+            raise ValueError(f"obs must be rgb, gray, features or dict, got {self.obs!r}")
+
+    @classmethod
+    def fitted(cls, **overrides: Any) -> PaperSetup:
+        """The setup with the values fitted to Table 1, and any field overridden."""
+        fit = fitted_paper_values()
+        values: dict[str, Any] = {
+            "curvature_scale": float(fit["path"]["curvature_scale"]),
+            "image_noise": float(fit["vision"]["image_noise"]),
+            "platform": dict(fit["platform"]),
+        }
+        values.update(overrides)
+        return cls(**values)
+
+    def replace(self, **changes: Any) -> PaperSetup:
+        return dataclasses.replace(self, **changes)
+
+    def env_kwargs(self, speed: float) -> dict[str, Any]:
+        """Keyword arguments of ``gym.make("VisualPathFollow-v0", **...)`` for one speed."""
+        return {
+            "speed": float(speed),
+            "path": "paper",
+            "path_options": {"curvature_scale": self.curvature_scale},
+            "obs_type": self.obs,
+            "randomization": {
+                "image_noise": self.image_noise,
+                "start_offset": self.start_offset,
+                "start_heading": self.start_heading,
+            },
+        }
+
+    def agent_kwargs(self, variant: str, reference: str) -> dict[str, Any]:
+        """Keyword arguments of the NMPC agent ``variant`` (NC, SC, FC)."""
+        if variant not in VARIANTS:
+            raise ValueError(f"variant must be one of {VARIANTS}, got {variant!r}")
+        if reference not in REFERENCES:
+            raise ValueError(f"reference must be one of {REFERENCES}, got {reference!r}")
+        return {"reference": reference, "on_failure": self.on_failure}
+
+    def as_dict(self) -> dict[str, Any]:
+        out = dataclasses.asdict(self)
+        out["platform"] = dict(self.platform) if isinstance(self.platform, Mapping) else self.platform
+        return out
