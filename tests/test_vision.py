@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 import vpf_gym  # noqa: F401 - registers the env
+from vpf_gym.config import PAPER_VIEW_WINDOW
 from vpf_gym.paths import circle_path
 from vpf_gym.vision.camera import Camera
 from vpf_gym.vision.features import FeatureExtractor, PathFeatures, extract
@@ -33,7 +34,8 @@ def render(points: np.ndarray, **kw) -> np.ndarray:
     ("z", "theta"), [(0.0, 0.0), (0.03, 0.2), (-0.05, -0.3), (0.08, -0.5), (-0.12, 0.4), (0.0, 0.7)]
 )
 def test_straight_line_at_known_offset_and_angle(z, theta):
-    f = extract(render(line_points(z, theta, H=H)), CAM)
+    # window=None: the geometry over the whole image, beyond the paper's window too.
+    f = extract(render(line_points(z, theta, H=H)), CAM, window=None)
     assert f.visible, f.reason
     assert f.Z == pytest.approx(z, abs=TOL_Z)
     assert f.theta_r == pytest.approx(theta, abs=TOL_TH)
@@ -46,12 +48,13 @@ def test_straight_line_at_known_offset_and_angle(z, theta):
 )
 def test_circle_of_known_radius(z, theta, c):
     img = render(arc_points(z, theta, c, H=H))
-    f = extract(img, CAM)
+    # window=None: Z = -0.1 sits on the window's edge, and this is about the geometry.
+    f = extract(img, CAM, window=None)
     assert f.visible, f.reason
     assert f.Z == pytest.approx(z, abs=TOL_Z)
     assert f.theta_r == pytest.approx(theta, abs=TOL_TH)
     assert f.curvature == pytest.approx(c, abs=TOL_C)
-    paper = extract(img, CAM, method="three_point")
+    paper = extract(img, CAM, method="three_point", window=None)
     assert paper.visible
     assert paper.Z == pytest.approx(z, abs=1e-3)
     assert paper.theta_r == pytest.approx(theta, abs=0.02)
@@ -182,6 +185,70 @@ def test_not_visible_says_so(name):
     f = extract(img, CAM, lookahead=2)
     assert _invisible(f), f
     assert f.lookahead_curvature.shape == (2,) and np.all(np.isnan(f.lookahead_curvature))
+
+
+# ----------------------------------------------------------------- the calibrated window
+def test_paper_window_is_the_default():
+    assert PAPER_VIEW_WINDOW == (0.1, 0.8)
+    assert FeatureExtractor(CAM).view_window == PAPER_VIEW_WINDOW
+    assert FeatureExtractor(CAM, view_window=None).view_window is None
+
+
+@pytest.mark.parametrize("method", ["lsq", "three_point"])
+def test_inside_the_paper_window_is_visible(method):
+    f = extract(render(line_points(0.09, 0.0, H=H)), CAM, method=method)
+    assert f.visible, f.reason
+    assert f.Z == pytest.approx(0.09, abs=1e-3)
+    f = extract(render(line_points(-0.09, -0.75, H=H)), CAM, method=method)
+    assert f.visible, f.reason
+    assert f.theta_r == pytest.approx(-0.75, abs=0.02)
+
+
+@pytest.mark.parametrize("method", ["lsq", "three_point"])
+@pytest.mark.parametrize(
+    ("z", "theta", "says"),
+    [(-0.12, 0.0, "Z = -0.120 m"), (0.0, 0.85, "theta_r = +0.850 rad"), (-0.05, -0.85, "-0.850")],
+)
+def test_outside_the_paper_window_is_not_visible(method, z, theta, says):
+    img = render(line_points(z, theta, H=H))
+    f = extract(img, CAM, lookahead=2, method=method)
+    assert _invisible(f), f
+    assert "outside the calibrated window" in f.reason and says in f.reason, f.reason
+    assert f.lookahead_curvature.shape == (2,) and np.all(np.isnan(f.lookahead_curvature))
+    # The image itself still sees these: window=None measures them (today's behaviour).
+    g = extract(img, CAM, window=None, method=method)
+    assert g.visible, g.reason
+    assert g.Z == pytest.approx(z, abs=1e-3)
+    assert g.theta_r == pytest.approx(theta, abs=0.01)
+
+
+def test_z_beyond_the_window_on_the_right_is_not_visible():
+    # Z = 0.12 m is past both the window and the right edge of the view (Z ~ 0.104 m).
+    f = extract(render(line_points(0.12, 0.0, H=H)), CAM)
+    assert _invisible(f), f
+    assert not extract(render(line_points(0.12, 0.0, H=H)), CAM, window=None).visible
+
+
+def test_window_does_not_leak_between_calls():
+    img = render(line_points(-0.12, 0.3, H=H))
+    assert not extract(img, CAM).visible
+    assert extract(img, CAM, window=None).visible
+    assert not extract(img, CAM).visible  # the default window again, not the cached None
+    assert extract(img, CAM, window=(0.15, 1.0)).visible
+    assert not extract(img, CAM, window=[0.11, 1.0]).visible
+    f = extract(img, CAM, window=(0.13, 0.25))
+    assert not f.visible and "theta_r = +0.300 rad" in f.reason and "0.25 rad" in f.reason
+    assert FeatureExtractor(CAM, view_window=None)(img).visible
+    assert not FeatureExtractor(CAM)(img).visible
+
+
+@pytest.mark.parametrize("bad", [(0.1,), (0.0, 0.8), (0.1, -1.0), (0.1, math.nan), 0.1, "ab"])
+def test_bad_window_raises(bad):
+    img = render(line_points(0.0, 0.0, H=H))
+    with pytest.raises(ValueError, match=r"extract\.window"):
+        extract(img, CAM, window=bad)
+    with pytest.raises(ValueError, match=r"FeatureExtractor\.view_window"):
+        FeatureExtractor(CAM, view_window=bad)
 
 
 # ----------------------------------------------------------------- robustness

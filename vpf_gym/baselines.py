@@ -28,7 +28,7 @@ from typing import Any
 
 import numpy as np
 
-from vpf_gym.config import RobotConfig
+from vpf_gym.config import PAPER_VIEW_WINDOW, RobotConfig
 from vpf_gym.mpc_agents.agent import (
     ActionMapper,
     EnvAgent,
@@ -39,7 +39,12 @@ from vpf_gym.mpc_agents.agent import (
 
 
 class _Classical(EnvAgent):
-    """Shared plumbing: observation -> features, omega -> action, held command."""
+    """Shared plumbing: observation -> features, omega -> action, held command.
+
+    ``view_window`` [m, rad]: the vision's (|Z|, |theta_r|) window for image
+    observations (default the paper's, None: the whole image; ``from_env`` takes the
+    env's ``task.view_window``).
+    """
 
     def __init__(
         self,
@@ -50,6 +55,7 @@ class _Classical(EnvAgent):
         dt: float = 0.2,
         action_type: str = "omega",
         source: str = "auto",
+        view_window: tuple[float, float] | None = PAPER_VIEW_WINDOW,
     ) -> None:
         if not (isinstance(H, (int, float)) and 0 < H < 5):
             raise ValueError(f"H must be a horizon distance in (0, 5) m, got {H!r}")
@@ -59,7 +65,7 @@ class _Classical(EnvAgent):
         self.speed = float(speed)
         self.dt = float(dt)
         self.robot = robot or RobotConfig()
-        self.reader = FeatureReader(camera, source)
+        self.reader = FeatureReader(camera, source, window=view_window)
         self.act = ActionMapper(action_type, self.robot, self.speed)
         self.last_observation: Observation | None = None
         self._last_omega = 0.0
@@ -122,8 +128,9 @@ class PIDController(_Classical):
         kd_theta: float = 0.0,
         integral_limit: float = 0.2,
         feedforward: bool = False,
+        view_window: tuple[float, float] | None = PAPER_VIEW_WINDOW,
     ) -> None:
-        super().__init__(H, speed, robot, camera, dt, action_type, source)
+        super().__init__(H, speed, robot, camera, dt, action_type, source, view_window)
         for name, val in (
             ("kp_z", kp_z),
             ("ki_z", ki_z),
@@ -180,8 +187,9 @@ class PurePursuit(_Classical):
         source: str = "auto",
         lookahead: float = 0.3,
         min_points: int = 5,
+        view_window: tuple[float, float] | None = PAPER_VIEW_WINDOW,
     ) -> None:
-        super().__init__(H, speed, robot, camera, dt, action_type, source)
+        super().__init__(H, speed, robot, camera, dt, action_type, source, view_window)
         if not (isinstance(lookahead, (int, float)) and 0 < lookahead < 5):
             raise ValueError(f"PurePursuit.lookahead must be in (0, 5) m, got {lookahead!r}")
         self.lookahead = float(lookahead)

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import numbers
 from collections.abc import Mapping
 from typing import Any, TypeVar
 
@@ -103,6 +104,30 @@ def _r(lo: float, hi: float, unit: str = "", lo_open: bool = False, hi_open: boo
 
 
 INF = math.inf
+# [m, rad] |Z|, |theta_r| limits of the paper's calibrated visual system (section 4)
+PAPER_VIEW_WINDOW = (0.1, 0.8)
+
+
+def check_view_window(owner: str, name: str, value: Any) -> tuple[float, float] | None:
+    """``None`` or a pair of finite numbers > 0 ([m, rad]); returns it as a float tuple.
+
+    Raises ``ValueError`` naming ``owner.name`` otherwise.
+    """
+    if value is None:
+        return None
+    ok = (
+        isinstance(value, (tuple, list))
+        and len(value) == 2
+        and all(
+            not isinstance(e, bool) and isinstance(e, numbers.Real) and 0 < e < INF for e in value
+        )
+    )
+    if not ok:
+        raise ValueError(
+            f"{owner}.{name} must be None or a pair (|Z| [m], |theta_r| [rad]) of finite "
+            f"numbers > 0, got {value!r}"
+        )
+    return (float(value[0]), float(value[1]))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -128,6 +153,9 @@ class RobotConfig(_Config):
     pid_kp: float = 0.12  # [PWM per rad/s] proportional gain of the wheel-speed PID
     pid_ki: float = 2.0  # [PWM per rad] integral gain
     pid_kd: float = 0.0  # [PWM s per rad] derivative gain
+    # [rad] per tacho count (EV3: 1 deg); 0 = ideal encoders (true wheel speeds measured)
+    encoder_resolution: float = math.radians(1.0)
+    speed_window: int = 1  # [ticks] count-difference window of the speed estimate
 
     _ranges = {
         "wheel_radius": _r(0.0, 0.5, "m", lo_open=True),
@@ -145,9 +173,13 @@ class RobotConfig(_Config):
         "pid_kp": _r(0.0, INF, "PWM/(rad/s)"),
         "pid_ki": _r(0.0, INF, "PWM/rad"),
         "pid_kd": _r(0.0, INF, "PWM s/rad"),
+        "encoder_resolution": _r(0.0, 0.5, "rad"),
     }
 
     def _validate(self) -> None:
+        w = self.speed_window
+        if isinstance(w, bool) or not isinstance(w, int) or w < 1:
+            raise ValueError(f"RobotConfig.speed_window must be an int in [1, inf) ticks, got {w!r}")
         if self.wheel_speed_limit > self.motor_no_load_speed:
             raise ValueError(
                 f"RobotConfig.wheel_speed_limit must be <= motor_no_load_speed "
@@ -237,6 +269,13 @@ class TaskConfig(_Config):
     start_heading: float = 0.0  # [rad] initial theta_r
     end_tolerance: float = 0.05  # [m] success when P_r is this close to the path's end
     reward: RewardConfig = dataclasses.field(default_factory=RewardConfig)
+    # [m, rad] (|Z|, |theta_r|) limits within which the path counts as visible; None:
+    # wherever the horizon line crosses it inside the image. The paper (section 4): "The
+    # visual system was calibrated considering the following limiting values to state
+    # errors (limits of camera's field of view): Z = +-0.1 m; Theta_r = +-0.8 rad."
+    view_window: tuple[float, float] | None = PAPER_VIEW_WINDOW
+    # [s] delay from a frame to its action taking effect; >= Ts drops frames
+    compute_delay: float = 0.0
 
     _ranges = {
         "speed": _r(0.0, 10.0, "m/s"),
@@ -246,11 +285,14 @@ class TaskConfig(_Config):
         "start_offset": _r(-1.0, 1.0, "m"),
         "start_heading": _r(-math.pi / 2, math.pi / 2, "rad", lo_open=True, hi_open=True),
         "end_tolerance": _r(0.0, 1.0, "m", lo_open=True),
+        "compute_delay": _r(0.0, 10.0, "s"),
     }
 
     def _validate(self) -> None:
         if not isinstance(self.path_options, Mapping):
             raise TypeError(f"TaskConfig.path_options must be a mapping, got {self.path_options!r}")
+        window = check_view_window("TaskConfig", "view_window", self.view_window)
+        object.__setattr__(self, "view_window", window)
         object.__setattr__(self, "reward", RewardConfig.coerce(self.reward))
 
 

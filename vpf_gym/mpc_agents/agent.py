@@ -34,7 +34,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from vpf_gym.config import RobotConfig
+from vpf_gym.config import PAPER_VIEW_WINDOW, RobotConfig, check_view_window
 from vpf_gym.kinematics import inverse_kinematics
 from vpf_gym.mpc_agents.nmpc import NMPCConfig, NMPCController, SolveReport
 
@@ -57,10 +57,11 @@ class Observation:
 
 
 def env_settings(env: Any) -> dict[str, Any]:
-    """Camera, robot, speed, period and action type of a VisualPathFollow env.
+    """Camera, robot, speed, period, action type and view window of a VisualPathFollow env.
 
-    Reads ``env.unwrapped.camera``, ``.robot_config``, ``.task.speed``, ``.task.dt`` and
-    ``.action_type``; the real robot env exposes the same attributes.
+    Reads ``env.unwrapped.camera``, ``.robot_config``, ``.task.speed``, ``.task.dt``,
+    ``.task.view_window`` and ``.action_type``; the real robot env exposes the same
+    attributes.
     """
     u = env.unwrapped
     return {
@@ -69,6 +70,7 @@ def env_settings(env: Any) -> dict[str, Any]:
         "speed": float(u.task.speed),
         "dt": float(u.task.dt),
         "action_type": u.action_type,
+        "view_window": getattr(u.task, "view_window", PAPER_VIEW_WINDOW),
     }
 
 
@@ -97,10 +99,19 @@ class ActionMapper:
 
 
 class FeatureReader:
-    """Turns an observation into :class:`Observation` (vision for images)."""
+    """Turns an observation into :class:`Observation` (vision for images).
+
+    ``window`` [m, rad] is the (|Z|, |theta_r|) view window passed to ``extract``
+    (default the paper's; None: the whole image); it does not filter feature vectors.
+    """
 
     def __init__(
-        self, camera: Any = None, source: str = "auto", preview: int = 0, preview_step: float = 0.02
+        self,
+        camera: Any = None,
+        source: str = "auto",
+        preview: int = 0,
+        preview_step: float = 0.02,
+        window: tuple[float, float] | None = PAPER_VIEW_WINDOW,
     ) -> None:
         if source not in SOURCES:
             raise ValueError(f"source must be one of {SOURCES}, got {source!r}")
@@ -108,6 +119,7 @@ class FeatureReader:
         self.source = source
         self.preview = preview
         self.preview_step = preview_step
+        self.window = check_view_window("FeatureReader", "window", window)
 
     def __call__(self, obs: Any) -> Observation:
         if isinstance(obs, dict):
@@ -141,10 +153,14 @@ class FeatureReader:
 
         if self.preview > 0:
             f = extract(
-                image, self.camera, lookahead=self.preview, lookahead_step=self.preview_step
+                image,
+                self.camera,
+                lookahead=self.preview,
+                lookahead_step=self.preview_step,
+                window=self.window,
             )
         else:
-            f = extract(image, self.camera)
+            f = extract(image, self.camera, window=self.window)
         ok = bool(
             f.visible
             and math.isfinite(f.Z)
@@ -166,9 +182,13 @@ class EnvAgent:
 
     @classmethod
     def from_env(cls, env: Any, **kwargs: Any) -> Any:
-        """Build from an env: camera H, robot, speed, Ts and action type (``env_settings``)."""
+        """Build from an env: camera H, robot, speed, Ts, action type and view window.
+
+        The settings come from ``env_settings``; keywords override them or set others.
+        """
         s = env_settings(env)
         kwargs.setdefault("action_type", s["action_type"])
+        kwargs.setdefault("view_window", s["view_window"])
         return cls(s["camera"].H, s["speed"], s["robot"], s["camera"], s["dt"], **kwargs)
 
 
@@ -179,8 +199,11 @@ class NMPCAgent(EnvAgent):
     (``omega_max`` feeds eqs 31 and 41), ``camera`` for image observations, ``dt`` [s]
     Ts, ``action_type`` of the env, ``source`` ("auto", "image", "features"),
     ``preview`` (True: use the vision's curvature look-ahead along the horizon instead
-    of holding c constant as the paper does), and any :class:`NMPCConfig` field as a
-    keyword (``reference="equilibrium"``, ``compile=False``, ...).
+    of holding c constant as the paper does), ``view_window`` [m, rad] the vision's
+    (|Z|, |theta_r|) window for image observations (default the paper's, None: the whole
+    image; ``from_env`` takes the env's ``task.view_window``), and any
+    :class:`NMPCConfig` field as a keyword (``reference="equilibrium"``,
+    ``compile=False``, ...).
     """
 
     variant: ClassVar[str] = "NC"
@@ -195,6 +218,7 @@ class NMPCAgent(EnvAgent):
         action_type: str = "omega",
         source: str = "auto",
         preview: bool = False,
+        view_window: tuple[float, float] | None = PAPER_VIEW_WINDOW,
         **config: Any,
     ) -> None:
         if not (isinstance(H, (int, float)) and 0 < H < 5):
@@ -213,7 +237,11 @@ class NMPCAgent(EnvAgent):
         self.controller = NMPCController(cfg)
         tp = cfg.horizon
         self.reader = FeatureReader(
-            camera, source, tp - 1 if preview else 0, max(0.005, min(0.5, self.speed * cfg.dt))
+            camera,
+            source,
+            tp - 1 if preview else 0,
+            max(0.005, min(0.5, self.speed * cfg.dt)),
+            view_window,
         )
         self.act = ActionMapper(action_type, self.robot, self.speed)
         self.last_report: SolveReport | None = None

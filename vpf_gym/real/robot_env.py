@@ -89,7 +89,9 @@ class RealRobotEnv(gym.Env):
 
     ## Episode End
 
-    * terminated: the path was not found in ``lost_frames`` consecutive fresh frames;
+    * terminated: the path was not found, or lay outside the calibrated window
+      ``task.view_window`` (default the paper's |Z| <= 0.1 m, |theta_r| <= 0.8 rad), in
+      ``lost_frames`` consecutive fresh frames;
     * truncated: no valid wheel state for ``link_timeout`` [s] (``info["fault"] ==
       "link"``) or no fresh frame for ``camera_timeout`` [s] (``"camera"``); the robot
       is stopped. Use a ``TimeLimit`` wrapper for a step budget.
@@ -393,7 +395,7 @@ class RealRobotEnv(gym.Env):
             image = cv2.resize(
                 image, (self.camera.width, self.camera.height), interpolation=cv2.INTER_AREA
             )
-        return self._features_fn(image, self.camera)
+        return self._features_fn(image, self.camera, window=self.task.view_window)
 
     def _velocities(self) -> tuple[float, float]:
         state = self.link.latest_state()
@@ -447,7 +449,7 @@ class RealRobotEnv(gym.Env):
         }
 
 
-def _features_function() -> Callable[[np.ndarray, Camera], Any]:
+def _features_function() -> Callable[..., Any]:
     from vpf_gym.vision.features import extract
 
     return extract

@@ -66,10 +66,18 @@ Method (all vectorised; per-camera tables are computed once per camera):
    giving the curvature at s = k * lookahead_step ahead of P_r, k = 1..K; NaN where
    the path is no longer visible.
 
-Limits: accuracy degrades (the p95 tail) where the tape leaves the image close to the
-horizon, so the arc seen on one side of P_r is short; near the right edge of the view
-(Z within ~1 mm of ``camera.z_limits[1]``) the visible/not-visible call can differ from
-the env's, whose centreline test has no such ambiguity.
+Limits: the path counts as visible only inside the calibrated window ``window`` =
+(|Z|, |theta_r|) limits, by default the paper's ``PAPER_VIEW_WINDOW`` (0.1 m, 0.8 rad;
+section 4: "The visual system was calibrated considering the following limiting values
+to state errors (limits of camera's field of view)"); an estimate outside it is
+reported as not visible, with the values in ``reason``. ``window=None`` accepts the path
+wherever the horizon line crosses it inside the image (Z from about -0.20 to +0.10 m
+for the paper's camera pose, lopsided by its 5 cm lateral offset). Accuracy degrades
+(the p95 tail) where the tape leaves the image close to the horizon, so the arc seen on
+one side of P_r is short; within the estimate's error (~1 mm, ~0.01 rad) of a window
+limit, or with ``window=None`` near the right edge of the view (Z within ~1 mm of
+``camera.z_limits[1]``), the visible/not-visible call can differ from the env's ground
+truth, which tests the true values.
 
 When the path is not visible (``visible=False``) ``Z``, ``theta_r`` and ``curvature``
 are NaN, ``confidence`` is 0 and ``points`` is empty: the caller decides what to hold
@@ -87,6 +95,7 @@ from typing import Literal
 import cv2
 import numpy as np
 
+from vpf_gym.config import PAPER_VIEW_WINDOW, check_view_window
 from vpf_gym.vision.camera import Camera
 
 __all__ = ["FeatureExtractor", "PathFeatures", "extract"]
@@ -116,7 +125,7 @@ class PathFeatures:
     Z: float  # [m] lateral offset of P_r, > 0 on the robot's right; NaN if not visible
     theta_r: float  # [rad] robot heading - path heading at P_r; NaN if not visible
     curvature: float  # [1/m] path curvature at P_r, > 0 bending left; NaN if not visible
-    visible: bool  # the path crosses the horizon line inside the image
+    visible: bool  # the path crosses the horizon line inside the image and the window
     confidence: float  # [0..1] heuristic quality of the estimate (0 when not visible)
     points: np.ndarray = dataclasses.field(default_factory=lambda: _EMPTY2)  # (N, 2) [m]
     lookahead_s: np.ndarray = dataclasses.field(default_factory=lambda: _EMPTY1)  # (K,) [m]
@@ -267,7 +276,9 @@ class FeatureExtractor:
     to the circle (1.5 x this in the full-window pass, 1.5 x for the look-ahead),
     ``max_gap`` [m] largest arc by which the fit may be extrapolated beyond the seen
     tape to reach the horizon (a gap with tape seen on both sides is interpolated; the
-    search for the main point looks at most 10 rows off the horizon).
+    search for the main point looks at most 10 rows off the horizon), ``view_window``
+    [m, rad] the (|Z|, |theta_r|) limits of the calibrated view outside which the path
+    is reported as not visible (default the paper's, None: the whole image).
     """
 
     def __init__(
@@ -282,6 +293,7 @@ class FeatureExtractor:
         min_separation: float = 4.0,
         tolerance: float = 0.004,
         max_gap: float = 0.03,
+        view_window: tuple[float, float] | None = PAPER_VIEW_WINDOW,
     ) -> None:
         if not isinstance(camera, Camera):
             raise TypeError(
@@ -311,6 +323,7 @@ class FeatureExtractor:
         self.min_separation = float(min_separation)
         self.tolerance = float(tolerance)
         self.max_gap = float(max_gap)
+        self.view_window = check_view_window("FeatureExtractor", "view_window", view_window)
         self.min_extent = 3.0 * self.line_width  # [m] shortest tape piece taken for the path
         self._t = _tables(camera, self.line_width)
         k = 2 * math.ceil(1.5 * float(self._t.expected_width.max())) + 1
@@ -491,6 +504,14 @@ class FeatureExtractor:
             if three is None:
                 return invisible("three-point estimate impossible (too short)")
             Z, theta_r, curvature = three
+        if self.view_window is not None and (
+            abs(Z) > self.view_window[0] or abs(theta_r) > self.view_window[1]
+        ):
+            return invisible(
+                f"outside the calibrated window: Z = {Z:+.3f} m, theta_r = {theta_r:+.3f} "
+                f"rad (limits |Z| <= {self.view_window[0]:g} m, "
+                f"|theta_r| <= {self.view_window[1]:g} rad)"
+            )
 
         r_in = res[inl]
         rms = math.sqrt(float(r_in @ r_in) / r_in.size)
@@ -808,9 +829,11 @@ def _build_tables(camera: Camera, line_width: float) -> _Tables:
 
 
 @functools.lru_cache(maxsize=16)
-def _extractor_cached(width: int, height: int, g_bytes: bytes) -> FeatureExtractor:
+def _extractor_cached(
+    width: int, height: int, g_bytes: bytes, view_window: tuple[float, float] | None
+) -> FeatureExtractor:
     g = np.frombuffer(g_bytes, dtype=np.float64).reshape(3, 3)
-    return FeatureExtractor(Camera(width, height, g.copy()))
+    return FeatureExtractor(Camera(width, height, g.copy()), view_window=view_window)
 
 
 def extract(
@@ -820,18 +843,25 @@ def extract(
     lookahead: int = 0,
     lookahead_step: float = 0.05,
     method: Method = "lsq",
+    window: tuple[float, float] | None = PAPER_VIEW_WINDOW,
 ) -> PathFeatures:
     """Path features of one image with the default :class:`FeatureExtractor` options.
 
     ``camera`` is the :class:`~vpf_gym.vision.camera.Camera` that took the image (the
-    env's ``env.unwrapped.camera``). Extractors (and their per-camera tables) are cached
-    per camera (keyed by size and homography), so repeated calls are cheap.
+    env's ``env.unwrapped.camera``). ``window`` [m, rad] is the (|Z|, |theta_r|) limits
+    of the calibrated view (``FeatureExtractor``'s ``view_window``; the env's
+    ``task.view_window``): default the paper's, None for the whole image. Extractors
+    (and their per-camera tables) are cached per camera and window (keyed by size,
+    homography and window), so repeated calls are cheap.
     """
     if not isinstance(camera, Camera):
         raise TypeError(
             f"camera must be a vpf_gym.vision.camera.Camera, got {type(camera).__name__}"
         )
     ex = _extractor_cached(
-        camera.width, camera.height, np.ascontiguousarray(camera.homography).tobytes()
+        camera.width,
+        camera.height,
+        np.ascontiguousarray(camera.homography).tobytes(),
+        check_view_window("extract", "window", window),
     )
     return ex(image, lookahead=lookahead, lookahead_step=lookahead_step, method=method)
