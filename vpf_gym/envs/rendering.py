@@ -74,22 +74,31 @@ class TopDownRenderer:
         if truth.get("visible"):
             p_r = np.array([camera.H, -truth["Z"]]) @ to_world.T + (x, y)
             cv2.circle(frame, tuple(self._px(p_r)[0]), 3, HORIZON_RGB, -1, cv2.LINE_AA)
-        self._inset(frame, camera_image, camera)
+        self._inset(frame, camera_image, camera, self._px(np.array([x, y]))[0])
         if self.mode == "human":
             self._show(frame)
         return frame
 
     @staticmethod
-    def _inset(frame: np.ndarray, image: np.ndarray, camera: Camera) -> None:
-        """Paste the camera image (with its horizon row marked) into the top-left corner."""
+    def _inset(frame: np.ndarray, image: np.ndarray, camera: Camera, robot_px: np.ndarray) -> None:
+        """Paste the camera image (horizon row marked) into the corner farthest from the robot.
+
+        A fixed corner would hide the robot whenever it drives there (on a long, flat
+        path the start is always under a top-left inset).
+        """
         h, w = frame.shape[:2]
         zoom = max(1, min(3, (w // 3) // image.shape[1]))
         inset = cv2.resize(image, None, fx=zoom, fy=zoom, interpolation=cv2.INTER_NEAREST)
         row = round((camera.horizon_row + 0.5) * zoom)
         cv2.line(inset, (0, row), (inset.shape[1] - 1, row), HORIZON_RGB, 1)
         ih, iw = min(inset.shape[0], h - 4), min(inset.shape[1], w - 4)
-        frame[2 : 2 + ih, 2 : 2 + iw] = inset[:ih, :iw]
-        cv2.rectangle(frame, (1, 1), (iw + 2, ih + 2), (0, 0, 0), 1)
+        corners = [(2, 2), (w - 2 - iw, 2), (2, h - 2 - ih), (w - 2 - iw, h - 2 - ih)]
+        x0, y0 = max(
+            corners,
+            key=lambda c: np.hypot(c[0] + iw / 2 - robot_px[0], c[1] + ih / 2 - robot_px[1]),
+        )
+        frame[y0 : y0 + ih, x0 : x0 + iw] = inset[:ih, :iw]
+        cv2.rectangle(frame, (x0 - 1, y0 - 1), (x0 + iw, y0 + ih), (0, 0, 0), 1)
 
     def _show(self, frame: np.ndarray) -> None:
         try:
