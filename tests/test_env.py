@@ -13,6 +13,7 @@ from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 import vpf_gym
 from vpf_gym.envs.observations import FEATURE_NAMES
+from vpf_gym.kinematics import forward_kinematics
 from vpf_gym.paths import circle_path, line_path
 
 INFO_KEYS = {
@@ -125,20 +126,27 @@ def test_env_pickles_mid_episode():
 
 def test_error_model_matches_the_simulated_kinematics():
     """Eqs 9-10 integrated over one step predict the simulator's next (Z, theta_r)."""
-    env = make(obs_type="features", path=circle_path(0.6, turns=2)).unwrapped
+    # Z drifts to ~0.103 m by the last step: past the paper's window, still in the image.
+    env = make(obs_type="features", path=circle_path(0.6, turns=2), view_window=None).unwrapped
     _, info = env.reset(seed=0)
     H, c = env.camera.H, 1 / 0.6
     for _ in range(2):  # settle the inner loop at a constant command
         _, *_, info = env.step(np.array([0.1], np.float32))
     for _ in range(8):
-        z, th, v, om = info["Z"], info["theta_r"], info["v"], info["omega"]
+        z, th = info["Z"], info["theta_r"]
+        before = env.robot.wheel_angles
+        _, *_, next_info = env.step(np.array([0.1], np.float32))
+        # The true mean (v, omega) over the step, from the wheel angles (no tyre slips
+        # here), not info["v"], info["omega"]: those are quantised encoder readings.
+        rates = [(a - b) / env.task.dt for a, b in zip(env.robot.wheel_angles, before, strict=True)]
+        v, om = forward_kinematics(*rates, env.robot_config)
         x = np.array([z, th])
         n = 200
         for _ in range(n):  # fine Euler integration of eqs 9-10 over Ts
             zdot = om * H + (om * x[0] + v) * math.tan(x[1])
             thdot = om - c * (v + om * x[0]) / math.cos(x[1])
             x = x + (env.task.dt / n) * np.array([zdot, thdot])
-        _, *_, info = env.step(np.array([0.1], np.float32))
+        info = next_info
         assert info["path_visible"]
         assert info["Z"] == pytest.approx(x[0], abs=2e-4)
         assert info["theta_r"] == pytest.approx(x[1], abs=1e-3)
@@ -169,6 +177,52 @@ def test_steering_away_loses_the_path():
     assert terminated and not info["is_success"] and not info["path_visible"]
     assert info["reward_terms"]["path_lost"] < 0 and step < 20
     assert info["Z"] > 0  # turned left, so the path is now to the right
+
+
+def test_leaving_the_paper_window_loses_the_path():
+    """Z = -0.1 m is well inside the image (down to -0.2 m) but the paper's limit."""
+    env = make(path="line", obs_type="features").unwrapped
+    assert env.task.view_window == (0.1, 0.8)
+    env.reset(seed=0)
+    # Placed just inside, turning right: the path on the left drifts further left.
+    _, info = env.place(0.5, -0.095, 0.0)
+    assert info["path_visible"]
+    for step in range(30):
+        prev = info
+        _, reward, terminated, truncated, info = env.step(np.array([-0.03], np.float32))
+        if terminated:
+            break
+    assert terminated and not truncated and not info["is_success"] and step > 0
+    assert not info["path_visible"] and info["reward_terms"]["path_lost"] == -10.0
+    assert prev["path_visible"] and -0.1 <= prev["Z"] < -0.095  # lost on the first step out
+    assert -0.12 < info["Z"] < -0.1
+    # Placed just beyond: lost at once. Past |theta_r| = 0.8 rad likewise.
+    _, info = env.place(0.5, -0.105, 0.0)
+    assert not info["path_visible"]
+    _, _, terminated, _, info = env.step(np.array([0.0], np.float32))
+    assert terminated and info["reward_terms"]["path_lost"] < 0
+    _, info = env.place(0.5, 0.0, 0.85)
+    assert not info["path_visible"]
+
+
+def test_without_a_window_the_whole_image_counts():
+    env = make(path="line", obs_type="features", view_window=None).unwrapped
+    assert env.task.view_window is None
+    env.reset(seed=0)
+    _, info = env.place(0.5, -0.095, 0.0)
+    for _ in range(10):
+        _, _, terminated, _, info = env.step(np.array([-0.03], np.float32))
+        assert not terminated and info["path_visible"]
+    assert info["Z"] < -0.12  # well past the paper's window, still seen
+    _, info = env.place(0.5, -0.105, 0.0)
+    _, _, terminated, _, info = env.step(np.array([0.0], np.float32))
+    assert info["path_visible"] and not terminated
+    assert env.place(0.5, 0.0, 0.85)[1]["path_visible"]
+    # A wider window of one's own.
+    wide = make(path="line", obs_type="features", task={"view_window": (0.15, 1.0)}).unwrapped
+    wide.reset(seed=0)
+    assert wide.place(0.5, -0.12, 0.9)[1]["path_visible"]
+    assert not wide.place(0.5, -0.16, 0.0)[1]["path_visible"]
 
 
 def test_good_controller_reaches_the_end_of_a_line():
@@ -263,6 +317,12 @@ def test_bad_input_raises_clear_errors():
         make(obs_type="depth")
     with pytest.raises(ValueError, match="unknown action_type"):
         make(action_type="torque")
+    for bad in [(0.1,), (0.1, 0.8, 1.0), (0.0, 0.8), (0.1, -0.8), (0.1, math.inf), 0.1, "ab"]:
+        with pytest.raises(ValueError, match=r"TaskConfig\.view_window must be None or a pair"):
+            make(view_window=bad)
+    with pytest.raises(ValueError, match=r"TaskConfig\.view_window"):
+        make(task={"view_window": (math.nan, 0.8)})
+    assert make(view_window=[0.2, 1]).unwrapped.task.view_window == (0.2, 1.0)
     env = make()
     env.reset(seed=0)
     with pytest.raises(ValueError, match="action must be finite"):

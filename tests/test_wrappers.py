@@ -1,22 +1,128 @@
-import time
+import types
 
 import gymnasium as gym
 import numpy as np
 import pytest
+from gymnasium.wrappers import OrderEnforcing, PassiveEnvChecker, TimeLimit
 
 import vpf_gym  # noqa: F401
+from vpf_gym.config import TaskConfig
 from vpf_gym.envs.wrappers import ComputeLatency
 from vpf_gym.kinematics import inverse_kinematics
 
+NEW_INFO_KEYS = {"compute_delay", "frames_dropped", "skipped_frames"}
 
-def test_fixed_delay_runs_the_previous_command_for_exactly_the_delay():
-    delayed = ComputeLatency(gym.make("VisualPathFollow-v0", path="line"), fixed=0.05)
+
+def make(**kwargs):
+    return gym.make("VisualPathFollow-v0", **kwargs)
+
+
+def legacy_step(self, action):
+    """VisualPathFollowEnv.step before the compute delay moved into the core (delay 0)."""
+    command = self._action.to_command(action)
+    a = command.action
+    total = self.robot.ticks_in(self.task.dt)
+    late = min(self.robot.ticks_in(0.0), total)
+    self.robot.advance_ticks(late)
+    self.robot.set_wheel_refs(*command.wheel_refs)
+    self.robot.advance_ticks(total - late)
+    self._steps += 1
+    self._trail.append(self.robot.pose[:2])
+    truth = self._ground_truth(self._last)
+    prev_s = self._last["s"]
+    lost = not truth["visible"]
+    success = self._reached_end(truth, prev_s)
+    terminated = success or lost
+    w = self.task.reward
+    max_ds = 2.0 * self.robot_config.wheel_speed_max * self.task.dt
+    ds = float(np.clip(truth["s"] - prev_s, -max_ds, max_ds))
+    terms = {
+        "progress": w.progress * ds,
+        "lateral": -w.lateral * abs(truth["Z"]) / 0.1,
+        "heading": -w.heading * abs(truth["theta_r"]) / 0.8,
+        "action_change": -w.action_change * float(np.abs(a - self._prev_action).sum()),
+        "path_lost": -w.path_lost if (lost and not success) else 0.0,
+    }
+    self._prev_action = a
+    self._last = truth
+    obs = self._observe(truth)
+    info = self._info(truth, command, terms, success)
+    return obs, float(sum(terms.values())), terminated, False, info
+
+
+def assert_same_info(a, b):
+    assert set(a) == set(b)
+    for key in a:
+        if isinstance(a[key], np.ndarray):
+            assert np.array_equal(a[key], b[key]), key
+        else:
+            assert a[key] == b[key], key
+
+
+def test_zero_delay_step_is_bit_for_bit_the_step_without_a_delay():
+    # Image noise and jitter draw from np_random every step: the random stream must match.
+    kwargs = dict(
+        path="s_curve",
+        action_type="unicycle",
+        randomization={"image_noise": 4.0, "camera_jitter": 0.003, "blur": 1.0},
+    )
+    new, old = make(**kwargs), make(**kwargs)
+    new.set_wrapper_attr("compute_delay", 0.35)
+    new.set_wrapper_attr("compute_delay", 0.0)
+    base = old.unwrapped
+    base.step = types.MethodType(legacy_step, base)
+    (obs_n, info_n), (obs_o, _) = new.reset(seed=3), old.reset(seed=3)
+    assert np.array_equal(obs_n, obs_o)
+    rng = np.random.default_rng(0)
+    for k in range(40):  # a noisy PD on the ground truth: follows the curve for a while
+        omega = -(4.0 * info_n["Z"] + 1.5 * info_n["theta_r"]) + rng.normal(0.0, 0.1)
+        action = np.array([rng.uniform(0.3, 0.8), np.clip(omega, -1, 1)], np.float32)
+        obs_n, r_n, term_n, _, info_n = new.step(action)
+        obs_o, r_o, term_o, _, info_o = old.step(action)
+        assert np.array_equal(obs_n, obs_o)
+        assert r_n == r_o and term_n == term_o
+        assert info_n["compute_delay"] == 0.0 and info_n["frames_dropped"] == 0
+        assert info_n["skipped_frames"] == []
+        assert_same_info({k: v for k, v in info_n.items() if k not in NEW_INFO_KEYS}, info_o)
+        if term_n:
+            break
+    assert k > 20
+    assert np.array_equal(new.unwrapped.np_random.random(3), base.np_random.random(3))
+
+
+def test_compute_delay_is_a_validated_property_settable_through_wrappers():
+    env = make(path="line", compute_delay=0.3)
+    wrappers, layer = [], env
+    while isinstance(layer, gym.Wrapper):
+        wrappers.append(type(layer))
+        layer = layer.env
+    assert {TimeLimit, OrderEnforcing, PassiveEnvChecker} <= set(wrappers)
+    assert env.unwrapped.compute_delay == 0.3 and env.get_wrapper_attr("compute_delay") == 0.3
+    assert env.set_wrapper_attr("compute_delay", np.float32(0.5), force=False)
+    assert env.unwrapped.compute_delay == 0.5
+    layer = env
+    while isinstance(layer, gym.Wrapper):  # set on the core, not stored on a wrapper
+        assert "compute_delay" not in vars(layer)
+        layer = layer.env
+    for bad in (-0.1, float("nan"), float("inf"), 10.5):
+        with pytest.raises(ValueError, match=r"compute_delay must be in \[0.0, 10.0\] s"):
+            env.set_wrapper_attr("compute_delay", bad)
+    with pytest.raises(TypeError, match="compute_delay must be a number"):
+        env.set_wrapper_attr("compute_delay", "0.1")
+    assert env.unwrapped.compute_delay == 0.5
+    with pytest.raises(ValueError, match=r"TaskConfig.compute_delay must be in \[0.0, 10.0\] s"):
+        TaskConfig(compute_delay=-1.0)
+    assert not hasattr(env.unwrapped, "set_action_delay")
+
+
+def test_delay_within_the_period_runs_the_previous_command_for_exactly_the_delay():
+    delayed = ComputeLatency(make(path="line"), fixed=0.05)
     delayed.reset(seed=0)
     _, _, _, _, info = delayed.step(np.array([0.5], np.float32))
     assert info["compute_delay"] == 0.05 and info["frames_dropped"] == 0
-    assert info["time"] == pytest.approx(0.2)
+    assert info["skipped_frames"] == [] and info["time"] == pytest.approx(0.2)
 
-    ref = gym.make("VisualPathFollow-v0", path="line").unwrapped
+    ref = make(path="line").unwrapped
     ref.reset(seed=0)
     cfg = ref.robot_config
     ref.robot.advance_ticks(5)  # 50 ms at 100 Hz on the previous command: at rest after reset
@@ -25,33 +131,62 @@ def test_fixed_delay_runs_the_previous_command_for_exactly_the_delay():
     assert info["pose"].tolist() == list(ref.robot.pose)
 
 
-def test_delays_beyond_the_period_drop_frames():
-    env = ComputeLatency(gym.make("VisualPathFollow-v0", path="line"), fixed=0.45)
-    _, info0 = env.reset(seed=0)
-    obs, reward, terminated, _, info = env.step(np.array([0.0], np.float32))
-    assert info["frames_dropped"] == 2 and info["time"] == pytest.approx(0.6)
-    assert not terminated
-    # Three periods of progress are summed into one reward.
-    one = gym.make("VisualPathFollow-v0", path="line")
-    one.reset(seed=0)
-    single = sum(one.step(np.array([0.0], np.float32))[1] for _ in range(3))
-    assert reward == pytest.approx(single, rel=1e-6)
-
-
-def test_measured_delay_scales_the_agents_wall_time():
-    env = ComputeLatency(gym.make("VisualPathFollow-v0", path="line"), slowdown=10.0)
+def test_delays_beyond_the_period_drop_frames_on_the_previous_command():
+    a0, a1 = np.array([0.05], np.float32), np.array([-0.1], np.float32)
+    env = make(path="s_curve")
     env.reset(seed=0)
-    time.sleep(0.025)  # an agent computing for 25 ms on a 10x slower computer: 250 ms
+    env.step(a0)
+    env.set_wrapper_attr("compute_delay", 0.45)
+    obs, reward, terminated, _, info = env.step(a1)
+    assert info["frames_dropped"] == 2 and info["compute_delay"] == 0.45
+    assert info["time"] == pytest.approx(0.8) and not terminated
+    assert [f["time"] for f in info["skipped_frames"]] == pytest.approx([0.4, 0.6])
+
+    # The same periods one frame at a time: a0 twice more, then a1 from 50 ms in.
+    ref = make(path="s_curve")
+    ref.reset(seed=0)
+    ref.step(a0)
+    periods = [ref.step(a0), ref.step(a0)]
+    ref.set_wrapper_attr("compute_delay", 0.05)
+    periods.append(ref.step(a1))
+    for frame, (_, _, _, _, ref_info) in zip(info["skipped_frames"], periods[:2], strict=True):
+        assert "skipped_frames" not in frame
+        assert_same_info(frame, {k: v for k, v in ref_info.items() if k not in NEW_INFO_KEYS})
+    obs_ref, _, _, _, info_ref = periods[2]
+    assert np.array_equal(obs, obs_ref) and info["pose"].tolist() == info_ref["pose"].tolist()
+    assert info["v_cmd"] == info_ref["v_cmd"] and info["omega_cmd"] == info_ref["omega_cmd"]
+    assert reward == pytest.approx(sum(p[1] for p in periods), rel=1e-12)
+
+
+def test_an_episode_ending_among_the_dropped_frames_ends_there():
+    env = make(path="line")
+    env.reset(seed=0)
+    _, _, _, _, first = env.step(np.array([0.15], np.float32))  # turning off the line
+    env.set_wrapper_attr("compute_delay", 5.0)  # 25 frames
+    _, _, terminated, _, info = env.step(np.array([-0.15], np.float32))
+    assert terminated and not info["path_visible"] and not info["is_success"]
+    dropped = info["frames_dropped"]
+    assert 2 <= dropped < 24 and len(info["skipped_frames"]) == dropped
+    assert info["time"] == pytest.approx(0.2 * (dropped + 2))
+    assert info["omega_cmd"] == first["omega_cmd"] > 0  # the new command never took effect
+
+
+def test_measured_delay_scales_the_agents_time_on_the_clock():
+    now = [0.0]
+    env = ComputeLatency(make(path="line"), slowdown=10.0, clock=lambda: now[0])
+    env.reset(seed=0)
+    now[0] += 0.03125  # the agent computes 31.25 ms on a 10x slower computer: 312.5 ms
     _, _, _, _, info = env.step(np.array([0.0], np.float32))
-    assert 0.25 <= info["compute_delay"] < 0.38
-    assert info["frames_dropped"] == 1
+    assert info["compute_delay"] == 0.3125 and info["frames_dropped"] == 1
+    now[0] += 0.001
+    _, _, _, _, info = env.step(np.array([0.0], np.float32))
+    assert info["compute_delay"] == pytest.approx(0.01) and info["frames_dropped"] == 0
 
 
 def test_bad_latency_arguments():
-    with pytest.raises(ValueError, match="fixed delay must be >= 0"):
-        ComputeLatency(gym.make("VisualPathFollow-v0"), fixed=-1.0)
+    with pytest.raises(ValueError, match=r"fixed delay must be in \[0, 10.0\] s"):
+        ComputeLatency(make(), fixed=-1.0)
     with pytest.raises(ValueError, match="slowdown must be >= 0"):
-        ComputeLatency(gym.make("VisualPathFollow-v0"), slowdown=float("nan"))
-    env = gym.make("VisualPathFollow-v0").unwrapped
-    with pytest.raises(ValueError, match=r"action delay must be in \[0, dt"):
-        env.set_action_delay(0.2)
+        ComputeLatency(make(), slowdown=float("nan"))
+    with pytest.raises(TypeError, match="needs an env with a compute_delay"):
+        ComputeLatency(gym.make("CartPole-v1"), fixed=0.1)

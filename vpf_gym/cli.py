@@ -35,12 +35,15 @@ def _run(args: argparse.Namespace) -> int:
         "VisualPathFollow-v0", speed=args.speed, path=args.path, obs_type=args.obs, camera=camera
     )
     agent = make_agent(args.agent, env)
-    trace = run_episode(env, agent, seed=args.seed, max_steps=args.max_steps)
+    platform = None if args.platform == "none" else args.platform
+    trace = run_episode(env, agent, seed=args.seed, max_steps=args.max_steps, platform=platform)
     metrics = episode_metrics(trace, samples=args.samples)
     label = (
         f"{args.agent.upper()} on '{args.path}' at v = {args.speed} m/s, {args.obs} obs, "
         f"seed {args.seed}"
     )
+    if platform is not None:
+        label += f", compute time of platform '{platform}'"
     print(label)
     cols = [
         "steps",
@@ -54,6 +57,7 @@ def _run(args: argparse.Namespace) -> int:
         "Z_violations",
         "theta_violations",
         "time_to_loss",
+        "frames_dropped",
         "compute_median_ms",
         "compute_p99_ms",
     ]
@@ -80,22 +84,39 @@ def _csv(kind: type) -> Any:
 
 
 def _bench(args: argparse.Namespace) -> int:
-    from vpf_gym import experiments
+    from vpf_gym.paper_setup import PaperSetup
 
+    overrides = {"obs": args.obs} if args.obs else {}
+    if args.on_failure:
+        overrides["on_failure"] = args.on_failure
+    setup = PaperSetup.fitted(**overrides)
+    seeds = list(range(args.first_seed, args.first_seed + args.seeds))
     if args.which == "paper":
-        experiments.run_paper(args.out, obs=args.obs, seed=args.seed, speeds=args.speeds)
-        print(f"wrote {os.path.join(args.out, 'paper.md')}")
+        from vpf_gym.paper_experiment import run_paper
+
+        run_paper(args.out, seeds=seeds, workers=args.workers, speeds=args.speeds, setup=setup)
+        print(f"wrote {os.path.join(args.out, 'paper.md')} and paper.json, paper_runs.csv, figures")
     else:
-        experiments.run_latency(
+        from vpf_gym.latency_experiment import run_latency
+
+        run_latency(
             args.out,
             agents=args.agents,
             speeds=args.speeds,
             delays=args.delays,
-            obs=args.obs,
-            seed=args.seed,
+            seeds=seeds,
+            workers=args.workers,
+            setup=setup,
         )
-        print(f"wrote {os.path.join(args.out, 'latency.md')}")
+        print(f"wrote {os.path.join(args.out, 'latency.md')} and latency.json, latency.png")
     return 0
+
+
+def _positive_int(text: str) -> int:
+    value = int(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 1, got {value}")
+    return value
 
 
 def _evaluate(args: argparse.Namespace) -> int:
@@ -160,9 +181,21 @@ def build_parser() -> argparse.ArgumentParser:
         "--samples",
         type=int,
         default=None,
-        help="compute the metrics over the first N samples only (Table 3: 60)",
+        help="compute the metrics over the first N samples (N Ts of env time) only (Table 3: 60)",
     )
-    run.add_argument("--max-steps", type=int, default=None, help="stop after N steps")
+    run.add_argument(
+        "--max-steps", type=int, default=None, help="stop after N decisions (agent steps)"
+    )
+    from vpf_gym.platform import PLATFORMS
+
+    run.add_argument(
+        "--platform",
+        default="none",
+        choices=list(PLATFORMS),
+        help="the computer in the loop: each decision's solver work is priced on it "
+        "(vpf_gym.platform) and delays its action; compute time beyond Ts drops camera "
+        "frames. none: no delay; paper_pc: the paper's PC (fitted, vpf_gym/paper_fit.json)",
+    )
     run.add_argument("--out", default="vpf_gym_out", help="folder for the figure and the CSV")
     run.set_defaults(func=_run)
 
@@ -179,11 +212,28 @@ def build_parser() -> argparse.ArgumentParser:
     )
     bench.add_argument(
         "--obs",
-        default="rgb",
+        default=None,
         choices=["rgb", "features"],
-        help="camera images (through the vision module) or ground truth",
+        help="what the agents see (default: the paper setup's, rgb: camera images through "
+        "the vision module); features: ground truth",
     )
-    bench.add_argument("--seed", type=int, default=0, help="reset seed")
+    bench.add_argument(
+        "--seeds", type=_positive_int, default=20, help="number of seeds per cell (0, 1, ...)"
+    )
+    bench.add_argument("--first-seed", type=int, default=0, help="first seed")
+    bench.add_argument(
+        "--workers",
+        type=_positive_int,
+        default=None,
+        help="worker processes (default: one per core)",
+    )
+    bench.add_argument(
+        "--on-failure",
+        default=None,
+        choices=["saturate", "fallback"],
+        help="NC/SC when infeasible (default: the paper setup's, saturate: hold u at the "
+        "bound of U, section 3.2); fallback: shifted plan, then the terminal law",
+    )
     bench.add_argument(
         "--speeds", type=_csv(float), default=[0.05, 0.1, 0.2], help="comma-separated speeds [m/s]"
     )
@@ -196,10 +246,14 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument(
         "--delays",
         type=_csv(float),
-        default=[0.0, 0.05, 0.1, 0.15, 0.2, 0.3, 0.4, 0.6, 0.8],
+        default=[0.0, 0.1, 0.2, 0.3, 0.4, 0.6],
         help="latency: comma-separated compute delays [s]",
     )
-    bench.add_argument("--out", default="benchmarks/results", help="output folder")
+    bench.add_argument(
+        "--out",
+        default=os.path.join("vpf_gym_out", "bench"),
+        help="output folder (benchmarks/paper.py and latency.py write benchmarks/results)",
+    )
     bench.set_defaults(func=_bench)
 
     ev = sub.add_parser(

@@ -5,20 +5,23 @@ deterministic) -> (action, state)``: the NMPC agents, the classical baselines an
 Stable-Baselines3 models all qualify. :func:`make_agent` builds the project's agents by
 name; :func:`run_episode` returns a :class:`~vpf_gym.metrics.Trace` with the env's
 ground truth, the commands, the agent's compute time and, for NMPC agents, the
-solver's report of every frame.
+solver's report of every frame. With a ``platform`` (:mod:`vpf_gym.platform`) each
+decision's compute time is modelled on that computer and applied as the env's compute
+delay, so a slow solver drops camera frames as the paper's did.
 """
 
 from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 
 from vpf_gym.metrics import Trace
+from vpf_gym.platform import PlatformModel, agent_work, make_platform
 
 
 def _nmpc(variant: str, reference: str = "zero") -> Callable[..., Any]:
@@ -108,32 +111,68 @@ def _report_columns(agent: Any) -> dict[str, float]:
 
 
 def run_episode(
-    env: gym.Env, agent: Any, seed: int | None = None, max_steps: int | None = None
+    env: gym.Env,
+    agent: Any,
+    seed: int | None = None,
+    max_steps: int | None = None,
+    platform: str | PlatformModel | Mapping[str, Any] | None = None,
 ) -> Trace:
     """Run one episode of ``agent`` in ``env`` from ``reset(seed=seed)``.
 
-    Stops at termination, truncation or ``max_steps``. ``compute_time`` [s] is the wall
-    time of each ``predict`` call (image to action for image observations).
+    Stops at termination, truncation or ``max_steps`` decisions. ``compute_time`` [s] is
+    the wall time of each ``predict`` call (image to action for image observations).
+
+    ``platform`` (a name such as ``"paper_pc"``, a
+    :class:`~vpf_gym.platform.PlatformModel` or a dict of its fields; see
+    :func:`~vpf_gym.platform.make_platform`): after each ``predict`` the agent's work
+    (:func:`~vpf_gym.platform.agent_work`) is priced on that platform and set as the
+    env's ``compute_delay`` before ``env.step``; the trace gets it as ``platform_time``
+    [s] (and, from the env's ``info``, ``compute_delay`` and ``frames_dropped``). The
+    env's previous delay is restored at the end. ``None`` leaves the env's delay alone.
+    The trace has one row per camera frame: frames dropped while the agent computed are
+    rows with ``decision = 0``.
     """
+    model = None if platform is None else make_platform(platform)
+    saved_delay = None
+    if model is not None:
+        try:
+            saved_delay = env.get_wrapper_attr("compute_delay")
+        except AttributeError:
+            raise TypeError(
+                f"run_episode(platform={model.name!r}) needs an env with a compute_delay "
+                f"(VisualPathFollowEnv), got {env}"
+            ) from None
     obs, info = env.reset(seed=seed)
     trace = Trace(dt=env.unwrapped.task.dt)
-    trace.record(info, {"compute_time": 0.0, **{k: math.nan for k in _report_columns(agent)}})
+    first = {"compute_time": 0.0, **{k: math.nan for k in _report_columns(agent)}}
+    if model is not None:
+        first["platform_time"] = 0.0
+    trace.record(info, first)
     if hasattr(agent, "reset"):
         agent.reset()
     state, start = None, True
     steps = 0
-    while max_steps is None or steps < max_steps:
-        t0 = time.perf_counter()
-        action, state = agent.predict(
-            obs, state=state, episode_start=np.array([start]), deterministic=True
-        )
-        compute = time.perf_counter() - t0
-        start = False
-        obs, _, terminated, truncated, info = env.step(action)
-        steps += 1
-        trace.record(info, {"compute_time": compute, **_report_columns(agent)})
-        if terminated or truncated:
-            trace.terminated, trace.truncated = bool(terminated), bool(truncated)
-            break
+    try:
+        while max_steps is None or steps < max_steps:
+            t0 = time.perf_counter()
+            action, state = agent.predict(
+                obs, state=state, episode_start=np.array([start]), deterministic=True
+            )
+            compute = time.perf_counter() - t0
+            start = False
+            extra = {"compute_time": compute, **_report_columns(agent)}
+            if model is not None:
+                delay = model.compute_time(agent_work(agent))
+                env.set_wrapper_attr("compute_delay", delay, force=False)
+                extra["platform_time"] = delay
+            obs, _, terminated, truncated, info = env.step(action)
+            steps += 1
+            trace.record(info, extra)
+            if terminated or truncated:
+                trace.terminated, trace.truncated = bool(terminated), bool(truncated)
+                break
+    finally:
+        if model is not None:
+            env.set_wrapper_attr("compute_delay", saved_delay, force=False)
     trace.success = bool(info.get("is_success", False))
     return trace

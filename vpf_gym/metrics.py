@@ -1,7 +1,9 @@
 """The paper's performance metrics and a few more, computed from recorded time series.
 
-* IAE (integral of the absolute error) = sum_k |e_k| * Ts, for Z [m s] and theta_r
-  [rad s]. The paper's tables label these "Z_IAE [m]" and "theta_r_IAE [rad]".
+* IAE (integral of the absolute error) = sum_k |e_k| (t_k - t_(k-1)), for Z [m s] and
+  theta_r [rad s], over env time: = sum_k |e_k| * Ts when every period has its row, and
+  a row that covers several periods (frames dropped and not recorded) counts them all.
+  The paper's tables label these "Z_IAE [m]" and "theta_r_IAE [rad]".
 * TV (total variation) = sum_k |u_k - u_(k-1)|, for v [m/s] and omega [rad/s].
 
 Note on the paper's numbers: Table 1 (550 samples at Ts = 0.2 s) reports Z_IAE = 1.11,
@@ -13,16 +15,22 @@ plain sums (``*_sum``) so either reading can be compared.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
 
 
-def iae(errors: Sequence[float] | np.ndarray, dt: float) -> float:
-    """Integral of |e| over time: sum |e_k| * dt [unit of e times s]."""
-    e = np.asarray(errors, dtype=float)
-    return float(np.sum(np.abs(e)) * dt)
+def iae(errors: Sequence[float] | np.ndarray, dt: float | Sequence[float] | np.ndarray) -> float:
+    """Integral of |e| over time: sum |e_k| * dt_k [unit of e times s].
+
+    ``dt`` [s] is one period for all samples or each sample's own duration.
+    """
+    e = np.abs(np.asarray(errors, dtype=float))
+    if np.ndim(dt) == 0:
+        return float(np.sum(e) * float(dt))  # type: ignore[arg-type]
+    return float(np.sum(e * np.asarray(dt, dtype=float)))
 
 
 def total_variation(signal: Sequence[float] | np.ndarray) -> float:
@@ -33,10 +41,14 @@ def total_variation(signal: Sequence[float] | np.ndarray) -> float:
 
 @dataclass
 class Trace:
-    """Per-step time series of one episode, recorded from the env's ``info``.
+    """Per-frame time series of one episode, recorded from the env's ``info``.
 
-    Index k holds the state after step k (index 0: after reset) and the command that
-    led to it; ``compute_time`` [s] is the agent's wall time for that command.
+    :meth:`record` adds one row per camera frame: first one for each entry of
+    ``info["skipped_frames"]`` (frames captured while the agent was computing, never
+    handed to it; ``decision = 0``), then the step's own row (``decision = 1``). Row 0
+    is the state after reset; a decision row holds the state after its step and the
+    command that led to it, with ``compute_time`` [s] (the agent's wall time for that
+    command) and the other ``extra`` columns. A value a row lacks is NaN.
     """
 
     dt: float  # [s] control period Ts
@@ -60,15 +72,28 @@ class Trace:
         "y",
         "heading",
         "path_visible",
+        "compute_delay",
+        "frames_dropped",
     )
 
     def record(self, info: Mapping[str, object], extra: Mapping[str, float] | None = None) -> None:
-        row = {k: float(info[k]) for k in self.KEYS if k in info}
+        """Append the rows of one ``reset``/``step`` info: skipped frames, then the step."""
+        for frame in info.get("skipped_frames", ()) or ():  # type: ignore[attr-defined]
+            self._append({**self._row(frame), "decision": 0.0})
+        self._append({**self._row(info), "decision": 1.0, **(extra or {})})
+
+    def _row(self, info: Mapping[str, object]) -> dict[str, float]:
+        row = {k: float(info[k]) for k in self.KEYS if k in info}  # type: ignore[arg-type]
         if "pose" in info:
             row["x"], row["y"], row["heading"] = (float(a) for a in info["pose"])  # type: ignore[union-attr]
-        row.update(extra or {})
-        for key, value in row.items():
-            self.columns.setdefault(key, []).append(value)
+        return row
+
+    def _append(self, row: Mapping[str, float]) -> None:
+        n = len(next(iter(self.columns.values()))) if self.columns else 0
+        for key, values in self.columns.items():
+            values.append(float(row[key]) if key in row else math.nan)
+        for key in [k for k in row if k not in self.columns]:  # new: NaN in earlier rows
+            self.columns[key] = [math.nan] * n + [float(row[key])]
 
     def __getitem__(self, key: str) -> np.ndarray:
         return np.asarray(self.columns[key], dtype=float)
@@ -83,26 +108,37 @@ class Trace:
 def episode_metrics(
     trace: Trace, samples: int | None = None, z_bound: float = 0.05, theta_bound: float = 0.3
 ) -> dict[str, float]:
-    """Metrics of one episode, optionally over its first ``samples`` steps only.
+    """Metrics of one episode over env time, optionally its first ``samples`` periods only.
 
-    ``samples`` reproduces the paper's cut (Table 3 uses the first 60 samples). The
-    first row (the state after reset, before any command) is excluded from the sums.
-    ``z_bound`` [m] and ``theta_bound`` [rad] define the constraint-violation counts
-    (the paper's |Z| <= 0.05 m, |theta_r| <= 0.3 rad).
+    ``samples`` = N reproduces the paper's cut (Table 3 uses the first 60 samples): rows
+    with ``time`` <= N Ts. The first row (the state after reset, before any command) is
+    excluded from the sums. IAE weighs each row by the env time since the previous row
+    (``time`` column; Ts per row without one); TV, maxima and violation counts run over
+    all rows (one per camera frame when the trace recorded skipped frames). ``steps`` is
+    the number of periods Ts, ``frames_dropped`` the frames the agent never saw (periods
+    minus decisions), ``time_to_loss`` [s] the time of the first row where the path is
+    not visible. ``z_bound`` [m] and ``theta_bound`` [rad] define the
+    constraint-violation counts (the paper's |Z| <= 0.05 m, |theta_r| <= 0.3 rad).
+    Compute-time statistics are over decision rows.
     """
-    n = len(trace)
-    stop = n if samples is None else min(n, samples + 1)
+    n, dt = len(trace), trace.dt
+    t = trace["time"] if "time" in trace else np.arange(n) * dt
+    stop = n if samples is None else int(np.count_nonzero(t <= (samples + 1e-6) * dt))
+    stop = max(stop, 1)
     sl = slice(1, stop)
     z, th = trace["Z"][sl], trace["theta_r"][sl]
+    durations = np.diff(t[:stop])
     v, om = trace["v"][:stop], trace["omega"][:stop]
     visible = trace["path_visible"][sl] > 0.5 if "path_visible" in trace else np.ones(len(z), bool)
     lost_at = np.nonzero(~visible)[0]
+    decision = trace["decision"][sl] > 0.5 if "decision" in trace else np.ones(len(z), bool)
+    periods = round(float(t[stop - 1]) / dt)
     out = {
-        "steps": float(stop - 1),
+        "steps": float(periods),
         "completed": float(trace.success),
         "progress": float(trace["progress"][stop - 1]) if "progress" in trace else float("nan"),
-        "Z_IAE": iae(z, trace.dt),
-        "theta_IAE": iae(th, trace.dt),
+        "Z_IAE": iae(z, durations),
+        "theta_IAE": iae(th, durations),
         "Z_sum": float(np.abs(z).sum()),
         "theta_sum": float(np.abs(th).sum()),
         "v_TV": total_variation(v),
@@ -111,10 +147,12 @@ def episode_metrics(
         "max_abs_theta": float(np.abs(th).max()) if th.size else 0.0,
         "Z_violations": float(np.sum(np.abs(z) > z_bound)),
         "theta_violations": float(np.sum(np.abs(th) > theta_bound)),
-        "time_to_loss": float((lost_at[0] + 1) * trace.dt) if lost_at.size else float("nan"),
+        "time_to_loss": float(t[1:stop][lost_at[0]]) if lost_at.size else float("nan"),
+        "frames_dropped": float(max(periods - int(np.count_nonzero(decision)), 0)),
     }
     if "compute_time" in trace:
-        ct = trace["compute_time"][sl]
+        ct = trace["compute_time"][sl][decision]
+        ct = ct[np.isfinite(ct)]
         out["compute_median_ms"] = float(np.median(ct) * 1e3) if ct.size else float("nan")
         out["compute_p99_ms"] = float(np.percentile(ct, 99) * 1e3) if ct.size else float("nan")
     return out

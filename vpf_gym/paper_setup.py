@@ -12,8 +12,9 @@ becomes infeasible. Every input rests on a sentence of the paper:
   values to state errors (limits of camera's field of view): Z = +-0.1 m; Theta_r =
   +-0.8 rad" (section 4); the env's default ``view_window``.
 * **Measured v and omega**: the paper's v_TV of 0.8-1.3 m/s at a constant commanded v
-  (Tables 1-4) are measured signals; the robot's encoders (1 degree tacho counts) are
-  part of :class:`vpf_gym.config.RobotConfig`.
+  (Tables 1-4) are measured signals; the robot's encoders (1 degree tacho counts, the
+  EV3's resolution) are part of :class:`vpf_gym.config.RobotConfig`. How many
+  inner-loop ticks the speed estimate spans is not published: fitted.
 * **Vision noise**: "peaks in processing time that are related to the low accuracy of
   curvature data processed on line" (section 4.1): Gaussian pixel noise on the camera
   image, its level fitted.
@@ -53,6 +54,7 @@ class PaperSetup:
 
     curvature_scale: float  # [-] of the ``paper`` path's shape (fitted)
     image_noise: float  # [grey levels] std of the camera's pixel noise (fitted)
+    speed_window: int  # [ticks] encoder count-difference window of the wheel speeds (fitted)
     platform: Mapping[str, Any] | str | None  # compute model spec for vpf_gym.platform
     obs: str = "rgb"  # what the agents see: the camera image, through the vision module
     on_failure: str = "saturate"  # NC/SC when infeasible: the paper's, or "fallback"
@@ -63,7 +65,11 @@ class PaperSetup:
         if not (math.isfinite(self.curvature_scale) and 0.0 <= self.curvature_scale <= 2.0):
             raise ValueError(f"curvature_scale must be in [0, 2], got {self.curvature_scale!r}")
         if not (math.isfinite(self.image_noise) and 0.0 <= self.image_noise <= 128.0):
-            raise ValueError(f"image_noise must be in [0, 128] grey levels, got {self.image_noise!r}")
+            raise ValueError(
+                f"image_noise must be in [0, 128] grey levels, got {self.image_noise!r}"
+            )
+        if isinstance(self.speed_window, bool) or not isinstance(self.speed_window, int):
+            raise TypeError(f"speed_window must be an int, got {self.speed_window!r}")
         if self.on_failure not in ON_FAILURE:
             raise ValueError(f"on_failure must be one of {ON_FAILURE}, got {self.on_failure!r}")
         if self.obs not in ("rgb", "gray", "features", "dict"):
@@ -76,6 +82,7 @@ class PaperSetup:
         values: dict[str, Any] = {
             "curvature_scale": float(fit["path"]["curvature_scale"]),
             "image_noise": float(fit["vision"]["image_noise"]),
+            "speed_window": int(fit["robot"]["speed_window"]),
             "platform": dict(fit["platform"]),
         }
         values.update(overrides)
@@ -91,6 +98,7 @@ class PaperSetup:
             "path": "paper",
             "path_options": {"curvature_scale": self.curvature_scale},
             "obs_type": self.obs,
+            "robot": {"speed_window": self.speed_window},
             "randomization": {
                 "image_noise": self.image_noise,
                 "start_offset": self.start_offset,
@@ -108,5 +116,7 @@ class PaperSetup:
 
     def as_dict(self) -> dict[str, Any]:
         out = dataclasses.asdict(self)
-        out["platform"] = dict(self.platform) if isinstance(self.platform, Mapping) else self.platform
+        out["platform"] = (
+            dict(self.platform) if isinstance(self.platform, Mapping) else self.platform
+        )
         return out

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import numbers
 from collections.abc import Mapping
 from typing import Any
 
@@ -14,8 +15,9 @@ from vpf_gym.config import (
     RandomizationConfig,
     RobotConfig,
     TaskConfig,
+    check_range,
 )
-from vpf_gym.envs.actions import make_action_type
+from vpf_gym.envs.actions import WheelCommand, make_action_type
 from vpf_gym.envs.ground import FLOOR_TEXTURE_STD, Floor, perturb_image
 from vpf_gym.envs.observations import make_observation_type
 from vpf_gym.envs.world import DiffDriveRobot
@@ -46,6 +48,16 @@ class VisualPathFollowEnv(gym.Env):
     turning left). When the path crosses the horizon twice, P_r is the crossing closest
     to the robot's longitudinal axis (section 2).
 
+    The computer in the loop is part of the task: an action takes effect
+    ``compute_delay`` = d [s] after the frame it was computed from (``task.compute_delay``,
+    or the :attr:`compute_delay` property between steps, e.g. through wrappers with
+    ``env.set_wrapper_attr("compute_delay", d)``). Until then the previous command keeps
+    driving the wheels. With d >= Ts the agent misses frames, as the paper's NC and SC
+    did at 0.2 m/s (section 4.4, Fig 12): one ``step`` then runs floor(d / Ts) whole
+    periods on the previous command (their frames are never observed, their rewards are
+    summed; an episode that ends among them ends there) and the new command starts
+    d mod Ts into the next period. Delays are rounded to the inner-loop tick (10 ms).
+
     ## Action Space
 
     A ``Box(-1, 1)`` of float32, picked by ``action_type``:
@@ -71,7 +83,8 @@ class VisualPathFollowEnv(gym.Env):
     Per step: ``progress`` x (metres P_r advanced along the path) minus ``lateral`` x
     |Z| / 0.1 m, minus ``heading`` x |theta_r| / 0.8 rad, minus ``action_change`` x
     |a_k - a_(k-1)|, and ``path_lost`` once when the path leaves the view. Weights in
-    ``TaskConfig.reward``; each term is reported in ``info["reward_terms"]``.
+    ``TaskConfig.reward``; each term is reported in ``info["reward_terms"]`` (of the last
+    period when a step drops frames; the step's reward is the sum over its periods).
 
     ## Starting State
 
@@ -86,7 +99,9 @@ class VisualPathFollowEnv(gym.Env):
 
     ``terminated`` with ``info["is_success"] = True`` when P_r reaches the path's end
     (within ``end_tolerance``); ``terminated`` with ``is_success = False`` when no part
-    of the path crosses the horizon line inside the image (the paper's "path lost");
+    of the path crosses the horizon line inside the image, or P_r leaves the calibrated
+    window ``task.view_window`` (the paper's "path lost"; the window defaults to the
+    paper's |Z| <= 0.1 m, |theta_r| <= 0.8 rad of section 4, None: the whole image);
     ``truncated`` at ``max_episode_steps`` (2000 steps, 400 s, for the registered id).
 
     ## Arguments
@@ -104,8 +119,11 @@ class VisualPathFollowEnv(gym.Env):
     ``info`` always has ``Z``, ``theta_r``, ``curvature``, ``s``, ``progress``,
     ``path_visible``, ``v``, ``omega``, ``wheel_speeds``, ``is_success`` plus the
     commanded ``v_cmd``, ``omega_cmd``, ``wheel_refs``, the ``pose`` (x, y, theta) and
-    ``reward_terms``. The camera model is ``env.unwrapped.camera`` and the path
-    ``env.unwrapped.path``.
+    ``reward_terms``, the env ``time`` [s] (every period counted), the ``compute_delay``
+    [s] of the step, ``frames_dropped`` (frames the agent never saw in this step) and
+    ``skipped_frames``: for each dropped period, a dict of the same ground-truth keys
+    (no nested ``skipped_frames``), so a recorder sees every frame. The camera model is
+    ``env.unwrapped.camera`` and the path ``env.unwrapped.path``.
 
     ## Version History
 
@@ -174,7 +192,8 @@ class VisualPathFollowEnv(gym.Env):
         self._floor_recipe: tuple[float, float, int] | None = None  # width, texture, seed
         self._renderer = None
         self._last: dict[str, Any] = {}
-        self._action_delay = 0.0  # [s] see set_action_delay
+        self._command: WheelCommand | None = None  # driving the wheels; None: at rest
+        self.compute_delay = self.task.compute_delay  # [s] validated by the property
 
     # ------------------------------------------------------------------ gym API
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
@@ -228,13 +247,72 @@ class VisualPathFollowEnv(gym.Env):
 
     def step(self, action):
         command = self._action.to_command(action)
-        a = command.action
-        # With an action delay the previous command keeps running for part of the step.
-        total = self.robot.ticks_in(self.task.dt)
-        late = min(self.robot.ticks_in(self._action_delay), total)
+        if self._steps == 0:
+            self._command = None  # a new episode starts at rest
+        # The agent was busy for d = compute_delay: the floor(d / Ts) frames captured
+        # meanwhile are dropped (whole periods on the previous command), then the new
+        # command takes effect d mod Ts into the next period.
+        dt, delay = self.task.dt, self._compute_delay
+        total = self.robot.ticks_in(dt)
+        dropped = math.floor(delay / dt + 1e-9)  # the tolerance keeps 0.6 / 0.2 at 3
+        late = min(self.robot.ticks_in(max(delay - dropped * dt, 0.0)), total)
+        skipped: list[dict[str, Any]] = []
+        skipped_reward = 0.0
+        for _ in range(dropped):
+            self.robot.advance_ticks(total)
+            truth, terms, success, terminated = self._end_period(self._prev_action)
+            info = self._info(truth, self._command, terms, success)
+            if terminated:  # the episode ended before the new command took effect
+                obs = self._observe(truth)
+                self._add_delay_info(info, skipped)
+                if self.render_mode == "human":
+                    self.render()
+                return obs, skipped_reward + float(sum(terms.values())), True, False, info
+            skipped.append(info)
+            skipped_reward += float(sum(terms.values()))
+            if self.render_mode == "human":
+                self.render()
         self.robot.advance_ticks(late)
         self.robot.set_wheel_refs(*command.wheel_refs)
         self.robot.advance_ticks(total - late)
+        self._command = command
+        truth, terms, success, terminated = self._end_period(command.action)
+        obs = self._observe(truth)
+        info = self._info(truth, command, terms, success)
+        self._add_delay_info(info, skipped)
+        if self.render_mode == "human":
+            self.render()
+        reward = float(sum(terms.values()))
+        if skipped:
+            reward += skipped_reward
+        return obs, reward, terminated, False, info
+
+    @property
+    def compute_delay(self) -> float:
+        """[s] Delay d from a frame to its action taking effect, in [0, 10] s.
+
+        Initialised from ``task.compute_delay``; set it between steps (through wrappers:
+        ``env.set_wrapper_attr("compute_delay", d)``) to model the agent's compute time.
+        d < Ts: the previous command runs for d (rounded to the inner-loop tick), the new
+        one for the rest of the period; d >= Ts also drops floor(d / Ts) frames.
+        """
+        return self._compute_delay
+
+    @compute_delay.setter
+    def compute_delay(self, delay: float) -> None:
+        lo, hi, unit, *_ = TaskConfig._ranges["compute_delay"]
+        if isinstance(delay, numbers.Real) and not isinstance(delay, bool):
+            delay = float(delay)
+        check_range(type(self).__name__, "compute_delay", delay, lo, hi, unit)
+        self._compute_delay = float(delay)
+
+    def _end_period(
+        self, action: np.ndarray
+    ) -> tuple[dict[str, Any], dict[str, float], bool, bool]:
+        """Close one period Ts driven by ``action``: ground truth, reward terms, the end.
+
+        Returns ``(truth, reward_terms, success, terminated)``.
+        """
         self._steps += 1
         self._trail.append(self.robot.pose[:2])
 
@@ -242,7 +320,6 @@ class VisualPathFollowEnv(gym.Env):
         prev_s = self._last["s"]
         lost = not truth["visible"]
         success = self._reached_end(truth, prev_s)
-        terminated = success or lost
 
         w = self.task.reward
         # A jump of P_r between branches of a self-crossing path is not progress.
@@ -252,27 +329,17 @@ class VisualPathFollowEnv(gym.Env):
             "progress": w.progress * ds,
             "lateral": -w.lateral * abs(truth["Z"]) / 0.1,
             "heading": -w.heading * abs(truth["theta_r"]) / 0.8,
-            "action_change": -w.action_change * float(np.abs(a - self._prev_action).sum()),
+            "action_change": -w.action_change * float(np.abs(action - self._prev_action).sum()),
             "path_lost": -w.path_lost if (lost and not success) else 0.0,
         }
-        self._prev_action = a
+        self._prev_action = action
         self._last = truth
-        obs = self._observe(truth)
-        info = self._info(truth, command, terms, success)
-        if self.render_mode == "human":
-            self.render()
-        return obs, float(sum(terms.values())), terminated, False, info
+        return truth, terms, success, success or lost
 
-    def set_action_delay(self, delay: float) -> None:
-        """Apply each following action ``delay`` [s] after its frame, 0 <= delay < dt.
-
-        Until then the previous command keeps driving the wheels. The delay is rounded
-        to the inner-loop period (10 ms by default). Used by
-        :class:`vpf_gym.envs.wrappers.ComputeLatency`.
-        """
-        if not (math.isfinite(delay) and 0.0 <= delay < self.task.dt):
-            raise ValueError(f"action delay must be in [0, dt = {self.task.dt}) s, got {delay}")
-        self._action_delay = float(delay)
+    def _add_delay_info(self, info: dict[str, Any], skipped: list[dict[str, Any]]) -> None:
+        info["compute_delay"] = self._compute_delay
+        info["frames_dropped"] = len(skipped)
+        info["skipped_frames"] = skipped
 
     def render(self):
         if self.render_mode is None:
@@ -366,12 +433,17 @@ class VisualPathFollowEnv(gym.Env):
             s = float(self.path.project(centre)[0])
             z = -float((self.path.position(s) - centre) @ y_r)
         theta_r = _wrap(theta - float(self.path.heading(s)))
+        in_view = bool(visible)
+        window = self.task.view_window
+        if in_view and window is not None:
+            # The paper's calibrated view (section 4): outside it the path is lost.
+            in_view = abs(z) <= window[0] and abs(theta_r) <= window[1]
         return {
             "Z": float(z),
             "theta_r": theta_r,
             "curvature": float(self.path.curvature(s)),
             "s": float(s),
-            "visible": bool(visible),
+            "visible": in_view,
             "horizon_centre": centre,
         }
 

@@ -1,0 +1,223 @@
+"""Fit the paper experiment's unknown inputs to the paper's Table 1 (v = 0.05 m/s) only.
+
+The paper does not publish four inputs its results depend on. Each gets a grid of
+values the paper's evidence allows, and this script picks them against Table 1 alone,
+so that the 0.1 and 0.2 m/s results (Tables 2-4) are predictions:
+
+* ``curvature_scale`` of the ``paper`` path's shape (vpf_gym.paths): its peak |c| must
+  stay below sin(0.3)/H = 1.18 1/m, since NC satisfied its constraints at 0.05 m/s
+  (section 4.1); the grid stops at 0.55 (peak 1.1 1/m).
+* ``image_noise`` [grey levels], Gaussian pixel noise of the camera: the paper ties its
+  processing-time peaks to noisy curvature estimates (section 4.1).
+* ``speed_window`` [inner-loop ticks] of the encoders' count-difference speed estimate
+  (1 degree EV3 tacho counts): sets how noisy the measured v and omega are, which the
+  paper's v_TV of about 1.1-1.3 m/s at a constant command shows.
+* ``per_iteration`` [s] of the ``paper_pc`` platform compute model (vpf_gym.platform):
+  the time of one SQP iteration on the paper's PC; a failed solve is charged the
+  solver's iteration limit (NMPCConfig.max_iter), nothing else is charged.
+
+Objective (smaller is better), from NC, SC and FC with the paper's stage cost at
+0.05 m/s over ``--seeds`` seeds:
+
+    J = mean over the 3 agents x 4 metrics of log(median_sim / paper)^2
+        + 10 * sum over the agents of max(0, 0.9 - completion_rate)^2
+
+(the paper completed the path with all three; the metrics are Z_IAE, theta_IAE, v_TV,
+omega_TV). Search: coordinate descent over the grids from the first grid value of
+each unknown (the simplest input: the least noise, the cheapest computer), one unknown
+at a time in the order above, ``--rounds`` rounds. A value replaces the current one
+only when it lowers J by more than ``--min-gain``, so where Table 1 cannot tell values
+apart the simplest one stays (that is reported, not hidden).
+
+Writes benchmarks/results/fit.md and fit.json (every candidate and its J) and the
+fitted values to vpf_gym/paper_fit.json, which vpf_gym.paper_setup.PaperSetup.fitted()
+and the ``paper`` path read.
+
+Usage:
+  python benchmarks/fit_paper.py [--seeds 4] [--rounds 2] [--workers N] [--min-gain 0.01]
+
+Flags:
+  --seeds     seeds per agent and candidate (0 .. N-1)
+  --rounds    coordinate-descent rounds
+  --workers   worker processes (default: one per core)
+  --min-gain  smallest decrease of J that moves an unknown off its current value
+  --out       folder for fit.md and fit.json (default benchmarks/results)
+  --dry-run   do not write vpf_gym/paper_fit.json
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import time
+from typing import Any
+
+from vpf_gym.paper_experiment import PAPER_TABLES, paper_cell, summarise
+from vpf_gym.paper_setup import VARIANTS, PaperSetup
+from vpf_gym.sweep import run_cells
+
+GRIDS: dict[str, list[Any]] = {
+    "curvature_scale": [0.2, 0.25, 0.3, 0.35, 0.4, 0.45, 0.5, 0.55],
+    "image_noise": [0.0, 4.0, 8.0, 16.0, 32.0],
+    "speed_window": [1, 2, 5, 10, 20],
+    "per_iteration": [0.001, 0.002, 0.005, 0.01, 0.02, 0.05],
+}
+METRICS = ("Z_IAE", "theta_IAE", "v_TV", "omega_TV")
+SPEED = 0.05  # [m/s] Table 1
+FIT_FILE = os.path.join(os.path.dirname(__file__), "..", "vpf_gym", "paper_fit.json")
+
+
+def platform(per_iteration: float, max_iter: int) -> dict[str, Any]:
+    """The paper_pc compute model: SQP iterations only; a failed solve runs to the limit."""
+    return {
+        "name": "paper_pc",
+        "per_frame": 0.0,
+        "per_iteration": per_iteration,
+        "per_stage": 0.0,
+        "failed_iterations": max_iter,
+        "per_evaluation": 0.0,
+    }
+
+
+def make_setup(values: dict[str, Any]) -> PaperSetup:
+    from vpf_gym.mpc_agents.nmpc import NMPCConfig
+
+    return PaperSetup(
+        curvature_scale=values["curvature_scale"],
+        image_noise=values["image_noise"],
+        speed_window=values["speed_window"],
+        platform=platform(values["per_iteration"], NMPCConfig().max_iter),
+    )
+
+
+def objective(summary: list[dict[str, Any]]) -> tuple[float, dict[str, float]]:
+    """J and its terms (the log ratio of each agent's metric, the completion shortfall)."""
+    terms: dict[str, float] = {}
+    penalty = 0.0
+    for row in summary:
+        paper = dict(zip(METRICS, PAPER_TABLES[SPEED][row["agent"]], strict=True))
+        for k in METRICS:
+            med = row[f"{k}_median"]
+            terms[f"{row['agent']}_{k}"] = math.log(med / paper[k]) if med > 0 else math.inf
+        penalty += max(0.0, 0.9 - row["completion_rate"]) ** 2
+    j = sum(t * t for t in terms.values()) / len(terms) + 10.0 * penalty
+    return j, terms
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--seeds", type=int, default=4)
+    parser.add_argument("--rounds", type=int, default=2)
+    parser.add_argument("--workers", type=int, default=None)
+    parser.add_argument("--min-gain", type=float, default=0.01)
+    parser.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "results"))
+    parser.add_argument("--dry-run", action="store_true")
+    args = parser.parse_args()
+    seeds = list(range(args.seeds))
+    cache: dict[tuple[Any, ...], dict[str, Any]] = {}
+    t0 = time.perf_counter()
+
+    def evaluate(values: dict[str, Any]) -> dict[str, Any]:
+        key = tuple(values[k] for k in GRIDS)
+        if key not in cache:
+            setup = make_setup(values)
+            cells = [(a, SPEED, "zero", s, setup) for a in VARIANTS for s in seeds]
+            runs = run_cells(paper_cell, cells, args.workers, desc=f"fit {key}")
+            summary = summarise(runs)
+            j, terms = objective(summary)
+            cache[key] = {
+                "values": dict(values),
+                "J": j,
+                "terms": terms,
+                "completion": {r["agent"]: r["completion_rate"] for r in summary},
+                "medians": {r["agent"]: {k: r[f"{k}_median"] for k in METRICS} for r in summary},
+            }
+            print(f"J = {j:.4f} at {values}", flush=True)
+        return cache[key]
+
+    current = {k: grid[0] for k, grid in GRIDS.items()}
+    best = evaluate(current)
+    for _ in range(args.rounds):
+        moved = False
+        for name, grid in GRIDS.items():
+            for value in grid:
+                trial = evaluate({**current, name: value})
+                if trial["J"] < best["J"] - args.min_gain:
+                    best, current, moved = trial, dict(trial["values"]), True
+        if not moved:
+            break
+    elapsed = time.perf_counter() - t0
+
+    os.makedirs(args.out, exist_ok=True)
+    report = {
+        "seeds": seeds,
+        "rounds": args.rounds,
+        "min_gain": args.min_gain,
+        "grids": GRIDS,
+        "best": best,
+        "candidates": list(cache.values()),
+        "elapsed_s": elapsed,
+    }
+    with open(os.path.join(args.out, "fit.json"), "w", encoding="utf-8") as f:
+        json.dump(report, f, indent=1)
+    with open(os.path.join(args.out, "fit.md"), "w", encoding="utf-8") as f:
+        f.write(fit_markdown(report, args))
+    if not args.dry_run:
+        fitted = {
+            "comment": "Written by benchmarks/fit_paper.py (the values fitted to the paper's "
+            "Table 1); do not edit by hand.",
+            "path": {"curvature_scale": current["curvature_scale"]},
+            "vision": {"image_noise": current["image_noise"]},
+            "robot": {"speed_window": current["speed_window"]},
+            "platform": make_setup(current).platform,
+        }
+        with open(FIT_FILE, "w", encoding="utf-8") as f:
+            json.dump(fitted, f, indent=1)
+            f.write("\n")
+    print(f"best J = {best['J']:.4f} at {current} ({len(cache)} candidates, {elapsed:.0f} s)")
+
+
+def fit_markdown(report: dict[str, Any], args: argparse.Namespace) -> str:
+    best = report["best"]
+    flags = f"--seeds {args.seeds} --rounds {args.rounds} --min-gain {args.min_gain}"
+    out = [
+        "# Fit of the paper experiment's unknown inputs to Table 1 (v = 0.05 m/s)",
+        "",
+        f"Command: `python benchmarks/fit_paper.py {flags}` ({report['elapsed_s']:.0f} s, "
+        f"{len(report['candidates'])} candidates). Objective and search: the script's "
+        "docstring. The fitted values are in `vpf_gym/paper_fit.json`.",
+        "",
+        "## Fitted values",
+        "",
+        "| unknown | grid | fitted |",
+        "|---|---|---|",
+    ]
+    for name, grid in report["grids"].items():
+        out.append(f"| {name} | {grid} | {best['values'][name]} |")
+    out += ["", f"J = {best['J']:.4f}.", "", "## Table 1 at the fitted values", ""]
+    out += ["| agent | completed | " + " | ".join(f"{k} (sim / paper)" for k in METRICS) + " |"]
+    out += ["|---|---|" + "---|" * len(METRICS)]
+    for a in VARIANTS:
+        med = best["medians"][a]
+        cells = [f"{med[k]:.3g} / {p:.4g}" for k, p in zip(METRICS, PAPER_TABLES[SPEED][a], strict=True)]
+        out.append(f"| {a} | {best['completion'][a]:.2f} | " + " | ".join(cells) + " |")
+    out += ["", "## How J varies along each unknown (others at the fitted values)", ""]
+    for name, grid in report["grids"].items():
+        row = []
+        for value in grid:
+            key = {**best["values"], name: value}
+            match = [c for c in report["candidates"] if c["values"] == key]
+            row.append(f"{value}: {match[0]['J']:.3f}" if match else f"{value}: -")
+        out.append(f"* `{name}`: " + ", ".join(row))
+    out += [
+        "",
+        "An unknown whose J changes by less than the min-gain along its grid is not "
+        "identified by Table 1; it stays at its simplest value.",
+    ]
+    return "\n".join(out) + "\n"
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,38 @@
+"""Rates with intervals and medians with quartiles; the process sweep keeps cell order."""
+
+import math
+
+import pytest
+
+from vpf_gym.stats import median_iqr, wilson_interval
+from vpf_gym.sweep import run_cells
+
+
+def test_wilson_interval_known_values():
+    # Reference values of the Wilson score interval (95 %).
+    assert wilson_interval(20, 20) == pytest.approx((0.8389, 1.0), abs=1e-4)
+    assert wilson_interval(0, 20) == pytest.approx((0.0, 0.1611), abs=1e-4)
+    assert wilson_interval(10, 20) == pytest.approx((0.2993, 0.7007), abs=1e-4)
+    assert wilson_interval(0, 0) == (0.0, 1.0)
+    with pytest.raises(ValueError, match="successes <= trials"):
+        wilson_interval(3, 2)
+
+
+def test_median_iqr_ignores_nan():
+    med, (q25, q75) = median_iqr([1.0, 2.0, 3.0, 4.0, 5.0, math.nan])
+    assert (med, q25, q75) == (3.0, 2.0, 4.0)
+    med, (q25, q75) = median_iqr([math.nan])
+    assert math.isnan(med) and math.isnan(q25)
+
+
+def _square_plus(x: int, y: int) -> int:
+    return x * x + y
+
+
+def test_run_cells_same_results_in_cell_order_on_two_processes():
+    cells = [(i, 10 * i) for i in range(12)]
+    expected = [_square_plus(*c) for c in cells]
+    assert run_cells(_square_plus, cells, workers=1) == expected
+    assert run_cells(_square_plus, cells, workers=2) == expected
+    with pytest.raises(ValueError, match="workers must be >= 1"):
+        run_cells(_square_plus, cells, workers=0)
