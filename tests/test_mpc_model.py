@@ -179,9 +179,11 @@ def test_model_matches_simulator_ground_truth(path: str, action: float, heading:
 
     The simulated robot has motors and an inner PID loop, so its speeds are taken from
     its encoders (info v, omega); a constant command keeps them steady over a step.
+    Ideal encoders: 1 degree tacho counts would make the measured speeds dither.
     """
     env = gym.make(
         "VisualPathFollow-v0",
+        robot={"encoder_resolution": 0.0},
         obs_type="features",
         path=path,
         speed=0.1,

@@ -179,7 +179,9 @@ class RobotConfig(_Config):
     def _validate(self) -> None:
         w = self.speed_window
         if isinstance(w, bool) or not isinstance(w, int) or w < 1:
-            raise ValueError(f"RobotConfig.speed_window must be an int in [1, inf) ticks, got {w!r}")
+            raise ValueError(
+                f"RobotConfig.speed_window must be an int in [1, inf) ticks, got {w!r}"
+            )
         if self.wheel_speed_limit > self.motor_no_load_speed:
             raise ValueError(
                 f"RobotConfig.wheel_speed_limit must be <= motor_no_load_speed "

@@ -4,8 +4,9 @@ The paper's cascade (Fig 4): the outer loop sends wheel speed references (eq 42)
 an inner loop on the robot (an Arduino, here at ``RobotConfig.control_rate`` >= 100 Hz)
 tracks them with one PID per wheel. Each inner-loop tick:
 
-1. PID per wheel on the measured wheel speed -> PWM duty in [-1, 1] (conditional
-   integration: the integrator is frozen while the output saturates).
+1. PID per wheel on the *measured* wheel speed (step 5 of the previous tick) -> PWM
+   duty in [-1, 1] (conditional integration: the integrator is frozen while the output
+   saturates).
 2. DC motor torque at the wheel, ``tau = tau_stall (u - w / w_no_load)``, acting on the
    rotor + gear inertia implied by the motor's time constant.
 3. Tyre forces from a velocity-level no-slip condition solved implicitly over the tick
@@ -13,11 +14,31 @@ tracks them with one PID per wheel. Each inner-loop tick:
    ``mu m g / 2``; a lateral force cancels side-slip at the axle, also friction-limited.
    Solving at velocity level keeps the tick stable for any rate and makes the robot
    follow the unicycle kinematics of eq 1 exactly while no tyre slips.
-4. pymunk integrates the body (semi-implicit Euler) under those forces.
+4. pymunk integrates the body under those forces: it moves the pose with the
+   start-of-tick velocity, then updates the velocity (semi-implicit Euler over ticks).
+5. Wheel encoders: each wheel's true angle [rad] is integrated from its true speed at
+   the start of the tick, as pymunk moves the body (so ``r * angle`` is the distance
+   the contact point rolled, exactly while the tyre does not slip), and read as an
+   integer tacho count ``floor(angle / encoder_resolution)`` (floor, so a negative
+   angle counts down correctly; EV3 large motors: 1 count per degree). The wheel speed
+   is estimated, as the Arduino does, from count differences over ``speed_window`` = k
+   ticks: ``(n_now - n_k_ago) * resolution / (k * tick)`` [rad/s].
 
 So the robot has inertia, motor lag, saturation and wheel slip under hard
 acceleration, not an instantaneous response. The drive axle passes through the
 centre of mass P. Wheel 1 is the right wheel, wheel 2 the left one (eqs 2-3, 42).
+
+Why model the encoders: the paper reports the total variation of the *measured* v and
+omega, e.g. v_TV of 0.8-1.3 m/s over a run at a constant commanded v, so its
+measurements are noisy; with exact wheel speeds v_TV would be just the start-up step.
+Encoder quantisation gives that noise: at 100 Hz one count per tick is 1.75 rad/s of
+wheel speed (0.024 m/s of v per wheel), and at v = 0.1 m/s a wheel turns 2.05 counts
+per tick, so its speed reads as 2 counts most ticks and 3 counts now and then. The PID
+acts on the same quantised speed, so the true wheel speed dithers around the
+reference too, while the integrator keeps it right on average (it integrates the
+count error, i.e. the angle error). ``speed_window`` > 1 trades that noise for lag.
+``encoder_resolution = 0`` gives ideal encoders: the true wheel speeds are measured
+and the trajectory is exactly the one of the model without encoders.
 """
 
 from __future__ import annotations
@@ -37,6 +58,16 @@ class DiffDriveRobot:
 
     Use :meth:`reset` to place it, :meth:`set_wheel_refs` to command wheel speeds and
     :meth:`advance` to simulate. The pose is in the world frame {W}: metres, radians.
+
+    State after each inner-loop tick, all (right, left):
+
+    - ``wheel_speeds`` [rad/s]: the true wheel speeds (ground truth);
+    - ``wheel_angles`` [rad]: the true wheel angles since :meth:`reset`;
+    - ``tacho_counts`` [counts]: the integer encoder counts,
+      ``floor(wheel_angle / encoder_resolution)``; stay (0, 0) with ideal encoders;
+    - ``measured_wheel_speeds`` [rad/s]: the count-difference speed estimate the PID
+      acts on, a multiple of ``encoder_resolution / (speed_window * tick)``; equal to
+      ``wheel_speeds`` with ideal encoders (``encoder_resolution = 0``).
     """
 
     def __init__(self, config: RobotConfig | None = None) -> None:
@@ -66,16 +97,28 @@ class DiffDriveRobot:
             cfg.motor_no_load_speed,
             cfg.mass,
         )
+        # Encoder model: resolution [rad/count], window k [ticks], speed quantum [rad/s].
+        res, k = cfg.encoder_resolution, cfg.speed_window
+        self._encoder = (res, k, res / (k * self.tick))
         self.reset(0.0, 0.0, 0.0)
 
     def reset(self, x: float, y: float, theta: float) -> None:
-        """Place the robot at rest at (x, y) [m] with heading ``theta`` [rad]."""
+        """Place the robot at rest at (x, y) [m] with heading ``theta`` [rad].
+
+        Also zeroes the wheel angles, the tacho counts and the count history of the speed
+        estimate (the wheels were at rest before, so the past counts are all 0).
+        """
         self.body.position = (x, y)
         self.body.angle = theta
         self.body.velocity = (0.0, 0.0)
         self.body.angular_velocity = 0.0
         self.space.reindex_shapes_for_body(self.body)
-        self.wheel_speeds = (0.0, 0.0)  # [rad/s] (right, left)
+        self.wheel_speeds = (0.0, 0.0)  # [rad/s] (right, left), true
+        self.measured_wheel_speeds = (0.0, 0.0)  # [rad/s] encoder estimate the PID uses
+        self.wheel_angles = (0.0, 0.0)  # [rad] true wheel angles since reset
+        self.tacho_counts = (0, 0)  # [counts] of encoder_resolution; (0, 0) if ideal
+        self._count_history = [(0, 0)] * self._encoder[1]  # last k counts, ring buffer
+        self._count_index = 0  # slot of the oldest count in _count_history
         self.wheel_refs = (0.0, 0.0)  # [rad/s]
         self.pwm = (0.0, 0.0)  # [-] motor duty cycles
         self._integral = (0.0, 0.0)  # [rad]
@@ -106,9 +149,16 @@ class DiffDriveRobot:
         r, jw, kp, ki, kd_pid, stall, w_nl, mass = self._constants
         (w1, w2), (ref1, ref2) = self.wheel_speeds, self.wheel_refs
         (i1, i2), (p1, p2) = self._integral, self._prev_error
+        m1, m2 = self.measured_wheel_speeds
+        # True wheel angles: pymunk moves the body with its start-of-tick velocity (the
+        # forces act on the velocity only), so the wheels turn with their start-of-tick
+        # speed too and r * angle stays the distance each contact point rolled.
+        a1, a2 = self.wheel_angles
+        a1 += w1 * dt
+        a2 += w2 * dt
 
-        # PID per wheel, conditional integration (anti-windup).
-        e1, e2 = ref1 - w1, ref2 - w2
+        # PID per wheel on the measured speed, conditional integration (anti-windup).
+        e1, e2 = ref1 - m1, ref2 - m2
         u1 = kp * e1 + ki * (i1 + e1 * dt) + kd_pid * (e1 - p1) / dt
         u2 = kp * e2 + ki * (i2 + e2 * dt) + kd_pid * (e2 - p2) / dt
         if -1.0 < u1 < 1.0:
@@ -139,7 +189,25 @@ class DiffDriveRobot:
         f2 = min(max((kd * slip_l - ko * slip_r) / det, -fmax), fmax)
         f_lat = min(max(-mass * v_lat / dt, -self._f_lat_max), self._f_lat_max)
 
-        self.wheel_speeds = (w1 - dt * r * f1 / jw, w2 - dt * r * f2 / jw)
+        w1 -= dt * r * f1 / jw
+        w2 -= dt * r * f2 / jw
+        self.wheel_speeds = (w1, w2)
+        # Encoders (step 5): integer tacho counts, count-difference speed estimate.
+        self.wheel_angles = (a1, a2)
+        res, k, quantum = self._encoder
+        if res > 0.0:
+            n1, n2 = math.floor(a1 / res), math.floor(a2 / res)
+            if k == 1:
+                o1, o2 = self.tacho_counts
+            else:  # ring buffer of the last k counts; idx holds the oldest
+                history, idx = self._count_history, self._count_index
+                o1, o2 = history[idx]
+                history[idx] = (n1, n2)
+                self._count_index = idx + 1 if idx + 1 < k else 0
+            self.tacho_counts = (n1, n2)
+            self.measured_wheel_speeds = ((n1 - o1) * quantum, (n2 - o2) * quantum)
+        else:
+            self.measured_wheel_speeds = (w1, w2)
         self.pwm = (u1, u2)
         self._integral, self._prev_error = (i1, i2), (e1, e2)
         f_long = f1 + f2
@@ -157,8 +225,13 @@ class DiffDriveRobot:
 
     @property
     def measured_velocity(self) -> tuple[float, float]:
-        """(v [m/s], omega [rad/s]) from the wheel speeds, eqs 2-3 (what encoders give)."""
-        return forward_kinematics(self.wheel_speeds[0], self.wheel_speeds[1], self.config)
+        """(v [m/s], omega [rad/s]) from the measured wheel speeds, eqs 2-3.
+
+        What the robot reports: quantised by the encoders (see the module docstring), and
+        it sees spinning wheels, not the body, when a tyre slips.
+        """
+        m1, m2 = self.measured_wheel_speeds
+        return forward_kinematics(m1, m2, self.config)
 
     @property
     def body_velocity(self) -> tuple[float, float]:

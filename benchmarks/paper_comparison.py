@@ -1,0 +1,223 @@
+"""Write docs/paper_comparison.md from the benchmark results: every number from a file.
+
+Reads benchmarks/results/paper.json (`vpf-gym bench paper`), fit.json
+(`benchmarks/fit_paper.py`) and, when present, ablation.json (`benchmarks/paper_ablation.py`),
+checks each of the paper's findings against a stated criterion and writes the
+comparison. Nothing in the document is typed by hand except the fixed text of this
+template.
+
+Usage:
+  python benchmarks/paper_comparison.py [--results benchmarks/results]
+                                       [--out docs/paper_comparison.md]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+from typing import Any
+
+from vpf_gym.paper_experiment import (
+    PAPER_LOSS,
+    PAPER_TABLE4,
+    PAPER_TABLES,
+    format_rate,
+)
+
+HERE = os.path.dirname(__file__)
+METRICS = ("Z_IAE", "theta_IAE", "v_TV", "omega_TV")
+TOLERANCE = {"Z_IAE": 1.5, "theta_IAE": 1.5, "v_TV": 2.0, "omega_TV": 2.0}  # allowed ratio
+
+
+def _row(rows: list[dict[str, Any]], agent: str, speed: float, ref: str = "zero") -> dict[str, Any]:
+    return next(r for r in rows if (r["agent"], r["speed"], r["reference"]) == (agent, speed, ref))
+
+
+def _verdict(ok: bool) -> str:
+    return "**agrees**" if ok else "**disagrees**"
+
+
+def pattern_section(rows: list[dict[str, Any]]) -> tuple[list[str], list[bool]]:
+    """The completion pattern, per speed and agent, with the paper's stage cost."""
+    out = [
+        "| v [m/s] | agent | paper | simulation: completed [95 % interval] | lost after "
+        "(median) [s] | criterion | verdict |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    oks = []
+    for v in (0.05, 0.1, 0.2):
+        for agent in ("NC", "SC", "FC"):
+            r = _row(rows, agent, v)
+            loss = PAPER_LOSS[v][agent]
+            ttl = r["time_to_loss_median"]
+            if loss is None:
+                need = 0.95 if v == 0.2 else 0.9
+                ok = r["completion_rate"] >= need
+                criterion = f"rate >= {need}"
+            else:
+                ok = (
+                    r["completion_rate"] <= 0.2
+                    and math.isfinite(ttl)
+                    and loss / 2 <= ttl <= 2 * loss
+                )
+                criterion = f"rate <= 0.2 and loss within 2x of {loss:g} s"
+            oks.append(ok)
+            paper = "completed" if loss is None else f"lost at ~{loss:g} s"
+            ttl_text = "-" if not math.isfinite(ttl) else f"{ttl:.1f}"
+            out.append(
+                f"| {v:g} | {agent} | {paper} | {format_rate(r)} | {ttl_text} | {criterion} | "
+                f"{_verdict(ok)} |"
+            )
+    return out, oks
+
+
+def magnitude_section(rows: list[dict[str, Any]]) -> tuple[list[str], list[bool]]:
+    """Medians against the paper's numbers, for the rows the paper reports as completed."""
+    out = [
+        "| table | agent | "
+        + " | ".join(f"{k} sim / paper (ratio)" for k in METRICS)
+        + " | verdict |",
+        "|---|---|" + "---|" * len(METRICS) + "---|",
+    ]
+    oks = []
+    cases = [("Table 1", 0.05, a, "", PAPER_TABLES[0.05][a]) for a in ("NC", "SC", "FC")]
+    cases += [("Table 2", 0.1, a, "", PAPER_TABLES[0.1][a]) for a in ("NC", "SC", "FC")]
+    cases += [("Table 3 (60 samples)", 0.2, "FC", "cut60_", PAPER_TABLES[0.2]["FC"])]
+    cases += [("Table 4 (whole run)", 0.2, "FC", "", PAPER_TABLE4[0.2])]
+    for table, v, agent, prefix, paper in cases:
+        r = _row(rows, agent, v)
+        cells, ok = [], True
+        for k, p in zip(METRICS, paper, strict=True):
+            sim = r[f"{prefix}{k}_median"]
+            ratio = sim / p
+            good = 1 / TOLERANCE[k] <= ratio <= TOLERANCE[k]
+            ok = ok and good
+            cells.append(f"{sim:.3g} / {p:.4g} ({ratio:.2f}{'' if good else ' ✗'})")
+        oks.append(ok)
+        out.append(f"| {table} | {agent} | " + " | ".join(cells) + f" | {_verdict(ok)} |")
+    return out, oks
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--results", default=os.path.join(HERE, "results"))
+    parser.add_argument("--out", default=os.path.join(HERE, "..", "docs", "paper_comparison.md"))
+    args = parser.parse_args()
+    with open(os.path.join(args.results, "paper.json"), encoding="utf-8") as f:
+        paper = json.load(f)
+    with open(os.path.join(args.results, "fit.json"), encoding="utf-8") as f:
+        fit = json.load(f)
+    ablation = None
+    path = os.path.join(args.results, "ablation.json")
+    if os.path.exists(path):
+        with open(path, encoding="utf-8") as f:
+            ablation = json.load(f)
+    rows = paper["rows"]
+    seeds = rows[0]["seeds"]
+    pattern, pattern_ok = pattern_section(rows)
+    magnitude, magnitude_ok = magnitude_section(rows)
+    best = fit["best"]["values"]
+    text = [
+        "# Simulation against the paper: where it agrees, where it does not, and why",
+        "",
+        "Generated by `python benchmarks/paper_comparison.py` from "
+        "`benchmarks/results/paper.json` (`vpf-gym bench paper --seeds "
+        f"{len(seeds)}`, seeds {seeds[0]}..{seeds[-1]}), `fit.json` "
+        "(`python benchmarks/fit_paper.py`)"
+        + (" and `ablation.json` (`python benchmarks/paper_ablation.py`)" if ablation else "")
+        + ". Do not edit by hand: rerun the scripts.",
+        "",
+        "## The inputs and the evidence for each",
+        "",
+        "| input | value | the paper's evidence |",
+        "|---|---|---|",
+        "| camera pose | x_c = y_c = 0.05 m, z_c = 0.2 m, tilt pi/4 | \"The webcam's offset "
+        "pose (relative to {R}) was x_c = 0.05 m; y_c = 0.05 m; z_c = 0.2 m; theta_c = pi/4 "
+        'rad" (section 4) |',
+        '| view window | abs(Z) <= 0.1 m, abs(theta_r) <= 0.8 rad | "The visual system was '
+        "calibrated considering the following limiting values to state errors (limits of "
+        "camera's field of view): Z = +-0.1 m; Theta_r = +-0.8 rad\" (section 4) |",
+        f"| path | 5.5 m, shape of `vpf_gym.paths`, curvature scale {best['curvature_scale']} "
+        '(fitted) | "550 samples" at 0.05 m/s and Ts = 0.2 s (Table 1); "variable '
+        'curvature" (section 4); NC satisfied its constraints at 0.05 m/s (section 4.1), '
+        "so abs(c) <= sin(0.3)/H |",
+        f"| encoders | 1 degree tacho counts, speed over {best['speed_window']} inner-loop "
+        "ticks (window fitted) | v_TV of 0.8-1.3 m/s at a constant commanded v (Tables 1-4): "
+        "measured, noisy signals; the EV3's tacho resolution is 1 degree |",
+        f"| vision noise | pixel noise std {best['image_noise']} grey levels (fitted) | "
+        '"peaks in processing time that are related to the low accuracy of curvature data '
+        'processed on line" (section 4.1) |',
+        f"| computer | `paper_pc`: {best['per_iteration'] * 1e3:g} ms per SQP iteration "
+        '(fitted), a failed solve runs to the iteration limit | "not allowing the '
+        'calculation of control actions by only Ts, not capturing new reference images" '
+        "(section 4.4), Figs 11-12 |",
+        '| NC/SC when infeasible | input held at the bound of U | "the feasibility will be '
+        'lost holding the control actions to the limits specified in U causing instability" '
+        "(section 3.2) |",
+        "",
+        "The four unknowns were fitted to Table 1 (0.05 m/s) only; the 0.1 and 0.2 m/s "
+        "results below are predictions. The fit, its objective and how flat it is along "
+        "each unknown: `benchmarks/results/fit.md`.",
+        "",
+        f"## The pattern: {sum(pattern_ok)} of {len(pattern_ok)} outcomes agree",
+        "",
+        "With the paper's stage cost (theta_r -> 0, eq 21), over the seeds. Criterion: at "
+        "0.05 and 0.1 m/s each controller completes with rate >= 0.9; at 0.2 m/s FC "
+        "completes with rate >= 0.95 while NC and SC lose the path (rate <= 0.2) within a "
+        "factor of 2 of the paper's time of loss.",
+        "",
+        *pattern,
+        "",
+        f"## Magnitudes: {sum(magnitude_ok)} of {len(magnitude_ok)} rows agree",
+        "",
+        "Medians over the seeds against the paper's numbers, for every row the paper "
+        "reports as completed. Criterion: Z_IAE and theta_IAE within 1.5x, v_TV and "
+        "omega_TV within 2x (✗ marks a ratio outside).",
+        "",
+        *magnitude,
+        "",
+    ]
+    if ablation:
+        text += ablation_section(ablation)
+    text += [
+        "## Slips of the paper",
+        "",
+        "* Table 4's 0.1 m/s row repeats Table 2's SC row, not FC's.",
+        "* Eqs 12-14 carry sign slips: from eqs 9-10 the equilibrium is sin(theta_r) = -H c "
+        "and omega = c v / (cos theta_r - c Z) (`vpf_gym/mpc_agents/model.py`).",
+        "* The paper labels IAE in [m] and [rad]; it is a time integral (m s, rad s), and "
+        "only that reading gives plausible errors (Table 1: 1.11 m s / 110 s = a mean "
+        "abs(Z) of 1 cm).",
+        "",
+    ]
+    with open(args.out, "w", encoding="utf-8") as f:
+        f.write("\n".join(text))
+    print(f"wrote {args.out}")
+
+
+def ablation_section(ablation: dict[str, Any]) -> list[str]:
+    """One input changed at a time at 0.2 m/s: what each contributes to the outcome."""
+    out = [
+        "## What each input does at 0.2 m/s (one change at a time)",
+        "",
+        f"Command: `{ablation['command']}`. Completion of the seeds with the Wilson 95 % "
+        "interval, and the median time to loss [s].",
+        "",
+        "| change | NC | SC | FC |",
+        "|---|---|---|---|",
+    ]
+    for variant in ablation["variants"]:
+        cells = []
+        for agent in ("NC", "SC", "FC"):
+            r = next(r for r in variant["rows"] if r["agent"] == agent)
+            ttl = r["time_to_loss_median"]
+            cells.append(format_rate(r) + ("" if not math.isfinite(ttl) else f", lost {ttl:.0f} s"))
+        out.append(f"| {variant['label']} | " + " | ".join(cells) + " |")
+    out += ["", *ablation.get("notes", []), ""]
+    return out
+
+
+if __name__ == "__main__":
+    main()
