@@ -40,6 +40,7 @@ import math
 from collections.abc import Mapping
 from typing import Any
 
+from vpf_gym.config import PAPER_VIEW_WINDOW
 from vpf_gym.paths import fitted_paper_values
 
 VARIANTS = ("NC", "SC", "FC")
@@ -60,6 +61,7 @@ class PaperSetup:
     on_failure: str = "saturate"  # NC/SC when infeasible: the paper's, or "fallback"
     start_offset: float = 0.003  # [m] start Z drawn uniformly in +- this per seed
     start_heading: float = 0.005  # [rad] start theta_r drawn uniformly in +- this per seed
+    view_window: tuple[float, float] | None = PAPER_VIEW_WINDOW  # [m, rad] see TaskConfig
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.curvature_scale) and 0.0 <= self.curvature_scale <= 2.0):
@@ -99,6 +101,7 @@ class PaperSetup:
             "path_options": {"curvature_scale": self.curvature_scale},
             "obs_type": self.obs,
             "robot": {"speed_window": self.speed_window},
+            "view_window": self.view_window,
             "randomization": {
                 "image_noise": self.image_noise,
                 "start_offset": self.start_offset,

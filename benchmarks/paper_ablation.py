@@ -1,0 +1,112 @@
+"""What each input of the paper experiment does: change one at a time, run NC, SC, FC.
+
+Starts from the fitted setup (vpf_gym.paper_setup.PaperSetup.fitted()) and changes a
+single input per variant: no computer in the loop, the safe NMPC fallback instead of
+the paper's saturated input, no view window, no vision noise, a ten times slower
+computer, the sharp stress path. Each variant runs NC, SC and FC with the paper's
+stage cost over ``--seeds`` seeds at each of ``--speeds``. The table shows which input
+produces which part of the paper's pattern, and what the remaining disagreements need.
+
+Writes benchmarks/results/ablation.json and ablation.md (read by
+benchmarks/paper_comparison.py).
+
+Usage:
+  python benchmarks/paper_ablation.py [--seeds 10] [--speeds 0.05,0.2] [--workers N]
+
+Flags:
+  --seeds    seeds per agent and variant (0 .. N-1)
+  --speeds   comma-separated speeds [m/s]
+  --workers  worker processes (default: one per core)
+  --out      output folder (default benchmarks/results)
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+from typing import Any
+
+from vpf_gym.paper_experiment import format_rate, paper_cell, summarise
+from vpf_gym.paper_setup import VARIANTS, PaperSetup
+from vpf_gym.sweep import run_cells
+
+
+def variants(base: PaperSetup) -> list[tuple[str, PaperSetup]]:
+    """(label, setup) pairs: the fitted setup, then one input changed in each."""
+    slow = dict(base.platform) if isinstance(base.platform, dict) else {}
+    out = [
+        ("fitted setup", base),
+        ("no computer in the loop (platform none)", base.replace(platform=None)),
+    ]
+    if slow:
+        slow["per_iteration"] = 10 * slow["per_iteration"]
+        out.append(("computer 10x slower", base.replace(platform=slow)))
+    out += [
+        ("NC/SC fall back to shifted plan / terminal law", base.replace(on_failure="fallback")),
+        ("no view window (whole image)", base.replace(view_window=None)),
+        ("no vision noise", base.replace(image_noise=0.0)),
+        ("sharp path (curvature scale 1)", base.replace(curvature_scale=1.0)),
+    ]
+    return out
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--seeds", type=int, default=10)
+    parser.add_argument("--speeds", default="0.05,0.2")
+    parser.add_argument("--workers", type=int, default=None)
+    parser.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "results"))
+    args = parser.parse_args()
+    speeds = [float(s) for s in args.speeds.split(",") if s]
+    seeds = list(range(args.seeds))
+    base = PaperSetup.fitted()
+    report: dict[str, Any] = {
+        "command": "python benchmarks/paper_ablation.py "
+        f"--seeds {args.seeds} --speeds {args.speeds}",
+        "seeds": seeds,
+        "variants": [],
+    }
+    for label, setup in variants(base):
+        cells = [(a, v, "zero", s, setup) for v in speeds for a in VARIANTS for s in seeds]
+        rows = summarise(run_cells(paper_cell, cells, args.workers, desc=label))
+        for v in speeds:
+            report["variants"].append(
+                {
+                    "label": f"{label}, v = {v:g} m/s",
+                    "speed": v,
+                    "setup": setup.as_dict(),
+                    "rows": [r for r in rows if r["speed"] == v],
+                }
+            )
+    os.makedirs(args.out, exist_ok=True)
+    with open(os.path.join(args.out, "ablation.json"), "w", encoding="utf-8") as f:
+        json.dump(report, f, indent=1)
+    lines = [
+        "# One input changed at a time",
+        "",
+        f"Command: `{report['command']}`. Completion of the seeds [Wilson 95 % interval], "
+        "median time to loss [s], median frames dropped per run.",
+        "",
+        "| variant | NC | SC | FC |",
+        "|---|---|---|---|",
+    ]
+    for variant in report["variants"]:
+        cells = []
+        for agent in VARIANTS:
+            r = next(r for r in variant["rows"] if r["agent"] == agent)
+            ttl = r["time_to_loss_median"]
+            cells.append(
+                format_rate(r)
+                + ("" if not math.isfinite(ttl) else f", lost {ttl:.0f} s")
+                + f", {r['frames_dropped_median']:.0f} dropped"
+            )
+        lines.append(f"| {variant['label']} | " + " | ".join(cells) + " |")
+    with open(os.path.join(args.out, "ablation.md"), "w", encoding="utf-8") as f:
+        f.write("\n".join(lines) + "\n")
+    print(f"wrote {os.path.join(args.out, 'ablation.md')}")
+
+
+if __name__ == "__main__":
+    main()

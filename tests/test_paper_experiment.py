@@ -1,0 +1,81 @@
+"""The paper experiment over seeds: schema, determinism across workers, the setup's inputs."""
+
+import json
+import math
+
+import gymnasium as gym
+import pytest
+
+import vpf_gym  # noqa: F401
+from vpf_gym.evaluation import make_agent, run_episode
+from vpf_gym.latency_experiment import latency_cell
+from vpf_gym.latency_experiment import summarise as summarise_latency
+from vpf_gym.metrics import episode_metrics
+from vpf_gym.paper_experiment import median_run, paper_cell, run_paper
+from vpf_gym.paper_setup import PaperSetup
+from vpf_gym.platform import make_platform
+
+SETUP = PaperSetup.fitted()
+
+
+def test_a_cell_is_the_plain_episode_with_the_setups_inputs():
+    row = paper_cell("FC", 0.2, "zero", 3, SETUP)
+    env = gym.make("VisualPathFollow-v0", **SETUP.env_kwargs(0.2))
+    agent = make_agent("fc", env, **SETUP.agent_kwargs("FC", "zero"))
+    trace = run_episode(env, agent, seed=3, platform=make_platform(SETUP.platform))
+    m = episode_metrics(trace)
+    for key in ("Z_IAE", "theta_IAE", "v_TV", "omega_TV", "completed", "steps"):
+        assert row[key] == m[key]
+    assert row["trace"]["Z"] == trace["Z"].tolist()
+
+
+def test_run_paper_schema_and_same_numbers_on_one_or_two_workers(tmp_path):
+    kwargs = {"seeds": [0, 1], "speeds": (0.2,), "references": ("zero",), "setup": SETUP}
+    one = run_paper(str(tmp_path / "one"), workers=1, **kwargs)
+    two = run_paper(str(tmp_path / "two"), workers=2, **kwargs)
+    assert one == two
+    rows = json.loads((tmp_path / "two" / "paper.json").read_text())["rows"]
+    assert [r["agent"] for r in rows] == ["NC", "SC", "FC"]
+    for r in rows:
+        assert r["seeds"] == [0, 1] and r["reference"] == "zero" and r["speed"] == 0.2
+        lo, hi = r["completion_ci"]
+        assert 0.0 <= lo <= r["completion_rate"] <= hi <= 1.0
+        for k in ("Z_IAE", "theta_IAE", "v_TV", "omega_TV"):
+            q25, q75 = r[f"{k}_iqr"]
+            assert q25 <= r[f"{k}_median"] <= q75
+        assert "time_to_loss_median" in r
+    assert (tmp_path / "two" / "paper_v0.2.png").stat().st_size > 10_000
+    assert "Table 3" in (tmp_path / "two" / "paper.md").read_text()
+
+
+def test_seeds_spread_the_start_pose_within_a_few_mm_and_mrad():
+    env = gym.make("VisualPathFollow-v0", **{**SETUP.env_kwargs(0.1), "obs_type": "features"})
+    starts = [env.reset(seed=s)[1] for s in range(6)]
+    assert len({round(i["Z"], 9) for i in starts}) == 6  # each seed its own start
+    assert max(abs(i["Z"]) for i in starts) <= SETUP.start_offset + 1e-6
+    assert max(abs(i["theta_r"]) for i in starts) <= SETUP.start_heading + 1e-6
+
+
+def test_median_run_is_the_middle_one():
+    runs = [{"Z_IAE": z, "seed": s} for s, z in enumerate([3.0, 1.0, 2.0, 5.0])]
+    assert median_run(runs)["Z_IAE"] == 2.0
+
+
+def test_latency_cell_drops_frames_and_summary_counts_rates():
+    slow = latency_cell("pid", 0.1, 0.45, 0, SETUP)
+    assert slow["frames_dropped"] > 0
+    fast = latency_cell("pid", 0.1, 0.0, 0, SETUP)
+    assert fast["frames_dropped"] == 0
+    rows = summarise_latency([slow, fast, {**fast, "seed": 1, "completed": 0.0}])
+    by_delay = {r["delay"]: r for r in rows}
+    assert by_delay[0.0]["completion_rate"] == pytest.approx(fast["completed"] / 2)
+    assert by_delay[0.0]["seeds"] == [0, 1]
+
+
+def test_setup_rejects_bad_inputs():
+    with pytest.raises(ValueError, match="on_failure must be one of"):
+        SETUP.replace(on_failure="hold")
+    with pytest.raises(ValueError, match="curvature_scale must be in"):
+        SETUP.replace(curvature_scale=math.inf)
+    with pytest.raises(ValueError, match="variant must be one of"):
+        SETUP.agent_kwargs("XC", "zero")
