@@ -9,9 +9,11 @@ so that the 0.1 and 0.2 m/s results (Tables 2-4) are predictions:
   (section 4.1); the grid stops at 0.55 (peak 1.1 1/m).
 * ``image_noise`` [grey levels], Gaussian pixel noise of the camera: the paper ties its
   processing-time peaks to noisy curvature estimates (section 4.1).
-* ``speed_window`` [inner-loop ticks] of the encoders' count-difference speed estimate
-  (1 degree EV3 tacho counts): sets how noisy the measured v and omega are, which the
-  paper's v_TV of about 1.1-1.3 m/s at a constant command shows.
+* ``speed_window`` [inner-loop ticks] of the inner loop's count-difference wheel-speed
+  estimate (1 degree EV3 tacho counts): how much the PID dithers the wheels, which shows
+  in the measured v and omega (the paper's v_TV of about 1.1-1.3 m/s at a constant
+  command). Windows of 10 ticks or more delay the PID's feedback enough to make the
+  wheels oscillate (v_TV 30 times the paper's), so the grid stops at 5.
 * ``per_iteration`` [s] of the ``paper_pc`` platform compute model (vpf_gym.platform):
   the time of one SQP iteration on the paper's PC; a failed solve is charged the
   solver's iteration limit (NMPCConfig.max_iter), nothing else is charged.
@@ -61,7 +63,7 @@ from vpf_gym.sweep import run_cells
 GRIDS: dict[str, list[Any]] = {
     "curvature_scale": [0.2, 0.25, 0.3, 0.35, 0.4, 0.45, 0.5, 0.55],
     "image_noise": [0.0, 4.0, 8.0, 16.0, 32.0],
-    "speed_window": [1, 2, 5, 10, 20],
+    "speed_window": [1, 2, 3, 5],
     "per_iteration": [0.001, 0.002, 0.005, 0.01, 0.02, 0.05],
 }
 METRICS = ("Z_IAE", "theta_IAE", "v_TV", "omega_TV")
@@ -201,7 +203,9 @@ def fit_markdown(report: dict[str, Any], args: argparse.Namespace) -> str:
     out += ["|---|---|" + "---|" * len(METRICS)]
     for a in VARIANTS:
         med = best["medians"][a]
-        cells = [f"{med[k]:.3g} / {p:.4g}" for k, p in zip(METRICS, PAPER_TABLES[SPEED][a], strict=True)]
+        cells = [
+            f"{med[k]:.3g} / {p:.4g}" for k, p in zip(METRICS, PAPER_TABLES[SPEED][a], strict=True)
+        ]
         out.append(f"| {a} | {best['completion'][a]:.2f} | " + " | ".join(cells) + " |")
     out += ["", "## How J varies along each unknown (others at the fitted values)", ""]
     for name, grid in report["grids"].items():

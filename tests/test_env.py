@@ -332,3 +332,24 @@ def test_bad_input_raises_clear_errors():
     # Out-of-range actions are clipped, not rejected.
     _, _, _, _, info = env.step(np.array([5.0], np.float32))
     assert info["omega_cmd"] == pytest.approx(2.0)
+
+
+def test_measured_speeds_are_odometry_over_the_period():
+    # The host differences the 1 degree tacho counts once per frame: within one count
+    # per wheel of the true distance rolled over the period.
+    env = make(path="line", speed=0.1, obs_type="features")
+    env.reset(seed=0)
+    base = env.unwrapped
+    cfg = base.robot_config
+    quantum = cfg.encoder_resolution * cfg.wheel_radius / base.task.dt  # [m/s] per count
+    for _ in range(15):
+        before = base.robot.wheel_angles
+        _, _, _, _, info = env.step(np.array([0.0], np.float32))
+        after = base.robot.wheel_angles
+        true_v = cfg.wheel_radius * ((after[0] - before[0]) + (after[1] - before[1])) / 2
+        assert abs(info["v"] - true_v / base.task.dt) <= quantum + 1e-12
+    ideal = make(path="line", speed=0.1, robot={"encoder_resolution": 0.0})
+    ideal.reset(seed=0)
+    for _ in range(15):
+        _, _, _, _, info_ideal = ideal.step(np.array([0.0], np.float32))
+    assert info_ideal["v"] == pytest.approx(0.1, abs=1e-3)

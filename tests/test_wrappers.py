@@ -28,6 +28,7 @@ def legacy_step(self, action):
     self.robot.advance_ticks(total - late)
     self._steps += 1
     self._trail.append(self.robot.pose[:2])
+    self._measure_velocity()  # the host's odometry over the period (added since)
     truth = self._ground_truth(self._last)
     prev_s = self._last["s"]
     lost = not truth["visible"]

@@ -21,6 +21,7 @@ from vpf_gym.envs.actions import WheelCommand, make_action_type
 from vpf_gym.envs.ground import FLOOR_TEXTURE_STD, Floor, perturb_image
 from vpf_gym.envs.observations import make_observation_type
 from vpf_gym.envs.world import DiffDriveRobot
+from vpf_gym.kinematics import forward_kinematics
 from vpf_gym.paths import Path, make_path
 from vpf_gym.vision.camera import Camera
 
@@ -75,7 +76,8 @@ class VisualPathFollowEnv(gym.Env):
     Picked by ``obs_type``: ``rgb`` (default) a uint8 image (height, width, 3);
     ``gray`` uint8 (height, width, 1); ``features`` float32
     ``[Z, theta_r, c, v, omega]`` (ground truth at the horizon line in m, rad, 1/m, and
-    the encoder-measured speeds in m/s, rad/s); ``dict`` with keys ``image`` (rgb) and
+    the speeds measured by odometry over the last period: 1 degree encoder counts
+    differenced over Ts, in m/s, rad/s); ``dict`` with keys ``image`` (rgb) and
     ``features``. The default image is 96 x 128 (``camera={"width":..., "height":...}``).
 
     ## Rewards
@@ -233,6 +235,8 @@ class VisualPathFollowEnv(gym.Env):
         y_r = np.array([-x_r[1], x_r[0]])
         p = self.path.position(s0) - self.camera.H * x_r + offset * y_r
         self.robot.reset(float(p[0]), float(p[1]), theta)
+        self._odometry_angles = self.robot.measured_angles
+        self._measured = (0.0, 0.0)  # [m/s, rad/s] at rest
 
         self._prev_action = np.zeros(self.action_space.shape, dtype=np.float64)
         self._trail = [self.robot.pose[:2]]
@@ -315,6 +319,7 @@ class VisualPathFollowEnv(gym.Env):
         """
         self._steps += 1
         self._trail.append(self.robot.pose[:2])
+        self._measure_velocity()
 
         truth = self._ground_truth(self._last)
         prev_s = self._last["s"]
@@ -335,6 +340,14 @@ class VisualPathFollowEnv(gym.Env):
         self._prev_action = action
         self._last = truth
         return truth, terms, success, success or lost
+
+    def _measure_velocity(self) -> None:
+        """The host's odometry: (v, omega) from the encoder counts over the last period."""
+        a1, a2 = self.robot.measured_angles
+        b1, b2 = self._odometry_angles
+        dt = self.task.dt
+        self._measured = forward_kinematics((a1 - b1) / dt, (a2 - b2) / dt, self.robot_config)
+        self._odometry_angles = (a1, a2)
 
     def _add_delay_info(self, info: dict[str, Any], skipped: list[dict[str, Any]]) -> None:
         info["compute_delay"] = self._compute_delay
@@ -412,7 +425,7 @@ class VisualPathFollowEnv(gym.Env):
 
     def _observe(self, truth: dict[str, Any]):
         image = self._camera_image(self._obs.gray) if self._obs.needs_image else None
-        v, omega = self.robot.measured_velocity
+        v, omega = self._measured
         features = np.array([truth["Z"], truth["theta_r"], truth["curvature"], v, omega])
         return self._obs.observe(image, features)
 
@@ -453,7 +466,7 @@ class VisualPathFollowEnv(gym.Env):
         return bool(near_end and prev_s >= 0.5 * self.path.length)
 
     def _info(self, truth, command, terms, success: bool) -> dict[str, Any]:
-        v, omega = self.robot.measured_velocity
+        v, omega = self._measured
         x, y, theta = self.robot.pose
         return {
             "Z": truth["Z"],

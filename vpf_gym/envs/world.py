@@ -39,6 +39,11 @@ reference too, while the integrator keeps it right on average (it integrates the
 count error, i.e. the angle error). ``speed_window`` > 1 trades that noise for lag.
 ``encoder_resolution = 0`` gives ideal encoders: the true wheel speeds are measured
 and the trajectory is exactly the one of the model without encoders.
+
+The host (the env) does not read the inner loop's speed estimate: like a PC that reads
+the EV3's tacho counts once per camera frame, it measures (v, omega) from the count
+differences over the control period Ts (:attr:`DiffDriveRobot.measured_angles`). At
+Ts = 0.2 s one count is 0.087 rad/s of wheel speed, 20 times finer than per tick.
 """
 
 from __future__ import annotations
@@ -232,6 +237,18 @@ class DiffDriveRobot:
         """
         m1, m2 = self.measured_wheel_speeds
         return forward_kinematics(m1, m2, self.config)
+
+    @property
+    def measured_angles(self) -> tuple[float, float]:
+        """Wheel angles [rad] as the encoders report them: counts x resolution.
+
+        The true angles with ideal encoders (``encoder_resolution = 0``). The host's
+        odometry over a control period is the difference of two readings.
+        """
+        res = self.config.encoder_resolution
+        if res > 0:
+            return self.tacho_counts[0] * res, self.tacho_counts[1] * res
+        return self.wheel_angles
 
     @property
     def body_velocity(self) -> tuple[float, float]:
