@@ -7,7 +7,7 @@ import time
 
 import pytest
 
-from vpf_gym.real.devices import SimBridgeFirmware, SimEV3Brick
+from vpf_gym.real.devices import Faults, SimBridgeFirmware, SimEV3Brick
 from vpf_gym.real.links import (
     BridgeLink,
     EV3DirectLink,
@@ -16,6 +16,7 @@ from vpf_gym.real.links import (
     open_link,
     parse_link_spec,
 )
+from vpf_gym.real.sim_robot import DriveSnapshot
 
 
 @pytest.mark.parametrize(
@@ -58,12 +59,18 @@ def test_bridge_on_a_loopback_gets_no_hello_reply() -> None:
         BridgeLink("loop://", hello_timeout=0.1)
 
 
-def test_ev3_on_a_loopback_times_out_cleanly() -> None:
-    with EV3DirectLink("loop://", reply_timeout=0.05) as link:
+def test_ev3_on_a_loopback_times_out_cleanly(caplog: pytest.LogCaptureFixture) -> None:
+    with EV3DirectLink("loop://", reply_timeout=0.05, stop_timeout=0.15) as link:
         t0 = time.monotonic()
         assert link.send_wheel_refs(1.0, 1.0) is None
         assert time.monotonic() - t0 < 0.5
         assert link.stats.timeouts == 1 and link.stats.framing_errors > 0
+        t0 = time.monotonic()
+    # the echoed STOP is no reply: close() retried within stop_timeout, then gave up loudly
+    assert time.monotonic() - t0 < 0.5
+    assert link.stats.stop_acks == 0 and link.stats.stops_unconfirmed == 1
+    assert 0 <= link.stats.stop_retries < link.stop_attempts
+    assert "STOP on close not acknowledged" in caplog.text
 
 
 def test_sim_link_lease_and_stop() -> None:
@@ -82,28 +89,64 @@ def test_sim_link_lease_and_stop() -> None:
         link.send_wheel_refs(math.nan, 0.0)
 
 
+def _at_rest(snap: DriveSnapshot) -> bool:
+    return abs(snap.w1) < 1e-3 and abs(snap.w2) < 1e-3
+
+
 @pytest.mark.parametrize("transport", ["pty", "socket"])
 @pytest.mark.parametrize("backend", ["bridge", "ev3"])
 def test_wheel_one_is_the_right_wheel(backend: str, transport: str) -> None:
+    # Synchronised on the device, never on sleeps: each send_wheel_refs returns after the
+    # device's reply, which it sends once the command is applied; dev.wait_ticks lets it
+    # simulate some motion. The long lease and reply timeout keep a loaded machine from
+    # turning a scheduling hiccup into a lease expiry or a timeout (timing has own tests).
     device_cls = SimBridgeFirmware if backend == "bridge" else SimEV3Brick
-    with device_cls(transport=transport) as dev, open_link(f"{backend}:{dev.url}") as link:
-        for _ in range(8):
-            time.sleep(0.04)
-            state = link.send_wheel_refs(4.0, 2.0)
+    with device_cls(transport=transport) as dev:
+        options = {"lease": 2.0, "reply_timeout": 1.0, "stop_timeout": 3.0}
+        with open_link(f"{backend}:{dev.url}", **options) as link:
+            for _ in range(8):
+                moving = link.send_wheel_refs(4.0, 2.0)
+                assert moving is not None
+                snap = dev.drive.snapshot()  # the reply came after the refs were applied
+                assert snap.ref1 == pytest.approx(4.0, rel=0.06)
+                assert snap.ref2 == pytest.approx(2.0, rel=0.06)
+                assert dev.wait_ticks(5)  # 50 ms of motion under this command
+            # right faster than left: a left (counter-clockwise) turn, psi grows
+            assert dev.drive.snapshot().psi > 0.0
+            assert moving.speed1 > moving.speed2 > 0.0
+            assert 0.0 < moving.rtt < link.reply_timeout
+            # brake, and let the wheels come to rest: then the odometry the link reports
+            # must agree with the simulated wheel angles (to the device's 1 deg counts)
+            assert link.send_wheel_refs(0.0, 0.0) is not None
+            assert dev.wait_until(lambda: _at_rest(dev.drive.snapshot()))
+            rest = link.send_wheel_refs(0.0, 0.0)
+            assert rest is not None
             snap = dev.drive.snapshot()
-        assert state is not None
-        # right faster than left: a left (counter-clockwise) turn, psi grows
-        assert snap.psi > 0.0
-        assert snap.ref1 == pytest.approx(4.0, rel=0.06)
-        assert snap.ref2 == pytest.approx(2.0, rel=0.06)
-        # the link's odometry agrees with the simulated wheel angles
-        assert state.tacho1 == pytest.approx(snap.tacho1, abs=0.06)
-        assert state.tacho2 == pytest.approx(snap.tacho2, abs=0.06)
-        assert state.speed1 > state.speed2 > 0.0
-        assert 0.0 < state.rtt < 0.1
-        assert link.stats.timeouts == 0 and link.stats.crc_errors == 0
-    # leaving the with-block sent STOP: the wheels are commanded to zero
-    assert dev.drive.snapshot().ref1 == 0.0
+            assert rest.tacho1 > rest.tacho2 > 0.0
+            assert rest.tacho1 == pytest.approx(snap.tacho1, abs=0.02)
+            assert rest.tacho2 == pytest.approx(snap.tacho2, abs=0.02)
+            assert link.stats.timeouts == 0 and link.stats.crc_errors == 0
+            stops_before = dev.host_stops
+        # leaving the with-block sent STOP and returned once the device acknowledged it;
+        # the device applies a command before it replies, so the wheels are at zero now
+        assert link.stats.stop_acks == 1 and link.stats.stops_unconfirmed == 0
+        assert dev.host_stops >= stops_before + 1
+        snap = dev.drive.snapshot()
+        assert snap.ref1 == 0.0 and snap.ref2 == 0.0
+
+
+@pytest.mark.parametrize("backend", ["bridge", "ev3"])
+def test_close_retries_stop_and_accepts_a_late_acknowledgement(backend: str) -> None:
+    # every reply comes 0.2 s late, each STOP attempt waits 0.15 s: the first attempt
+    # always times out, and its reply, arriving during the second, confirms the stop
+    device_cls = SimBridgeFirmware if backend == "bridge" else SimEV3Brick
+    with device_cls(faults=Faults(delay=0.2)) as dev:
+        link = open_link(f"{backend}:{dev.url}", stop_timeout=1.5, stop_attempts=10)
+        stops_before = dev.host_stops
+        link.close()
+        assert link.stats.stop_retries >= 1
+        assert link.stats.stop_acks == 1 and link.stats.stops_unconfirmed == 0
+        assert dev.host_stops > stops_before and dev.drive.snapshot().ref1 == 0.0
 
 
 def test_bridge_reports_saturation_flag() -> None:

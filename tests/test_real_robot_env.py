@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import os
 import signal
 import time
 import warnings
@@ -41,7 +40,18 @@ def rig(
             "reset_routine": SimReset.on_path(drive, PATH, CAMERA, 0.05, offset),
         }
         kwargs.update(env_kwargs)
-        env = RealRobotEnv(link=f"{backend}:{dev.url}", camera=src, calibration=CAMERA, **kwargs)  # type: ignore[arg-type]
+        try:
+            env = RealRobotEnv(
+                link=f"{backend}:{dev.url}",
+                camera=src,
+                calibration=CAMERA,
+                **kwargs,  # type: ignore[arg-type]
+            )
+        except BaseException:
+            # the env owns the camera only once built: a grabber thread left running
+            # is killed at interpreter exit inside OpenCV ("terminate called ...")
+            src.close()
+            raise
         try:
             yield env, dev, src
         finally:
@@ -110,17 +120,22 @@ def test_path_lost_terminates_and_stops() -> None:
 
 
 def test_sigint_and_atexit_send_stop() -> None:
-    with rig(handle_sigint=True) as (env, dev, _):
+    # a long lease and reply timeout: the wheels turn until the STOP, and the STOP's
+    # acknowledgement (the device applies it before replying) is waited for
+    options = {"lease": 2.0, "reply_timeout": 1.0}
+    with rig(handle_sigint=True, link_options=options) as (env, dev, _):
         env.reset()
         env.step(np.array([0.0], np.float32))
         assert dev.drive.snapshot().ref1 != 0.0
+        acks = env.link.stats.stop_acks
         with pytest.raises(KeyboardInterrupt):
-            os.kill(os.getpid(), signal.SIGINT)
-            time.sleep(0.5)  # the handler runs at the next bytecode boundary
+            signal.raise_signal(signal.SIGINT)  # the handler has run when this returns
+        assert env.link.stats.stop_acks == acks + 1
         assert dev.drive.snapshot().ref1 == 0.0
         env.step(np.array([0.0], np.float32))
         assert dev.drive.snapshot().ref1 != 0.0
         env._atexit()  # what the interpreter runs at exit
+        assert env.link.stats.stop_acks == acks + 2
         assert dev.drive.snapshot().ref1 == 0.0
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler or callable(
         signal.getsignal(signal.SIGINT)

@@ -421,6 +421,7 @@ class BridgeCore:
         self.flags = FLAG_STOPPED
         self.crc_errors = 0
         self.set_refs_accepted = 0  # Python-only counter for the simulators' bookkeeping
+        self.stops_accepted = 0  # Python-only, likewise
         self._rx = bytearray()
         self._overflow = False
 
@@ -469,6 +470,7 @@ class BridgeCore:
                 self.flags |= FLAG_STOPPED
             return self._state(msg.seq, now_ms, m)
         if isinstance(msg, Stop):
+            self.stops_accepted += 1
             self.ref1_mrad = self.ref2_mrad = 0
             self.lease_active = False
             self.flags |= FLAG_STOPPED

@@ -18,7 +18,12 @@ with the next one, extra latency, silence (the device ignores the host) and
 :meth:`SimDevice.unplug`. Every injected fault is counted in :attr:`SimDevice.injected`.
 
 The device records when the host went silent and when the motors were then stopped
-(:attr:`SimDevice.stop_events`), which is what the safety tests measure.
+(:attr:`SimDevice.stop_events`), which is what the safety tests measure, and counts the
+STOPs the host commanded (:attr:`SimDevice.host_stops`) and its control ticks
+(:attr:`SimDevice.ticks`). Tests synchronise on the device, not on sleeps:
+:meth:`SimDevice.wait_until` blocks until a condition on the device holds (checked
+after every pass of the device loop), :meth:`SimDevice.wait_ticks` until the device
+has run a number of control ticks (i.e. simulated that much motion).
 
 Threads are daemons, poll with short timeouts and are joined by :meth:`SimDevice.close`
 (also the context-manager exit) within a bounded time.
@@ -216,6 +221,9 @@ class SimDevice:
         self.stop_events: list[StopEvent] = []
         self.received_bytes = 0
         self.ignored_bytes = 0  # host bytes dropped while muted (the silence fault)
+        self.ticks = 0  # control ticks run so far
+        self.host_stops = 0  # stop commands from the host that reached the drive wheels
+        self._progress = threading.Condition()  # notified after every pass of the loop
         self._rng = random.Random(seed)
         self._endpoint: _Endpoint = _PtyEndpoint() if transport == "pty" else _SocketEndpoint()
         self._outbox: list[tuple[float, bytes]] = []
@@ -239,6 +247,26 @@ class SimDevice:
         self.injected["unplug"] += 1
         self._endpoint.unplug()
 
+    def wait_until(self, predicate: Callable[[], bool], timeout: float = 2.0) -> bool:
+        """Block until ``predicate()`` holds, checked after each pass of the device loop.
+
+        Returns False when ``timeout`` [s] passed or the device thread ended first.
+        The predicate runs in the caller's thread and should only read device state.
+        """
+        deadline = time.monotonic() + timeout
+        with self._progress:
+            while not predicate():
+                remaining = deadline - time.monotonic()
+                if remaining <= 0.0 or not self._thread.is_alive():
+                    return False
+                self._progress.wait(remaining)
+            return True
+
+    def wait_ticks(self, n: int, timeout: float = 2.0) -> bool:
+        """Block until the device has run ``n`` more control ticks (see :meth:`wait_until`)."""
+        target = self.ticks + n
+        return self.wait_until(lambda: self.ticks >= target, timeout)
+
     def close(self, timeout: float = 2.0) -> None:
         """Stop the thread (joined within ``timeout`` [s]) and release the transport."""
         self._stop.set()
@@ -261,11 +289,13 @@ class SimDevice:
             while not self._stop.is_set():
                 data = self._endpoint.read(0.002)
                 now = self.clock()
+                ticks = self.ticks
                 while now >= self._next_tick:
                     self.drive.advance_to(self._next_tick)
                     self._tick(self._next_tick)
                     self._track_standstill(self._next_tick)
                     self._next_tick += self.tick_period
+                    self.ticks += 1
                 self.drive.advance_to(now)
                 if data:
                     if now < self.faults.mute_until:
@@ -275,9 +305,15 @@ class SimDevice:
                         self.received_bytes += len(data)
                         self._on_bytes(data, now)
                 self._flush(now)
+                if data or self.ticks != ticks:
+                    with self._progress:
+                        self._progress.notify_all()
         except BaseException as exc:  # keep the failure for close() to report
             logger.exception("%s thread crashed", type(self).__name__)
             self._error = exc
+        finally:
+            with self._progress:  # waiters see the thread gone and give up at once
+                self._progress.notify_all()
 
     def _maybe_corrupt_input(self, data: bytes) -> bytes:
         if self.faults.corrupt_input_prob and self._rng.random() < self.faults.corrupt_input_prob:
@@ -518,6 +554,8 @@ class SimEV3Brick(SimDevice):
                 (_, nos, _brake), i = self._params(ops, i, 3)
                 for p in self._ports_of(nos):
                     self.motors[p].running, self.motors[p].until = False, math.inf
+                if any(p in self.ports for p in self._ports_of(nos)):
+                    self.host_stops += 1
                 self._apply()
             elif op in (ev3.OP_OUTPUT_CLR_COUNT, ev3.OP_OUTPUT_RESET):
                 (_, nos), i = self._params(ops, i, 2)
@@ -563,6 +601,7 @@ class SimBridgeFirmware(SimDevice):
         clock = kwargs.get("clock", time.monotonic)
         self._t0: float = clock()  # type: ignore[operator]
         self._accepted = 0
+        self._stops = 0
         super().__init__(**kwargs)  # type: ignore[arg-type]
 
     def _ms(self, now: float) -> int:
@@ -594,3 +633,6 @@ class SimBridgeFirmware(SimDevice):
             if self.core.lease_active:
                 self._motion_command(now)
         self._apply()
+        if self.core.stops_accepted != self._stops:
+            self.host_stops += self.core.stops_accepted - self._stops
+            self._stops = self.core.stops_accepted

@@ -172,10 +172,9 @@ def run_fault(
         result.error = f"{type(exc).__name__}: {exc}"
     finally:
         if env is not None:
-            env.close()
+            env.close()  # returns once the device acknowledged STOP (or gave up: stats)
         else:
             source.close()
-        time.sleep(0.05)
         device.close()
     result.injected = sum(device.injected.values()) + (
         1 if fault in ("camera", "host_silent", "silence") else 0

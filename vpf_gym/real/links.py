@@ -17,7 +17,20 @@ Safety model: every motion command is a lease. The EV3 gets ``opOUTPUT_TIME_SPEE
 with a run time of ``lease`` [s]; the bridge gets ``SET_REFS`` with ``ttl = lease``.
 If the host stops talking -- crash, hang, unplugged cable -- the motors stop on their
 own after ``lease``. ``stop()``, ``close()`` and the context-manager exit additionally
-send an explicit stop (best effort, never raising).
+send an explicit stop (best effort, never raising):
+
+* :meth:`Link.stop` sends one STOP and waits up to ``reply_timeout`` for the device's
+  acknowledgement (the EV3 direct-command reply, the bridge's ``STATE`` with
+  ``FLAG_STOPPED``); it returns whether the acknowledgement came. It is called from
+  control steps, signal handlers and ``atexit``, so it never retries.
+* :meth:`Link.close` (and the context-manager exit) must leave the wheels stopped, so
+  it repeats the STOP until the device acknowledges it: at most ``stop_attempts``
+  STOPs within ``stop_timeout`` [s], a late reply to an earlier attempt counting too.
+  A STOP never acknowledged is logged as a warning and counted in
+  :attr:`LinkStats.stops_unconfirmed`; the motors then still stop, by the device-side
+  lease (the EV3's ``opOUTPUT_TIME_SPEED`` run time, the bridge firmware's watchdog)
+  at most ``lease`` after the last motion command -- which is also what stops them
+  when the serial link itself is lost.
 
 Errors: transient I/O faults never raise from :meth:`Link.send_wheel_refs`; they are
 counted in :attr:`Link.stats` and the call returns ``None`` (no fresh state). The port
@@ -76,6 +89,9 @@ class LinkStats:
     io_errors: int = 0  # OS-level read/write failures (cable pulled, port gone)
     reconnects: int = 0  # successful reopenings of the port
     watchdog_trips: int = 0  # device-reported lease expiries (bridge)
+    stop_acks: int = 0  # STOPs the device acknowledged
+    stop_retries: int = 0  # STOPs repeated by close() because no acknowledgement came
+    stops_unconfirmed: int = 0  # close()s whose STOP was never acknowledged (lease stops)
     last_rtt: float = math.nan  # [s]
 
     def as_dict(self) -> dict[str, float]:
@@ -103,8 +119,11 @@ class Link(abc.ABC):
         return self._latest
 
     @abc.abstractmethod
-    def stop(self) -> None:
-        """Stop both wheels now. Best effort: never raises."""
+    def stop(self) -> bool:
+        """Stop both wheels now: one STOP, waiting (bounded) for its acknowledgement.
+
+        Best effort: never raises. Returns whether the device acknowledged the STOP.
+        """
 
     @property
     @abc.abstractmethod
@@ -112,14 +131,21 @@ class Link(abc.ABC):
         """Whether the transport is currently open."""
 
     def close(self) -> None:
-        """Stop the wheels and release the transport; idempotent."""
+        """Stop the wheels (confirmed, see :meth:`_final_stop`), release the transport.
+
+        Idempotent; never raises for a device that does not answer.
+        """
         if self._closed:
             return
         try:
-            self.stop()
+            self._final_stop()
         finally:
             self._closed = True
             self._release()
+
+    def _final_stop(self) -> bool:
+        """The STOP of :meth:`close`; backends with a transport retry until acknowledged."""
+        return self.stop()
 
     def _release(self) -> None:  # noqa: B027 - optional hook, not abstract on purpose
         """Backend-specific cleanup after the final stop."""
@@ -140,7 +166,11 @@ class Link(abc.ABC):
 
 # ================================================================ serial plumbing
 class _SerialLink(Link):
-    """A pyserial port that survives being unplugged: reopen on demand, count faults."""
+    """A pyserial port that survives being unplugged: reopen on demand, count faults.
+
+    ``stop_timeout`` [s] and ``stop_attempts`` bound the confirmed STOP of
+    :meth:`close` (see the module docstring).
+    """
 
     def __init__(
         self,
@@ -150,6 +180,8 @@ class _SerialLink(Link):
         lease: float,
         reconnect_interval: float,
         open_timeout: float | None = None,
+        stop_timeout: float = 1.0,
+        stop_attempts: int = 3,
     ) -> None:
         super().__init__()
         if not url:
@@ -158,13 +190,22 @@ class _SerialLink(Link):
             raise ValueError(f"reply_timeout must be in (0, 5] s, got {reply_timeout}")
         if not 0.02 <= lease <= 10.0:
             raise ValueError(f"lease must be in [0.02, 10] s, got {lease}")
+        if not 0.0 < stop_timeout <= 10.0:
+            raise ValueError(f"stop_timeout must be in (0, 10] s, got {stop_timeout}")
+        if isinstance(stop_attempts, bool) or not isinstance(stop_attempts, int):
+            raise ValueError(f"stop_attempts must be an int in [1, 10], got {stop_attempts!r}")
+        if not 1 <= stop_attempts <= 10:
+            raise ValueError(f"stop_attempts must be an int in [1, 10], got {stop_attempts!r}")
         self.url = url
         self.baudrate = baudrate
         self.reply_timeout = reply_timeout
         self.lease = lease
         self.reconnect_interval = reconnect_interval
+        self.stop_timeout = stop_timeout
+        self.stop_attempts = stop_attempts
         self._port: Any = None
         self._last_open_attempt = -math.inf
+        self._closers: list[threading.Thread] = []  # background closes of dropped ports
         self._lock = threading.RLock()  # stop() may come from a signal handler or atexit
         if not self._open():
             raise LinkError(f"cannot open {url!r}: {self._open_error}")
@@ -195,8 +236,13 @@ class _SerialLink(Link):
         port, self._port = self._port, None
         if port is not None:
             # Closing can block (pyserial's socket:// close sleeps 0.3 s "for quick
-            # reconnects"); a control step must not, so close in the background.
-            threading.Thread(target=_close_quietly, args=(port,), daemon=True).start()
+            # reconnects"); a control step must not, so close in the background
+            # (the thread is joined by close()).
+            closer = threading.Thread(
+                target=_close_quietly, args=(port,), name=f"close-{self.url}", daemon=True
+            )
+            closer.start()
+            self._closers = [t for t in self._closers if t.is_alive()] + [closer]
 
     def _ensure_open(self) -> bool:
         if self._port is not None:
@@ -257,6 +303,71 @@ class _SerialLink(Link):
             if not data:
                 time.sleep(min(0.002, remaining))  # poll: pyserial URLs lack a common select
 
+    # ------------------------------------------------------------ stopping
+    @abc.abstractmethod
+    def _send_stop(self, timeout: float, earlier: tuple[int, ...]) -> tuple[int, bool]:
+        """Send one STOP and wait up to ``timeout`` [s] for its acknowledgement.
+
+        A reply to one of the ``earlier`` STOPs (their counters / sequence numbers)
+        counts as an acknowledgement too. Returns (this STOP's counter, acknowledged).
+        Called with the lock held.
+        """
+
+    def stop(self) -> bool:
+        """One STOP, waiting up to ``reply_timeout`` for the device's acknowledgement.
+
+        Never retries (control steps, signal handlers and ``atexit`` call this) and
+        never raises; returns whether the device acknowledged it.
+        """
+        try:
+            with self._lock:
+                _, acked = self._send_stop(self.reply_timeout, ())
+                if acked:
+                    self.stats.stop_acks += 1
+                return acked
+        except Exception:  # stop must never raise (signal/atexit paths)
+            logger.exception("link %s: stop failed", self.url)
+            return False
+
+    def _final_stop(self) -> bool:
+        """The STOP of :meth:`close`: repeated until the device acknowledges it.
+
+        At most ``stop_attempts`` STOPs within ``stop_timeout`` [s], each waiting for its
+        share of the remaining time; a late reply to an earlier attempt counts. If none
+        is acknowledged (device silent, cable gone) this logs a warning and counts
+        ``stats.stops_unconfirmed``: the motors then stop by the device-side lease
+        (EV3 run time / bridge watchdog) at most ``lease`` [s] after the last motion
+        command, the same mechanism that covers a lost serial link.
+        """
+        deadline = time.monotonic() + self.stop_timeout
+        sent: list[int] = []
+        try:
+            with self._lock:
+                for attempt in range(self.stop_attempts):
+                    remaining = deadline - time.monotonic()
+                    if remaining <= 0.0:
+                        break
+                    if attempt:
+                        self.stats.stop_retries += 1
+                    share = remaining / (self.stop_attempts - attempt)
+                    token, acked = self._send_stop(share, tuple(sent))
+                    if acked:
+                        self.stats.stop_acks += 1
+                        return True
+                    sent.append(token)
+        except Exception:  # close must not raise for a broken device
+            logger.exception("link %s: stop on close failed", self.url)
+        self.stats.stops_unconfirmed += 1
+        logger.warning(
+            "link %s: STOP on close not acknowledged (%d sent within %.2f s); the device's "
+            "lease stops the motors at most %.2f s after the last command",
+            self.url,
+            len(sent),
+            self.stop_timeout,
+            self.lease,
+        )
+        return False
+
     def _release(self) -> None:
         with self._lock:
             if self._port is not None:
@@ -265,6 +376,11 @@ class _SerialLink(Link):
                 except Exception:
                     pass
                 self._port = None
+            closers, self._closers = self._closers, []
+        for closer in closers:  # a dropped port's background close (bounded: ~0.3 s)
+            closer.join(1.0)
+            if closer.is_alive():
+                logger.warning("link %s: closing a dropped port did not finish", self.url)
 
 
 def _close_quietly(port: Any) -> None:
@@ -287,7 +403,9 @@ class EV3DirectLink(_SerialLink):
     Arguments: ``url`` (pyserial URL), ``right_port``/``left_port`` (motor ports, default
     B and C), ``polarity`` (+1/-1 per wheel for mirrored motors), ``deg_per_s_at_full``
     [deg/s] (the regulated speed at 100 %, about 1050 for the large motor), ``lease`` [s],
-    ``reply_timeout`` [s].
+    ``reply_timeout`` [s], ``stop_timeout`` [s] and ``stop_attempts`` (the confirmed STOP
+    of :meth:`close`). STOP is ``opOUTPUT_STOP`` (brake) sent as a direct command with
+    reply: the reply, matched by its counter, is the brick's acknowledgement.
     """
 
     def __init__(
@@ -302,6 +420,8 @@ class EV3DirectLink(_SerialLink):
         baudrate: int = 115200,
         reconnect_interval: float = 0.5,
         max_plausible_speed: float = 40.0,
+        stop_timeout: float = 1.0,
+        stop_attempts: int = 3,
     ) -> None:
         ev3.port_number(right_port)
         ev3.port_number(left_port)
@@ -321,7 +441,15 @@ class EV3DirectLink(_SerialLink):
         self._counter = 0
         self._reader = ev3.ReplyReader()
         self._prev: tuple[float, float, float] | None = None  # (t, deg1, deg2)
-        super().__init__(url, baudrate, reply_timeout, lease, reconnect_interval)
+        super().__init__(
+            url,
+            baudrate,
+            reply_timeout,
+            lease,
+            reconnect_interval,
+            stop_timeout=stop_timeout,
+            stop_attempts=stop_attempts,
+        )
 
     def _on_open(self) -> None:
         self._reader.clear()
@@ -332,13 +460,25 @@ class EV3DirectLink(_SerialLink):
         self._counter = (self._counter + 1) & 0xFFFF
         return self._counter
 
-    def _transact(self, ops: bytes, global_bytes: int) -> ev3.DirectReply | None:
+    def _transact(
+        self,
+        ops: bytes,
+        global_bytes: int,
+        timeout: float | None = None,
+        also_accept: tuple[int, ...] = (),
+    ) -> tuple[int, ev3.DirectReply | None]:
+        """One direct command with reply; returns (its counter, the valid reply or None).
+
+        A reply whose counter is in ``also_accept`` (an earlier command with the same
+        effect, e.g. a repeated STOP) is accepted as well. ``timeout`` defaults to
+        ``reply_timeout``.
+        """
         counter = self._next_counter()
         msg = ev3.direct_command(ops, counter, reply=True, global_bytes=global_bytes)
         sent_at = time.monotonic()
         self.stats.requests += 1
         if not self._write(msg):
-            return None
+            return counter, None
         found: list[ev3.DirectReply] = []
 
         def handle(data: bytes) -> bool:
@@ -346,23 +486,24 @@ class EV3DirectLink(_SerialLink):
             replies = self._reader.feed_replies(data)
             self.stats.framing_errors += self._reader.discarded + self._reader.malformed - before
             for reply in replies:
-                if reply.counter == counter:
+                if reply.counter == counter or reply.counter in also_accept:
                     found.append(reply)
                     return True
                 self.stats.stale_replies += 1
             return False
 
-        if not self._read_until(handle, self.reply_timeout):
+        wait = self.reply_timeout if timeout is None else timeout
+        if not self._read_until(handle, wait):
             self.stats.timeouts += 1
             self._reader.clear()  # a half-received reply would poison the next one
-            return None
+            return counter, None
         self.stats.replies += 1
         self.stats.last_rtt = time.monotonic() - sent_at
         reply = found[0]
         if not reply.ok or len(reply.data) < global_bytes:
             self.stats.framing_errors += 1
-            return None
-        return reply
+            return counter, None
+        return counter, reply
 
     def send_wheel_refs(self, w1: float, w2: float) -> WheelState | None:
         w1, w2 = self._check_speeds(w1, w2)
@@ -376,7 +517,7 @@ class EV3DirectLink(_SerialLink):
                 ops += ev3.op_output_time_speed(port, pct, 0, run_ms, 0, brake=True)
         ops += ev3.op_output_get_count(self.ports[0], 0) + ev3.op_output_get_count(self.ports[1], 4)
         with self._lock:
-            reply = self._transact(ops, 8)
+            _, reply = self._transact(ops, 8)
             if reply is None:
                 return None
             deg1 = self.polarity[0] * reply.int32(0)
@@ -399,15 +540,12 @@ class EV3DirectLink(_SerialLink):
             )
             return self._latest
 
-    def stop(self) -> None:
-        try:
-            with self._lock:
-                ops = ev3.op_output_stop(self.ports[0] + self.ports[1], brake=True)
-                counter = self._next_counter()
-                self.stats.requests += 1
-                self._write(ev3.direct_command(ops, counter, reply=False))
-        except Exception:  # stop must never raise (signal/atexit paths)
-            logger.exception("EV3 stop failed")
+    def _send_stop(self, timeout: float, earlier: tuple[int, ...]) -> tuple[int, bool]:
+        # With reply: a fire-and-forget STOP written just before the port closes can be
+        # lost unnoticed (it was, under load); the reply proves the brick executed it.
+        ops = ev3.op_output_stop(self.ports[0] + self.ports[1], brake=True)
+        counter, reply = self._transact(ops, 0, timeout, earlier)
+        return counter, reply is not None
 
 
 # ================================================================ bridge microcontroller
@@ -417,7 +555,9 @@ class BridgeLink(_SerialLink):
     On (re)open the link sends a delimiter to flush the receiver and a HELLO, and checks
     the protocol version of the HELLO_REPLY (:class:`LinkError` on a mismatch or no
     answer at construction). Each :meth:`send_wheel_refs` is a ``SET_REFS`` with
-    ``ttl = lease`` answered by a ``STATE`` matched by its echoed sequence number.
+    ``ttl = lease`` answered by a ``STATE`` matched by its echoed sequence number; a
+    ``STOP`` is acknowledged by a ``STATE`` with ``FLAG_STOPPED`` set. ``stop_timeout``
+    [s] and ``stop_attempts`` bound the confirmed STOP of :meth:`close`.
     """
 
     def __init__(
@@ -428,13 +568,23 @@ class BridgeLink(_SerialLink):
         baudrate: int = 115200,
         reconnect_interval: float = 0.5,
         hello_timeout: float = 1.0,
+        stop_timeout: float = 1.0,
+        stop_attempts: int = 3,
     ) -> None:
         self._seq = 0
         self._decoder = bp.FrameDecoder()
         self.hello_timeout = hello_timeout
         self.firmware: bp.HelloReply | None = None
         self._tacho_offset: tuple[int, int] | None = None
-        super().__init__(url, baudrate, reply_timeout, lease, reconnect_interval)
+        super().__init__(
+            url,
+            baudrate,
+            reply_timeout,
+            lease,
+            reconnect_interval,
+            stop_timeout=stop_timeout,
+            stop_attempts=stop_attempts,
+        )
 
     def _next_seq(self) -> int:
         self._seq = (self._seq + 1) & 0xFF
@@ -462,8 +612,13 @@ class BridgeLink(_SerialLink):
         )
 
     def _request(
-        self, msg: bp.Message, want: type[bp.Message], timeout: float
+        self,
+        msg: bp.Message,
+        want: type[bp.Message],
+        timeout: float,
+        also_accept: tuple[int, ...] = (),
     ) -> bp.Message | None:
+        """Send ``msg``; the ``want`` reply echoing its seq (or one in ``also_accept``)."""
         sent_at = time.monotonic()
         self.stats.requests += 1
         # a leading delimiter ends any partial frame garbage left in the firmware's buffer
@@ -474,7 +629,7 @@ class BridgeLink(_SerialLink):
 
         def handle(data: bytes) -> bool:
             for m in self._decoder.feed(data):
-                if isinstance(m, want) and m.seq == msg.seq:
+                if isinstance(m, want) and (m.seq == msg.seq or m.seq in also_accept):
                     found.append(m)
                     return True
                 self.stats.stale_replies += 1
@@ -517,14 +672,13 @@ class BridgeLink(_SerialLink):
             self._latest = self._to_state(reply)
             return self._latest
 
-    def stop(self) -> None:
-        try:
-            with self._lock:
-                reply = self._request(bp.Stop(self._next_seq()), bp.State, self.reply_timeout)
-                if isinstance(reply, bp.State):
-                    self._latest = self._to_state(reply)
-        except Exception:  # stop must never raise (signal/atexit paths)
-            logger.exception("bridge stop failed")
+    def _send_stop(self, timeout: float, earlier: tuple[int, ...]) -> tuple[int, bool]:
+        seq = self._next_seq()
+        reply = self._request(bp.Stop(seq), bp.State, timeout, earlier)
+        if not isinstance(reply, bp.State):
+            return seq, False
+        self._latest = self._to_state(reply)
+        return seq, bool(reply.flags & bp.FLAG_STOPPED)
 
 
 # ================================================================ simulation
@@ -589,12 +743,14 @@ class SimLink(Link):
                 return self._latest
             return self._read(self._advance())
 
-    def stop(self) -> None:
+    def stop(self) -> bool:
         with self._lock:
             self._advance()
             self.drive.set_refs(0.0, 0.0)
             self._lease_end = -math.inf
             self.stats.requests += 1
+            self.stats.stop_acks += 1  # in-process: applied before returning
+            return True
 
 
 # ================================================================ spec strings
