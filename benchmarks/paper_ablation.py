@@ -2,10 +2,11 @@
 
 Starts from the fitted setup (vpf_gym.paper_setup.PaperSetup.fitted()) and changes a
 single input per variant: no computer in the loop, the safe NMPC fallback instead of
-the paper's saturated input, no view window, no vision noise, a ten times slower
-computer, the sharp stress path. Each variant runs NC, SC and FC with the paper's
-stage cost over ``--seeds`` seeds at each of ``--speeds``. The table shows which input
-produces which part of the paper's pattern, and what the remaining disagreements need.
+the paper's saturated input, no view window, more vision noise, the slowest computer
+that Table 1 still admits (from fit.json), the sharp stress path. Each variant runs NC,
+SC and FC with the paper's stage cost over ``--seeds`` seeds at each of ``--speeds``.
+The table shows which input produces which part of the paper's pattern, and what the
+remaining disagreements need.
 
 Writes benchmarks/results/ablation.json and ablation.md (read by
 benchmarks/paper_comparison.py).
@@ -33,20 +34,34 @@ from vpf_gym.paper_setup import VARIANTS, PaperSetup
 from vpf_gym.sweep import run_cells
 
 
-def variants(base: PaperSetup) -> list[tuple[str, PaperSetup]]:
-    """(label, setup) pairs: the fitted setup, then one input changed in each."""
-    slow = dict(base.platform) if isinstance(base.platform, dict) else {}
-    out = [
-        ("fitted setup", base),
-        ("no computer in the loop (platform none)", base.replace(platform=None)),
+def slowest_admitted(fit: dict[str, Any]) -> float:
+    """The largest per_iteration [s] whose J is within min_gain of the fit's best."""
+    best = fit["best"]
+    same = [
+        c["values"]["per_iteration"]
+        for c in fit["candidates"]
+        if all(c["values"][k] == v for k, v in best["values"].items() if k != "per_iteration")
+        and c["J"] <= best["J"] + fit["min_gain"]
     ]
-    if slow:
-        slow["per_iteration"] = 10 * slow["per_iteration"]
-        out.append(("computer 10x slower", base.replace(platform=slow)))
+    return max(same)
+
+
+def variants(base: PaperSetup, fit: dict[str, Any]) -> list[tuple[str, PaperSetup]]:
+    """(label, setup) pairs: the fitted setup, then one input changed in each."""
+    out = [("fitted setup", base), ("no computer in the loop", base.replace(platform=None))]
+    if isinstance(base.platform, dict):
+        slow = slowest_admitted(fit)
+        platform = {**base.platform, "per_iteration": slow}
+        out.append(
+            (
+                f"slowest computer Table 1 admits ({slow * 1e3:g} ms/iteration)",
+                base.replace(platform=platform),
+            )
+        )
     out += [
         ("NC/SC fall back to shifted plan / terminal law", base.replace(on_failure="fallback")),
         ("no view window (whole image)", base.replace(view_window=None)),
-        ("no vision noise", base.replace(image_noise=0.0)),
+        ("vision noise 16 grey levels", base.replace(image_noise=16.0)),
         ("sharp path (curvature scale 1)", base.replace(curvature_scale=1.0)),
     ]
     return out
@@ -62,13 +77,15 @@ def main() -> None:
     speeds = [float(s) for s in args.speeds.split(",") if s]
     seeds = list(range(args.seeds))
     base = PaperSetup.fitted()
+    with open(os.path.join(args.out, "fit.json"), encoding="utf-8") as f:
+        fit = json.load(f)
     report: dict[str, Any] = {
         "command": "python benchmarks/paper_ablation.py "
         f"--seeds {args.seeds} --speeds {args.speeds}",
         "seeds": seeds,
         "variants": [],
     }
-    for label, setup in variants(base):
+    for label, setup in variants(base, fit):
         cells = [(a, v, "zero", s, setup) for v in speeds for a in VARIANTS for s in seeds]
         rows = summarise(run_cells(paper_cell, cells, args.workers, desc=label))
         for v in speeds:

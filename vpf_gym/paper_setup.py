@@ -15,6 +15,10 @@ becomes infeasible. Every input rests on a sentence of the paper:
   (Tables 1-4) are measured signals; the robot's encoders (1 degree tacho counts, the
   EV3's resolution) are part of :class:`vpf_gym.config.RobotConfig`. How many
   inner-loop ticks the speed estimate spans is not published: fitted.
+* **Curvature estimate**: "this curvature is obtained with reasonable accuracy through
+  the use of 2 points near to the main point and calculating the radius of the circle
+  passing through these three points" (section 2, Fig 3): the vision module's
+  ``three_point`` method, not its more accurate default least-squares fit.
 * **Vision noise**: "peaks in processing time that are related to the low accuracy of
   curvature data processed on line" (section 4.1): Gaussian pixel noise on the camera
   image, its level fitted.
@@ -62,6 +66,7 @@ class PaperSetup:
     start_offset: float = 0.003  # [m] start Z drawn uniformly in +- this per seed
     start_heading: float = 0.005  # [rad] start theta_r drawn uniformly in +- this per seed
     view_window: tuple[float, float] | None = PAPER_VIEW_WINDOW  # [m, rad] see TaskConfig
+    vision_method: str = "three_point"  # the paper's curvature estimate (Fig 3), or "lsq"
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.curvature_scale) and 0.0 <= self.curvature_scale <= 2.0):
@@ -74,6 +79,10 @@ class PaperSetup:
             raise TypeError(f"speed_window must be an int, got {self.speed_window!r}")
         if self.on_failure not in ON_FAILURE:
             raise ValueError(f"on_failure must be one of {ON_FAILURE}, got {self.on_failure!r}")
+        if self.vision_method not in ("lsq", "three_point"):
+            raise ValueError(
+                f"vision_method must be lsq or three_point, got {self.vision_method!r}"
+            )
         if self.obs not in ("rgb", "gray", "features", "dict"):
             raise ValueError(f"obs must be rgb, gray, features or dict, got {self.obs!r}")
 
@@ -115,7 +124,11 @@ class PaperSetup:
             raise ValueError(f"variant must be one of {VARIANTS}, got {variant!r}")
         if reference not in REFERENCES:
             raise ValueError(f"reference must be one of {REFERENCES}, got {reference!r}")
-        return {"reference": reference, "on_failure": self.on_failure}
+        return {
+            "reference": reference,
+            "on_failure": self.on_failure,
+            "vision_method": self.vision_method,
+        }
 
     def as_dict(self) -> dict[str, Any]:
         out = dataclasses.asdict(self)

@@ -42,6 +42,7 @@ LOG = logging.getLogger(__name__)
 
 ACTION_TYPES: tuple[str, ...] = ("omega", "unicycle", "wheels")
 SOURCES: tuple[str, ...] = ("auto", "image", "features")
+VISION_METHODS: tuple[str, ...] = ("lsq", "three_point")
 
 
 @dataclass
@@ -103,6 +104,9 @@ class FeatureReader:
 
     ``window`` [m, rad] is the (|Z|, |theta_r|) view window passed to ``extract``
     (default the paper's; None: the whole image); it does not filter feature vectors.
+    ``method`` is the vision module's curvature estimate: ``"lsq"`` (a circle fitted to
+    all tape points near P_r, the default) or ``"three_point"`` (the paper's: the circle
+    through P_r and two points around it, Fig 3; noisier).
     """
 
     def __init__(
@@ -112,9 +116,13 @@ class FeatureReader:
         preview: int = 0,
         preview_step: float = 0.02,
         window: tuple[float, float] | None = PAPER_VIEW_WINDOW,
+        method: str = "lsq",
     ) -> None:
         if source not in SOURCES:
             raise ValueError(f"source must be one of {SOURCES}, got {source!r}")
+        if method not in VISION_METHODS:
+            raise ValueError(f"method must be one of {VISION_METHODS}, got {method!r}")
+        self.method = method
         self.camera = camera
         self.source = source
         self.preview = preview
@@ -158,9 +166,10 @@ class FeatureReader:
                 lookahead=self.preview,
                 lookahead_step=self.preview_step,
                 window=self.window,
+                method=self.method,  # type: ignore[arg-type]
             )
         else:
-            f = extract(image, self.camera, window=self.window)
+            f = extract(image, self.camera, window=self.window, method=self.method)  # type: ignore[arg-type]
         ok = bool(
             f.visible
             and math.isfinite(f.Z)
@@ -201,7 +210,9 @@ class NMPCAgent(EnvAgent):
     ``preview`` (True: use the vision's curvature look-ahead along the horizon instead
     of holding c constant as the paper does), ``view_window`` [m, rad] the vision's
     (|Z|, |theta_r|) window for image observations (default the paper's, None: the whole
-    image; ``from_env`` takes the env's ``task.view_window``), and any
+    image; ``from_env`` takes the env's ``task.view_window``), ``vision_method`` the
+    curvature estimate (``"lsq"`` or the paper's ``"three_point"``, see
+    :class:`FeatureReader`), and any
     :class:`NMPCConfig` field as a keyword (``reference="equilibrium"``,
     ``compile=False``, ...).
     """
@@ -219,6 +230,7 @@ class NMPCAgent(EnvAgent):
         source: str = "auto",
         preview: bool = False,
         view_window: tuple[float, float] | None = PAPER_VIEW_WINDOW,
+        vision_method: str = "lsq",
         **config: Any,
     ) -> None:
         if not (isinstance(H, (int, float)) and 0 < H < 5):
@@ -242,6 +254,7 @@ class NMPCAgent(EnvAgent):
             tp - 1 if preview else 0,
             max(0.005, min(0.5, self.speed * cfg.dt)),
             view_window,
+            vision_method,
         )
         self.act = ActionMapper(action_type, self.robot, self.speed)
         self.last_report: SolveReport | None = None
