@@ -27,9 +27,10 @@ Objective (smaller is better), from NC, SC and FC with the paper's stage cost at
 (the paper completed the path with all three; the metrics are Z_IAE, theta_IAE, v_TV,
 omega_TV). Search: coordinate descent over the grids from the first grid value of
 each unknown (the simplest input: the least noise, the cheapest computer), one unknown
-at a time in the order above, ``--rounds`` rounds. A value replaces the current one
-only when it lowers J by more than ``--min-gain``, so where Table 1 cannot tell values
-apart the simplest one stays (that is reported, not hidden).
+at a time in the order above, ``--rounds`` rounds (until nothing moves). Along each
+unknown, with the others held, every grid value is tried and the *first* (simplest)
+value whose J is within ``--min-gain`` of the smallest is kept: where Table 1 cannot
+tell values apart, the simplest one is chosen (that is reported, not hidden).
 
 Writes benchmarks/results/fit.md and fit.json (every candidate and its J) and the
 fitted values to vpf_gym/paper_fit.json, which vpf_gym.paper_setup.PaperSetup.fitted()
@@ -140,16 +141,17 @@ def main() -> None:
         return cache[key]
 
     current = {k: grid[0] for k, grid in GRIDS.items()}
-    best = evaluate(current)
     for _ in range(args.rounds):
         moved = False
         for name, grid in GRIDS.items():
-            for value in grid:
-                trial = evaluate({**current, name: value})
-                if trial["J"] < best["J"] - args.min_gain:
-                    best, current, moved = trial, dict(trial["values"]), True
+            trials = [evaluate({**current, name: value}) for value in grid]
+            lowest = min(t["J"] for t in trials)
+            chosen = next(t for t in trials if t["J"] <= lowest + args.min_gain)
+            if chosen["values"][name] != current[name]:
+                current, moved = dict(chosen["values"]), True
         if not moved:
             break
+    best = evaluate(current)
     elapsed = time.perf_counter() - t0
 
     os.makedirs(args.out, exist_ok=True)

@@ -3,8 +3,9 @@
 Starts from the fitted setup (vpf_gym.paper_setup.PaperSetup.fitted()) and changes a
 single input per variant: no computer in the loop, the safe NMPC fallback instead of
 the paper's saturated input, no view window, more vision noise, the slowest computer
-that Table 1 still admits (from fit.json), the sharp stress path. Each variant runs NC,
-SC and FC with the paper's stage cost over ``--seeds`` seeds at each of ``--speeds``.
+that Table 1 still admits (from fit.json), every action 0.19 s late, the sharp path.
+Each variant runs NC, SC and FC with the paper's stage cost over ``--seeds`` seeds at
+each of ``--speeds``.
 The table shows which input produces which part of the paper's pattern, and what the
 remaining disagreements need.
 
@@ -58,6 +59,10 @@ def variants(base: PaperSetup, fit: dict[str, Any]) -> list[tuple[str, PaperSetu
                 base.replace(platform=platform),
             )
         )
+        # The longest fixed delay that still drops no frame: does latency alone
+        # degrade the errors at speed?
+        late = {**base.platform, "per_frame": 0.19}
+        out.append(("every frame 0.19 s late (no frame dropped)", base.replace(platform=late)))
     out += [
         ("NC/SC fall back to shifted plan / terminal law", base.replace(on_failure="fallback")),
         ("no view window (whole image)", base.replace(view_window=None)),

@@ -181,6 +181,7 @@ def main() -> None:
     ]
     if ablation:
         text += ablation_section(ablation)
+        text += why_section(rows, ablation)
     text += [
         "## Slips of the paper",
         "",
@@ -197,10 +198,84 @@ def main() -> None:
     print(f"wrote {args.out}")
 
 
+def _variant(ablation: dict[str, Any], label: str, speed: float, agent: str) -> dict[str, Any]:
+    for variant in ablation["variants"]:
+        if variant["label"].startswith(label) and variant["speed"] == speed:
+            return next(r for r in variant["rows"] if r["agent"] == agent)
+    raise KeyError(f"no ablation variant {label!r} at {speed} m/s")
+
+
+def why_section(rows: list[dict[str, Any]], ablation: dict[str, Any]) -> list[str]:
+    """The remaining disagreements, each with the numbers of the experiment behind it."""
+    fc05, fc2 = _row(rows, "FC", 0.05), _row(rows, "FC", 0.2)
+    sim_scale = fc2["Z_IAE_median"] / fc05["Z_IAE_median"]
+    paper_scale = PAPER_TABLE4[0.2][0] / PAPER_TABLE4[0.05][0]
+    nc2, sc2 = _row(rows, "NC", 0.2), _row(rows, "SC", 0.2)
+    slow = next(v for v in ablation["variants"] if v["label"].startswith("slowest computer"))
+    slow_label = slow["label"].split(", v =")[0]
+    slow_sc2 = _variant(ablation, slow_label, 0.2, "SC")
+    slow_sc05 = _variant(ablation, slow_label, 0.05, "SC")
+    late_fc2 = _variant(ablation, "every frame 0.19 s late", 0.2, "FC")
+    base_fc2 = _variant(ablation, "fitted setup", 0.2, "FC")
+    sharp_nc2 = _variant(ablation, "sharp path", 0.2, "NC")
+    eq = {a: _row(rows, a, 0.05, "equilibrium") for a in ("NC", "FC")}
+    paper1 = PAPER_TABLES[0.05]
+    eq_ok = all(
+        1 / TOLERANCE[k] <= eq[a][f"{k}_median"] / paper1[a][i] <= TOLERANCE[k]
+        for a in ("NC", "FC")
+        for i, k in enumerate(("Z_IAE", "theta_IAE"))
+    )
+    ttl = slow_sc2["time_to_loss_median"]
+    return [
+        "## Why the rest disagrees",
+        "",
+        "1. **NC does not lose the path at 0.2 m/s.** With the paper's failure mode NC can "
+        "only fail through an infeasible problem, and on a path where NC is feasible at "
+        "0.05 m/s (the paper's evidence) its problem stays feasible at 0.2 m/s: "
+        f"{nc2['solver_failure_share']:.1%} of its solves fail (SC: "
+        f"{sc2['solver_failure_share']:.1%}), no frame is dropped. Even the sharp path, "
+        "which the paper's 0.05 m/s result rules out, leaves NC at 0.2 m/s completing "
+        f"{format_rate(sharp_nc2)}. The paper blames NC's loss on 'the lack of stability'; "
+        "no input changed here makes NC lose the path at 0.2 m/s.",
+        "2. **SC loses the path at 0.2 m/s only on a computer slower than the fit "
+        "picked.** Table 1 cannot tell the cost of one solver iteration apart between "
+        f"1 ms and {slow_label.split('(')[1].split(' ms')[0]} ms (fit.md); the fit takes "
+        "the cheapest. On the slowest admitted one, SC at 0.2 m/s drops "
+        f"{slow_sc2['frames_dropped_median']:.0f} frames per run and completes "
+        f"{format_rate(slow_sc2)}"
+        + (f", losing the path after {ttl:.0f} s (the paper: ~21 s)" if math.isfinite(ttl) else "")
+        + f", the paper's mechanism; at 0.05 m/s it then completes {format_rate(slow_sc05)}. "
+        "A rate <= 0.2 at 0.2 m/s would need a computer slow enough to cost SC runs "
+        "at 0.05 m/s too.",
+        "3. **The errors shrink with speed in the simulation, not on the paper's "
+        "robot.** FC's Z_IAE at 0.2 m/s (whole run) is "
+        f"{sim_scale:.2f} times its value at 0.05 m/s here, {paper_scale:.2f} times in the "
+        "paper (Table 4): the simulated errors follow the path's geometry (the same "
+        "path in a quarter of the time), the paper's 'were not reduced by half (ideal "
+        "scenario)' (section 4.4). Latency is not the missing piece: with every action "
+        "0.19 s late, FC's Z_IAE over the first 60 samples at 0.2 m/s is "
+        f"{late_fc2['cut60_Z_IAE_median']:.3g} against {base_fc2['cut60_Z_IAE_median']:.3g} "
+        "without (the paper: 0.3106). The paper puts its degradation on 'imperfections of "
+        "experimental platform and the navigation environment', which it does not "
+        "quantify, so this simulation does not model them.",
+        "4. **NC and FC trade lateral for heading error unlike the paper at 0.05 m/s.** "
+        "The paper's stage cost pulls theta_r to 0 while a curve needs theta_r = "
+        "-asin(H c), so the optimiser keeps theta_r small and pays in Z. Regulating "
+        "theta_r to the curve's equilibrium instead gives Z_IAE "
+        f"{eq['NC']['Z_IAE_median']:.3g} / {eq['FC']['Z_IAE_median']:.3g} and theta_IAE "
+        f"{eq['NC']['theta_IAE_median']:.3g} / {eq['FC']['theta_IAE_median']:.3g} (NC / FC; "
+        f"the paper: {paper1['NC'][0]:.4g} / {paper1['FC'][0]:.4g} and "
+        f"{paper1['NC'][1]:.4g} / {paper1['FC'][1]:.4g}), "
+        f"{'within' if eq_ok else 'outside'} the 1.5x criterion; the paper's "
+        "text gives eq 21 with a zero reference, which is what the tables above use.",
+        "",
+    ]
+
+
 def ablation_section(ablation: dict[str, Any]) -> list[str]:
     """One input changed at a time at 0.2 m/s: what each contributes to the outcome."""
     out = [
-        "## What each input does at 0.2 m/s (one change at a time)",
+        "## What each input does (one change at a time)",
         "",
         f"Command: `{ablation['command']}`. Completion of the seeds with the Wilson 95 % "
         "interval, and the median time to loss [s].",

@@ -290,6 +290,9 @@ def plot_speed(
     )
     axes["xy"].plot(path.xy[:, 0], path.xy[:, 1], "k-", lw=4, alpha=0.3, label="path")
     colors = {"NC": "tab:blue", "SC": "tab:orange", "FC": "tab:green"}
+    # NC and FC coincide wherever no constraint is active: NC dashed, on top.
+    styles = {"NC": "--", "SC": "-", "FC": "-"}
+    order = {"NC": 3, "SC": 2, "FC": 1}
     for variant in VARIANTS:
         rs = [
             r for r in runs if r["agent"] == variant and r["speed"] == v and r["reference"] == ref
@@ -303,9 +306,11 @@ def plot_speed(
         axes["xy"].plot(
             tr["x"],
             tr["y"],
+            styles[variant],
             color=color,
             lw=1.2,
-            label=f"{variant}: median run (completed {done} of {len(rs)})",
+            zorder=order[variant],
+            label=f"{variant}: robot (P) in the median run; completed {done} of {len(rs)}",
         )
         t_end = max(r["trace"]["time"][-1] for r in rs)
         grid = np.arange(0.0, t_end + 1e-9, 0.2)
@@ -321,7 +326,13 @@ def plot_speed(
                 q25, q75 = np.nanpercentile(stack, [25, 75], axis=0)
             axes[ax_key].fill_between(grid, q25, q75, color=color, alpha=0.25, lw=0)
             axes[ax_key].plot(
-                tr["time"], tr[key], color=color, lw=1.0, label=f"{variant} median run"
+                tr["time"],
+                tr[key],
+                styles[variant],
+                color=color,
+                lw=1.0,
+                zorder=order[variant],
+                label=f"{variant} median run",
             )
     axes["xy"].set_aspect("equal", adjustable="datalim")
     axes["xy"].set_xlabel("x [m]")
@@ -329,7 +340,8 @@ def plot_speed(
     axes["xy"].legend(loc="best", fontsize=8)
     ref_text = "paper's cost (theta_r -> 0)" if ref == "zero" else "theta_r -> curve equilibrium"
     axes["xy"].set_title(
-        f"paper path, v = {v:g} m/s, {ref_text}; bands: 25-75 % of the seeds at each time"
+        f"paper path, v = {v:g} m/s, {ref_text}; bands: 25-75 % of the seeds at each time; "
+        "Z and theta_r are measured at the horizon line, H ahead of P"
     )
     for key, bound, label in (
         ("Z", 0.05, "Z [m]"),
