@@ -3,12 +3,12 @@ import math
 import numpy as np
 import pytest
 
+from vpf_gym.paper_fit import fitted_paper_values
 from vpf_gym.paths import (
     SHAPE_CURVATURE_KNOTS,
     Path,
     circle_path,
     figure_eight_path,
-    fitted_paper_values,
     line_path,
     make_path,
     paper_path,
@@ -114,7 +114,9 @@ def test_random_path_is_seeded_and_respects_knobs():
 def test_make_path_specs_and_errors():
     assert make_path("line").name == "line"
     assert make_path(np.array([[0, 0], [1, 0], [2, 1]])).length > 2.0
-    with pytest.raises(ValueError, match="unknown path 'spiral'; allowed: paper, paper_sharp, line"):
+    with pytest.raises(
+        ValueError, match="unknown path 'spiral'; allowed: paper, paper_sharp, line"
+    ):
         make_path("spiral")
     with pytest.raises(TypeError, match=r"unknown path_options \['radus'\].*radius"):
         make_path("circle", options={"radus": 1.0})

@@ -7,7 +7,6 @@ import numpy as np
 import pytest
 
 import vpf_gym  # noqa: F401
-from vpf_gym import platform
 from vpf_gym.evaluation import make_agent, run_episode
 from vpf_gym.metrics import episode_metrics
 from vpf_gym.platform import NO_DELAY, PlatformModel, Work, agent_work, make_platform
@@ -115,8 +114,10 @@ def test_paper_pc_comes_from_the_package_data():
 
 
 def test_missing_fit_file_raises_a_clear_error(monkeypatch):
-    monkeypatch.setattr(platform, "FIT_FILE", "no_such_fit.json")
-    with pytest.raises(FileNotFoundError, match="platform 'paper_pc' needs the package data"):
+    from vpf_gym import paper_fit
+
+    monkeypatch.setattr(paper_fit, "FIT_FILE", "no_such_fit.json")
+    with pytest.raises(FileNotFoundError, match=r"no_such_fit\.json \(written by benchmarks"):
         make_platform("paper_pc")
 
 

@@ -45,7 +45,7 @@ from collections.abc import Mapping
 from typing import Any
 
 from vpf_gym.config import PAPER_VIEW_WINDOW
-from vpf_gym.paths import fitted_paper_values
+from vpf_gym.paper_fit import fitted_paper_values
 
 VARIANTS = ("NC", "SC", "FC")
 SPEEDS = (0.05, 0.1, 0.2)  # [m/s] the paper's Tables 1-3

@@ -27,6 +27,8 @@ from typing import Any
 import numpy as np
 from scipy.interpolate import CubicSpline
 
+from vpf_gym.paper_fit import fitted_paper_values
+
 DEFAULT_SPACING = 0.002  # [m] arc length between stored samples
 _BLOCK = 32  # samples per block of the coarse pre-filter of line_crossings
 
@@ -315,15 +317,6 @@ SHAPE_CURVATURE_KNOTS = (
     (4.95, 0.0),
     (5.50, 0.0),
 )
-
-
-def fitted_paper_values() -> dict[str, Any]:
-    """The values fitted to the paper's Table 1 (``vpf_gym/paper_fit.json``)."""
-    import json
-    from importlib import resources
-
-    text = resources.files("vpf_gym").joinpath("paper_fit.json").read_text(encoding="utf-8")
-    return json.loads(text)
 
 
 def paper_path(curvature_scale: float | None = None, spacing: float = DEFAULT_SPACING) -> Path:

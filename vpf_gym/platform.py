@@ -18,14 +18,12 @@ costs are fitted to the paper and stored under ``"platform"`` in the package dat
 from __future__ import annotations
 
 import dataclasses
-import json
 from collections.abc import Mapping
-from importlib import resources
 from typing import Any
 
 from vpf_gym.config import INF, _Config, _r
+from vpf_gym.paper_fit import FIT_FILE, fitted_paper_values
 
-FIT_FILE = "paper_fit.json"  # package data of vpf_gym, key "platform"
 PLATFORMS = ("none", "paper_pc")
 
 
@@ -125,16 +123,7 @@ NO_DELAY = PlatformModel(name="none")  # every decision takes no time
 
 def load_paper_pc() -> PlatformModel:
     """The paper's PC, from ``"platform"`` in the package data file ``paper_fit.json``."""
-    try:
-        text = resources.files("vpf_gym").joinpath(FIT_FILE).read_text(encoding="utf-8")
-    except FileNotFoundError as exc:
-        raise FileNotFoundError(
-            f"platform 'paper_pc' needs the package data file vpf_gym/{FIT_FILE} "
-            "(written by the paper-fitting script of benchmarks/); it is missing from this "
-            "installation"
-        ) from exc
-    data = json.loads(text)
-    fields = data.get("platform") if isinstance(data, Mapping) else None
+    fields = fitted_paper_values().get("platform")
     if not isinstance(fields, Mapping):
         raise ValueError(
             f"vpf_gym/{FIT_FILE} has no 'platform' dict of PlatformModel fields "
