@@ -151,3 +151,11 @@ def test_dict_observation_uses_the_image() -> None:
     truth = obs["features"]
     assert seen.Z == pytest.approx(float(truth[0]), abs=5e-3)  # vision, close to the truth
     assert len(seen.points) > 0  # image path: ground points came from the vision module
+
+
+def test_fc_relaxes_up_to_the_envs_view_window():
+    from vpf_gym.mpc_agents.agent import FeasibleNMPC
+
+    env = gym.make("VisualPathFollow-v0", view_window=(0.08, 0.6))
+    assert FeasibleNMPC.from_env(env).config.fov == (0.08, 0.6)
+    assert FeasibleNMPC.from_env(gym.make("VisualPathFollow-v0")).config.fov == (0.1, 0.8)

@@ -240,6 +240,9 @@ class NMPCAgent(EnvAgent):
         self.H = float(H)
         self.speed = float(speed)
         self.robot = robot or RobotConfig()
+        # FC relaxes its state bounds up to the field of view (eq 39): the vision's window.
+        if view_window is not None:
+            config.setdefault("fov", tuple(view_window))
         cfg = NMPCConfig(
             variant=self.variant,
             dt=dt,  # type: ignore[arg-type]
