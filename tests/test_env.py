@@ -41,7 +41,9 @@ def pd_action(info, kz=4.0, kt=1.5):
 
 @pytest.mark.parametrize("obs_type", ["rgb", "gray", "features", "dict"])
 @pytest.mark.parametrize("action_type", ["omega", "unicycle", "wheels"])
-def test_env_checkers_pass_without_warnings(obs_type, action_type):
+def test_env_checkers_pass_without_warnings(obs_type, action_type, monkeypatch):
+    # check_env also builds the env in human mode: headless on purpose, not by accident
+    monkeypatch.setenv("SDL_VIDEODRIVER", "dummy")
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         env = make(obs_type=obs_type, action_type=action_type, render_mode="rgb_array")
@@ -193,7 +195,7 @@ def test_leaving_the_paper_window_loses_the_path():
         if terminated:
             break
     assert terminated and not truncated and not info["is_success"] and step > 0
-    assert not info["path_visible"] and info["reward_terms"]["path_lost"] == -10.0
+    assert not info["path_visible"] and info["reward_terms"]["path_lost"] == -100.0
     assert prev["path_visible"] and -0.1 <= prev["Z"] < -0.095  # lost on the first step out
     assert -0.12 < info["Z"] < -0.1
     # Placed just beyond: lost at once. Past |theta_r| = 0.8 rad likewise.
@@ -249,6 +251,59 @@ def test_pd_on_ground_truth_completes_the_paper_path():
     assert info["is_success"]
 
 
+def episode_return(reward, lost_at_once, jitter=0.1):
+    """Return of one paper-path episode at 0.1 m/s: steering hard left from the start
+    (the path is lost at once) or the ground-truth PD law with an alternating +-jitter
+    added to the action (completes, but pays the action-change penalty every step)."""
+    env = make(path="paper", speed=0.1, obs_type="features", reward=reward)
+    _, info = env.reset(seed=0)
+    total = 0.0
+    for k in range(400):
+        if lost_at_once:
+            action = np.array([1.0], np.float32)
+        else:
+            action = np.clip(pd_action(info) + jitter * (-1) ** k, -1, 1).astype(np.float32)
+        _, r, terminated, truncated, info = env.step(action)
+        total += r
+        if terminated or truncated:
+            break
+    return total, info["is_success"], k + 1
+
+
+@pytest.mark.parametrize("weights", ["env", "rl_training"])
+def test_losing_the_path_at_once_scores_below_a_jittery_completion(weights):
+    """The default path_lost penalty closes the trap the RL study fell into
+    (benchmarks/results/rl.md): at the old 10, with the training weights of
+    vpf_gym.rl.TRAIN_REWARD, losing the path at once beat a jittery completion."""
+    from vpf_gym.rl import TRAIN_REWARD
+
+    reward = {} if weights == "env" else dict(TRAIN_REWARD)  # path_lost: the default
+    lost, lost_success, lost_steps = episode_return(reward, lost_at_once=True)
+    done, done_success, done_steps = episode_return(reward, lost_at_once=False)
+    assert not lost_success and lost_steps <= 5
+    assert done_success and done_steps > 200
+    assert lost < done
+    assert lost < -90.0  # the one-off penalty dominates a run that gives up at once
+    # The same episodes under the old default of 10 fall into the trap with the
+    # training weights: the scenario is the one the RL study saw.
+    old_lost, _, _ = episode_return({**reward, "path_lost": 10.0}, lost_at_once=True)
+    old_done, _, _ = episode_return({**reward, "path_lost": 10.0}, lost_at_once=False)
+    assert old_done == pytest.approx(done)  # a completion never pays path_lost
+    if weights == "rl_training":
+        assert old_lost > old_done
+
+
+def test_step_and_render_before_reset_raise_clear_errors():
+    env = make(render_mode="rgb_array").unwrapped  # no OrderEnforcing wrapper
+    with pytest.raises(RuntimeError, match=r"call reset\(\) before step\(\)"):
+        env.step(env.action_space.sample())
+    with pytest.raises(RuntimeError, match=r"call reset\(\) before render\(\)"):
+        env.render()
+    env.reset(seed=0)
+    env.step(env.action_space.sample())
+    assert env.render().ndim == 3
+
+
 def test_reset_options_and_place_set_the_starting_errors():
     env = make(path="circle", obs_type="features").unwrapped
     _, info = env.reset(
@@ -290,7 +345,8 @@ def test_randomization_changes_images_deterministically():
     assert np.abs(a.astype(int) - b.astype(int)).mean() > 2
 
 
-def test_render_rgb_array_and_human():
+def test_render_rgb_array_and_human(monkeypatch):
+    monkeypatch.setenv("SDL_VIDEODRIVER", "dummy")  # headless on purpose
     env = make(path="paper", render_mode="rgb_array")
     env.reset(seed=0)
     for _ in range(3):
@@ -302,6 +358,40 @@ def test_render_rgb_array_and_human():
     human.reset(seed=0)
     assert human.render() is None
     human.close()
+
+
+def human_render_warnings(monkeypatch, sdl_videodriver):
+    """Warnings of two human-mode envs run without a display, in one process."""
+    from vpf_gym.envs import rendering
+
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    if sdl_videodriver is None:
+        monkeypatch.delenv("SDL_VIDEODRIVER", raising=False)
+    else:
+        monkeypatch.setenv("SDL_VIDEODRIVER", sdl_videodriver)
+    monkeypatch.setattr(rendering, "_warned_no_display", False)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        for _ in range(2):  # a second env (a new window) in the same process: no repeat
+            env = make(path="line", render_mode="human")
+            env.reset(seed=0)
+            env.step(np.array([0.0], np.float32))
+            env.close()
+    return [str(w.message) for w in caught if "render_mode" in str(w.message)]
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="SDL needs X11/Wayland here")
+def test_human_render_without_a_display_warns_once(monkeypatch):
+    messages = human_render_warnings(monkeypatch, None)  # SDL falls back to "offscreen"
+    assert len(messages) == 1, messages
+    assert 'no display found (SDL video driver "offscreen")' in messages[0]
+    assert "nothing will be shown" in messages[0] and "DISPLAY" in messages[0]
+    assert 'render_mode="rgb_array"' in messages[0]
+
+
+def test_human_render_headless_on_purpose_does_not_warn(monkeypatch):
+    assert human_render_warnings(monkeypatch, "dummy") == []
 
 
 def test_bad_input_raises_clear_errors():

@@ -6,12 +6,13 @@ import math
 import os
 import subprocess
 import sys
+import warnings
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from vpf_gym.mpc_agents import codegen
+from vpf_gym.mpc_agents import codegen, nmpc
 from vpf_gym.mpc_agents.model import ErrorModel, equilibrium_theta_r
 from vpf_gym.mpc_agents.nmpc import NMPCConfig, NMPCController, make_controller
 
@@ -222,11 +223,39 @@ def test_compiled_and_uncompiled_agree(controllers: dict[str, NMPCController]) -
         assert a.success == b.success
 
 
-def test_no_compiler_falls_back(monkeypatch: pytest.MonkeyPatch) -> None:
+def test_no_compiler_falls_back_and_warns_once(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setattr(codegen, "find_compiler", lambda: None)
-    ctl = make_controller("NC")
+    monkeypatch.setattr(nmpc, "_warned_no_compiler", False)
+    monkeypatch.delenv("CC", raising=False)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        ctl = make_controller("NC")
+        make_controller("FC")  # a second controller in the same process: no repeat
+        make_controller("SC", compile=False)  # uncompiled on request: nothing to say
     assert ctl.backend == "sqp"
     assert ctl.solve([0.01, 0.0], 0.0, V, H).success
+    messages = [str(w.message) for w in caught if issubclass(w.category, RuntimeWarning)]
+    assert messages == [
+        "no C compiler found (cc/gcc/clang); NMPC runs CasADi's uncompiled solver, about 2x "
+        "slower; install a C compiler (e.g. apt-get install gcc) to compile it"
+    ]
+
+
+def test_no_compiler_warning_names_a_missing_cc(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv("CC", "no-such-compiler-vpf")
+    monkeypatch.setattr(nmpc, "_warned_no_compiler", False)
+    assert codegen.find_compiler() is None  # $CC is not silently replaced by gcc
+    with pytest.warns(RuntimeWarning, match=r"no C compiler found \(\$CC='no-such-compiler-vpf'\)"):
+        assert make_controller("NC", horizon=4, control_horizon=2).backend == "sqp"
+
+
+def test_find_compiler_tries_gcc_cc_clang(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.delenv("CC", raising=False)
+    found = {"cc": "/usr/bin/cc", "clang": "/usr/bin/clang"}
+    monkeypatch.setattr(codegen.shutil, "which", found.get)
+    assert codegen.find_compiler() == "/usr/bin/cc"
+    monkeypatch.setattr(codegen.shutil, "which", {"clang": "/opt/clang"}.get)
+    assert codegen.find_compiler() == "/opt/clang"
 
 
 def test_nothing_is_printed(capfd: pytest.CaptureFixture[str]) -> None:

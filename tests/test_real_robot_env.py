@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import signal
+import sys
 import time
 import warnings
 from collections.abc import Iterator
@@ -178,3 +179,48 @@ def test_reset_fails_when_the_path_is_not_in_view() -> None:
         ) as env:
             with pytest.raises(ResetError, match="not visible"):
                 env.reset()
+
+
+def test_sim_camera_dry_run_needs_no_hardware_nor_operator(
+    monkeypatch: pytest.MonkeyPatch, caplog: pytest.LogCaptureFixture
+) -> None:
+    def no_operator(prompt: str = "") -> str:
+        raise AssertionError("the dry run must not ask an operator")
+
+    monkeypatch.setattr("builtins.input", no_operator)
+    with caplog.at_level("WARNING", logger="vpf_gym.real.robot_env"):
+        env = RealRobotEnv(
+            link="sim",
+            camera="sim",
+            path="line",
+            start_offset=0.03,
+            obs_type="features",
+            dt=0.1,
+            handle_sigint=False,
+        )
+    assert "no calibration" not in caplog.text  # the synthetic camera is the ideal one
+    with env:
+        assert isinstance(env.source, SyntheticSource) and env.sim_path is not None
+        assert env.sim_path.length == pytest.approx(make_path("line").length)
+        obs, info = env.reset()
+        assert info["path_visible"] and info["Z"] == pytest.approx(0.03, abs=0.005)
+        for _ in range(3):
+            # turn right: the path (on the right) moves towards the image centre
+            obs, _, terminated, truncated, info = env.step(np.array([-0.1], np.float32))
+            assert not (terminated or truncated) and info["frame_fresh"]
+        assert 0.0 < info["Z"] < 0.025
+        assert obs[0] == pytest.approx(info["Z"])
+    assert env.link.drive.snapshot().ref1 == 0.0  # type: ignore[attr-defined]
+
+
+def test_sim_camera_needs_the_sim_link() -> None:
+    drive = SimDrive(t0=time.monotonic())
+    with SimBridgeFirmware(drive=drive) as dev:
+        with pytest.raises(ValueError, match=r'camera="sim" renders the simulated robot'):
+            RealRobotEnv(link=f"bridge:{dev.url}", camera="sim", handle_sigint=False)
+
+
+def test_serial_link_without_pyserial_names_the_extra(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setitem(sys.modules, "serial", None)  # `import serial` now fails
+    with pytest.raises(ModuleNotFoundError, match=r'pip install "vpf_gym\[real\]"'):
+        RealRobotEnv(link="ev3:loop://", camera="sim", handle_sigint=False)

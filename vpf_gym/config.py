@@ -243,13 +243,20 @@ class CameraConfig(_Config):
 
 @dataclasses.dataclass(frozen=True)
 class RewardConfig(_Config):
-    """Weights of the reward terms; each term is reported in ``info["reward_terms"]``."""
+    """Weights of the reward terms; each term is reported in ``info["reward_terms"]``.
+
+    ``path_lost`` is 100, not the 10 of earlier versions: at 10, with heavier
+    ``lateral`` / ``action_change`` weights as for RL training, losing the path at once
+    scored better than completing the paper path with a jittery omega, and PPO sat on
+    that plateau for 100k-400k steps (``benchmarks/results/rl.md``). Pass
+    ``reward={"path_lost": 10.0}`` to reproduce results made with the old default.
+    """
 
     progress: float = 10.0  # [1/m] reward per metre of progress of P_r along the path
     lateral: float = 0.1  # [-] penalty per step at |Z| = 0.1 m (linear in |Z|)
     heading: float = 0.05  # [-] penalty per step at |theta_r| = 0.8 rad (linear)
     action_change: float = 0.05  # [-] penalty per unit change of the normalised action
-    path_lost: float = 10.0  # [-] one-off penalty when the path leaves the view
+    path_lost: float = 100.0  # [-] one-off penalty when the path leaves the view
 
     _ranges = {
         name: _r(0.0, INF)

@@ -1,11 +1,17 @@
 """Top-down picture of an episode: floor, path, robot, camera footprint, trail, camera inset.
 
 Used by ``render_mode="rgb_array"`` (returns the picture) and ``"human"`` (shows it in
-a pygame window; install the ``pygame`` package for that mode).
+a pygame window; install the ``pygame`` package for that mode). Without a display (no
+``DISPLAY``/``WAYLAND_DISPLAY``, e.g. over plain ssh or in CI) SDL silently opens an
+off-screen window instead: the frames are drawn but nothing is shown, so the first such
+window of the process warns. Choosing a headless driver on purpose
+(``SDL_VIDEODRIVER=dummy``) is not warned about.
 """
 
 from __future__ import annotations
 
+import os
+import warnings
 from collections.abc import Sequence
 from typing import Any
 
@@ -25,6 +31,15 @@ TRAIL_RGB, ROBOT_RGB, FOOTPRINT_RGB, HORIZON_RGB = (
     (40, 170, 80),
     (250, 170, 0),
 )
+# SDL video drivers that open no visible window
+HEADLESS_DRIVERS = frozenset({"offscreen", "dummy"})
+NO_DISPLAY_MESSAGE = (
+    'render_mode="human": no display found (SDL video driver "{driver}"), so the window '
+    "is off-screen and nothing will be shown. Run where a display is available (a desktop "
+    'session, or ssh -X with DISPLAY set), or use render_mode="rgb_array" to get the '
+    "frames as arrays (SDL_VIDEODRIVER=dummy runs headless on purpose, without this warning)."
+)
+_warned_no_display = False  # warn once per process, not once per episode or env
 
 
 class TopDownRenderer:
@@ -110,9 +125,10 @@ class TopDownRenderer:
                 'render_mode="human" needs pygame: pip install "vpf_gym[human]"'
             ) from exc
         if self._window is None:
-            pygame.init()
+            pygame.display.init()  # only the display: pygame.init() also opens audio
             self._window = pygame.display.set_mode((frame.shape[1], frame.shape[0]))
             pygame.display.set_caption("VisualPathFollow-v0")
+            _warn_if_headless(pygame.display.get_driver(), os.environ.get("SDL_VIDEODRIVER"))
         pygame.event.pump()
         surface = pygame.surfarray.make_surface(np.ascontiguousarray(frame.swapaxes(0, 1)))
         self._window.blit(surface, (0, 0))
@@ -124,3 +140,16 @@ class TopDownRenderer:
 
             pygame.display.quit()
             self._window = None
+
+
+def _warn_if_headless(driver: str, requested: str | None) -> None:
+    """Warn (once per process) when SDL fell back to a driver that shows nothing.
+
+    ``requested`` is ``$SDL_VIDEODRIVER`` (a comma-separated list, or None): a headless
+    driver named there was chosen on purpose.
+    """
+    global _warned_no_display
+    chosen = {name.strip().lower() for name in (requested or "").split(",")}
+    if driver in HEADLESS_DRIVERS and driver not in chosen and not _warned_no_display:
+        _warned_no_display = True
+        warnings.warn(NO_DISPLAY_MESSAGE.format(driver=driver), RuntimeWarning, stacklevel=2)

@@ -85,8 +85,12 @@ class VisualPathFollowEnv(gym.Env):
     Per step: ``progress`` x (metres P_r advanced along the path) minus ``lateral`` x
     |Z| / 0.1 m, minus ``heading`` x |theta_r| / 0.8 rad, minus ``action_change`` x
     |a_k - a_(k-1)|, and ``path_lost`` once when the path leaves the view. Weights in
-    ``TaskConfig.reward``; each term is reported in ``info["reward_terms"]`` (of the last
-    period when a step drops frames; the step's reward is the sum over its periods).
+    ``TaskConfig.reward`` (``reward={"path_lost": ...}``), by default 10 per metre, 0.1,
+    0.05, 0.05 and 100: completing the 5.5 m paper path earns about +55 in progress, so
+    the one-off -100 for losing the path outweighs the per-step penalties of even a
+    jittery completion (with the earlier default of 10, losing the path at once could
+    score better). Each term is reported in ``info["reward_terms"]`` (of the last period
+    when a step drops frames; the step's reward is the sum over its periods).
 
     ## Starting State
 
@@ -250,6 +254,8 @@ class VisualPathFollowEnv(gym.Env):
         return obs, info
 
     def step(self, action):
+        if self._floor_recipe is None:
+            raise RuntimeError("call reset() before step(): the episode has not started")
         command = self._action.to_command(action)
         if self._steps == 0:
             self._command = None  # a new episode starts at rest
@@ -358,6 +364,8 @@ class VisualPathFollowEnv(gym.Env):
         if self.render_mode is None:
             gym.logger.warn("render() called without a render_mode; pass render_mode='rgb_array'")
             return None
+        if self._floor_recipe is None:
+            raise RuntimeError("call reset() before render(): there is no episode to draw")
         from vpf_gym.envs.rendering import TopDownRenderer
 
         if self._renderer is None or self._renderer.floor is not self.floor:

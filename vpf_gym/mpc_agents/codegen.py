@@ -1,12 +1,13 @@
 """C code generation, on-disk caching and a low-overhead caller for CasADi Functions.
 
 :func:`build_library` turns a list of CasADi Functions into one shared library compiled
-with the system C compiler (``$CC`` or ``gcc``). The library is cached under
-``$VPF_GYM_CACHE`` (default ``~/.cache/vpf_gym``), in ``nmpc/``, keyed by a SHA-256 of
-the generated source, the compiler command and the CasADi version, so a changed
-problem never reuses a stale binary. Two processes building the same library at once
-is safe: each compiles into its own temporary file in the cache directory and moves it
-into place with an atomic :func:`os.replace`; both produce identical bytes.
+with the system C compiler (``$CC``, else the first of ``gcc``, ``cc``, ``clang``). The
+library is cached under ``$VPF_GYM_CACHE`` (default ``~/.cache/vpf_gym``), in ``nmpc/``,
+keyed by a SHA-256 of the generated source, the compiler command and the CasADi version,
+so a changed problem never reuses a stale binary. Two processes building the same
+library at once is safe: each compiles into its own temporary file in the cache
+directory and moves it into place with an atomic :func:`os.replace`; both produce
+identical bytes.
 
 :class:`CompiledFunction` calls one generated function through :mod:`ctypes` on
 preallocated NumPy buffers (no per-call conversion), and :class:`InterpretedFunction`
@@ -46,9 +47,19 @@ def cache_dir() -> Path:
     return base / "nmpc"
 
 
+COMPILERS = ("gcc", "cc", "clang")  # looked up in this order when $CC is not set
+
+
 def find_compiler() -> str | None:
-    """Path of the C compiler (``$CC``, else ``gcc``), or ``None`` when there is none."""
-    return shutil.which(os.environ.get("CC", "gcc"))
+    """Path of the C compiler, or ``None`` when there is none.
+
+    ``$CC`` when it is set (and only it: a named compiler that is missing is not
+    silently replaced), else the first of :data:`COMPILERS` on ``PATH``.
+    """
+    cc = os.environ.get("CC")
+    if cc:
+        return shutil.which(cc)
+    return next((path for name in COMPILERS if (path := shutil.which(name))), None)
 
 
 def build_library(
@@ -60,13 +71,14 @@ def build_library(
     """Generate C for ``functions`` into one library ``name``, compile it, cache it.
 
     ``patch`` may edit the generated source before hashing and compiling. Returns the
-    path of the shared library, or ``None`` (with a logged warning) when no compiler
-    is available or compilation fails, so callers fall back to the uncompiled
+    path of the shared library, or ``None`` when no compiler is available (logged at
+    INFO only: the caller says how much that costs, e.g. ``NMPCController`` warns) or
+    when compilation fails (a logged warning), so callers fall back to the uncompiled
     Functions.
     """
     cc = compiler or find_compiler()
     if cc is None:
-        LOG.info("no C compiler found ($CC or gcc); using uncompiled CasADi functions")
+        LOG.info("no C compiler found ($CC, gcc, cc, clang); using uncompiled CasADi functions")
         return None
     with tempfile.TemporaryDirectory(prefix="vpf_gym_gen_") as tmp:
         gen = ca.CodeGenerator(f"{name}.c", {"with_header": False})

@@ -60,7 +60,8 @@ paper's DONLP2), exact Hessian with its negative eigenvalues clipped (convex QPs
 warm started from the shifted previous solution and multipliers. The solver, the
 bound computation of steps 2-4 and a KKT check are generated as C and compiled once
 (:mod:`~vpf_gym.mpc_agents.codegen`) when a compiler is present, else evaluated by
-CasADi's virtual machine; ``solver="ipopt"`` builds the same problem for IPOPT as a
+CasADi's virtual machine, about 2x slower (a ``RuntimeWarning`` says so, once per
+process); ``solver="ipopt"`` builds the same problem for IPOPT as a
 reference. Nothing is printed.
 
 Failure handling: :meth:`NMPCController.solve` never raises. When the solve fails (the
@@ -85,7 +86,9 @@ from __future__ import annotations
 
 import logging
 import math
+import os
 import time
+import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any, Literal
@@ -98,6 +101,24 @@ from vpf_gym.mpc_agents import codegen
 from vpf_gym.mpc_agents.model import CA_BACKEND, HOLDS, ErrorModel, Hold, omega_from_u, z_dot
 
 LOG = logging.getLogger(__name__)
+
+NO_COMPILER_WARNING = (
+    "no C compiler found ({searched}); NMPC runs CasADi's uncompiled solver, about 2x "
+    "slower; install a C compiler (e.g. apt-get install gcc) to compile it"
+)
+_warned_no_compiler = False  # the warning is given once per process, not per controller
+
+
+def _warn_no_compiler() -> None:
+    """Say, once per process, that the solver runs uncompiled and how to fix it."""
+    global _warned_no_compiler
+    if _warned_no_compiler:
+        return
+    _warned_no_compiler = True
+    cc = os.environ.get("CC")
+    searched = f"$CC={cc!r}" if cc else "cc/gcc/clang"
+    warnings.warn(NO_COMPILER_WARNING.format(searched=searched), RuntimeWarning, stacklevel=4)
+
 
 Variant = Literal["NC", "SC", "FC"]
 VARIANTS: tuple[str, ...] = ("NC", "SC", "FC")
@@ -546,7 +567,13 @@ class NMPCController:
         self._layout = _Layout(prob.n_u, prob.n_p, prob.n_g, cfg.horizon)
         lib_path = None
         if cfg.solver == "sqp" and cfg.compile is not False:
-            lib_path = codegen.build_library([step], "vpf_nmpc", patch=_count_iterations_patch)
+            cc = codegen.find_compiler()
+            if cc is None:
+                _warn_no_compiler()
+            else:
+                lib_path = codegen.build_library(
+                    [step], "vpf_nmpc", patch=_count_iterations_patch, compiler=cc
+                )
             if lib_path is None and cfg.compile is True:
                 LOG.warning(
                     "compile=True but no compiled solver could be built; "

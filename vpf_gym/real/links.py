@@ -217,7 +217,14 @@ class _SerialLink(Link):
 
     # ------------------------------------------------------------ port handling
     def _open(self) -> bool:
-        import serial  # pyserial is an optional dependency (the "real" extra)
+        try:
+            import serial  # pyserial is an optional dependency (the "real" extra)
+        except ModuleNotFoundError as exc:
+            raise ModuleNotFoundError(
+                f'the serial links need pyserial: pip install "vpf_gym[real]" (or '
+                f'pip install ".[real]" in a checkout); link="sim" needs neither ({exc})',
+                name=exc.name,
+            ) from exc
 
         self._last_open_attempt = time.monotonic()
         try:

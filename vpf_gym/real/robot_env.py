@@ -22,7 +22,7 @@ from vpf_gym.envs.actions import make_action_type
 from vpf_gym.envs.observations import make_observation_type
 from vpf_gym.kinematics import forward_kinematics
 from vpf_gym.real.camera_source import CameraError, Frame, FrameSource, VideoFileSource
-from vpf_gym.real.links import Link, open_link
+from vpf_gym.real.links import Link, SimLink, open_link
 from vpf_gym.vision.camera import Camera
 
 logger = logging.getLogger(__name__)
@@ -123,14 +123,23 @@ class RealRobotEnv(gym.Env):
     ## Arguments
 
     ``link`` (spec string ``"ev3:/dev/rfcomm0"``, ``"bridge:socket://host:5000"``,
-    ``"sim"`` or a :class:`Link`), ``camera`` (webcam index, video file path or a
-    :class:`FrameSource`), ``calibration`` (path of a ``vpf-gym calibrate`` file or a
-    :class:`Camera`; default: the ideal camera of ``CameraConfig()``, for dry runs),
-    ``obs_type``, ``action_type``, ``robot``, ``task`` and TaskConfig fields
-    (``speed``, ``dt``), ``lost_frames`` (3), ``link_timeout`` (1.5 s),
-    ``camera_timeout`` (1.0 s), ``frame_timeout`` (per-step wait for a fresh frame,
-    default ``dt / 2``), ``reset_routine``, ``reset_timeout`` (5 s), ``link_options``
-    (forwarded to the link constructor), ``handle_sigint`` (True).
+    ``"sim"`` or a :class:`Link`), ``camera`` (webcam index, video file path,
+    ``"sim"`` or a :class:`FrameSource`), ``calibration`` (path of a ``vpf-gym
+    calibrate`` file or a :class:`Camera`; default: the ideal camera of
+    ``CameraConfig()``, for dry runs), ``obs_type``, ``action_type``, ``robot``,
+    ``task`` and TaskConfig fields (``speed``, ``dt``, ``path``), ``lost_frames`` (3),
+    ``link_timeout`` (1.5 s), ``camera_timeout`` (1.0 s), ``frame_timeout`` (per-step
+    wait for a fresh frame, default ``dt / 2``), ``reset_routine``, ``reset_timeout``
+    (5 s), ``link_options`` (forwarded to the link constructor), ``handle_sigint``
+    (True).
+
+    A dry run without any hardware: ``RealRobotEnv(link="sim", camera="sim")``. The
+    link drives a simulated robot in real time (:class:`~vpf_gym.real.links.SimLink`),
+    the camera renders that robot's view of a tape laid along ``task.path`` (default
+    ``"paper"``; :class:`~vpf_gym.real.camera_source.SyntheticSource`) through the
+    calibration, and the default reset routine puts the robot on the path at
+    ``task.start_s`` with Z = ``task.start_offset`` (:class:`SimReset`) instead of
+    asking an operator. The dry run's path is ``env.sim_path``.
 
     ## Version History
 
@@ -180,7 +189,13 @@ class RealRobotEnv(gym.Env):
             "vpf_gym/RealRobot-v0", "vpf_gym.real.robot_env:RealRobotEnv", nondeterministic=True
         )
 
-        self.camera = self._load_camera(calibration)
+        dry_camera = isinstance(camera, str) and camera.strip().lower() == "sim"
+        # the synthetic camera *is* the ideal camera: no calibration needed or warned about
+        self.camera = (
+            Camera.from_config()
+            if dry_camera and calibration is None
+            else self._load_camera(calibration)
+        )
         self.action_type = action_type
         self._action = make_action_type(action_type, self.robot_config, self.task.speed)
         cam_cfg = CameraConfig(width=self.camera.width, height=self.camera.height)
@@ -191,18 +206,27 @@ class RealRobotEnv(gym.Env):
         self.link_timeout = link_timeout
         self.camera_timeout = camera_timeout
         self.frame_timeout = self.task.dt / 2 if frame_timeout is None else frame_timeout
-        self.reset_routine = reset_routine or operator_reset()
         self.reset_timeout = reset_timeout
 
         options = dict(link_options or {})
         if isinstance(link, str) and link.strip().lower() != "sim":
             options.setdefault("lease", self.task.dt + 0.1)
         self.link = open_link(link, **options)
+        self.sim_path = None  # the dry run's path (camera="sim")
         try:
             self.source = self._open_camera(camera)
         except BaseException:
             self.link.close()
             raise
+        if reset_routine is None and self.sim_path is not None:
+            reset_routine = SimReset.on_path(
+                self.link.drive,  # type: ignore[attr-defined]
+                self.sim_path,
+                self.camera,
+                self.task.start_s,
+                self.task.start_offset,
+            )
+        self.reset_routine = reset_routine or operator_reset()
 
         self._closed = False
         self._install_safety(handle_sigint)
@@ -234,13 +258,33 @@ class RealRobotEnv(gym.Env):
             return camera
         if isinstance(camera, bool) or not isinstance(camera, (int, str)):
             raise TypeError(
-                f"camera must be a webcam index, a video file path or a FrameSource, got {camera!r}"
+                "camera must be a webcam index, a video file path, 'sim' or a FrameSource, "
+                f"got {camera!r}"
             )
+        if isinstance(camera, str) and camera.strip().lower() == "sim":
+            return self._synthetic_camera()
         if isinstance(camera, str) and not camera.startswith("/dev/"):
             return VideoFileSource(camera)
         from vpf_gym.real.camera_source import WebcamSource
 
         return WebcamSource(camera, width=self.camera.width, height=self.camera.height, fps=30)
+
+    def _synthetic_camera(self) -> FrameSource:
+        """``camera="sim"``: the view of the SimLink's robot on a floor with ``task.path``."""
+        from vpf_gym.envs.ground import Floor
+        from vpf_gym.paths import make_path
+        from vpf_gym.real.camera_source import SyntheticSource
+
+        if not isinstance(self.link, SimLink):
+            raise ValueError(
+                'camera="sim" renders the simulated robot of link="sim" (a SimLink); '
+                f"with link {self.link!r} pass a webcam index, a video file or a FrameSource"
+            )
+        path = make_path(self.task.path, np.random.default_rng(0), self.task.path_options)
+        width = path.line_width or self.task.line_width
+        floor = Floor(path, width, np.random.default_rng(0))
+        self.sim_path = path
+        return SyntheticSource(self.link.drive, self.camera, floor)
 
     def _install_safety(self, handle_sigint: bool) -> None:
         ref = weakref.ref(self)
