@@ -379,7 +379,8 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
         "--reward-path-lost",
         type=float,
         default=10.0,
-        help="training reward's one-off penalty when the path is lost (env default)",
+        help="training reward's one-off penalty when the path is lost (10: the value the "
+        "committed policies without _lost100 were trained with; the env's default is now 100)",
     )
     t.add_argument("--tag", default="", help="suffix of the policy name: <algo>_<obs>_<tag>")
     t.add_argument("--run-dir", default="runs/rl", help="scratch folder (checkpoints)")

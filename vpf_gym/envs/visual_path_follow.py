@@ -133,7 +133,11 @@ class VisualPathFollowEnv(gym.Env):
 
     ## Version History
 
-    * v0: initial version.
+    * v0: initial version. Changed since (before any release, so the id stays v0):
+      the ``paper`` path follows the paper's evidence (its sharp predecessor is
+      ``paper_sharp``); the path counts as visible only inside the paper's calibrated
+      view window; the encoders count 1 degree tacho steps and (v, omega) are odometry
+      over each period; ``compute_delay`` drops frames beyond Ts; ``path_lost`` = 100.
     """
 
     metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 5}
