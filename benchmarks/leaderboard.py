@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import argparse
 import glob
-import json
 import os
 
 import numpy as np
@@ -31,6 +30,7 @@ import numpy as np
 from vpf_gym.experiments import episode
 from vpf_gym.metrics import episode_metrics
 from vpf_gym.plotting import format_table
+from vpf_gym.rl import read_policy_meta
 
 CLASSICAL = ["nc", "sc", "fc", "nc_eq", "sc_eq", "fc_eq", "pid", "pure_pursuit"]
 RANDOM_OPTIONS = {"length": 4.0, "max_curvature": 1.8}
@@ -40,16 +40,11 @@ HELD_OUT_SEED = 10_000
 def entries() -> list[tuple[str, str, dict]]:
     """(agent spec, obs type, env kwargs) for every agent on the board."""
     out = [(name, "rgb", {}) for name in CLASSICAL]
-    for meta in sorted(glob.glob("models/*.json")):
-        with open(meta, encoding="utf-8") as f:
-            info = json.load(f)
-        env = info.get("env", {})
-        kwargs = (
-            {"camera": {"width": env["camera_size"][0], "height": env["camera_size"][1]}}
-            if env.get("camera_size")
-            else {}
-        )
-        out.append((f"{info['algo']}:{meta[:-5]}.zip", env.get("obs_type", "features"), kwargs))
+    for model in sorted(glob.glob("models/*.zip")):
+        _, spec, meta = read_policy_meta(model)  # the sidecar models/<name>.json
+        size = spec.camera_size
+        kwargs = {"camera": {"width": size[0], "height": size[1]}} if size else {}
+        out.append((f"{meta['algo']}:{model}", spec.obs_type, kwargs))
     return out
 
 

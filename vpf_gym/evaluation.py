@@ -57,27 +57,89 @@ AGENTS: dict[str, Callable[..., Any]] = {
 }
 
 
-SB3_ALGOS = ("ppo", "sac", "a2c", "td3", "dqn")
+SB3_ALGOS = ("ppo", "sac")  # what vpf_gym.rl trains and loads
+
+
+def parse_policy_name(name: str) -> tuple[str | None, str] | None:
+    """``(algo, model file)`` if ``name`` names a saved SB3 policy, else None.
+
+    ``ppo:models/ppo_features.zip`` gives ``("ppo", "models/ppo_features.zip")``; a bare
+    ``models/ppo_features.zip`` gives ``(None, ...)`` (the algorithm is then read from
+    the policy's JSON sidecar). An unknown algorithm raises ``ValueError``.
+    """
+    algo, sep, model_path = name.partition(":")
+    if not sep:
+        return (None, name) if name.endswith(".zip") else None
+    if algo in SB3_ALGOS and not model_path:
+        raise ValueError(f"{name!r} names no model file; expected {algo}:<model.zip>")
+    if algo not in SB3_ALGOS:
+        raise ValueError(
+            f"unknown SB3 algorithm {algo!r} in {name!r}; expected <algo>:<model.zip> with "
+            f"algo one of {', '.join(SB3_ALGOS)}"
+        )
+    return algo, model_path
+
+
+def policy_spec(name: str) -> Any:
+    """The :class:`vpf_gym.rl.EnvSpec` a named SB3 policy was trained with (observation
+    type, camera size, speed), read from its JSON sidecar without loading the model;
+    None for the project's own agents. Missing files and an ``algo:`` prefix that
+    disagrees with the sidecar raise errors naming the files."""
+    parsed = parse_policy_name(name)
+    if parsed is None:
+        return None
+    from vpf_gym.rl import read_policy_meta
+
+    return read_policy_meta(parsed[1], parsed[0])[1]
+
+
+def _check_policy_env(model_file: str, spec: Any, model: Any, env: gym.Env) -> None:
+    """Raise ``ValueError`` when ``env`` does not give the policy what it was trained on."""
+    from vpf_gym.config import CameraConfig
+
+    base = env.unwrapped
+    obs_type = getattr(base, "obs_type", None)
+    if obs_type is not None and obs_type != spec.obs_type:
+        raise ValueError(
+            f"{model_file} was trained on obs_type {spec.obs_type!r} (its JSON sidecar), "
+            f"this env has obs_type {obs_type!r}"
+        )
+    camera = getattr(base, "camera_config", None)
+    if spec.obs_type != "features" and camera is not None:
+        default = CameraConfig()
+        want = spec.camera_size or (default.width, default.height)
+        if (camera.width, camera.height) != tuple(want):
+            raise ValueError(
+                f"{model_file} was trained on {want[0]} x {want[1]} px images (its JSON "
+                f"sidecar), this env's camera is {camera.width} x {camera.height} px"
+            )
+    want_action = getattr(model.action_space, "shape", None)
+    if want_action != env.action_space.shape:
+        raise ValueError(
+            f"{model_file} acts in a space of shape {want_action}, this env's action space "
+            f"is {env.action_space}"
+        )
 
 
 def make_agent(name: str, env: gym.Env, **kwargs: Any) -> Any:
     """Build an agent for ``env`` by name.
 
     ``nc``, ``sc``, ``fc`` (the paper's NMPC), ``nc_eq``, ``sc_eq``, ``fc_eq`` (the same
-    regulating theta_r to the curve's equilibrium), ``pid``, ``pure_pursuit``, or
-    ``<algo>:<file.zip>`` for a saved Stable-Baselines3 model (``ppo:models/ppo.zip``);
-    the model must have been trained on the same observation and action types.
+    regulating theta_r to the curve's equilibrium), ``pid``, ``pure_pursuit``, or a
+    saved Stable-Baselines3 policy: ``<algo>:<file.zip>`` (``ppo:models/ppo.zip``) or
+    just ``<file.zip>``. A policy is loaded by :func:`vpf_gym.rl.load_policy` from its
+    ``.zip`` and JSON sidecar (which names the algorithm and the observation type); an
+    env whose observation type, image size or action space differ from the policy's
+    raises ``ValueError``, as do unknown names. ``kwargs`` go to the agent's
+    constructor (to SB3's ``load`` for a policy).
     """
-    algo, _, model_path = name.partition(":")
-    if model_path:
-        if algo not in SB3_ALGOS:
-            raise ValueError(
-                f"unknown SB3 algorithm {algo!r} in {name!r}; allowed: {', '.join(SB3_ALGOS)}"
-            )
-        import stable_baselines3
+    parsed = parse_policy_name(name)
+    if parsed is not None:
+        from vpf_gym.rl import load_policy
 
-        cls = getattr(stable_baselines3, algo.upper())
-        return cls.load(model_path, device="cpu", **kwargs)
+        model, spec, _ = load_policy(parsed[1], parsed[0], **kwargs)
+        _check_policy_env(parsed[1], spec, model, env)
+        return model
     if name not in AGENTS:
         raise ValueError(
             f"unknown agent {name!r}; allowed: {', '.join(AGENTS)} or "

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+from typing import Any
 
 import numpy as np
 
@@ -17,50 +18,114 @@ def plot_episode(
     title: str = "",
     z_bound: float = 0.05,
     theta_bound: float = 0.3,
+    horizon: float | None = None,
 ) -> None:
-    """Write a PNG: (a) path and trajectory, (b) Z and theta_r with the paper's bounds,
-    (c) the control actions v and omega, (d) the agent's compute time per frame."""
-    import matplotlib
+    """Write the PNG of :func:`episode_figure` (same arguments) to ``filename``."""
+    fig = episode_figure(trace, path, title, z_bound, theta_bound, horizon)
+    fig.savefig(os.fspath(filename), dpi=110)
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+
+def episode_figure(
+    trace: Trace,
+    path: Path,
+    title: str = "",
+    z_bound: float = 0.05,
+    theta_bound: float = 0.3,
+    horizon: float | None = None,
+) -> Any:
+    """The figure of one episode, a matplotlib ``Figure`` outside pyplot (no display
+    needed, nothing to close): (a) path and trajectory, (b) Z and theta_r with the
+    paper's bounds, (c) the control actions v and omega, (d) the agent's compute time
+    per frame [ms].
+
+    ``horizon`` = H [m] (``env.unwrapped.camera.H``) also draws the look-ahead point
+    P + H x_R, the centre of the horizon line, where Z, theta_r and the progress are
+    measured: it reaches the path's end while the robot P is still H behind.
+    ``z_bound`` [m] and ``theta_bound`` [rad] are NC's and SC's hard bounds (drawn
+    dotted). Legends sit outside the axes or where they cover no data.
+    """
+    from matplotlib.figure import Figure
+    from matplotlib.legend_handler import HandlerTuple
+    from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter
 
     t = trace["time"]
-    fig = plt.figure(figsize=(13, 8), constrained_layout=True)
+    fig = Figure(figsize=(13, 8.5), layout="constrained")
     grid = fig.add_gridspec(2, 3, height_ratios=(1.2, 1))
     ax = fig.add_subplot(grid[0, :])
-    ax.plot(path.xy[:, 0], path.xy[:, 1], "k-", lw=3, alpha=0.6, label="path")
-    ax.plot(trace["x"], trace["y"], "-", color="tab:red", lw=1.2, label="robot (P)")
+    ax.plot(path.xy[:, 0], path.xy[:, 1], "-", color="0.6", lw=5, alpha=0.6, label="path")
+    ax.plot(*path.xy[-1], "ks", ms=6, label="path end")
+    ax.plot(trace["x"], trace["y"], "-", color="tab:red", lw=1.2, label="robot P")
+    ax.plot(trace["x"][-1], trace["y"][-1], "o", color="tab:red", ms=4)
+    if horizon is not None and "heading" in trace:
+        ahead_x = trace["x"] + horizon * np.cos(trace["heading"])
+        ahead_y = trace["y"] + horizon * np.sin(trace["heading"])
+        ax.plot(
+            ahead_x,
+            ahead_y,
+            "--",
+            color="tab:blue",
+            lw=1.2,
+            label=f"look-ahead point P + H x_R, H = {horizon:.3g} m ahead\n"
+            r"(Z, $\theta_r$ and progress are measured here)",
+        )
+        ax.plot(ahead_x[-1], ahead_y[-1], "o", color="tab:blue", ms=4)
     ax.set_aspect("equal", adjustable="datalim")
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
-    ax.legend(loc="best")
+    ax.legend(loc="best", framealpha=0.9)
     ax.set_title(title or "trajectory")
 
     ax = fig.add_subplot(grid[1, 0])
-    ax.plot(t, trace["Z"], label="Z [m]")
-    ax.plot(t, trace["theta_r"], label=r"$\theta_r$ [rad]")
-    for b, style in ((z_bound, "C0:"), (theta_bound, "C1:")):
-        ax.axhline(b, ls=":", color=style[:2])
-        ax.axhline(-b, ls=":", color=style[:2])
+    ax.plot(t, trace["Z"], color="C0", label="Z [m]")
+    ax.plot(t, trace["theta_r"], color="C1", label=r"$\theta_r$ [rad]")
+    bounds = []
+    for b, color in ((z_bound, "C0"), (theta_bound, "C1")):
+        bounds.append(ax.axhline(b, ls=":", color=color))
+        ax.axhline(-b, ls=":", color=color)
+    handles, labels = ax.get_legend_handles_labels()
+    handles.append(tuple(bounds))
+    labels.append(
+        f"NC/SC bounds |Z| <= {z_bound:g} m,\n" + r"$|\theta_r|$" + f" <= {theta_bound:g} rad"
+    )
     ax.set_ylabel("state errors")
     ax.set_xlabel("time [s]")
-    ax.legend(loc="upper right")
+    ax.legend(
+        handles,
+        labels,
+        handler_map={tuple: HandlerTuple(ndivide=None)},
+        loc="lower left",
+        bbox_to_anchor=(0.0, 1.02),
+        ncol=2,
+        fontsize="small",
+        borderaxespad=0.0,
+    )
 
     ax = fig.add_subplot(grid[1, 1], sharex=ax)
     ax.plot(t, trace["omega"], label=r"$\omega$ [rad/s]")
     ax.plot(t, trace["v"], label="v [m/s]")
     ax.set_ylabel("control actions")
     ax.set_xlabel("time [s]")
-    ax.legend(loc="upper right")
+    ax.legend(loc="lower left", bbox_to_anchor=(0.0, 1.02), ncol=2, borderaxespad=0.0)
 
     ax = fig.add_subplot(grid[1, 2], sharex=ax)
-    ax.plot(t[1:], 1e3 * trace["compute_time"][1:], ".", ms=2)
-    ax.set_yscale("log")
-    ax.set_ylabel("compute time [ms]")
+    ms = 1e3 * trace["compute_time"][1:]
+    ax.plot(t[1:], ms, ".", ms=2, label="measured (this computer)")
+    if "platform_time" in trace:  # run_episode(platform=...): the delay the env applied
+        modelled = 1e3 * trace["platform_time"][1:]
+        ax.plot(t[1:], modelled, ".", ms=2, color="C3", label="modelled platform (delay)")
+        ax.legend(loc="lower left", bbox_to_anchor=(0.0, 1.02), borderaxespad=0.0, markerscale=3)
+        ms = np.concatenate([ms, modelled])
+    positive = ms[np.isfinite(ms) & (ms > 0)]
+    if positive.size and positive.max() >= 10 * positive.min():  # log only over a decade
+        ax.set_yscale("log")
+        ax.yaxis.set_major_locator(LogLocator(base=10, subs=(1.0, 2.0, 5.0)))
+        ax.yaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
+        ax.yaxis.set_minor_formatter(NullFormatter())
+    else:
+        ax.ticklabel_format(axis="y", style="plain", useOffset=False)
+    ax.set_ylabel("compute time per frame [ms]")
     ax.set_xlabel("time [s]")
-    fig.savefig(os.fspath(filename), dpi=110)
-    plt.close(fig)
+    return fig
 
 
 def format_table(rows: list[dict[str, object]], columns: list[str]) -> str:

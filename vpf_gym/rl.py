@@ -442,7 +442,7 @@ def train(cfg: TrainConfig) -> TrainResult:
             name_prefix=cfg.name,
         ),
     ]
-    bar = _ProgressBar(cfg.steps, cfg.name) if cfg.progress_bar else None
+    bar = _ProgressBar(steps_to_train(cfg)[0], cfg.name) if cfg.progress_bar else None
     if bar is not None:
         callbacks.append(ConvertCallback(bar))
     clock.start = time.perf_counter()
@@ -496,30 +496,86 @@ def _jsonable(value: Any) -> Any:
     return repr(value)
 
 
-def load_policy(model_path: str | os.PathLike[str]) -> tuple[Any, EnvSpec, dict[str, Any]]:
-    """Load ``<name>.zip`` and its ``<name>.json``: (SB3 model, EnvSpec, metadata).
+SB3_EXTRA = 'pip install "vpf_gym[rl]"'  # what installs Stable-Baselines3 and torch
 
-    The model is loaded on the CPU; its ``predict`` is what ``run_episode`` calls.
+
+def require_sb3(purpose: str) -> None:
+    """Raise :class:`gymnasium.error.DependencyNotInstalled` naming the ``rl`` extra
+    unless Stable-Baselines3 and torch import; ``purpose`` says what needed them."""
+    try:
+        import stable_baselines3  # noqa: F401
+        import torch  # noqa: F401
+    except ImportError as exc:
+        raise gym.error.DependencyNotInstalled(
+            f"{purpose} needs Stable-Baselines3 and torch ({exc}); {SB3_EXTRA}"
+        ) from exc
+
+
+def read_policy_meta(
+    model_path: str | os.PathLike[str], algo: str | None = None
+) -> tuple[str, EnvSpec, dict[str, Any]]:
+    """The JSON sidecar of a saved policy, without loading it (no torch needed).
+
+    ``model_path`` is ``<name>.zip`` (or ``<name>``); the sidecar is ``<name>.json``,
+    written by :func:`train`, with at least ``{"algo": "ppo", "env": {"obs_type":
+    "features", "speed": 0.1, "camera_size": null}}``. ``algo``, when given (as in
+    ``ppo:<name>.zip``), must agree with the sidecar's. Returns (the ``.zip`` file, the
+    :class:`EnvSpec` it was trained with, the whole sidecar). A missing file raises
+    ``FileNotFoundError`` naming it; a sidecar that disagrees or does not parse raises
+    ``ValueError`` naming the sidecar.
     """
-    from stable_baselines3 import PPO, SAC
-
     model_path = os.fspath(model_path)
     stem = model_path[:-4] if model_path.endswith(".zip") else model_path
-    meta_file = stem + ".json"
-    if not os.path.exists(stem + ".zip"):
-        raise FileNotFoundError(f"no SB3 model {stem + '.zip'}")
+    zip_file, meta_file = stem + ".zip", stem + ".json"
+    if not os.path.exists(zip_file):
+        raise FileNotFoundError(f"no Stable-Baselines3 model {zip_file}")
     if not os.path.exists(meta_file):
         raise FileNotFoundError(
-            f"{stem + '.zip'} has no {meta_file} (written by vpf_gym.rl.train)"
-            " naming the env settings it was trained with"
+            f"{zip_file} has no {meta_file} (written by vpf_gym.rl.train) naming the env "
+            'settings it was trained with, e.g. {"algo": "ppo", "env": {"obs_type": '
+            '"features", "speed": 0.1, "camera_size": null}}'
         )
-    with open(meta_file, encoding="utf-8") as f:
-        meta = json.load(f)
-    algo = meta.get("algo")
-    if algo not in ALGOS:
-        raise ValueError(f"{meta_file}: algo must be one of {ALGOS}, got {algo!r}")
-    model = {"ppo": PPO, "sac": SAC}[algo].load(stem + ".zip", device="cpu")
-    return model, EnvSpec.from_dict(meta["env"]), meta
+    try:
+        with open(meta_file, encoding="utf-8") as f:
+            meta = json.load(f)
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"{meta_file} is not valid JSON: {exc}") from None
+    if not isinstance(meta, dict):
+        raise ValueError(f"{meta_file} must hold a JSON object, got {type(meta).__name__}")
+    saved = meta.get("algo")
+    if saved not in ALGOS:
+        raise ValueError(f"{meta_file}: algo must be one of {ALGOS}, got {saved!r}")
+    if algo is not None and algo != saved:
+        raise ValueError(
+            f"{zip_file} is a {saved.upper()} policy (algo {saved!r} in {meta_file}), "
+            f"not {algo.upper()}: load it as {saved}:{model_path}"
+        )
+    try:
+        spec = EnvSpec.from_dict(meta["env"])
+    except (KeyError, TypeError, ValueError) as exc:
+        raise ValueError(f"{meta_file}: bad 'env' entry {meta.get('env')!r}: {exc}") from None
+    return zip_file, spec, meta
+
+
+def load_policy(
+    model_path: str | os.PathLike[str], algo: str | None = None, **load_kwargs: Any
+) -> tuple[Any, EnvSpec, dict[str, Any]]:
+    """Load ``<name>.zip`` and its ``<name>.json``: (SB3 model, EnvSpec, metadata).
+
+    The one loader of saved policies (``vpf-gym run --agent ppo:<name>.zip``,
+    :func:`vpf_gym.evaluation.make_agent`, the benchmarks): the algorithm and the env
+    settings come from the sidecar (:func:`read_policy_meta`, which also checks an
+    ``algo`` given by the caller). The model is loaded on the CPU (``load_kwargs`` go to
+    SB3's ``load``); its ``predict`` is what ``run_episode`` calls. Without the ``rl``
+    extra this raises ``DependencyNotInstalled`` saying how to install it.
+    """
+    zip_file, spec, meta = read_policy_meta(model_path, algo)
+    require_sb3(f"loading the policy {zip_file}")
+    from stable_baselines3 import PPO, SAC
+
+    load_kwargs.setdefault("device", "cpu")
+    model = {"ppo": PPO, "sac": SAC}[meta["algo"]].load(zip_file, **load_kwargs)
+    return model, spec, meta
 
 
 def first_reach(
@@ -535,6 +591,25 @@ def first_reach(
 
 
 # ---------------------------------------------------------------------------- CLI
+def steps_to_train(cfg: TrainConfig) -> tuple[int, int]:
+    """(env steps :func:`train` will run, env steps per rollout) for ``cfg``.
+
+    SB3 collects whole rollouts: PPO ``n_steps`` x ``n_envs`` env steps, SAC
+    ``train_freq`` x ``n_envs``, so ``cfg.steps`` is rounded up to a whole number of them
+    (PPO on features: 4 envs x 512 = 2048).
+    """
+    params = {**default_hyperparams(cfg.algo, cfg.obs_type), **dict(cfg.hyperparams)}
+    n_envs = cfg.n_envs or (4 if cfg.algo == "ppo" else 1)  # as make_vec_env
+    if cfg.algo == "ppo":
+        per_rollout = int(params.get("n_steps", 2048)) * n_envs
+    else:
+        freq = params.get("train_freq", 1)
+        if not isinstance(freq, int):  # (n, "step") or (n, "episode"): no fixed size
+            freq = freq[0] if freq[1] == "step" else 1
+        per_rollout = int(freq) * n_envs
+    return -(-int(cfg.steps) // per_rollout) * per_rollout, per_rollout
+
+
 def _train_cmd(args: argparse.Namespace) -> int:
     size = tuple(args.camera_size) if args.camera_size else None
     cfg = TrainConfig(
@@ -546,9 +621,25 @@ def _train_cmd(args: argparse.Namespace) -> int:
         camera_size=size,
         threads=args.threads,
     )
+    cfg.env_spec  # noqa: B018  (validates the camera size before torch is imported)
+    require_sb3("vpf-gym train")
+    total, per_rollout = steps_to_train(cfg)
+    if total != cfg.steps:
+        print(
+            f"--steps {cfg.steps}: rounded up to {total} steps, a whole number of "
+            f"rollouts of {per_rollout}"
+        )
+        cfg = dataclasses.replace(cfg, steps=total)
     result = train(cfg)
     print(f"{cfg.name}: {result.steps} steps in {result.train_time:.0f} s -> {result.model_path}")
     return 0
+
+
+def _positive_int(text: str) -> int:
+    value = int(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 1, got {value}")
+    return value
 
 
 def register_cli(subparsers: Any) -> None:
@@ -567,7 +658,13 @@ def register_cli(subparsers: Any) -> None:
         choices=OBS_TYPES,
         help="features (MlpPolicy) or camera image (CnnPolicy)",
     )
-    p.add_argument("--steps", type=int, default=200_000, help="env steps over all envs")
+    p.add_argument(
+        "--steps",
+        type=_positive_int,
+        default=200_000,
+        help="env steps over all envs, rounded up to whole rollouts (PPO on features: "
+        "4 envs x 512 steps = 2048)",
+    )
     p.add_argument("--seed", type=int, default=0, help="seed of the model and the envs")
     p.add_argument("--out", default="runs/rl", help="output folder")
     p.add_argument(
@@ -578,5 +675,5 @@ def register_cli(subparsers: Any) -> None:
         default=None,
         help="image size [px] for image observations; None: 128 x 96",
     )
-    p.add_argument("--threads", type=int, default=1, help="torch CPU threads")
+    p.add_argument("--threads", type=_positive_int, default=1, help="torch CPU threads")
     p.set_defaults(func=_train_cmd)
