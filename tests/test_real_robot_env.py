@@ -121,6 +121,17 @@ def test_path_lost_terminates_and_stops() -> None:
 
 
 def test_sigint_and_atexit_send_stop() -> None:
+    # Python's own SIGINT handler for the env to chain to: a shell that starts the tests
+    # in the background hands them SIGINT ignored (and the env honours that).
+    inherited = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        _sigint_and_atexit_send_stop()
+        assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
+    finally:
+        signal.signal(signal.SIGINT, inherited)
+
+
+def _sigint_and_atexit_send_stop() -> None:
     # a long lease and reply timeout: the wheels turn until the STOP, and the STOP's
     # acknowledgement (the device applies it before replying) is waited for
     options = {"lease": 2.0, "reply_timeout": 1.0}
@@ -138,9 +149,6 @@ def test_sigint_and_atexit_send_stop() -> None:
         env._atexit()  # what the interpreter runs at exit
         assert env.link.stats.stop_acks == acks + 2
         assert dev.drive.snapshot().ref1 == 0.0
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler or callable(
-        signal.getsignal(signal.SIGINT)
-    )
 
 
 def test_close_is_idempotent_and_context_manager_stops() -> None:
