@@ -159,3 +159,20 @@ def test_fc_relaxes_up_to_the_envs_view_window():
     env = gym.make("VisualPathFollow-v0", view_window=(0.08, 0.6))
     assert FeasibleNMPC.from_env(env).config.fov == (0.08, 0.6)
     assert FeasibleNMPC.from_env(gym.make("VisualPathFollow-v0")).config.fov == (0.1, 0.8)
+
+
+def test_the_classical_baselines_do_not_load_casadi():
+    import subprocess
+    import sys
+
+    code = "import sys, vpf_gym.baselines; assert 'casadi' not in sys.modules, 'casadi loaded'"
+    subprocess.run([sys.executable, "-c", code], check=True)
+
+
+def test_nmpc_and_classical_agents_share_the_generic_frame_agent():
+    from vpf_gym.agents import FrameAgent
+    from vpf_gym.baselines import PIDController, PurePursuit
+
+    for cls in (NominalNMPC, StableNMPC, FeasibleNMPC, PIDController, PurePursuit):
+        assert issubclass(cls, FrameAgent)
+        assert "predict" not in cls.__dict__ and "omega" not in cls.__dict__

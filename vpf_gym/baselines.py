@@ -1,10 +1,10 @@
 """Classical visual path-following controllers: the paper's "traditional approaches".
 
-Both use the same observation handling, action mapping and ``predict`` interface as
-the NMPC agents (:mod:`vpf_gym.mpc_agents.agent`): feature vectors, images (through
-:func:`vpf_gym.vision.features.extract`) or dict observations, and the env's
-``omega``, ``unicycle`` or ``wheels`` action. When the path is not visible they hold
-the last command.
+Both are generic frame agents (:class:`vpf_gym.agents.FrameAgent`), like the NMPC
+agents: the same observation handling (feature vectors, images through
+:func:`vpf_gym.vision.features.extract`, dict observations), action mapping (the env's
+``omega``, ``unicycle`` or ``wheels`` action) and ``predict``. When the path is not
+visible they hold the last command. Importing this module does not import CasADi.
 
 Signs (see :mod:`vpf_gym.mpc_agents.model`): Z > 0 and theta_r > 0 both mean the path
 is (or heads) to the robot's right, so both call for omega < 0 (turn right).
@@ -28,84 +28,11 @@ from typing import Any
 
 import numpy as np
 
+from vpf_gym.agents import FrameAgent, Observation
 from vpf_gym.config import PAPER_VIEW_WINDOW, RobotConfig
-from vpf_gym.mpc_agents.agent import (
-    ActionMapper,
-    EnvAgent,
-    FeatureReader,
-    Observation,
-    _unbatch,
-)
 
 
-class _Classical(EnvAgent):
-    """Shared plumbing: observation -> features, omega -> action, held command.
-
-    ``view_window`` [m, rad]: the vision's (|Z|, |theta_r|) window for image
-    observations (default the paper's, None: the whole image; ``from_env`` takes the
-    env's ``task.view_window``).
-    """
-
-    def __init__(
-        self,
-        H: float,
-        speed: float,
-        robot: RobotConfig | None = None,
-        camera: Any = None,
-        dt: float = 0.2,
-        action_type: str = "omega",
-        source: str = "auto",
-        view_window: tuple[float, float] | None = PAPER_VIEW_WINDOW,
-    ) -> None:
-        if not (isinstance(H, (int, float)) and 0 < H < 5):
-            raise ValueError(f"H must be a horizon distance in (0, 5) m, got {H!r}")
-        if not (isinstance(dt, (int, float)) and dt > 0):
-            raise ValueError(f"dt must be > 0 s, got {dt!r}")
-        self.H = float(H)
-        self.speed = float(speed)
-        self.dt = float(dt)
-        self.robot = robot or RobotConfig()
-        self.reader = FeatureReader(camera, source, window=view_window)
-        self.act = ActionMapper(action_type, self.robot, self.speed)
-        self.last_observation: Observation | None = None
-        self._last_omega = 0.0
-        self.counters: dict[str, int] = {"steps": 0, "not_visible": 0}
-
-    def reset(self) -> None:
-        """Start a new episode."""
-        self._last_omega = 0.0
-
-    def _omega(self, o: Observation) -> float:
-        raise NotImplementedError
-
-    def omega(self, obs: Any) -> float:
-        """The saturated rotational speed command [rad/s] for one observation."""
-        self.counters["steps"] += 1
-        o = self.reader(obs)
-        self.last_observation = o
-        if not o.visible:
-            self.counters["not_visible"] += 1
-            return self._last_omega
-        om = float(np.clip(self._omega(o), -self.robot.omega_max, self.robot.omega_max))
-        self._last_omega = om
-        return om
-
-    def predict(
-        self,
-        observation: Any,
-        state: Any = None,
-        episode_start: Any = None,
-        deterministic: bool = True,
-    ) -> tuple[np.ndarray, Any]:
-        """SB3-style ``(action, state)``; ``episode_start`` resets the controller."""
-        obs, batched = _unbatch(observation)
-        if episode_start is not None and bool(np.asarray(episode_start).reshape(-1)[0]):
-            self.reset()
-        action = self.act(self.omega(obs))
-        return (action[None, :] if batched else action), state
-
-
-class PIDController(_Classical):
+class PIDController(FrameAgent):
     """PID on Z plus PD on theta_r; gains in SI units (see the module docstring).
 
     Defaults were chosen on the linearised error model (``dZ/dt ~ omega H + v theta_r``,
@@ -152,7 +79,7 @@ class PIDController(_Classical):
         self._integral = 0.0
         self._prev: tuple[float, float] | None = None
 
-    def _omega(self, o: Observation) -> float:
+    def decide(self, o: Observation) -> float:
         self._integral = float(
             np.clip(self._integral + o.Z * self.dt, -self.integral_limit, self.integral_limit)
         )
@@ -168,7 +95,7 @@ class PIDController(_Classical):
         return om
 
 
-class PurePursuit(_Classical):
+class PurePursuit(FrameAgent):
     """Pure pursuit on the visible path (see the module docstring).
 
     ``lookahead`` [m] is the distance from the robot's centre P to the target point; it
@@ -196,7 +123,7 @@ class PurePursuit(_Classical):
         self.min_points = int(min_points)
         self.last_target: np.ndarray | None = None
 
-    def _omega(self, o: Observation) -> float:
+    def decide(self, o: Observation) -> float:
         pts = np.asarray(o.points, dtype=np.float64).reshape(-1, 2)
         lookahead = max(self.lookahead, math.hypot(self.H, o.Z))
         target = None

@@ -1,0 +1,316 @@
+"""The generic agent: one camera frame -> features -> omega -> the env's action.
+
+Every agent of the project that acts on the path's features (the paper's NMPC agents in
+:mod:`vpf_gym.mpc_agents.agent`, the classical controllers in :mod:`vpf_gym.baselines`)
+is a :class:`FrameAgent`: it reads an observation with :class:`FeatureReader`, decides a
+rotational speed omega [rad/s] (:meth:`FrameAgent.decide`, the one method a subclass
+writes), saturates it to ``robot.omega_max`` (eq 41) and maps it to the env's
+normalised action with :class:`ActionMapper`, behind a Stable-Baselines3-style
+``predict``. This module imports neither CasADi nor the NMPC.
+
+Observations accepted (single, or a batch of one):
+
+* ``features`` vectors ``[Z, theta_r, c, ...]`` (m, rad, 1/m);
+* images (H x W x 3 RGB or H x W x 1 / H x W grey, uint8), through
+  :func:`vpf_gym.vision.features.extract` with the env's camera;
+* ``dict`` observations ``{"image", "features"}``: the image is used (a vision-based
+  controller must not see the env's ground truth), unless ``source="features"``.
+
+When the path is not visible (or the features are not finite, or the vision module
+raised) the agent holds its last command (zero rotation before the first valid frame):
+there is nothing to regulate, and holding keeps turning the way it was turning, the
+likeliest way to bring the path back into view. Such frames are counted in
+``counters["not_visible"]``.
+
+Action mapping: ``omega`` actions are ``clip(omega / omega_max, -1, 1)``; ``unicycle``
+actions ``(v / v_max, omega / omega_max)``; ``wheels`` actions the wheel references of
+eq 42 divided by the wheel speed limit.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from vpf_gym.config import PAPER_VIEW_WINDOW, RobotConfig, check_view_window
+from vpf_gym.kinematics import inverse_kinematics
+
+LOG = logging.getLogger(__name__)
+
+ACTION_TYPES: tuple[str, ...] = ("omega", "unicycle", "wheels")
+SOURCES: tuple[str, ...] = ("auto", "image", "features")
+VISION_METHODS: tuple[str, ...] = ("lsq", "three_point")
+
+
+@dataclass
+class Observation:
+    """Features of one frame as the agents use them."""
+
+    Z: float  # [m]
+    theta_r: float  # [rad]
+    curvature: float  # [1/m]
+    visible: bool
+    preview: np.ndarray | None = None  # [1/m] curvature at the next samples, if known
+    points: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))  # [m] ground pts
+
+
+def env_settings(env: Any) -> dict[str, Any]:
+    """Camera, robot, speed, period, action type and view window of a VisualPathFollow env.
+
+    Reads ``env.unwrapped.camera``, ``.robot_config``, ``.task.speed``, ``.task.dt``,
+    ``.task.view_window`` and ``.action_type``; the real robot env exposes the same
+    attributes.
+    """
+    u = env.unwrapped
+    return {
+        "camera": u.camera,
+        "robot": u.robot_config,
+        "speed": float(u.task.speed),
+        "dt": float(u.task.dt),
+        "action_type": u.action_type,
+        "view_window": getattr(u.task, "view_window", PAPER_VIEW_WINDOW),
+    }
+
+
+class ActionMapper:
+    """(v, omega) -> the env's normalised action for one action type."""
+
+    def __init__(self, action_type: str, robot: RobotConfig, speed: float) -> None:
+        if action_type not in ACTION_TYPES:
+            raise ValueError(f"action_type must be one of {ACTION_TYPES}, got {action_type!r}")
+        self.action_type = action_type
+        self.robot = robot
+        self.speed = speed
+
+    def __call__(self, omega: float) -> np.ndarray:
+        r = self.robot
+        if self.action_type == "omega":
+            return np.array([np.clip(omega / r.omega_max, -1.0, 1.0)], dtype=np.float32)
+        if self.action_type == "unicycle":
+            return np.array(
+                [np.clip(self.speed / r.v_max, -1.0, 1.0), np.clip(omega / r.omega_max, -1.0, 1.0)],
+                dtype=np.float32,
+            )
+        om = float(np.clip(omega, -r.omega_max, r.omega_max))
+        w1, w2 = inverse_kinematics(self.speed, om, r)
+        return np.clip(np.array([w1, w2]) / r.wheel_speed_limit, -1.0, 1.0).astype(np.float32)
+
+
+class FeatureReader:
+    """Turns an observation into :class:`Observation` (vision for images).
+
+    ``window`` [m, rad] is the (|Z|, |theta_r|) view window passed to ``extract``
+    (default the paper's; None: the whole image); it does not filter feature vectors.
+    ``method`` is the vision module's curvature estimate: ``"lsq"`` (a circle fitted to
+    all tape points near P_r, the default) or ``"three_point"`` (the paper's: the circle
+    through P_r and two points around it, Fig 3; noisier).
+    """
+
+    def __init__(
+        self,
+        camera: Any = None,
+        source: str = "auto",
+        preview: int = 0,
+        preview_step: float = 0.02,
+        window: tuple[float, float] | None = PAPER_VIEW_WINDOW,
+        method: str = "lsq",
+    ) -> None:
+        if source not in SOURCES:
+            raise ValueError(f"source must be one of {SOURCES}, got {source!r}")
+        if method not in VISION_METHODS:
+            raise ValueError(f"method must be one of {VISION_METHODS}, got {method!r}")
+        self.method = method
+        self.camera = camera
+        self.source = source
+        self.preview = preview
+        self.preview_step = preview_step
+        self.window = check_view_window("FeatureReader", "window", window)
+
+    def __call__(self, obs: Any) -> Observation:
+        if isinstance(obs, dict):
+            if self.source == "features" or "image" not in obs:
+                return self._features(obs["features"])
+            return self._image(obs["image"])
+        arr = np.asarray(obs)
+        if (arr.ndim >= 2 and arr.dtype == np.uint8) or arr.ndim == 3:
+            if self.source == "features":
+                raise ValueError("source='features' but the observation is an image")
+            return self._image(arr)
+        if self.source == "image":
+            raise ValueError("source='image' but the observation is a feature vector")
+        return self._features(arr)
+
+    @staticmethod
+    def _features(vec: Any) -> Observation:
+        a = np.asarray(vec, dtype=np.float64).reshape(-1)
+        if a.size < 3:
+            raise ValueError(f"a features observation needs [Z, theta_r, c, ...], got {a!r}")
+        ok = bool(np.all(np.isfinite(a[:3])))
+        return Observation(float(a[0]), float(a[1]), float(a[2]), ok)
+
+    def _image(self, image: np.ndarray) -> Observation:
+        if self.camera is None:
+            raise ValueError(
+                "image observations need the camera: build the agent with "
+                "from_env(env) or pass camera="
+            )
+        from vpf_gym.vision.features import extract  # vision is optional for feature obs
+
+        if self.preview > 0:
+            f = extract(
+                image,
+                self.camera,
+                lookahead=self.preview,
+                lookahead_step=self.preview_step,
+                window=self.window,
+                method=self.method,  # type: ignore[arg-type]
+            )
+        else:
+            f = extract(image, self.camera, window=self.window, method=self.method)  # type: ignore[arg-type]
+        ok = bool(
+            f.visible
+            and math.isfinite(f.Z)
+            and math.isfinite(f.theta_r)
+            and math.isfinite(f.curvature)
+        )
+        prev = None
+        if ok and self.preview > 0:
+            la = np.asarray(f.lookahead_curvature, dtype=np.float64)
+            prev = np.concatenate([[f.curvature], la])
+            for i in range(1, prev.size):  # fill invisible look-ahead with the last seen
+                if not math.isfinite(prev[i]):
+                    prev[i] = prev[i - 1]
+        return Observation(f.Z, f.theta_r, f.curvature, ok, prev, np.asarray(f.points))
+
+
+class EnvAgent:
+    """Mixin: build an agent from a VisualPathFollow (or RealRobot) env."""
+
+    @classmethod
+    def from_env(cls, env: Any, **kwargs: Any) -> Any:
+        """Build from an env: camera H, robot, speed, Ts, action type and view window.
+
+        The settings come from ``env_settings``; keywords override them or set others.
+        """
+        s = env_settings(env)
+        kwargs.setdefault("action_type", s["action_type"])
+        kwargs.setdefault("view_window", s["view_window"])
+        return cls(s["camera"].H, s["speed"], s["robot"], s["camera"], s["dt"], **kwargs)
+
+
+class FrameAgent(EnvAgent):
+    """Base of the frame-by-frame agents: reading, holding, saturation, ``predict``.
+
+    ``H`` [m] horizon distance, ``speed`` [m/s] forward speed v, ``robot`` the robot
+    (``omega_max`` for eq 41), ``camera`` for image observations, ``dt`` [s] Ts,
+    ``action_type`` of the env, ``source`` ("auto", "image", "features"),
+    ``view_window`` [m, rad] the vision's (|Z|, |theta_r|) window for image observations
+    (default the paper's, None: the whole image; ``from_env`` takes the env's
+    ``task.view_window``), ``vision_method`` the curvature estimate (``"lsq"`` or the
+    paper's ``"three_point"``), ``preview`` [samples] of curvature look-ahead to read
+    and ``preview_step`` [m] between them. Subclasses write :meth:`decide`.
+    """
+
+    def __init__(
+        self,
+        H: float,
+        speed: float,
+        robot: RobotConfig | None = None,
+        camera: Any = None,
+        dt: float = 0.2,
+        action_type: str = "omega",
+        source: str = "auto",
+        view_window: tuple[float, float] | None = PAPER_VIEW_WINDOW,
+        vision_method: str = "lsq",
+        preview: int = 0,
+        preview_step: float = 0.02,
+    ) -> None:
+        if not (isinstance(H, (int, float)) and 0 < H < 5):
+            raise ValueError(f"H must be a horizon distance in (0, 5) m, got {H!r}")
+        if not (isinstance(speed, (int, float)) and 0 <= speed < 10):
+            raise ValueError(f"speed must be in [0, 10) m/s, got {speed!r}")
+        if not (isinstance(dt, (int, float)) and dt > 0):
+            raise ValueError(f"dt must be > 0 s, got {dt!r}")
+        self.H = float(H)
+        self.speed = float(speed)
+        self.dt = float(dt)
+        self.robot = robot or RobotConfig()
+        self.view_window = view_window
+        self.reader = FeatureReader(
+            camera, source, preview, preview_step, view_window, vision_method
+        )
+        self.act = ActionMapper(action_type, self.robot, self.speed)
+        self.last_observation: Observation | None = None
+        self._last_omega = 0.0
+        self.counters: dict[str, int] = {"steps": 0, "not_visible": 0}
+
+    def decide(self, o: Observation) -> float:
+        """The rotational speed [rad/s] for a visible frame (before saturation)."""
+        raise NotImplementedError
+
+    def hold(self) -> None:
+        """Called on a frame where the path is not visible (the command is held)."""
+
+    def reset(self) -> None:
+        """Start a new episode: forget the held command."""
+        self._last_omega = 0.0
+
+    def omega(self, obs: Any) -> float:
+        """The saturated rotational speed command [rad/s] for one observation."""
+        self.counters["steps"] += 1
+        try:
+            o = self.reader(obs)
+        except ValueError:
+            raise
+        except Exception as exc:  # vision trouble must not end the rollout
+            LOG.debug("feature extraction raised %r; holding the last command", exc)
+            o = Observation(math.nan, math.nan, math.nan, False)
+        self.last_observation = o
+        if not o.visible:
+            self.counters["not_visible"] += 1
+            self.hold()
+            return self._last_omega
+        om = float(np.clip(self.decide(o), -self.robot.omega_max, self.robot.omega_max))
+        self._last_omega = om
+        return om
+
+    def predict(
+        self,
+        observation: Any,
+        state: Any = None,
+        episode_start: Any = None,
+        deterministic: bool = True,
+    ) -> tuple[np.ndarray, Any]:
+        """SB3-style: ``(action, state)`` for one observation (or a batch of one).
+
+        ``episode_start`` (bool or array of one bool) resets the agent. The agents are
+        deterministic; ``deterministic`` is accepted for API compatibility.
+        """
+        obs, batched = _unbatch(observation)
+        if episode_start is not None and bool(np.asarray(episode_start).reshape(-1)[0]):
+            self.reset()
+        action = self.act(self.omega(obs))
+        return (action[None, :] if batched else action), state
+
+
+def _unbatch(observation: Any) -> tuple[Any, bool]:
+    """Strip a leading batch axis of size one (SB3 vectorised envs); refuse larger ones."""
+    if isinstance(observation, dict):
+        img = np.asarray(observation.get("image", np.zeros((1, 1, 1))))
+        if img.ndim == 4:
+            if img.shape[0] != 1:
+                raise ValueError(f"one agent drives one env; got a batch of {img.shape[0]}")
+            return {k: np.asarray(v)[0] for k, v in observation.items()}, True
+        return observation, False
+    arr = np.asarray(observation)
+    if arr.ndim == 4 or (arr.ndim == 2 and arr.dtype != np.uint8 and arr.shape[0] == 1):
+        if arr.shape[0] != 1:
+            raise ValueError(f"one agent drives one env; got a batch of {arr.shape[0]}")
+        return arr[0], True
+    if arr.ndim == 2 and arr.dtype != np.uint8:
+        raise ValueError(f"one agent drives one env; got a batch of {arr.shape[0]}")
+    return observation, False
