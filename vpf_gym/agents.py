@@ -59,20 +59,20 @@ class Observation:
 
 
 def env_settings(env: Any) -> dict[str, Any]:
-    """Camera, robot, speed, period, action type and view window of a VisualPathFollow env.
+    """Camera, robot, speed, period, action type and view window of a task's env.
 
-    Reads ``env.unwrapped.camera``, ``.robot_config``, ``.task.speed``, ``.task.dt``,
-    ``.task.view_window`` and ``.action_type``; the real robot env exposes the same
-    attributes.
+    Read from the env's public task description (:class:`vpf_gym.envs.task.TaskSpec`,
+    ``env.get_wrapper_attr("task_spec")``), which the simulated and the real robot
+    env expose alike.
     """
-    u = env.unwrapped
+    spec = env.get_wrapper_attr("task_spec")
     return {
-        "camera": u.camera,
-        "robot": u.robot_config,
-        "speed": float(u.task.speed),
-        "dt": float(u.task.dt),
-        "action_type": u.action_type,
-        "view_window": getattr(u.task, "view_window", PAPER_VIEW_WINDOW),
+        "camera": spec.camera,
+        "robot": spec.robot,
+        "speed": float(spec.speed),
+        "dt": float(spec.dt),
+        "action_type": spec.action_type,
+        "view_window": spec.view_window,
     }
 
 

@@ -211,7 +211,11 @@ def _run(args: argparse.Namespace) -> int:
     stem = os.path.join(args.out, f"{name}_{args.path}_v{args.speed:g}")
     write_trace_csv(trace, stem + ".csv")
     plot_episode(
-        trace, env.unwrapped.path, stem + ".png", title=label, horizon=env.unwrapped.camera.H
+        trace,
+        env.unwrapped.path,
+        stem + ".png",
+        title=label,
+        horizon=env.get_wrapper_attr("task_spec").camera.H,
     )
     print(f"wrote {stem}.png and {stem}.csv")
     if args.video:

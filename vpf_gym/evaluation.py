@@ -97,15 +97,14 @@ def _check_policy_env(model_file: str, spec: Any, model: Any, env: gym.Env) -> N
     """Raise ``ValueError`` when ``env`` does not give the policy what it was trained on."""
     from vpf_gym.config import CameraConfig
 
-    base = env.unwrapped
-    obs_type = getattr(base, "obs_type", None)
-    if obs_type is not None and obs_type != spec.obs_type:
+    task = env.get_wrapper_attr("task_spec")
+    if task.obs_type != spec.obs_type:
         raise ValueError(
             f"{model_file} was trained on obs_type {spec.obs_type!r} (its JSON sidecar), "
-            f"this env has obs_type {obs_type!r}"
+            f"this env has obs_type {task.obs_type!r}"
         )
-    camera = getattr(base, "camera_config", None)
-    if spec.obs_type != "features" and camera is not None:
+    camera = task.camera
+    if spec.obs_type != "features":
         default = CameraConfig()
         want = spec.camera_size or (default.width, default.height)
         if (camera.width, camera.height) != tuple(want):
@@ -205,7 +204,7 @@ def run_episode(
                 f"(VisualPathFollowEnv), got {env}"
             ) from None
     obs, info = env.reset(seed=seed)
-    trace = Trace(dt=env.unwrapped.task.dt)
+    trace = Trace(dt=env.get_wrapper_attr("task_spec").dt)
     first = {"compute_time": 0.0, **{k: math.nan for k in _report_columns(agent)}}
     if model is not None:
         first["platform_time"] = 0.0

@@ -1,0 +1,99 @@
+"""What the simulated and the real robot env share: the task's description, reward, placement.
+
+* :class:`TaskSpec`: everything an agent may know about the task (camera model, robot,
+  speed, control period, action and observation types, the paper's bounds and view
+  window). Both envs expose it as ``task_spec``; agents read it in ``from_env``
+  (``env.get_wrapper_attr("task_spec")``), never the envs' internals.
+* :func:`reward_terms`: the per-step reward terms, written once, on floats or arrays.
+* :func:`pose_on_path`: where to put the robot so that the horizon line crosses the path
+  with given errors (eq 4 solved for the robot's position).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Any
+
+import numpy as np
+
+from vpf_gym.config import PAPER_VIEW_WINDOW, RewardConfig, RobotConfig
+from vpf_gym.vision.camera import Camera
+
+PAPER_BOUNDS = (0.05, 0.3)  # [m, rad] NC/SC's nominal |Z|, |theta_r| bounds (section 4)
+
+
+@dataclasses.dataclass(frozen=True)
+class TaskSpec:
+    """The public description of a visual path-following task (both backends).
+
+    ``camera`` the camera model (H, homography, field of view), ``robot`` the robot's
+    configuration, ``speed`` [m/s] forward speed v, ``dt`` [s] the control period Ts,
+    ``action_type`` and ``obs_type`` the env's, ``view_window`` [m, rad] the (|Z|,
+    |theta_r|) limits of the calibrated view (None: the whole image), ``bounds`` [m, rad]
+    the paper's nominal state bounds.
+    """
+
+    camera: Camera
+    robot: RobotConfig
+    speed: float
+    dt: float
+    action_type: str
+    obs_type: str
+    view_window: tuple[float, float] | None = PAPER_VIEW_WINDOW
+    bounds: tuple[float, float] = PAPER_BOUNDS
+
+    @property
+    def reward_scale(self) -> tuple[float, float]:
+        """(|Z| [m], |theta_r| [rad]) at which the lateral and heading terms reach 1.
+
+        The view window; without one, the camera's horizon reach and the paper's 0.8 rad.
+        """
+        if self.view_window is not None:
+            return self.view_window
+        y_min, y_max = self.camera.horizon_y_range
+        return max(abs(y_min), abs(y_max)), PAPER_VIEW_WINDOW[1]
+
+
+def reward_terms(
+    weights: RewardConfig,
+    scale: tuple[float, float],
+    progress: Any,
+    Z: Any,
+    theta_r: Any,
+    action_change: Any,
+    lost: Any,
+) -> dict[str, Any]:
+    """The reward terms of one step (floats, or arrays of steps / sub-envs).
+
+    ``progress`` [m] that P_r advanced along the path, ``Z`` [m] and ``theta_r`` [rad]
+    after the step, ``action_change`` [-] = sum |a_k - a_(k-1)| of the normalised
+    action, ``lost`` True where the path left the view. ``scale`` [m, rad]: the |Z| and
+    |theta_r| at which the lateral and heading penalties equal their weights
+    (:attr:`TaskSpec.reward_scale`).
+    """
+    terms = {
+        "progress": weights.progress * np.asarray(progress, dtype=float),
+        "lateral": -weights.lateral * np.abs(Z) / scale[0],
+        "heading": -weights.heading * np.abs(theta_r) / scale[1],
+        "action_change": -weights.action_change * np.asarray(action_change, dtype=float),
+        "path_lost": np.where(lost, -weights.path_lost, 0.0),
+    }
+    if all(np.ndim(v) == 0 for v in terms.values()):
+        return {k: float(v) for k, v in terms.items()}
+    return terms
+
+
+def pose_on_path(
+    path: Any, s: float, H: float, Z: float = 0.0, theta_r: float = 0.0
+) -> tuple[float, float, float]:
+    """Robot pose (x [m], y [m], heading [rad]) whose horizon crosses ``path`` at ``s``.
+
+    The crossing has lateral error ``Z`` [m] and heading error ``theta_r`` [rad]: eq 4,
+    P_r = P + H x_R - Z y_R, solved for P with heading = path heading + theta_r.
+    """
+    heading = float(path.heading(s)) + theta_r
+    x_r = np.array([math.cos(heading), math.sin(heading)])
+    y_r = np.array([-x_r[1], x_r[0]])
+    p = path.position(s) - H * x_r + Z * y_r
+    return float(p[0]), float(p[1]), heading
