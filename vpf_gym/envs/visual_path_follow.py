@@ -20,6 +20,7 @@ from vpf_gym.config import (
 from vpf_gym.envs.actions import WheelCommand, make_action_type
 from vpf_gym.envs.ground import FLOOR_TEXTURE_STD, Floor, perturb_image
 from vpf_gym.envs.observations import make_observation_type
+from vpf_gym.envs.task import TaskSpec, pose_on_path, reward_terms
 from vpf_gym.envs.world import DiffDriveRobot
 from vpf_gym.kinematics import forward_kinematics
 from vpf_gym.paths import Path, make_path
@@ -189,6 +190,15 @@ class VisualPathFollowEnv(gym.Env):
         self._action = make_action_type(action_type, self.robot_config, self.task.speed)
         self._obs = make_observation_type(obs_type, self.camera_config, self.robot_config)
         self.action_type, self.obs_type = action_type, obs_type
+        self.task_spec = TaskSpec(
+            camera=self.camera,
+            robot=self.robot_config,
+            speed=self.task.speed,
+            dt=self.task.dt,
+            action_type=action_type,
+            obs_type=obs_type,
+            view_window=self.task.view_window,
+        )  # what agents read (``env.get_wrapper_attr("task_spec")``)
         self.action_space = self._action.space()
         self.observation_space = self._obs.space()
 
@@ -202,6 +212,7 @@ class VisualPathFollowEnv(gym.Env):
         self._floor_recipe: tuple[float, float, int] | None = None  # width, texture, seed
         self._renderer = None
         self._last: dict[str, Any] = {}
+        self._observed_image: np.ndarray | None = None  # the last observed camera image
         self._command: WheelCommand | None = None  # driving the wheels; None: at rest
         self.compute_delay = self.task.compute_delay  # [s] validated by the property
 
@@ -238,11 +249,7 @@ class VisualPathFollowEnv(gym.Env):
         if self._floor_recipe is None:
             raise RuntimeError("call reset() before place()")
         s0 = min(max(float(s), 0.0), self.path.length - self.task.end_tolerance)
-        theta = float(self.path.heading(s0)) + heading
-        x_r = np.array([math.cos(theta), math.sin(theta)])
-        y_r = np.array([-x_r[1], x_r[0]])
-        p = self.path.position(s0) - self.camera.H * x_r + offset * y_r
-        self.robot.reset(float(p[0]), float(p[1]), theta)
+        self.robot.reset(*pose_on_path(self.path, s0, self.camera.H, offset, heading))
         self._odometry_angles = self.robot.measured_angles
         self._measured = (0.0, 0.0)  # [m/s, rad/s] at rest
 
@@ -328,6 +335,7 @@ class VisualPathFollowEnv(gym.Env):
         Returns ``(truth, reward_terms, success, terminated)``.
         """
         self._steps += 1
+        self._observed_image = None  # the robot moved: the last observation is stale
         self._trail.append(self.robot.pose[:2])
         self._measure_velocity()
 
@@ -340,13 +348,15 @@ class VisualPathFollowEnv(gym.Env):
         # A jump of P_r between branches of a self-crossing path is not progress.
         max_ds = 2.0 * self.robot_config.wheel_speed_max * self.task.dt
         ds = float(np.clip(truth["s"] - prev_s, -max_ds, max_ds))
-        terms = {
-            "progress": w.progress * ds,
-            "lateral": -w.lateral * abs(truth["Z"]) / 0.1,
-            "heading": -w.heading * abs(truth["theta_r"]) / 0.8,
-            "action_change": -w.action_change * float(np.abs(action - self._prev_action).sum()),
-            "path_lost": -w.path_lost if (lost and not success) else 0.0,
-        }
+        terms = reward_terms(
+            w,
+            self.task_spec.reward_scale,
+            ds,
+            truth["Z"],
+            truth["theta_r"],
+            float(np.abs(action - self._prev_action).sum()),
+            lost and not success,
+        )
         self._prev_action = action
         self._last = truth
         return truth, terms, success, success or lost
@@ -365,6 +375,12 @@ class VisualPathFollowEnv(gym.Env):
         info["skipped_frames"] = skipped
 
     def render(self):
+        """A top-down view of floor, path, trail and robot, with the camera image inset.
+
+        The inset is :meth:`camera_image`: the last observed image (noise-free when the
+        observation has none), so rendering draws nothing from ``np_random`` and never
+        changes the episode. ``rgb_array`` returns the frame; ``human`` shows it.
+        """
         if self.render_mode is None:
             gym.logger.warn("render() called without a render_mode; pass render_mode='rgb_array'")
             return None
@@ -378,6 +394,7 @@ class VisualPathFollowEnv(gym.Env):
             self._renderer = TopDownRenderer(
                 self.floor, self.path, self.robot_config, self.render_mode
             )
+        # camera_image() draws nothing from np_random: rendering never shifts the episode
         frame = self._renderer.draw(
             self.robot.pose, self._trail, self.camera, self.camera_image(), self._last
         )
@@ -414,8 +431,22 @@ class VisualPathFollowEnv(gym.Env):
         return self._floor
 
     def camera_image(self) -> np.ndarray:
-        """The current camera image (RGB uint8), with any configured randomization."""
-        return self._camera_image(gray=False)
+        """The camera image at the current pose, RGB uint8 (height, width, 3); a copy.
+
+        It is the image last *observed* (with any configured randomization; a ``gray``
+        observation converted to RGB) when the observation holds an image and the robot
+        has not moved since; otherwise (``features`` observations, or frames dropped by
+        ``compute_delay``) it is the noise-free view through the nominal camera, without
+        camera jitter or photometric randomization. Either way it draws nothing from
+        ``np_random``, so calling it (or :meth:`render`, whose inset it is) never changes
+        the episode. Call :meth:`reset` first.
+        """
+        image = self._observed_image
+        if image is None:
+            return self.floor.camera_image(self.camera, self.robot.pose)
+        if image.ndim == 2:  # a gray observation
+            return np.repeat(image[:, :, None], 3, axis=2)
+        return image.copy()
 
     def _camera_image(self, gray: bool) -> np.ndarray:
         rnd, rng = self.randomization, self.np_random
@@ -437,6 +468,7 @@ class VisualPathFollowEnv(gym.Env):
 
     def _observe(self, truth: dict[str, Any]):
         image = self._camera_image(self._obs.gray) if self._obs.needs_image else None
+        self._observed_image = image  # for camera_image() / render(), until the robot moves
         v, omega = self._measured
         features = np.array([truth["Z"], truth["theta_r"], truth["curvature"], v, omega])
         return self._obs.observe(image, features)

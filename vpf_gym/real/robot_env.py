@@ -20,6 +20,7 @@ from gymnasium.envs.registration import EnvSpec
 from vpf_gym.config import CameraConfig, RobotConfig, TaskConfig
 from vpf_gym.envs.actions import make_action_type
 from vpf_gym.envs.observations import make_observation_type
+from vpf_gym.envs.task import TaskSpec, pose_on_path, reward_terms
 from vpf_gym.kinematics import forward_kinematics
 from vpf_gym.real.camera_source import CameraError, Frame, FrameSource, VideoFileSource
 from vpf_gym.real.links import Link, SimLink, open_link
@@ -202,6 +203,15 @@ class RealRobotEnv(gym.Env):
         self._obs = make_observation_type(obs_type, cam_cfg, self.robot_config)
         self.action_space = self._action.space()
         self.observation_space = self._obs.space()
+        self.task_spec = TaskSpec(
+            camera=self.camera,
+            robot=self.robot_config,
+            speed=self.task.speed,
+            dt=self.task.dt,
+            action_type=action_type,
+            obs_type=obs_type,
+            view_window=self.task.view_window,
+        )  # what agents read, as on the simulator
         self.lost_frames = lost_frames
         self.link_timeout = link_timeout
         self.camera_timeout = camera_timeout
@@ -389,14 +399,16 @@ class RealRobotEnv(gym.Env):
 
         v, _ = self._velocities()
         z, theta_r = float(self._held[0]), float(self._held[1])
-        r = self.task.reward
-        terms = {
-            "progress": r.progress * v * math.cos(theta_r) * self.task.dt,
-            "lateral": -r.lateral * abs(z) / 0.1,
-            "heading": -r.heading * abs(theta_r) / 0.8,
-            "action_change": -r.action_change * float(np.abs(a - self._prev_action).sum()),
-            "path_lost": -r.path_lost if terminated else 0.0,
-        }
+        # No map of the path here: P_r's progress is estimated from the speed along it.
+        terms = reward_terms(
+            self.task.reward,
+            self.task_spec.reward_scale,
+            v * math.cos(theta_r) * self.task.dt,
+            z,
+            theta_r,
+            float(np.abs(a - self._prev_action).sum()),
+            terminated,
+        )
         self._prev_action = a
         info = self._info(features, command, now, fresh, overrun, fault, terms)
         return self._observe(), float(sum(terms.values())), terminated, truncated, info
@@ -515,11 +527,7 @@ class SimReset:
     def on_path(
         cls, drive: Any, path: Any, camera: Camera, s: float = 0.05, offset: float = 0.0
     ) -> SimReset:
-        psi = float(path.heading(s))
-        x_r = np.array([math.cos(psi), math.sin(psi)])
-        y_r = np.array([-x_r[1], x_r[0]])
-        p = path.position(s) - camera.H * x_r + offset * y_r
-        return cls(drive, (float(p[0]), float(p[1]), psi))
+        return cls(drive, pose_on_path(path, s, camera.H, offset))
 
     def __call__(self, env: RealRobotEnv) -> None:
         env.link.stop()
