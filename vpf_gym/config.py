@@ -106,6 +106,8 @@ def _r(lo: float, hi: float, unit: str = "", lo_open: bool = False, hi_open: boo
 INF = math.inf
 # [m, rad] |Z|, |theta_r| limits of the paper's calibrated visual system (section 4)
 PAPER_VIEW_WINDOW = (0.1, 0.8)
+# [m, rad] the nominal |Z|, |theta_r| bounds of the paper's NC and SC (section 4)
+PAPER_BOUNDS = (0.05, 0.3)
 
 
 def check_view_window(owner: str, name: str, value: Any) -> tuple[float, float] | None:
@@ -119,7 +121,8 @@ def check_view_window(owner: str, name: str, value: Any) -> tuple[float, float] 
         isinstance(value, (tuple, list))
         and len(value) == 2
         and all(
-            not isinstance(e, bool) and isinstance(e, numbers.Real) and 0 < e < INF for e in value
+            not isinstance(e, bool) and isinstance(e, numbers.Real) and 0 < float(e) < INF
+            for e in value
         )
     )
     if not ok:

@@ -16,10 +16,13 @@ plain sums (``*_sum``) so either reading can be compared.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
+from typing import cast
 
 import numpy as np
+
+from vpf_gym.config import PAPER_BOUNDS
 
 
 def iae(errors: Sequence[float] | np.ndarray, dt: float | Sequence[float] | np.ndarray) -> float:
@@ -85,7 +88,8 @@ class Trace:
     def _row(self, info: Mapping[str, object]) -> dict[str, float]:
         row = {k: float(info[k]) for k in self.KEYS if k in info}  # type: ignore[arg-type]
         if "pose" in info:
-            row["x"], row["y"], row["heading"] = (float(a) for a in info["pose"])  # type: ignore[union-attr]
+            pose = cast("Iterable[float]", info["pose"])
+            row["x"], row["y"], row["heading"] = (float(a) for a in pose)
         return row
 
     def _append(self, row: Mapping[str, float]) -> None:
@@ -106,7 +110,10 @@ class Trace:
 
 
 def episode_metrics(
-    trace: Trace, samples: int | None = None, z_bound: float = 0.05, theta_bound: float = 0.3
+    trace: Trace,
+    samples: int | None = None,
+    z_bound: float = PAPER_BOUNDS[0],
+    theta_bound: float = PAPER_BOUNDS[1],
 ) -> dict[str, float]:
     """Metrics of one episode over env time, optionally its first ``samples`` periods only.
 

@@ -7,6 +7,7 @@ from typing import Any
 
 import numpy as np
 
+from vpf_gym.config import PAPER_BOUNDS
 from vpf_gym.metrics import Trace
 from vpf_gym.paths import Path
 
@@ -16,8 +17,8 @@ def plot_episode(
     path: Path,
     filename: str | os.PathLike[str],
     title: str = "",
-    z_bound: float = 0.05,
-    theta_bound: float = 0.3,
+    z_bound: float = PAPER_BOUNDS[0],
+    theta_bound: float = PAPER_BOUNDS[1],
     horizon: float | None = None,
 ) -> None:
     """Write the PNG of :func:`episode_figure` (same arguments) to ``filename``."""
@@ -29,8 +30,8 @@ def episode_figure(
     trace: Trace,
     path: Path,
     title: str = "",
-    z_bound: float = 0.05,
-    theta_bound: float = 0.3,
+    z_bound: float = PAPER_BOUNDS[0],
+    theta_bound: float = PAPER_BOUNDS[1],
     horizon: float | None = None,
 ) -> Any:
     """The figure of one episode, a matplotlib ``Figure`` outside pyplot (no display
@@ -82,8 +83,8 @@ def episode_figure(
     for b, color in ((z_bound, "C0"), (theta_bound, "C1")):
         bounds.append(ax.axhline(b, ls=":", color=color))
         ax.axhline(-b, ls=":", color=color)
-    handles, labels = ax.get_legend_handles_labels()
-    handles.append(tuple(bounds))
+    artists, labels = ax.get_legend_handles_labels()
+    handles: list[Any] = [*artists, tuple(bounds)]  # the tuple: one entry (HandlerTuple)
     labels.append(
         f"NC/SC bounds |Z| <= {z_bound:g} m,\n" + r"$|\theta_r|$" + f" <= {theta_bound:g} rad"
     )

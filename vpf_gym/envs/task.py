@@ -17,10 +17,8 @@ from typing import Any
 
 import numpy as np
 
-from vpf_gym.config import PAPER_VIEW_WINDOW, RewardConfig, RobotConfig
+from vpf_gym.config import PAPER_BOUNDS, PAPER_VIEW_WINDOW, RewardConfig, RobotConfig
 from vpf_gym.vision.camera import Camera
-
-PAPER_BOUNDS = (0.05, 0.3)  # [m, rad] NC/SC's nominal |Z|, |theta_r| bounds (section 4)
 
 
 @dataclasses.dataclass(frozen=True)

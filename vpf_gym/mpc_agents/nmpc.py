@@ -96,7 +96,7 @@ from typing import Any, Literal
 import casadi as ca
 import numpy as np
 
-from vpf_gym.config import PAPER_VIEW_WINDOW
+from vpf_gym.config import PAPER_BOUNDS, PAPER_VIEW_WINDOW
 from vpf_gym.mpc_agents import codegen
 from vpf_gym.mpc_agents.model import CA_BACKEND, HOLDS, ErrorModel, Hold, omega_from_u, z_dot
 
@@ -144,7 +144,7 @@ class NMPCConfig:
     q: tuple[float, float] = (10.0, 1.0)  # [1/m^2, 1/rad^2] diag Q (eq 43)
     r: float = 0.2  # [s^2/rad^2] R (eq 44)
     u_max: float = 0.2  # [rad/s] |u| bound of NC and SC
-    x_max: tuple[float, float] = (0.05, 0.3)  # [m, rad] nominal |Z|, |theta_r| bounds
+    x_max: tuple[float, float] = PAPER_BOUNDS  # [m, rad] nominal |Z|, |theta_r| bounds
     p: tuple[float, float] = (100.0, 100.0)  # [-] diag P of the terminal cost (SC)
     alpha: float = 2.0  # [1/s] terminal law u = -alpha theta_r (SC, and the fallback)
     omega_max: float = 2.0  # [rad/s] eq 31 / eq 41 limit, from RobotConfig.omega_max
@@ -329,7 +329,7 @@ def _build_problem(cfg: NMPCConfig) -> _Problem:
         return xs
 
     xs = rollout(w)
-    cost = 0
+    cost: Any = 0  # a CasADi SX expression from the first stage on
     for k in range(tp):
         e = xs[k] - reference(c[k])
         cost += q11 * e[0] ** 2 + q22 * e[1] ** 2 + cfg.r * w[min(k, tc - 1)] ** 2
