@@ -51,6 +51,21 @@ def test_env_checkers_pass_without_warnings(obs_type, action_type, monkeypatch):
         sb3_check_env(env.unwrapped, warn=True)
 
 
+def test_public_env_import_is_the_registered_class_and_lazy():
+    from vpf_gym.envs import VisualPathFollowEnv
+
+    assert type(make().unwrapped) is VisualPathFollowEnv
+    assert gym.spec("VisualPathFollow-v0").entry_point == (
+        f"{VisualPathFollowEnv.__module__}:{VisualPathFollowEnv.__name__}"
+    )
+    code = (
+        "import sys, vpf_gym.envs; "
+        "assert 'vpf_gym.envs.visual_path_follow' not in sys.modules, 'env module loaded'; "
+        "from vpf_gym.envs import VisualPathFollowEnv"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True)
+
+
 def test_spaces_and_info():
     env = make(speed=0.1, path="paper", render_mode="rgb_array")
     obs, info = env.reset(seed=0)
@@ -358,6 +373,32 @@ def test_render_rgb_array_and_human(monkeypatch):
     human.reset(seed=0)
     assert human.render() is None
     human.close()
+
+
+@pytest.mark.parametrize("obs_type", ["rgb", "gray", "features"])
+def test_render_draws_nothing_from_np_random(obs_type):
+    # image noise and camera jitter draw from np_random when an image is observed; the
+    # render inset must not, or watching an episode would change it (and the next reset)
+    randomization = {"image_noise": 8, "camera_jitter": 0.005, "start_offset": 0.02}
+    quiet, watched = (
+        make(path="line", obs_type=obs_type, randomization=randomization, render_mode="rgb_array")
+        for _ in range(2)
+    )
+    a, _ = quiet.reset(seed=3)
+    b, _ = watched.reset(seed=3)
+    assert np.array_equal(a, b)
+    for _ in range(3):
+        for _ in range(3):
+            watched.render()
+            watched.unwrapped.camera_image()
+        a, *_, info_a = quiet.step(np.array([0.1], np.float32))
+        b, *_, info_b = watched.step(np.array([0.1], np.float32))
+        assert np.array_equal(a, b)
+    if obs_type == "rgb":  # the inset is the image the agent saw, noise included
+        assert np.array_equal(watched.unwrapped.camera_image(), b)
+    _, info_a = quiet.reset()
+    _, info_b = watched.reset()
+    assert info_a["Z"] == info_b["Z"] and np.array_equal(info_a["pose"], info_b["pose"])
 
 
 def human_render_warnings(monkeypatch, sdl_videodriver):

@@ -42,7 +42,8 @@ class Harness:
 
 
 @pytest.fixture(scope="module")
-def harness(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Harness]:
+def bridge_host(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The compiled harness (built once per module)."""
     gcc = shutil.which("gcc")
     if gcc is None:
         pytest.skip("gcc not found: the C core cannot be built on this machine")
@@ -65,7 +66,12 @@ def harness(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Harness]:
         capture_output=True,
         timeout=60,
     )
-    h = Harness(exe)
+    return exe
+
+
+@pytest.fixture(scope="module")
+def harness(bridge_host: Path) -> Iterator[Harness]:
+    h = Harness(bridge_host)
     yield h
     h.close()
 
@@ -108,3 +114,26 @@ def test_c_and_python_agree_on_random_frames(harness: Harness) -> None:
         except bp.BridgeProtocolError as exc:
             expected = f"ERR {exc.code}"
         assert harness.ask(f"decode {f.hex()}") == [expected], f.hex()
+
+
+def test_c_core_reports_a_watchdog_trip_once(bridge_host: Path) -> None:
+    # a fresh core: FLAG_WATCHDOG reaches the host in the next STATE, then is cleared
+    h = Harness(bridge_host)
+    try:
+
+        def flags(msg: bp.Message, ms: int) -> int:
+            out = h.ask(f"feed {ms} {bp.encode(msg).hex()}", until="END")
+            assert len(out) == 2 and out[0].startswith("OUT "), out
+            (state,) = bp.FrameDecoder().feed(bytes.fromhex(out[0][4:]))
+            assert isinstance(state, bp.State) and state.echo_seq == msg.seq
+            return state.flags
+
+        assert not flags(bp.SetRefs(1, 100, 100, 50), 0) & bp.FLAG_WATCHDOG
+        assert h.ask("tick 51")[0].endswith(" 1")  # the lease expired
+        assert flags(bp.SetRefs(2, 100, 100, 50), 60) & bp.FLAG_WATCHDOG
+        assert not flags(bp.SetRefs(3, 100, 100, 50), 70) & bp.FLAG_WATCHDOG
+        assert h.ask("tick 121")[0].endswith(" 1")
+        assert flags(bp.Stop(4), 130) & bp.FLAG_WATCHDOG
+        assert not flags(bp.Stop(5), 140) & bp.FLAG_WATCHDOG
+    finally:
+        h.close()

@@ -135,3 +135,37 @@ def test_core_session_python() -> None:
             meas = bp.Measurement(*map(int, words[1:]))
             lines = ["OK"]
         assert lines == step["out"], step["cmd"]
+
+
+def test_core_reports_a_watchdog_trip_once() -> None:
+    # FLAG_WATCHDOG must reach the host: it is reported in the next STATE (whichever
+    # request that answers) and then cleared, so each trip shows up exactly once.
+    core = bp.BridgeCore(100, 360, 15000)
+    meas = bp.Measurement()
+    dec = bp.FrameDecoder()
+
+    def flags(msg: bp.Message, ms: int) -> int:
+        (state,) = dec.feed(b"".join(core.feed(bp.encode(msg), ms, meas)))
+        assert isinstance(state, bp.State) and state.echo_seq == msg.seq
+        return state.flags
+
+    assert not flags(bp.SetRefs(1, 100, 100, 50), 0) & bp.FLAG_WATCHDOG
+    assert core.tick(51)  # the lease expired
+    assert flags(bp.SetRefs(2, 100, 100, 50), 60) & bp.FLAG_WATCHDOG
+    assert not flags(bp.SetRefs(3, 100, 100, 50), 70) & bp.FLAG_WATCHDOG
+    assert core.tick(121)
+    assert flags(bp.Stop(4), 130) & bp.FLAG_WATCHDOG  # a STOP's reply reports it too
+    assert not flags(bp.Stop(5), 140) & bp.FLAG_WATCHDOG
+    assert not flags(bp.SetRefs(6, 100, 100, 50), 150) & bp.FLAG_WATCHDOG
+
+
+def test_vectors_cover_the_watchdog_report() -> None:
+    # the shared session holds a STATE that reports a trip (so the C core is held to it)
+    reported = []
+    for step in VECTORS["core_session"]:
+        for line in step["out"]:
+            if line.startswith("OUT "):
+                (msg,) = bp.FrameDecoder().feed(bytes.fromhex(line[4:]))
+                if isinstance(msg, bp.State) and msg.flags & bp.FLAG_WATCHDOG:
+                    reported.append(msg.echo_seq)
+    assert reported

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import os
+import random
+import struct
 import threading
 import time
 
@@ -109,3 +111,110 @@ def test_threads_always_join_even_after_unplug() -> None:
 def test_bad_transport_name() -> None:
     with pytest.raises(ValueError, match="transport must be 'pty' or 'socket'"):
         SimBridgeFirmware(transport="usb")
+
+
+def _answers(port: serial.SerialBase, commands: list[bytes], timeout: float = 5.0) -> dict:
+    """Write the commands in one go; the replies by counter, once all arrived (or timeout)."""
+    want = {struct.unpack_from("<H", c, 2)[0] for c in commands}
+    port.write(b"".join(commands))
+    reader = ev3.ReplyReader()
+    got: dict[int, ev3.DirectReply] = {}
+    deadline = time.monotonic() + timeout
+    while not want <= got.keys() and time.monotonic() < deadline:
+        for rep in reader.feed_replies(port.read(4096)):
+            got[rep.counter] = rep
+    return got
+
+
+@pytest.mark.parametrize(
+    ("ops", "what"),
+    [
+        (bytes([ev3.OP_OUTPUT_STOP, 0x84, 0xFF, 0x00, 0x06, 0x01]), "LCS not ASCII"),
+        (bytes([ev3.OP_OUTPUT_STOP, 0x00, 0x84, 0x41, 0x42]), "LCS without its NUL"),
+        (bytes([ev3.OP_OUTPUT_GET_COUNT, 0x00, 0x61, 0x60]), "a port given as a variable"),
+        (ev3.op_output_time_speed("B", 10, 0, 100, 0, True)[:4] + b"\x60" * 4, "GV timing"),
+    ],
+)
+def test_ev3_brick_answers_a_malformed_command_with_an_error(ops: bytes, what: str) -> None:
+    # A real brick answers DIRECT_REPLY_ERROR; the simulated one's thread used to die
+    # (UnicodeDecodeError, ValueError, TypeError) and answer nothing ever after.
+    with SimEV3Brick() as brick:
+        port = serial.serial_for_url(brick.url, timeout=0.02)
+        got = _answers(port, [ev3.direct_command(ops, 0x41, global_bytes=4)])
+        assert 0x41 in got and not got[0x41].ok, what
+        good = ev3.direct_command(ev3.op_output_get_count("B", 0), 0x42, global_bytes=4)
+        got = _answers(port, [good])
+        assert 0x42 in got and got[0x42].ok
+        port.close()
+    assert brick.errors == 1
+
+
+def _valid_commands() -> list[tuple[bytes, int]]:
+    """(ops, global bytes) of the commands the EV3 link sends, and a few neighbours."""
+    return [
+        (
+            ev3.op_output_time_speed("B", 20, 0, 300, 0, True)
+            + ev3.op_output_time_speed("C", -45, 0, 300, 0, True)
+            + ev3.op_output_get_count("B", 0)
+            + ev3.op_output_get_count("C", 4),
+            8,
+        ),
+        (ev3.op_output_stop("B", True) + ev3.op_output_stop("C", True), 0),
+        (ev3.op_output_stop("BC", brake=True), 0),
+        (
+            ev3.op_input_device_ready_si(ev3.motor_sensor_port("B"), 0)
+            + ev3.op_input_readsi(ev3.motor_sensor_port("C"), 4),
+            8,
+        ),
+        (
+            ev3.op_output_speed("BC", 10)
+            + ev3.op_output_start("BC")
+            + ev3.op_output_clr_count("B")
+            + ev3.op_output_stop("BC", False),
+            0,
+        ),
+    ]
+
+
+def _mutate(ops: bytes, rng: random.Random) -> bytes:
+    b = bytearray(ops)
+    for _ in range(rng.randrange(1, 4)):
+        kind = rng.randrange(4)
+        if kind == 0 and b:  # replace a byte
+            b[rng.randrange(len(b))] = rng.randrange(256)
+        elif kind == 1:  # insert one
+            b.insert(rng.randrange(len(b) + 1), rng.randrange(256))
+        elif kind == 2 and b:  # delete one
+            del b[rng.randrange(len(b))]
+        elif b:  # truncate
+            del b[rng.randrange(len(b)) :]
+    return bytes(b)
+
+
+def test_ev3_brick_survives_fuzzed_commands_and_answers_each() -> None:
+    # Seeded mutations of valid commands (ops only: the framing -- length, counter,
+    # type -- stays valid, so every command must be answered, OK or error).
+    rng = random.Random(20240917)
+    base = _valid_commands()
+    counter = 0
+    with SimEV3Brick() as brick:
+        port = serial.serial_for_url(brick.url, timeout=0.02)
+        oks = errors = 0
+        for _ in range(60):  # 60 batches of 25 commands: 1500 mutated commands
+            batch = []
+            for _ in range(25):
+                ops, global_bytes = rng.choice(base)
+                counter = (counter + 1) & 0xFFFF
+                batch.append(
+                    ev3.direct_command(_mutate(ops, rng), counter, global_bytes=global_bytes)
+                )
+            got = _answers(port, batch)
+            assert len(got) == len(batch), "the brick stopped answering"
+            oks += sum(r.ok for r in got.values())
+            errors += sum(not r.ok for r in got.values())
+        # still a working brick afterwards
+        final = ev3.direct_command(ev3.op_output_get_count("B", 0), 0xFFF0, global_bytes=4)
+        assert _answers(port, [final])[0xFFF0].ok
+        port.close()
+    assert oks > 100 and errors > 100  # both kinds were exercised
+    assert brick.errors == errors

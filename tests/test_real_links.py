@@ -171,3 +171,103 @@ def test_sim_link_over_the_pymunk_robot() -> None:
     assert snap.psi > 0.0  # right wheel faster: a left turn
     assert st.speed1 == pytest.approx(4.0, rel=0.1) and st.speed2 == pytest.approx(2.0, rel=0.1)
     assert st.tacho1 > st.tacho2 > 0.0
+
+
+class _CorruptTachoBrick(SimEV3Brick):
+    """A brick whose ``corrupt_at``-th tacho reply (0 = the first) has one bit of the
+    right wheel's count flipped: the EV3 protocol has no checksum to catch it."""
+
+    def __init__(self, bit: int, corrupt_at: int = 0, **kwargs: object) -> None:
+        self.bit, self.corrupt_at, self.tacho_replies = bit, corrupt_at, 0
+        super().__init__(**kwargs)
+
+    def _send(self, reply: bytes, now: float) -> None:
+        if len(reply) == 5 + 8:  # a reply carrying both tachos (global bytes 0-7)
+            if self.tacho_replies == self.corrupt_at:
+                b = bytearray(reply)
+                b[5 + self.bit // 8] ^= 1 << (self.bit % 8)
+                reply = bytes(b)
+            self.tacho_replies += 1
+        super()._send(reply, now)
+
+
+@pytest.mark.parametrize("bit", [17, 30])
+def test_ev3_recovers_from_a_corrupted_first_reply(bit: int) -> None:
+    # The first reply after the port opens is the tacho-jump check's only anchor: with
+    # bit 17 flipped every correct reply looked impossible for ~57 s, with bit 30 for days.
+    options = {"lease": 2.0, "reply_timeout": 1.0, "stop_timeout": 3.0}
+    with _CorruptTachoBrick(bit) as dev, EV3DirectLink(dev.url, **options) as link:
+        states = []
+        for _ in range(8):
+            states.append(link.send_wheel_refs(2.0, 2.0))
+            assert dev.wait_ticks(2)
+        assert dev.tacho_replies == 8 and link.stats.timeouts == 0
+        # a few replies are lost while the link re-anchors, then every one is accepted
+        rejected = [k for k, s in enumerate(states) if s is None]
+        assert all(s is not None for s in states[4:]), rejected
+        assert rejected and max(rejected) < link.reanchor_after, rejected
+        assert link.implausible == len(rejected)
+        assert link.send_wheel_refs(0.0, 0.0) is not None
+        assert dev.wait_until(lambda: _at_rest(dev.drive.snapshot()))
+        rest = link.send_wheel_refs(0.0, 0.0)
+        assert rest is not None
+        assert rest.tacho1 == pytest.approx(dev.drive.snapshot().tacho1, abs=0.02)
+        assert 0.0 < rest.tacho1 < 2.0  # the corrupted count did not stick
+
+
+def test_ev3_drops_a_single_corrupted_reply_mid_stream() -> None:
+    options = {"lease": 2.0, "reply_timeout": 1.0, "stop_timeout": 3.0}
+    with _CorruptTachoBrick(30, corrupt_at=3) as dev, EV3DirectLink(dev.url, **options) as link:
+        states = []
+        for _ in range(8):
+            states.append(link.send_wheel_refs(2.0, 2.0))
+            assert dev.wait_ticks(2)
+        assert [k for k, s in enumerate(states) if s is None] == [3]
+        assert link.implausible == 1
+        assert all(abs(s.speed1) < 5.0 for s in states if s is not None)
+
+
+def test_bridge_reports_each_watchdog_trip() -> None:
+    from vpf_gym.real import bridge_protocol as bp
+
+    # The firmware used to clear FLAG_WATCHDOG while handling the next SET_REFS, before
+    # building its reply, so the host never saw it and watchdog_trips stayed 0.
+    with SimBridgeFirmware() as dev, BridgeLink(dev.url, lease=0.05, reply_timeout=1.0) as link:
+        assert link.send_wheel_refs(1.0, 1.0) is not None
+        assert dev.wait_until(lambda: len(dev.stop_events) >= 1)  # the lease expired
+        state = link.send_wheel_refs(1.0, 1.0)
+        assert state is not None and state.flags & bp.FLAG_WATCHDOG
+        assert link.stats.watchdog_trips == 1
+        assert link.stop()  # no lease after this: no trip can happen any more
+        # each trip is reported in exactly one STATE (a second trip, should the 50 ms
+        # lease have expired before the STOP arrived, is reported in the STOP's reply)
+        assert link.stats.watchdog_trips == len(dev.stop_events)
+        assert link.send_wheel_refs(0.0, 0.0) is not None
+        assert not link.latest_state().flags & bp.FLAG_WATCHDOG
+
+
+def test_bridge_hello_is_retried_while_the_board_boots() -> None:
+    # An Arduino Uno resets when the port opens and sits in its bootloader for 0.5-2 s:
+    # the simulated bridge ignores its input for the first second, like that bootloader.
+    with SimBridgeFirmware(faults=Faults(mute_until=time.monotonic() + 1.0)) as dev:
+        with BridgeLink(dev.url) as link:
+            assert link.hello_timeout == 3.0
+            assert link.firmware is not None and link.firmware.counts_per_rev == 360
+            assert dev.ignored_bytes > 0  # a HELLO was lost in the "bootloader"
+            assert link.stats.timeouts >= 1
+            assert link.send_wheel_refs(0.0, 0.0) is not None
+
+
+def test_bridge_hello_timeout_is_checked() -> None:
+    for bad in (0.0, -1.0, 61.0):
+        with pytest.raises(ValueError, match="hello_timeout"):
+            BridgeLink("loop://", hello_timeout=bad)
+
+
+def test_ev3_link_does_not_promise_usb_serial() -> None:
+    import vpf_gym.real.links as links
+
+    # the EV3's USB port is a HID device, not a serial port (docs/real_robot.md)
+    for doc in (links.__doc__, EV3DirectLink.__doc__):
+        assert doc is not None and "USB serial" not in doc
+    assert "HID" in (EV3DirectLink.__doc__ or "")

@@ -232,3 +232,67 @@ def test_serial_link_without_pyserial_names_the_extra(monkeypatch: pytest.Monkey
     monkeypatch.setitem(sys.modules, "serial", None)  # `import serial` now fails
     with pytest.raises(ModuleNotFoundError, match=r'pip install "vpf_gym\[real\]"'):
         RealRobotEnv(link="ev3:loop://", camera="sim", handle_sigint=False)
+
+
+def test_public_import_is_lazy_and_the_registered_id_matches_the_spec() -> None:
+    import subprocess
+
+    import vpf_gym
+    from vpf_gym import real
+
+    assert real.RealRobotEnv is RealRobotEnv and "RealRobotEnv" in dir(real)
+    code = (
+        "import sys, vpf_gym.real; "
+        "assert 'serial' not in sys.modules and 'vpf_gym.real.robot_env' not in sys.modules; "
+        "from vpf_gym.real import RealRobotEnv"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True)
+    registered = gym.spec(vpf_gym.REAL_ROBOT_ID)
+    assert registered.max_episode_steps == vpf_gym.MAX_EPISODE_STEPS == 2000
+    with rig() as (env, _, _):
+        assert env.spec is not None
+        for field in ("id", "entry_point", "nondeterministic"):
+            assert getattr(env.spec, field) == getattr(registered, field), field
+    with pytest.raises(AttributeError, match="RealRobotEnvv"):
+        real.RealRobotEnvv  # noqa: B018
+
+
+@contextmanager
+def made(**kwargs: object) -> Iterator[gym.Env]:
+    """``gym.make("vpf_gym/RealRobot-v0", link="sim", camera="sim")``, closed after."""
+    env = gym.make("vpf_gym/RealRobot-v0", link="sim", camera="sim", **kwargs)
+    try:
+        yield env
+    finally:
+        env.close()
+
+
+def test_gym_make_dry_run_resets_and_steps() -> None:
+    sigint = signal.getsignal(signal.SIGINT)
+    with made(dt=0.1) as env:
+        assert isinstance(env, gym.wrappers.TimeLimit) and env.spec is not None
+        assert env.spec.max_episode_steps == 2000 and env.spec.nondeterministic
+        assert isinstance(env.unwrapped, RealRobotEnv)
+        sim = gym.make("VisualPathFollow-v0")
+        assert env.observation_space == sim.observation_space
+        assert env.action_space == sim.action_space
+        obs, info = env.reset(seed=0)
+        assert obs in env.observation_space and info["path_visible"]
+        assert info["Z"] == pytest.approx(0.0, abs=0.005)  # task.start_offset
+        for _ in range(3):
+            obs, reward, terminated, truncated, info = env.step(np.array([0.0], np.float32))
+            assert obs in env.observation_space and np.isfinite(reward)
+            assert not (terminated or truncated) and info["frame_fresh"]
+    assert signal.getsignal(signal.SIGINT) is sigint  # close() gave SIGINT back
+
+
+def test_gym_make_dry_run_passes_both_checkers_without_warnings() -> None:
+    from gymnasium.utils.env_checker import check_env
+    from stable_baselines3.common.env_checker import check_env as sb3_check_env
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        with made() as env:
+            # with a spec from gym.make, the render and close checks re-create the env
+            check_env(env.unwrapped)
+            sb3_check_env(env.unwrapped, warn=True)

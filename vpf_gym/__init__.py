@@ -1,7 +1,9 @@
 """vpf_gym: a benchmark for visual path following with a differential-drive robot.
 
-``import vpf_gym`` registers ``VisualPathFollow-v0`` with Gymnasium (lazily, by string
-entry point, so importing the package stays cheap).
+``import vpf_gym`` registers ``VisualPathFollow-v0`` (the simulator) and
+``vpf_gym/RealRobot-v0`` (the real robot, :class:`vpf_gym.real.RealRobotEnv`; a dry run
+without hardware: ``gym.make("vpf_gym/RealRobot-v0", link="sim", camera="sim")``) with
+Gymnasium, lazily, by string entry point, so importing the package stays cheap.
 """
 
 from gymnasium.envs.registration import register, registry
@@ -19,8 +21,19 @@ if "VisualPathFollow-v0" not in registry:
         max_episode_steps=MAX_EPISODE_STEPS,
     )
 
+# RealRobotEnv.spec names the same id and entry point; a robot is not reproducible
+REAL_ROBOT_ID = "vpf_gym/RealRobot-v0"
+if REAL_ROBOT_ID not in registry:
+    register(
+        id=REAL_ROBOT_ID,
+        entry_point="vpf_gym.real.robot_env:RealRobotEnv",
+        max_episode_steps=MAX_EPISODE_STEPS,
+        nondeterministic=True,
+    )
+
 __all__ = [
     "MAX_EPISODE_STEPS",
+    "REAL_ROBOT_ID",
     "CameraConfig",
     "RandomizationConfig",
     "RewardConfig",

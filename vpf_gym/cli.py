@@ -177,7 +177,7 @@ def _run(args: argparse.Namespace) -> int:
         env.close()  # also finishes the video file
     metrics = episode_metrics(trace, samples=args.samples)
     label = f"{agent_label(args.agent)} on '{args.path}' at v = {args.speed:g} m/s, {obs} obs"
-    if args.path == "random" or env.unwrapped.randomization.enabled:
+    if args.path == "random" or env.get_wrapper_attr("randomization").enabled:
         label += f", seed {args.seed}"  # a fixed path without randomization ignores it
     if platform is not None:
         label += f", compute time of platform '{platform}'"
@@ -198,7 +198,7 @@ def _run(args: argparse.Namespace) -> int:
         "compute_median_ms",
         "compute_p99_ms",
     ]
-    shown = dict(metrics)
+    shown: dict[str, object] = dict(metrics)
     shown["completed"] = "yes" if metrics["completed"] else "no"
     if math.isnan(metrics["time_to_loss"]):
         shown["time_to_loss"] = "-"
@@ -212,14 +212,15 @@ def _run(args: argparse.Namespace) -> int:
     write_trace_csv(trace, stem + ".csv")
     plot_episode(
         trace,
-        env.unwrapped.path,
+        env.get_wrapper_attr("path"),
         stem + ".png",
         title=label,
         horizon=env.get_wrapper_attr("task_spec").camera.H,
     )
     print(f"wrote {stem}.png and {stem}.csv")
     if args.video:
-        print(f"wrote {args.video} ({env.frames} frames at {env.fps:g} fps)")
+        frames, fps = env.get_wrapper_attr("frames"), env.get_wrapper_attr("fps")
+        print(f"wrote {args.video} ({frames} frames at {fps:g} fps)")
     print(_outcome(trace))
     return 0 if trace.success else 1
 

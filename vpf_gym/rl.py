@@ -574,7 +574,8 @@ def load_policy(
     from stable_baselines3 import PPO, SAC
 
     load_kwargs.setdefault("device", "cpu")
-    model = {"ppo": PPO, "sac": SAC}[meta["algo"]].load(zip_file, **load_kwargs)
+    algos: dict[str, type[PPO] | type[SAC]] = {"ppo": PPO, "sac": SAC}
+    model = algos[meta["algo"]].load(zip_file, **load_kwargs)
     return model, spec, meta
 
 

@@ -44,12 +44,12 @@ class VideoRecorder(gym.Wrapper):
 
     def reset(self, **kwargs: Any):
         out = self.env.reset(**kwargs)
-        self._write(self.env.render())
+        self._write(self.env.render())  # type: ignore[arg-type]  # rgb_array: an image
         return out
 
     def step(self, action: Any):
         out = self.env.step(action)
-        self._write(self.env.render())
+        self._write(self.env.render())  # type: ignore[arg-type]  # rgb_array: an image
         return out
 
     def _write(self, frame: np.ndarray | None) -> None:
@@ -60,7 +60,7 @@ class VideoRecorder(gym.Wrapper):
             folder = os.path.dirname(self.filename)
             if folder:
                 os.makedirs(folder, exist_ok=True)
-            fourcc = cv2.VideoWriter_fourcc(*"mp4v")
+            fourcc = cv2.VideoWriter.fourcc(*"mp4v")
             self._writer = cv2.VideoWriter(self.filename, fourcc, self.fps, (width, height))
             if not self._writer.isOpened():
                 self._writer = None

@@ -10,11 +10,15 @@ encoders ([m/s], [rad/s]), clipped to the space's bounds.
 from __future__ import annotations
 
 import math
+from typing import TypeAlias
 
 import numpy as np
 from gymnasium import spaces
 
 from vpf_gym.config import CameraConfig, RobotConfig
+
+# What an env's reset/step return: an image or the features (np.ndarray), or a dict of both
+Observation: TypeAlias = np.ndarray | dict[str, np.ndarray]
 
 FEATURE_NAMES = ("Z", "theta_r", "curvature", "v", "omega")
 Z_BOUND = 1.0  # [m]
@@ -46,7 +50,7 @@ class ObservationType:
     def space(self) -> spaces.Space:
         raise NotImplementedError
 
-    def observe(self, image: np.ndarray | None, features: np.ndarray) -> object:
+    def observe(self, image: np.ndarray | None, features: np.ndarray) -> Observation:
         raise NotImplementedError
 
     def _features(self, features: np.ndarray) -> np.ndarray:

@@ -51,7 +51,7 @@ class TopDownRenderer:
         self.scale = min(1.0, MAX_SIDE / max(h, w))  # picture px per texel
         size = (max(1, round(w * self.scale)), max(1, round(h * self.scale)))
         self.background = cv2.resize(floor.rgb, size, interpolation=cv2.INTER_AREA)
-        self._window = None
+        self._window: Any = None  # a pygame Surface (pygame is imported lazily)
 
     def _px(self, xy: np.ndarray) -> np.ndarray:
         return np.round(self.floor.to_texel(np.atleast_2d(xy)) * self.scale).astype(np.int32)
@@ -74,7 +74,8 @@ class TopDownRenderer:
         cv2.polylines(frame, [self._px(footprint)], True, FOOTPRINT_RGB, 1, cv2.LINE_AA)
         y_min, y_max = camera.horizon_y_range
         horizon = np.array([[camera.H, y_min], [camera.H, y_max]]) @ to_world.T + (x, y)
-        cv2.line(frame, *map(tuple, self._px(horizon)), HORIZON_RGB, 1, cv2.LINE_AA)
+        h0, h1 = self._px(horizon)
+        cv2.line(frame, tuple(h0), tuple(h1), HORIZON_RGB, 1, cv2.LINE_AA)
         body = np.array(
             [
                 [-BODY_LENGTH / 2, -BODY_WIDTH / 2],
@@ -85,7 +86,8 @@ class TopDownRenderer:
         )
         cv2.fillPoly(frame, [self._px(body @ to_world.T + (x, y))], ROBOT_RGB, cv2.LINE_AA)
         nose = np.array([[0.0, 0.0], [BODY_LENGTH / 2, 0.0]]) @ to_world.T + (x, y)
-        cv2.line(frame, *map(tuple, self._px(nose)), (255, 255, 255), 2, cv2.LINE_AA)
+        n0, n1 = self._px(nose)
+        cv2.line(frame, tuple(n0), tuple(n1), (255, 255, 255), 2, cv2.LINE_AA)
         if truth.get("visible"):
             p_r = np.array([camera.H, -truth["Z"]]) @ to_world.T + (x, y)
             cv2.circle(frame, tuple(self._px(p_r)[0]), 3, HORIZON_RGB, -1, cv2.LINE_AA)

@@ -5,10 +5,11 @@ from __future__ import annotations
 import math
 import numbers
 from collections.abc import Mapping
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import gymnasium as gym
 import numpy as np
+from gymnasium import spaces
 
 from vpf_gym.config import (
     CameraConfig,
@@ -19,18 +20,21 @@ from vpf_gym.config import (
 )
 from vpf_gym.envs.actions import WheelCommand, make_action_type
 from vpf_gym.envs.ground import FLOOR_TEXTURE_STD, Floor, perturb_image
-from vpf_gym.envs.observations import make_observation_type
+from vpf_gym.envs.observations import Observation, make_observation_type
 from vpf_gym.envs.task import TaskSpec, pose_on_path, reward_terms
 from vpf_gym.envs.world import DiffDriveRobot
 from vpf_gym.kinematics import forward_kinematics
 from vpf_gym.paths import Path, make_path
 from vpf_gym.vision.camera import Camera
 
+if TYPE_CHECKING:
+    from vpf_gym.envs.rendering import TopDownRenderer
+
 FIXED_FLOOR_SEED = 0  # floor mottling of fixed paths: the same floor for every episode
 RESET_OPTIONS = ("start_s", "start_offset", "start_heading")  # reset(options=...) keys
 
 
-class VisualPathFollowEnv(gym.Env):
+class VisualPathFollowEnv(gym.Env[Observation, np.ndarray]):
     """
     ## Description
 
@@ -142,6 +146,7 @@ class VisualPathFollowEnv(gym.Env):
     """
 
     metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 5}
+    action_space: spaces.Box  # every action type is a Box(-1, 1)
 
     def __init__(
         self,
@@ -210,14 +215,16 @@ class VisualPathFollowEnv(gym.Env):
         self.robot = DiffDriveRobot(self.robot_config)
         self._floor: Floor | None = None
         self._floor_recipe: tuple[float, float, int] | None = None  # width, texture, seed
-        self._renderer = None
+        self._renderer: TopDownRenderer | None = None
         self._last: dict[str, Any] = {}
         self._observed_image: np.ndarray | None = None  # the last observed camera image
         self._command: WheelCommand | None = None  # driving the wheels; None: at rest
         self.compute_delay = self.task.compute_delay  # [s] validated by the property
 
     # ------------------------------------------------------------------ gym API
-    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[Observation, dict[str, Any]]:
         super().reset(seed=seed)
         start = {k: getattr(self.task, k) for k in RESET_OPTIONS}
         unknown = sorted(set(options or {}) - set(RESET_OPTIONS))
@@ -238,7 +245,9 @@ class VisualPathFollowEnv(gym.Env):
         th0 = start["start_heading"] + rng.uniform(-rnd.start_heading, rnd.start_heading)
         return self.place(start["start_s"], z0, th0)
 
-    def place(self, s: float, offset: float = 0.0, heading: float = 0.0):
+    def place(
+        self, s: float, offset: float = 0.0, heading: float = 0.0
+    ) -> tuple[Observation, dict[str, Any]]:
         """Put the robot at rest where the horizon crosses the path at arc length ``s``.
 
         ``offset`` [m] is the resulting Z and ``heading`` [rad] the resulting theta_r
@@ -264,7 +273,7 @@ class VisualPathFollowEnv(gym.Env):
             self.render()
         return obs, info
 
-    def step(self, action):
+    def step(self, action: np.ndarray) -> tuple[Observation, float, bool, bool, dict[str, Any]]:
         if self._floor_recipe is None:
             raise RuntimeError("call reset() before step(): the episode has not started")
         command = self._action.to_command(action)
@@ -374,7 +383,7 @@ class VisualPathFollowEnv(gym.Env):
         info["frames_dropped"] = len(skipped)
         info["skipped_frames"] = skipped
 
-    def render(self):
+    def render(self) -> np.ndarray | None:
         """A top-down view of floor, path, trail and robot, with the camera image inset.
 
         The inset is :meth:`camera_image`: the last observed image (noise-free when the
@@ -466,7 +475,7 @@ class VisualPathFollowEnv(gym.Env):
             )
         return image
 
-    def _observe(self, truth: dict[str, Any]):
+    def _observe(self, truth: dict[str, Any]) -> Observation:
         image = self._camera_image(self._obs.gray) if self._obs.needs_image else None
         self._observed_image = image  # for camera_image() / render(), until the robot moves
         v, omega = self._measured
@@ -509,7 +518,13 @@ class VisualPathFollowEnv(gym.Env):
         near_end = truth["s"] >= self.path.length - self.task.end_tolerance
         return bool(near_end and prev_s >= 0.5 * self.path.length)
 
-    def _info(self, truth, command, terms, success: bool) -> dict[str, Any]:
+    def _info(
+        self,
+        truth: dict[str, Any],
+        command: WheelCommand | None,
+        terms: Mapping[str, float],
+        success: bool,
+    ) -> dict[str, Any]:
         v, omega = self._measured
         x, y, theta = self.robot.pose
         return {

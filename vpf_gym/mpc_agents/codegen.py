@@ -89,7 +89,7 @@ def build_library(
     if patch is not None:
         source = patch(source)
     key = hashlib.sha256(
-        "\n".join([source, cc, " ".join(CFLAGS), ca.__version__]).encode()
+        "\n".join([source, cc, " ".join(CFLAGS), ca.__version__]).encode()  # type: ignore[attr-defined]
     ).hexdigest()[:20]
     out_dir = cache_dir()
     target = out_dir / f"{name}_{key}.so"
