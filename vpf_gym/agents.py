@@ -187,22 +187,7 @@ class FeatureReader:
         return Observation(f.Z, f.theta_r, f.curvature, ok, prev, np.asarray(f.points))
 
 
-class EnvAgent:
-    """Mixin: build an agent from a VisualPathFollow (or RealRobot) env."""
-
-    @classmethod
-    def from_env(cls, env: Any, **kwargs: Any) -> Any:
-        """Build from an env: camera H, robot, speed, Ts, action type and view window.
-
-        The settings come from ``env_settings``; keywords override them or set others.
-        """
-        s = env_settings(env)
-        kwargs.setdefault("action_type", s["action_type"])
-        kwargs.setdefault("view_window", s["view_window"])
-        return cls(s["camera"].H, s["speed"], s["robot"], s["camera"], s["dt"], **kwargs)
-
-
-class FrameAgent(EnvAgent):
+class FrameAgent:
     """Base of the frame-by-frame agents: reading, holding, saturation, ``predict``.
 
     ``H`` [m] horizon distance, ``speed`` [m/s] forward speed v, ``robot`` the robot
@@ -247,6 +232,18 @@ class FrameAgent(EnvAgent):
         self.last_observation: Observation | None = None
         self._last_omega = 0.0
         self.counters: dict[str, int] = {"steps": 0, "not_visible": 0}
+
+    @classmethod
+    def from_env(cls, env: Any, **kwargs: Any) -> Any:
+        """Build from an env: camera H, robot, speed, Ts, action type and view window.
+
+        The settings come from the env's ``task_spec`` (:func:`env_settings`); keywords
+        override them or set others.
+        """
+        s = env_settings(env)
+        kwargs.setdefault("action_type", s["action_type"])
+        kwargs.setdefault("view_window", s["view_window"])
+        return cls(s["camera"].H, s["speed"], s["robot"], s["camera"], s["dt"], **kwargs)
 
     def decide(self, o: Observation) -> float:
         """The rotational speed [rad/s] for a visible frame (before saturation)."""
