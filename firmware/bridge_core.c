@@ -254,7 +254,9 @@ static size_t reply_state(bc_core *core, uint8_t seq, uint32_t now_ms, const bc_
     r.u.state.echo_seq = seq;
     r.u.state.time_ms = now_ms;
     r.u.state.crc_errors = core->crc_errors;
-    core->flags &= (uint8_t)~BC_FLAG_BAD_FRAME; /* reported once */
+    /* events are reported once: a watchdog trip survives until a STATE carries it to
+       the host (clearing it on the next SET_REFS, before the reply, lost it) */
+    core->flags &= (uint8_t)~(BC_FLAG_BAD_FRAME | BC_FLAG_WATCHDOG);
     n = bc_frame_encode(&r, out);
     return n > 0 ? (size_t)n : 0;
 }
@@ -275,7 +277,7 @@ static size_t handle(bc_core *core, const bc_message *msg, uint32_t now_ms,
         n = bc_frame_encode(&r, out);
         return n > 0 ? (size_t)n : 0;
     case BC_SET_REFS:
-        core->flags &= (uint8_t)~(BC_FLAG_SATURATED | BC_FLAG_WATCHDOG);
+        core->flags &= (uint8_t)~BC_FLAG_SATURATED;
         core->ref1_mrad = clip(core, msg->u.set_refs.w1_mrad);
         core->ref2_mrad = clip(core, msg->u.set_refs.w2_mrad);
         core->lease_start_ms = now_ms;

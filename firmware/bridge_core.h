@@ -32,7 +32,7 @@ extern "C" {
 #define BC_STATE 0x83
 
 /* STATE flags */
-#define BC_FLAG_WATCHDOG 0x01  /* a SET_REFS lease expired and the refs were zeroed */
+#define BC_FLAG_WATCHDOG 0x01  /* a SET_REFS lease expired (refs zeroed) since the last STATE */
 #define BC_FLAG_STOPPED 0x02   /* refs are zero (boot, STOP or watchdog) */
 #define BC_FLAG_SATURATED 0x04 /* a ref was clipped to the wheel-speed limit */
 #define BC_FLAG_BAD_FRAME 0x08 /* a bad frame arrived since the last STATE */

@@ -96,3 +96,74 @@ def test_webcam_buffer_size_is_honoured() -> None:
         assert cam.buffer_size == 1
         a, b = cam.read(2.0), cam.read(2.0)
         assert a is not None and b is not None and b.index > a.index
+
+
+class _FakeCapture:
+    """A ``cv2.VideoCapture`` stand-in whose driver picks the mode ``size`` (w, h)."""
+
+    def __init__(self, size: tuple[int, int], first_frame_after: float = 0.0) -> None:
+        self.size, self.props = size, {}
+        self.first_frame_after = first_frame_after
+        self.released = False
+
+    def isOpened(self) -> bool:  # the cv2 API
+        return True
+
+    def set(self, prop: int, value: float) -> bool:
+        self.props[prop] = value
+        return True
+
+    def get(self, prop: int) -> float:
+        return self.props.get(prop, 0.0)
+
+    def read(self) -> tuple[bool, np.ndarray]:
+        # the device's frame rate (200 Hz), not a synchronisation of the test
+        delay, self.first_frame_after = max(0.005, self.first_frame_after), 0.0
+        time.sleep(delay)
+        w, h = self.size
+        return True, np.zeros((h, w, 3), np.uint8)
+
+    def release(self) -> None:
+        self.released = True
+
+
+def _fake_webcam(monkeypatch: pytest.MonkeyPatch, size: tuple[int, int], **kw) -> list:
+    made: list[_FakeCapture] = []
+
+    def factory(device: object) -> _FakeCapture:
+        made.append(_FakeCapture(size, **kw))
+        return made[-1]
+
+    monkeypatch.setattr(cv2, "VideoCapture", factory)
+    return made
+
+
+def test_webcam_in_another_aspect_than_the_calibration_is_an_error(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    # asked for 128x96 (4:3), the driver picks 1280x720 (16:9): resizing would distort
+    # the image and silently invalidate the homography
+    made = _fake_webcam(monkeypatch, (1280, 720))
+    with pytest.raises(CameraError, match=r"1280x720.*128x96"):
+        WebcamSource(0, width=128, height=96)
+    assert made[0].released
+
+
+def test_webcam_in_the_calibrations_aspect_is_resized_with_a_warning(
+    monkeypatch: pytest.MonkeyPatch, caplog: pytest.LogCaptureFixture
+) -> None:
+    _fake_webcam(monkeypatch, (640, 480))
+    with caplog.at_level("WARNING", logger="vpf_gym.real.camera_source"):
+        with WebcamSource(0, width=128, height=96) as cam:
+            frame = cam.read(1.0)
+    assert frame is not None and frame.image.shape == (480, 640, 3)
+    assert "640x480" in caplog.text and "128x96" in caplog.text
+
+
+def test_webcam_mode_checked_at_a_late_first_frame(monkeypatch: pytest.MonkeyPatch) -> None:
+    # no frame within first_frame_timeout: construction goes on, and the first frame's
+    # check fails the next read instead of a silent resize
+    _fake_webcam(monkeypatch, (1280, 720), first_frame_after=0.3)
+    with WebcamSource(0, width=128, height=96, first_frame_timeout=0.01) as cam:
+        with pytest.raises(CameraError, match=r"1280x720.*128x96"):
+            cam.read(5.0)

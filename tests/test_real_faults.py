@@ -27,10 +27,25 @@ def test_fault_is_survived(fault: str, backend: str) -> None:
         lease = 0.1 + 0.1  # dt + 0.1, the env's default lease
         assert r.stop_latency <= lease + 0.05  # one firmware tick and scheduling slack
         assert r.standstill_latency <= STANDSTILL_LIMIT
+    assert r.rest_after_close <= STANDSTILL_LIMIT, r  # acknowledged STOP, else the lease
     if fault == "unplug":
         assert r.truncated_by == "link"
     elif fault == "camera":
         assert r.truncated_by == "camera"
+    elif fault == "crc" and backend == "ev3":
+        # a corrupted length prefix desynchronises the brick (the EV3 protocol has no
+        # delimiter nor checksum): then the link timeout ends the episode
+        assert r.truncated_by in ("", "link"), r.truncated_by
     else:
         assert r.truncated_by == "", r.truncated_by  # the episode went on
     assert r.survived
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_crc_fault_corrupts_the_bytes_to_the_device_too(backend: str) -> None:
+    # device-bound corruption for both backends: the EV3 protocol has no CRC, so the
+    # brick must survive (and answer) corrupted commands, and the host must cope
+    r = run_fault("crc", backend)
+    assert r.injected_kinds.get("corrupt_input", 0) >= 1, r.injected_kinds
+    assert r.injected_kinds.get("corrupt", 0) >= 1, r.injected_kinds
+    assert r.survived, r

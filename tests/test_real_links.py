@@ -206,7 +206,7 @@ def test_ev3_recovers_from_a_corrupted_first_reply(bit: int) -> None:
         rejected = [k for k, s in enumerate(states) if s is None]
         assert all(s is not None for s in states[4:]), rejected
         assert rejected and max(rejected) < link.reanchor_after, rejected
-        assert link.implausible == len(rejected)
+        assert link.implausible == len(rejected) and link.reanchors == 1
         assert link.send_wheel_refs(0.0, 0.0) is not None
         assert dev.wait_until(lambda: _at_rest(dev.drive.snapshot()))
         rest = link.send_wheel_refs(0.0, 0.0)
@@ -223,8 +223,14 @@ def test_ev3_drops_a_single_corrupted_reply_mid_stream() -> None:
             states.append(link.send_wheel_refs(2.0, 2.0))
             assert dev.wait_ticks(2)
         assert [k for k, s in enumerate(states) if s is None] == [3]
-        assert link.implausible == 1
+        assert link.implausible == 1 and link.reanchors == 0
         assert all(abs(s.speed1) < 5.0 for s in states if s is not None)
+
+
+def test_ev3_reanchor_after_is_checked() -> None:
+    for bad in (1, 21, 2.5, True):
+        with pytest.raises(ValueError, match="reanchor_after"):
+            EV3DirectLink("loop://", reanchor_after=bad)  # type: ignore[arg-type]
 
 
 def test_bridge_reports_each_watchdog_trip() -> None:

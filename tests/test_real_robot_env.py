@@ -15,7 +15,7 @@ import pytest
 
 from vpf_gym.envs.ground import Floor
 from vpf_gym.paths import make_path
-from vpf_gym.real.camera_source import SyntheticSource
+from vpf_gym.real.camera_source import CameraError, SyntheticSource
 from vpf_gym.real.devices import SimBridgeFirmware, SimDevice, SimEV3Brick
 from vpf_gym.real.robot_env import RealRobotEnv, ResetError, SimReset
 from vpf_gym.real.sim_robot import SimDrive
@@ -149,6 +149,91 @@ def _sigint_and_atexit_send_stop() -> None:
         env._atexit()  # what the interpreter runs at exit
         assert env.link.stats.stop_acks == acks + 2
         assert dev.drive.snapshot().ref1 == 0.0
+
+
+_TERMINATING = [getattr(signal, n) for n in ("SIGTERM", "SIGHUP") if hasattr(signal, n)]
+
+
+@pytest.mark.parametrize("signum", _TERMINATING, ids=lambda s: signal.Signals(s).name)
+def test_sigterm_and_sighup_send_stop_then_chain(signum: int) -> None:
+    # A known previous handler: a shell that starts the tests in the background may hand
+    # them some signals ignored, and the env must chain to whatever was there.
+    calls: list[int] = []
+
+    def previous(sig: int, frame: object) -> None:
+        calls.append(sig)
+
+    inherited = signal.signal(signum, previous)
+    try:
+        options = {"lease": 2.0, "reply_timeout": 1.0}
+        with rig("ev3", handle_sigint=True, link_options=options) as (env, dev, _):
+            env.reset()
+            env.step(np.array([0.0], np.float32))
+            assert dev.drive.snapshot().ref1 != 0.0
+            acks = env.link.stats.stop_acks
+            signal.raise_signal(signum)  # the handlers have run when this returns
+            assert env.link.stats.stop_acks == acks + 1  # acknowledged by the brick
+            assert dev.drive.snapshot().ref1 == 0.0
+            assert calls == [signum]  # then the previous handler ran
+        assert signal.getsignal(signum) is previous  # close() restored it
+    finally:
+        signal.signal(signum, inherited)
+
+
+@pytest.mark.parametrize("signum", _TERMINATING, ids=lambda s: signal.Signals(s).name)
+def test_an_ignored_terminating_signal_stops_and_stays_ignored(signum: int) -> None:
+    inherited = signal.signal(signum, signal.SIG_IGN)
+    try:
+        options = {"lease": 2.0, "reply_timeout": 1.0}
+        with rig(handle_sigint=True, link_options=options) as (env, dev, _):
+            env.reset()
+            env.step(np.array([0.0], np.float32))
+            acks = env.link.stats.stop_acks
+            signal.raise_signal(signum)  # ignored: no exception, the process goes on
+            assert env.link.stats.stop_acks == acks + 1
+            assert dev.drive.snapshot().ref1 == 0.0
+        assert signal.getsignal(signum) == signal.SIG_IGN
+    finally:
+        signal.signal(signum, inherited)
+
+
+_CHILD = """
+import signal, sys
+import numpy as np
+from vpf_gym.real.robot_env import RealRobotEnv
+
+signum = int(sys.argv[1])
+signal.signal(signum, signal.SIG_DFL)
+env = RealRobotEnv(link="sim", camera="sim", path="line", obs_type="features")
+env.reset()
+stop = env.link.stop
+
+def traced():
+    acked = stop()
+    print("STOP", acked, flush=True)
+    return acked
+
+env.link.stop = traced
+env.step(np.array([0.0], np.float32))
+signal.raise_signal(signum)
+print("still alive", flush=True)
+"""
+
+
+@pytest.mark.parametrize("signum", _TERMINATING, ids=lambda s: signal.Signals(s).name)
+def test_a_default_terminating_signal_stops_then_terminates(signum: int) -> None:
+    # SIG_DFL before the env: after the STOP the process dies by the signal, as it would
+    # have without the env (in a child process: it must not take pytest down)
+    import subprocess
+
+    proc = subprocess.run(
+        [sys.executable, "-c", _CHILD, str(signum)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert proc.returncode == -signum, proc.stderr
+    assert proc.stdout.splitlines() == ["STOP True"], (proc.stdout, proc.stderr)
 
 
 def test_close_is_idempotent_and_context_manager_stops() -> None:
@@ -296,3 +381,34 @@ def test_gym_make_dry_run_passes_both_checkers_without_warnings() -> None:
             # with a spec from gym.make, the render and close checks re-create the env
             check_env(env.unwrapped)
             sb3_check_env(env.unwrapped, warn=True)
+
+
+def test_webcam_mode_other_than_the_calibration_fails_at_construction(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    import cv2
+
+    class Capture:  # the driver's nearest mode to 128x96 is 16:9
+        def isOpened(self) -> bool:  # the cv2 API
+            return True
+
+        def set(self, prop: int, value: float) -> bool:
+            return True
+
+        def get(self, prop: int) -> float:
+            return 1.0
+
+        def read(self) -> tuple[bool, np.ndarray]:
+            time.sleep(0.005)  # the device's frame rate
+            return True, np.zeros((720, 1280, 3), np.uint8)
+
+        def release(self) -> None:
+            pass
+
+    monkeypatch.setattr(cv2, "VideoCapture", lambda device: Capture())
+    with SimBridgeFirmware() as dev:
+        with pytest.raises(CameraError, match=r"1280x720.*128x96"):
+            RealRobotEnv(
+                link=f"bridge:{dev.url}", camera=0, calibration=CAMERA, handle_sigint=False
+            )
+        assert dev.drive.snapshot().ref1 == 0.0

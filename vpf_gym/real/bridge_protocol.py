@@ -27,7 +27,8 @@ Messages (body layout; units in brackets)::
 Wheel 1 is the right wheel, wheel 2 the left one (the paper's eqs 2-3 and 42). The
 firmware answers HELLO with HELLO_REPLY and every SET_REFS or STOP with a STATE whose
 ``echo_seq`` is the request's seq; if no valid SET_REFS arrives within its ``ttl`` the
-firmware's watchdog zeroes the references and sets ``FLAG_WATCHDOG``.
+firmware's watchdog zeroes the references and sets ``FLAG_WATCHDOG``, which the next
+STATE (whichever request it answers) reports once.
 """
 
 from __future__ import annotations
@@ -41,10 +42,11 @@ MAX_PAYLOAD = 32  # [bytes] longest payload either side accepts
 MAX_FRAME = MAX_PAYLOAD + 2 + 2  # [bytes] COBS-encoded payload + CRC, without the delimiter
 
 # STATE flag bits
-FLAG_WATCHDOG = 0x01  # references were zeroed because a SET_REFS lease expired
+FLAG_WATCHDOG = 0x01  # a SET_REFS lease expired (refs zeroed) since the last STATE
 FLAG_STOPPED = 0x02  # motors are commanded to zero (boot, STOP or watchdog)
 FLAG_SATURATED = 0x04  # a reference was clipped to the firmware's wheel-speed limit
 FLAG_BAD_FRAME = 0x08  # a frame with a bad CRC or layout arrived since the last STATE
+_REPORTED_ONCE = FLAG_WATCHDOG | FLAG_BAD_FRAME  # events: cleared once a STATE carried them
 
 
 class BridgeProtocolError(ValueError):
@@ -446,7 +448,9 @@ class BridgeCore:
             now_ms & 0xFFFFFFFF,
             self.crc_errors & 0xFFFF,
         )
-        self.flags &= ~FLAG_BAD_FRAME
+        # events are reported once: a watchdog trip must survive until a STATE carries
+        # it to the host (clearing it on the next SET_REFS, before the reply, lost it)
+        self.flags &= ~_REPORTED_ONCE
         return encode(reply)
 
     def _handle(self, msg: Message, now_ms: int, m: Measurement) -> bytes:
@@ -456,7 +460,7 @@ class BridgeCore:
             )
         if isinstance(msg, SetRefs):
             self.set_refs_accepted += 1
-            self.flags &= ~(FLAG_SATURATED | FLAG_WATCHDOG)
+            self.flags &= ~FLAG_SATURATED
             self.ref1_mrad = self._clip(msg.w1_mrad)
             self.ref2_mrad = self._clip(msg.w2_mrad)
             self.lease_start_ms = now_ms & 0xFFFFFFFF

@@ -11,7 +11,8 @@ Images are RGB uint8 (H, W, 3).
 * :class:`WebcamSource` -- ``cv2.VideoCapture`` with ``CAP_PROP_BUFFERSIZE`` set to 1
   and read back (``buffer_size`` holds what the driver reports; backends that ignore
   the property are logged), frames grabbed continuously so the driver's queue never
-  fills.
+  fills. The driver may pick another mode than the size asked for: the first frame is
+  checked, and a different aspect ratio is a :class:`CameraError` naming both sizes.
 * :class:`VideoFileSource` -- replays a file at its frame rate (for offline dry runs).
 * :class:`SyntheticSource` -- renders the view of a simulated robot
   (:class:`~vpf_gym.real.sim_robot.SimDrive`) on a floor raster by warping it through
@@ -55,6 +56,8 @@ class FrameSource:
 
     Counters: ``captured`` (frames grabbed), ``delivered`` (frames handed out),
     ``dropped`` (frames replaced before anyone read them), ``failures`` (grab errors).
+    A subclass may check the first image (:meth:`_check_first`); if that raises a
+    :class:`CameraError` the grabber stops and every :meth:`read` raises it (``error``).
     """
 
     def __init__(self, name: str, clock: Callable[[], float] = time.monotonic) -> None:
@@ -66,6 +69,8 @@ class FrameSource:
         self.delivered = 0
         self.dropped = 0
         self.failures = 0
+        self.error: CameraError | None = None  # a defect found by _check_first
+        self._first_checked = threading.Event()  # the first image was checked (or failed)
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._loop, name=name, daemon=True)
 
@@ -80,6 +85,9 @@ class FrameSource:
         than "now" (the default).
         """
         raise NotImplementedError
+
+    def _check_first(self, image: np.ndarray) -> None:
+        """Check the first grabbed image; raise :class:`CameraError` if it is unusable."""
 
     def _loop(self) -> None:
         while not self._stop.is_set():
@@ -96,6 +104,17 @@ class FrameSource:
                 image, t = image
             else:
                 t = self.clock()
+            if not self._first_checked.is_set():
+                try:
+                    self._check_first(image)
+                except CameraError as exc:
+                    with self._cond:
+                        self.error = exc
+                        self._stop.set()
+                        self._cond.notify_all()
+                    self._first_checked.set()
+                    return
+                self._first_checked.set()
             with self._cond:
                 self.captured += 1
                 if self._latest is not None and self._latest.index > self._handed:
@@ -104,10 +123,15 @@ class FrameSource:
                 self._cond.notify_all()
 
     def read(self, timeout: float = 0.5) -> Frame | None:
-        """The newest frame not yet handed out, waiting up to ``timeout`` [s]; else None."""
+        """The newest frame not yet handed out, waiting up to ``timeout`` [s]; else None.
+
+        Raises the source's :attr:`error` (a :class:`CameraError`) once it has one.
+        """
         deadline = time.monotonic() + timeout
         with self._cond:
             while self._latest is None or self._latest.index <= self._handed:
+                if self.error is not None:
+                    raise self.error
                 remaining = deadline - time.monotonic()
                 if remaining <= 0 or self._stop.is_set():
                     return None
@@ -139,8 +163,16 @@ class FrameSource:
 class WebcamSource(FrameSource):
     """A V4L2/DirectShow webcam through ``cv2.VideoCapture`` (index or device path).
 
-    ``width``/``height`` [px] and ``fps`` are requested from the driver (it may pick the
-    nearest mode); frames are delivered at the driver's size, the env resizes them.
+    ``width``/``height`` [px] and ``fps`` are requested from the driver, which may pick
+    another mode (the nearest it has). When both sizes are given the first frame is
+    checked: a different aspect ratio (beyond 1 %) cannot be resized into the requested
+    image without distorting it -- nor, for the env, without invalidating the
+    calibration's homography -- and is a :class:`CameraError` naming both sizes
+    (``size_source`` says where the requested size came from, in that message); the
+    same aspect ratio at another size is logged once, and the env resizes the frames.
+    The constructor waits up to ``first_frame_timeout`` [s] for that first frame, so the
+    error comes from construction; a first frame that comes later is checked too, and
+    a mismatch then makes every :meth:`read` raise it.
     """
 
     def __init__(
@@ -150,8 +182,12 @@ class WebcamSource(FrameSource):
         height: int | None = None,
         fps: float | None = None,
         buffer_size: int = 1,
+        first_frame_timeout: float = 5.0,
+        size_source: str = "requested",
     ) -> None:
         super().__init__(f"webcam-{device}")
+        self.device = device
+        self.width, self.height, self.size_source = width, height, size_source
         self.cap = cv2.VideoCapture(device)
         if not self.cap.isOpened():
             raise CameraError(f"cannot open camera {device!r} (index or device path)")
@@ -174,6 +210,38 @@ class WebcamSource(FrameSource):
         if fps:
             self.cap.set(cv2.CAP_PROP_FPS, fps)
         self.start()
+        if not self._first_checked.wait(first_frame_timeout):
+            logger.warning(
+                "camera %r: no frame within %.1f s; its size is checked when one arrives",
+                device,
+                first_frame_timeout,
+            )
+        elif self.error is not None:
+            self.close()
+            raise self.error
+
+    def _check_first(self, image: np.ndarray) -> None:
+        if not (self.width and self.height):
+            return
+        h, w = image.shape[:2]
+        want_w, want_h = int(self.width), int(self.height)
+        if (w, h) == (want_w, want_h):
+            return
+        delivered = f"{w}x{h} frames (aspect {w / h:.3f})"
+        wanted = f"the {self.size_source} {want_w}x{want_h} (aspect {want_w / want_h:.3f})"
+        if abs(w * want_h - h * want_w) > 0.01 * h * want_w:
+            raise CameraError(
+                f"camera {self.device!r} delivers {delivered}, not {wanted}: resizing "
+                "would distort the image (and invalidate a calibration's homography). "
+                "Pick a camera mode with that aspect ratio (v4l2-ctl --list-formats-ext "
+                "lists them) or calibrate with images of this mode"
+            )
+        logger.warning(
+            "camera %r delivers %s, not %s: same aspect ratio, frames are resized",
+            self.device,
+            delivered,
+            wanted,
+        )
 
     def _grab(self) -> np.ndarray | None:
         ok, bgr = self.cap.read()

@@ -406,7 +406,10 @@ class SimEV3Brick(SimDevice):
     """An EV3 brick with two large motors on ``right_port`` and ``left_port``.
 
     The regulator reaches ``speed % * deg_per_s_at_full / 100`` [deg/s]; a timed command
-    brakes at its end. Unknown opcodes answer DIRECT_REPLY_ERROR, as the brick does.
+    brakes at its end. A command it cannot execute -- unknown opcode, malformed or
+    truncated parameter, a variable where a constant belongs -- is answered with
+    DIRECT_REPLY_ERROR, as the brick does (operations before the faulty one have run),
+    and counted in :attr:`errors`; the device thread never dies on host input.
     """
 
     def __init__(
@@ -466,7 +469,11 @@ class SimEV3Brick(SimDevice):
             try:
                 self._execute(cmd.ops, memory, now)
                 ok = True
-            except (ev3.EV3ProtocolError, IndexError, KeyError, struct.error):
+            except Exception as exc:  # any malformed command: the brick answers an error
+                # ValueError (incl. EV3ProtocolError, UnicodeDecodeError of an LCS, a
+                # missing NUL), TypeError (a variable where a number belongs),
+                # IndexError / struct.error (truncated), KeyError, OverflowError, ...
+                logger.debug("%s: command %d rejected: %r", type(self).__name__, cmd.counter, exc)
                 self.errors += 1
                 ok = False
             if cmd.reply:

@@ -9,10 +9,18 @@ straight tape, injects one fault in the middle of the episode and checks that
 * nothing but a documented error is raised (none is expected here),
 * the fault shows up in ``info`` (counters or ``info["fault"]``),
 * after the host stops commanding (silence, unplug, a hung agent) the simulated motors
-  are commanded to zero within the lease and stand still within 0.5 s.
+  are commanded to zero within the lease and stand still within 0.5 s,
+* after ``env.close()`` the wheels are at rest within 0.5 s (``rest_after_close``),
+  whether the device acknowledged the STOP or the lease had to stop them.
 
-Faults: ``garbage`` (random bytes before replies), ``crc`` (corrupted reply bytes, and
-corrupted host bytes for the bridge), ``split`` (replies in 1-3 byte pieces), ``merge``
+The EV3 protocol has neither a delimiter nor a checksum: a corrupted length prefix
+desynchronises the brick's parser (the stock firmware reassembles messages by that
+length), which then swallows the host's next commands. The ``crc`` fault on the EV3
+may therefore end the episode with ``fault="link"`` (the link timeout); the lease
+stops the motors, which is what the check above verifies.
+
+Faults: ``garbage`` (random bytes before replies), ``crc`` (corrupted reply bytes and
+corrupted host bytes, on both backends), ``split`` (replies in 1-3 byte pieces), ``merge``
 (replies held back and sent with the next), ``silence`` (the device ignores the host
 for 1 s), ``unplug`` (the cable is pulled mid-episode), ``replug`` (socket only: pulled
 and reconnected), ``camera`` (the camera stops delivering), ``host_silent`` (the agent
@@ -31,7 +39,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from vpf_gym.real.camera_source import SyntheticSource
-from vpf_gym.real.devices import Faults, SimBridgeFirmware, SimDevice, SimEV3Brick
+from vpf_gym.real.devices import STANDSTILL, Faults, SimBridgeFirmware, SimDevice, SimEV3Brick
 from vpf_gym.real.robot_env import RealRobotEnv, RealRobotError, SimReset
 from vpf_gym.real.sim_robot import SimDrive
 from vpf_gym.vision.camera import Camera
@@ -61,6 +69,7 @@ class FaultResult:
     transport: str
     steps: int = 0
     injected: int = 0  # fault events injected (bytes/replies/frames/unplugs)
+    injected_kinds: dict[str, int] = field(default_factory=dict)  # device events by kind
     max_step_time: float = 0.0  # [s]
     max_overrun: float = 0.0  # [s] largest info["overrun"]
     detected: int = 0  # corrupted replies the host noticed (counters in info / stats)
@@ -69,6 +78,7 @@ class FaultResult:
     error: str = ""  # an exception, if any was raised (documented or not)
     stop_latency: float = math.nan  # [s] host silent -> zero command
     standstill_latency: float = math.nan  # [s] host silent -> wheels at rest
+    rest_after_close: float = math.nan  # [s] env.close() returned -> wheels at rest
     truncated_by: str = ""
     info_tail: dict[str, float] = field(default_factory=dict)
 
@@ -77,7 +87,7 @@ class FaultResult:
         ok = not self.error and self.max_step_time <= self.step_bound and self.reported
         if not math.isnan(self.standstill_latency):
             ok = ok and self.standstill_latency <= STANDSTILL_LIMIT
-        return ok
+        return ok and self.rest_after_close <= STANDSTILL_LIMIT
 
 
 def _device(backend: str, drive: SimDrive, transport: str, faults: Faults, seed: int) -> SimDevice:
@@ -173,9 +183,13 @@ def run_fault(
     finally:
         if env is not None:
             env.close()  # returns once the device acknowledged STOP (or gave up: stats)
+            closed = time.monotonic()
+            if device.wait_until(lambda: _at_rest(device), timeout=2.0):
+                result.rest_after_close = time.monotonic() - closed
         else:
             source.close()
         device.close()
+    result.injected_kinds = dict(device.injected)
     result.injected = sum(device.injected.values()) + (
         1 if fault in ("camera", "host_silent", "silence") else 0
     )
@@ -186,6 +200,11 @@ def run_fault(
     return result
 
 
+def _at_rest(device: SimDevice) -> bool:
+    s = device.drive.snapshot()
+    return abs(s.w1) < STANDSTILL and abs(s.w2) < STANDSTILL
+
+
 def _inject(
     fault: str, device: SimDevice, source: SyntheticSource, faults: Faults, result: FaultResult
 ) -> None:
@@ -193,8 +212,11 @@ def _inject(
         faults.garbage_prob = 0.5
     elif fault == "crc":
         faults.corrupt_prob = 0.3
-        if isinstance(device, SimBridgeFirmware):
-            faults.corrupt_input_prob = 0.3  # the EV3 protocol has no CRC: see the docs
+        # device-bound too, on both backends: the bridge firmware drops a frame with a
+        # bad CRC; the EV3 protocol has none, so the brick executes what it can parse
+        # (a wrong speed or run time for one lease, see the docs) and answers the rest
+        # with DIRECT_REPLY_ERROR or, with a corrupted counter, a reply the host drops
+        faults.corrupt_input_prob = 0.3
     elif fault == "split":
         faults.split = True
     elif fault == "merge":
@@ -244,8 +266,9 @@ def table(results: list[FaultResult]) -> str:
     """Markdown table of results."""
     lines = [
         "| fault | backend | transport | steps | injected | detected | max step [s] | "
-        "bound [s] | reported | stop [s] | standstill [s] | ended by | survived |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "bound [s] | reported | stop [s] | standstill [s] | rest after close [s] | "
+        "ended by | survived |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in results:
 
@@ -256,7 +279,7 @@ def table(results: list[FaultResult]) -> str:
             f"| {r.fault} | {r.backend} | {r.transport} | {r.steps} | {r.injected} | "
             f"{r.detected} | "
             f"{r.max_step_time:.3f} | {r.step_bound:.3f} | {r.reported} | "
-            f"{f(r.stop_latency)} | {f(r.standstill_latency)} | "
+            f"{f(r.stop_latency)} | {f(r.standstill_latency)} | {f(r.rest_after_close)} | "
             f"{r.truncated_by or '-'} | {'yes' if r.survived else 'NO ' + r.error} |"
         )
     return "\n".join(lines)

@@ -1,7 +1,8 @@
 """Links to the robot's wheels: one interface, three backends.
 
 * :class:`EV3DirectLink` -- the EV3 brick's stock firmware over LEGO direct commands
-  (:mod:`vpf_gym.real.ev3_protocol`), e.g. ``"ev3:/dev/rfcomm0"``.
+  (:mod:`vpf_gym.real.ev3_protocol`) via Bluetooth SPP, e.g. ``"ev3:/dev/rfcomm0"``
+  (the EV3's USB port is a HID device, not a serial port).
 * :class:`BridgeLink` -- a microcontroller running the wheel PID loop and the bridge
   protocol (:mod:`vpf_gym.real.bridge_protocol`), e.g. ``"bridge:/dev/ttyACM0"``.
 * :class:`SimLink` -- the same interface over an in-process simulated robot, ``"sim"``.
@@ -399,7 +400,11 @@ def _close_quietly(port: Any) -> None:
 
 # ================================================================ EV3 direct commands
 class EV3DirectLink(_SerialLink):
-    """The EV3 brick's stock firmware: LEGO direct commands over Bluetooth SPP or USB serial.
+    """The EV3 brick's stock firmware: LEGO direct commands over Bluetooth SPP (RFCOMM).
+
+    The EV3's USB port is a HID device, not a serial port, so pyserial cannot reach it
+    over USB: pair the brick and use its RFCOMM port (``/dev/rfcomm0``, ``COM5``), or
+    any pyserial URL that carries that stream (e.g. ``socket://`` to a relay).
 
     Each :meth:`send_wheel_refs` is one direct command with reply that holds two
     ``opOUTPUT_TIME_SPEED`` (run time = ``lease``, then brake) and two
@@ -407,11 +412,20 @@ class EV3DirectLink(_SerialLink):
     is matched by its message counter. Wheel speeds are measured as tacho differences
     between consecutive replies.
 
+    The EV3 protocol has no checksum, so a reply whose tachos jump faster than
+    ``max_plausible_speed`` [rad/s] from the last accepted reply (the anchor) is
+    dropped as corrupted (counted in :attr:`implausible` and
+    ``stats.framing_errors``). The anchor can itself be corrupted -- nothing checks the
+    first reply after the port opens -- so ``reanchor_after`` consecutive replies that
+    agree with each other but not with the anchor replace it: a corrupted anchor costs
+    ``reanchor_after - 1`` dropped replies, a single corrupted reply costs one.
+
     Arguments: ``url`` (pyserial URL), ``right_port``/``left_port`` (motor ports, default
     B and C), ``polarity`` (+1/-1 per wheel for mirrored motors), ``deg_per_s_at_full``
     [deg/s] (the regulated speed at 100 %, about 1050 for the large motor), ``lease`` [s],
-    ``reply_timeout`` [s], ``stop_timeout`` [s] and ``stop_attempts`` (the confirmed STOP
-    of :meth:`close`). STOP is ``opOUTPUT_STOP`` (brake) sent as a direct command with
+    ``reply_timeout`` [s], ``max_plausible_speed`` [rad/s] and ``reanchor_after`` (the
+    check above), ``stop_timeout`` [s] and ``stop_attempts`` (the confirmed STOP of
+    :meth:`close`). STOP is ``opOUTPUT_STOP`` (brake) sent as a direct command with
     reply: the reply, matched by its counter, is the brick's acknowledgement.
     """
 
@@ -429,6 +443,7 @@ class EV3DirectLink(_SerialLink):
         max_plausible_speed: float = 40.0,
         stop_timeout: float = 1.0,
         stop_attempts: int = 3,
+        reanchor_after: int = 3,
     ) -> None:
         ev3.port_number(right_port)
         ev3.port_number(left_port)
@@ -443,11 +458,21 @@ class EV3DirectLink(_SerialLink):
         self.ports = (right_port.upper(), left_port.upper())
         self.polarity = polarity
         self.deg_per_s_at_full = deg_per_s_at_full
+        if isinstance(reanchor_after, bool) or not isinstance(reanchor_after, int):
+            raise ValueError(f"reanchor_after must be an int in [2, 20], got {reanchor_after!r}")
+        if not 2 <= reanchor_after <= 20:
+            raise ValueError(f"reanchor_after must be an int in [2, 20], got {reanchor_after!r}")
         self.max_plausible_speed = max_plausible_speed  # [rad/s]
+        self.reanchor_after = reanchor_after
         self.implausible = 0  # replies rejected because their tachos jump impossibly
+        self.reanchors = 0  # times the anchor was replaced (it was the corrupted one)
         self._counter = 0
         self._reader = ev3.ReplyReader()
-        self._prev: tuple[float, float, float] | None = None  # (t, deg1, deg2)
+        self._prev: tuple[float, float, float] | None = None  # anchor: (t, deg1, deg2)
+        # replies rejected against the anchor but consistent with each other: the newest
+        # one and how many in a row
+        self._candidate: tuple[float, float, float] | None = None
+        self._candidate_run = 0
         super().__init__(
             url,
             baudrate,
@@ -461,7 +486,19 @@ class EV3DirectLink(_SerialLink):
     def _on_open(self) -> None:
         self._reader.clear()
         self._prev = None
+        self._candidate, self._candidate_run = None, 0
         self._port.reset_input_buffer()
+
+    def _speeds(
+        self, ref: tuple[float, float, float], now: float, deg1: float, deg2: float
+    ) -> tuple[float, float, bool]:
+        """Wheel speeds [rad/s] since ``ref`` = (t, deg1, deg2), and whether plausible."""
+        dt = now - ref[0]
+        if dt <= 1e-3:
+            return 0.0, 0.0, True
+        s1 = math.radians(deg1 - ref[1]) / dt
+        s2 = math.radians(deg2 - ref[2]) / dt
+        return s1, s2, max(abs(s1), abs(s2)) <= self.max_plausible_speed
 
     def _next_counter(self) -> int:
         self._counter = (self._counter + 1) & 0xFFFF
@@ -531,16 +568,31 @@ class EV3DirectLink(_SerialLink):
             deg2 = self.polarity[1] * reply.int32(4)
             now = time.monotonic()
             s1 = s2 = 0.0
-            if self._prev is not None and now - self._prev[0] > 1e-3:
-                dt = now - self._prev[0]
-                s1 = math.radians(deg1 - self._prev[1]) / dt
-                s2 = math.radians(deg2 - self._prev[2]) / dt
-                # The EV3 protocol has no checksum (Bluetooth and USB carry their own);
-                # a tacho jump no motor can make is a corrupted reply: drop it.
-                if max(abs(s1), abs(s2)) > self.max_plausible_speed:
-                    self.implausible += 1
-                    self.stats.framing_errors += 1
-                    return None
+            if self._prev is not None:
+                s1, s2, plausible = self._speeds(self._prev, now, deg1, deg2)
+                if not plausible:
+                    # The EV3 protocol has no checksum (Bluetooth carries its own): a
+                    # tacho jump no motor can make means this reply or the anchor is
+                    # corrupted. Replies that agree with each other outvote the anchor.
+                    run, c1, c2 = 1, 0.0, 0.0
+                    if self._candidate is not None:
+                        c1, c2, agree = self._speeds(self._candidate, now, deg1, deg2)
+                        if agree:
+                            run = self._candidate_run + 1
+                    if run < self.reanchor_after:
+                        self._candidate, self._candidate_run = (now, deg1, deg2), run
+                        self.implausible += 1
+                        self.stats.framing_errors += 1
+                        return None
+                    logger.warning(
+                        "link %s: %d consecutive replies disagree with the tacho anchor; "
+                        "the anchor was a corrupted reply, re-anchored",
+                        self.url,
+                        run,
+                    )
+                    self.reanchors += 1
+                    s1, s2 = c1, c2
+            self._candidate, self._candidate_run = None, 0
             self._prev = (now, deg1, deg2)
             self._latest = WheelState(
                 now, math.radians(deg1), math.radians(deg2), s1, s2, self.stats.last_rtt
@@ -561,7 +613,13 @@ class BridgeLink(_SerialLink):
 
     On (re)open the link sends a delimiter to flush the receiver and a HELLO, and checks
     the protocol version of the HELLO_REPLY (:class:`LinkError` on a mismatch or no
-    answer at construction). Each :meth:`send_wheel_refs` is a ``SET_REFS`` with
+    answer at construction). At construction the HELLO is repeated (every
+    ``max(reply_timeout, 0.25)`` s, a late reply to an earlier one counting too) for up
+    to ``hello_timeout`` [s], default 3: an Arduino Uno resets when the port opens and
+    its bootloader ignores the host for 0.5-2 s. A reopen during a run tries once,
+    within ``reply_timeout``, so as not to stall the control step.
+
+    Each :meth:`send_wheel_refs` is a ``SET_REFS`` with
     ``ttl = lease`` answered by a ``STATE`` matched by its echoed sequence number; a
     ``STOP`` is acknowledged by a ``STATE`` with ``FLAG_STOPPED`` set. ``stop_timeout``
     [s] and ``stop_attempts`` bound the confirmed STOP of :meth:`close`.
@@ -574,10 +632,12 @@ class BridgeLink(_SerialLink):
         reply_timeout: float = 0.1,
         baudrate: int = 115200,
         reconnect_interval: float = 0.5,
-        hello_timeout: float = 1.0,
+        hello_timeout: float = 3.0,
         stop_timeout: float = 1.0,
         stop_attempts: int = 3,
     ) -> None:
+        if not 0.0 < hello_timeout <= 60.0:
+            raise ValueError(f"hello_timeout must be in (0, 60] s, got {hello_timeout}")
         self._seq = 0
         self._decoder = bp.FrameDecoder()
         self.hello_timeout = hello_timeout
@@ -602,9 +662,25 @@ class BridgeLink(_SerialLink):
         self._decoder.reset()
         # a reconnect happens inside a control step: do not block it for long
         timeout = self.hello_timeout if self.firmware is None else self.reply_timeout
-        reply = self._request(bp.Hello(self._next_seq()), bp.HelloReply, timeout)
+        deadline = time.monotonic() + timeout
+        sent: list[int] = []
+        reply: bp.Message | None = None
+        while True:
+            # repeated: a board that resets on open (Uno) loses HELLOs in its bootloader
+            seq = self._next_seq()
+            remaining = deadline - time.monotonic()
+            wait = min(max(self.reply_timeout, 0.25), remaining)
+            reply = self._request(bp.Hello(seq), bp.HelloReply, wait, tuple(sent))
+            sent.append(seq)
+            if isinstance(reply, bp.HelloReply) or self._port is None:
+                break
+            if deadline - time.monotonic() <= 0.0:
+                break
         if not isinstance(reply, bp.HelloReply):
-            raise LinkError(f"no HELLO_REPLY from {self.url!r} within {self.hello_timeout} s")
+            raise LinkError(
+                f"no HELLO_REPLY from {self.url!r} within {timeout} s "
+                f"({len(sent)} HELLO sent); is it the bridge firmware, at {self.baudrate} baud?"
+            )
         if reply.version != bp.PROTOCOL_VERSION:
             raise LinkError(
                 f"{self.url!r} speaks bridge protocol v{reply.version}, "

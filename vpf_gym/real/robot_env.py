@@ -277,7 +277,15 @@ class RealRobotEnv(gym.Env):
             return VideoFileSource(camera)
         from vpf_gym.real.camera_source import WebcamSource
 
-        return WebcamSource(camera, width=self.camera.width, height=self.camera.height, fps=30)
+        # the driver may pick another mode: one of another aspect ratio than the
+        # calibration is a CameraError (naming both sizes), never a silent resize
+        return WebcamSource(
+            camera,
+            width=self.camera.width,
+            height=self.camera.height,
+            fps=30,
+            size_source="calibration's",
+        )
 
     def _synthetic_camera(self) -> FrameSource:
         """``camera="sim"``: the view of the SimLink's robot on a floor with ``task.path``."""
@@ -306,21 +314,36 @@ class RealRobotEnv(gym.Env):
 
         self._atexit = stop_at_exit
         atexit.register(stop_at_exit)
-        self._previous_sigint: Any = None
-        if handle_sigint and threading.current_thread() is threading.main_thread():
-            previous = signal.getsignal(signal.SIGINT)
+        # SIGINT (Ctrl-C), SIGTERM (kill, systemd, a job scheduler) and SIGHUP (the
+        # terminal or ssh session went away) send STOP, then chain to the handler that
+        # was there: a Python callable is called; SIG_DFL does the default (SIGINT:
+        # KeyboardInterrupt; SIGTERM/SIGHUP: the process dies by the signal); SIG_IGN
+        # stays ignored after the STOP. A handler installed outside Python (getsignal
+        # None) can neither be chained to nor restored: that signal is left alone.
+        # signum -> (previous handler, ours), for close() to restore
+        self._signal_handlers: dict[int, tuple[Any, Any]] = {}
+        if not handle_sigint or threading.current_thread() is not threading.main_thread():
+            return
+        names = ("SIGINT", "SIGTERM", "SIGHUP")  # SIGHUP does not exist on Windows
+        for signum in [getattr(signal, n) for n in names if hasattr(signal, n)]:
+            previous = signal.getsignal(signum)
+            if previous is None:
+                continue
 
-            def on_sigint(signum: int, frame: Any) -> None:
+            def on_signal(signum: int, frame: Any, previous: Any = previous) -> None:
                 env = ref()
                 if env is not None and not env._closed:
                     env.link.stop()
                 if callable(previous):
                     previous(signum, frame)
                 elif previous == signal.SIG_DFL:
-                    raise KeyboardInterrupt
+                    if signum == signal.SIGINT:
+                        raise KeyboardInterrupt
+                    signal.signal(signum, signal.SIG_DFL)
+                    signal.raise_signal(signum)  # terminates, as without the env
 
-            self._previous_sigint = previous
-            signal.signal(signal.SIGINT, on_sigint)
+            self._signal_handlers[signum] = (previous, on_signal)
+            signal.signal(signum, on_signal)
 
     # ------------------------------------------------------------------ gym API
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
@@ -428,11 +451,11 @@ class RealRobotEnv(gym.Env):
         finally:
             self.source.close()
             atexit.unregister(self._atexit)
-            if (
-                self._previous_sigint is not None
-                and threading.current_thread() is threading.main_thread()
-            ):
-                signal.signal(signal.SIGINT, self._previous_sigint)
+            if threading.current_thread() is threading.main_thread():
+                for signum, (previous, ours) in self._signal_handlers.items():
+                    # only if still ours: a handler installed after the env's stays
+                    if signal.getsignal(signum) is ours:
+                        signal.signal(signum, previous)
 
     # ------------------------------------------------------------------ helpers
     def _image(self, gray: bool) -> np.ndarray:
