@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import pytest
 
+from vpf_gym.real.devices import Faults, SimBridgeFirmware, SimEV3Brick
 from vpf_gym.real.fault_suite import BACKENDS, FAULTS, STANDSTILL_LIMIT, run_fault
 
 
@@ -43,9 +44,13 @@ def test_fault_is_survived(fault: str, backend: str) -> None:
 
 @pytest.mark.parametrize("backend", BACKENDS)
 def test_crc_fault_corrupts_the_bytes_to_the_device_too(backend: str) -> None:
-    # device-bound corruption for both backends: the EV3 protocol has no CRC, so the
-    # brick must survive (and answer) corrupted commands, and the host must cope
-    r = run_fault("crc", backend)
-    assert r.injected_kinds.get("corrupt_input", 0) >= 1, r.injected_kinds
-    assert r.injected_kinds.get("corrupt", 0) >= 1, r.injected_kinds
-    assert r.survived, r
+    # device-bound corruption on both backends: the EV3 protocol has no CRC, so the
+    # brick must survive (and answer) corrupted commands -- test_fault_is_survived runs
+    # it end to end; this checks the injection itself, independent of the random draws
+    from vpf_gym.real.fault_suite import FaultResult, _inject
+
+    faults = Faults()
+    cls = SimBridgeFirmware if backend == "bridge" else SimEV3Brick
+    with cls(faults=faults) as device:
+        _inject("crc", device, None, faults, FaultResult("crc", backend, "pty"))  # type: ignore[arg-type]
+    assert faults.corrupt_prob > 0.0 and faults.corrupt_input_prob > 0.0

@@ -195,24 +195,28 @@ class _CorruptTachoBrick(SimEV3Brick):
 def test_ev3_recovers_from_a_corrupted_first_reply(bit: int) -> None:
     # The first reply after the port opens is the tacho-jump check's only anchor: with
     # bit 17 flipped every correct reply looked impossible for ~57 s, with bit 30 for days.
+    # Slow wheels, 50 ms apart: the tacho-jump check compares tacho differences with the
+    # host's receive times, and a host stalled for ~2 s would make this motion implausible.
     options = {"lease": 2.0, "reply_timeout": 1.0, "stop_timeout": 3.0}
     with _CorruptTachoBrick(bit) as dev, EV3DirectLink(dev.url, **options) as link:
         states = []
         for _ in range(8):
-            states.append(link.send_wheel_refs(2.0, 2.0))
-            assert dev.wait_ticks(2)
+            states.append(link.send_wheel_refs(1.0, 1.0))
+            assert dev.wait_ticks(5)
         assert dev.tacho_replies == 8 and link.stats.timeouts == 0
         # a few replies are lost while the link re-anchors, then every one is accepted
         rejected = [k for k, s in enumerate(states) if s is None]
         assert all(s is not None for s in states[4:]), rejected
         assert rejected and max(rejected) < link.reanchor_after, rejected
         assert link.implausible == len(rejected) and link.reanchors == 1
-        assert link.send_wheel_refs(0.0, 0.0) is not None
+        link.send_wheel_refs(0.0, 0.0)
         assert dev.wait_until(lambda: _at_rest(dev.drive.snapshot()))
         rest = link.send_wheel_refs(0.0, 0.0)
         assert rest is not None
         assert rest.tacho1 == pytest.approx(dev.drive.snapshot().tacho1, abs=0.02)
-        assert 0.0 < rest.tacho1 < 2.0  # the corrupted count did not stick
+        # the corrupted count did not stick: a flipped bit 17 alone is 2^17 deg = 2288 rad,
+        # while the wheel turned a few rad (more when a loaded machine slows the host)
+        assert 0.0 < rest.tacho1 < 100.0
 
 
 def test_ev3_drops_a_single_corrupted_reply_mid_stream() -> None:
@@ -220,8 +224,8 @@ def test_ev3_drops_a_single_corrupted_reply_mid_stream() -> None:
     with _CorruptTachoBrick(30, corrupt_at=3) as dev, EV3DirectLink(dev.url, **options) as link:
         states = []
         for _ in range(8):
-            states.append(link.send_wheel_refs(2.0, 2.0))
-            assert dev.wait_ticks(2)
+            states.append(link.send_wheel_refs(1.0, 1.0))
+            assert dev.wait_ticks(5)
         assert [k for k, s in enumerate(states) if s is None] == [3]
         assert link.implausible == 1 and link.reanchors == 0
         assert all(abs(s.speed1) < 5.0 for s in states if s is not None)

@@ -18,9 +18,11 @@ with the next one, extra latency, silence (the device ignores the host) and
 :meth:`SimDevice.unplug`. Every injected fault is counted in :attr:`SimDevice.injected`.
 
 The device records when the host went silent and when the motors were then stopped
-(:attr:`SimDevice.stop_events`), which is what the safety tests measure, and counts the
-STOPs the host commanded (:attr:`SimDevice.host_stops`) and its control ticks
-(:attr:`SimDevice.ticks`). Tests synchronise on the device, not on sleeps:
+(:attr:`SimDevice.stop_events`), which is what the safety tests measure, since when the
+wheels have been at rest (:attr:`SimDevice.at_rest_since`, a control tick's time, so a
+starved device thread does not distort it), and counts the STOPs the host commanded
+(:attr:`SimDevice.host_stops`) and its control ticks (:attr:`SimDevice.ticks`).
+Tests synchronise on the device, not on sleeps:
 :meth:`SimDevice.wait_until` blocks until a condition on the device holds (checked
 after every pass of the device loop), :meth:`SimDevice.wait_ticks` until the device
 has run a number of control ticks (i.e. simulated that much motion).
@@ -222,6 +224,8 @@ class SimDevice:
         self.received_bytes = 0
         self.ignored_bytes = 0  # host bytes dropped while muted (the silence fault)
         self.ticks = 0  # control ticks run so far
+        # [s] time of the tick since which both wheels are below STANDSTILL (inf: moving)
+        self.at_rest_since = math.inf
         self.host_stops = 0  # stop commands from the host that reached the drive wheels
         self._progress = threading.Condition()  # notified after every pass of the loop
         self._rng = random.Random(seed)
@@ -294,6 +298,7 @@ class SimDevice:
                     self.drive.advance_to(self._next_tick)
                     self._tick(self._next_tick)
                     self._track_standstill(self._next_tick)
+                    self._track_rest(self._next_tick)
                     self._next_tick += self.tick_period
                     self.ticks += 1
                 self.drive.advance_to(now)
@@ -384,6 +389,14 @@ class SimDevice:
                 ev.silent_since, ev.commanded_stop, now
             )
             self._pending_standstill = None
+
+    def _track_rest(self, now: float) -> None:
+        s = self.drive.snapshot()
+        if abs(s.w1) < STANDSTILL and abs(s.w2) < STANDSTILL:
+            if self.at_rest_since == math.inf:
+                self.at_rest_since = now
+        else:
+            self.at_rest_since = math.inf
 
     # ------------------------------------------------------------ device specifics
     def _on_bytes(self, data: bytes, now: float) -> None:

@@ -39,7 +39,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from vpf_gym.real.camera_source import SyntheticSource
-from vpf_gym.real.devices import STANDSTILL, Faults, SimBridgeFirmware, SimDevice, SimEV3Brick
+from vpf_gym.real.devices import Faults, SimBridgeFirmware, SimDevice, SimEV3Brick
 from vpf_gym.real.robot_env import RealRobotEnv, RealRobotError, SimReset
 from vpf_gym.real.sim_robot import SimDrive
 from vpf_gym.vision.camera import Camera
@@ -184,8 +184,9 @@ def run_fault(
         if env is not None:
             env.close()  # returns once the device acknowledged STOP (or gave up: stats)
             closed = time.monotonic()
-            if device.wait_until(lambda: _at_rest(device), timeout=2.0):
-                result.rest_after_close = time.monotonic() - closed
+            # the device's tick time at which the wheels came to rest (0: already were)
+            if device.wait_until(lambda: device.at_rest_since < math.inf, timeout=2.0):
+                result.rest_after_close = max(0.0, device.at_rest_since - closed)
         else:
             source.close()
         device.close()
@@ -198,11 +199,6 @@ def run_fault(
         result.stop_latency = ev.stop_latency
         result.standstill_latency = ev.standstill_latency
     return result
-
-
-def _at_rest(device: SimDevice) -> bool:
-    s = device.drive.snapshot()
-    return abs(s.w1) < STANDSTILL and abs(s.w2) < STANDSTILL
 
 
 def _inject(

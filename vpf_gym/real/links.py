@@ -399,6 +399,9 @@ def _close_quietly(port: Any) -> None:
 
 
 # ================================================================ EV3 direct commands
+TIMESTAMP_JITTER = 0.25  # [s] host-side timing slack of the tacho-jump check
+
+
 class EV3DirectLink(_SerialLink):
     """The EV3 brick's stock firmware: LEGO direct commands over Bluetooth SPP (RFCOMM).
 
@@ -494,11 +497,15 @@ class EV3DirectLink(_SerialLink):
     ) -> tuple[float, float, bool]:
         """Wheel speeds [rad/s] since ``ref`` = (t, deg1, deg2), and whether plausible."""
         dt = now - ref[0]
+        d1, d2 = math.radians(deg1 - ref[1]), math.radians(deg2 - ref[2])
+        # Replies are stamped when the host reads them: on a loaded PC two stamps can be
+        # far closer (or further) apart than the brick's measurements. The margin covers
+        # that jitter; a corrupted count (one flipped bit >= 2^17 deg) is far beyond it.
+        limit = self.max_plausible_speed * (max(dt, 0.0) + TIMESTAMP_JITTER)
+        plausible = max(abs(d1), abs(d2)) <= limit
         if dt <= 1e-3:
-            return 0.0, 0.0, True
-        s1 = math.radians(deg1 - ref[1]) / dt
-        s2 = math.radians(deg2 - ref[2]) / dt
-        return s1, s2, max(abs(s1), abs(s2)) <= self.max_plausible_speed
+            return 0.0, 0.0, plausible
+        return d1 / dt, d2 / dt, plausible
 
     def _next_counter(self) -> int:
         self._counter = (self._counter + 1) & 0xFFFF
