@@ -415,9 +415,10 @@ class EV3DirectLink(_SerialLink):
     is matched by its message counter. Wheel speeds are measured as tacho differences
     between consecutive replies.
 
-    The EV3 protocol has no checksum, so a reply whose tachos jump faster than
-    ``max_plausible_speed`` [rad/s] from the last accepted reply (the anchor) is
-    dropped as corrupted (counted in :attr:`implausible` and
+    The EV3 protocol has no checksum, so a reply whose tachos jumped further since the
+    last accepted reply (the anchor) than ``max_plausible_speed`` [rad/s] allows over the
+    time between the two, plus ``TIMESTAMP_JITTER`` (0.25 s) for the host's timestamps,
+    is dropped as corrupted (counted in :attr:`implausible` and
     ``stats.framing_errors``). The anchor can itself be corrupted -- nothing checks the
     first reply after the port opens -- so ``reanchor_after`` consecutive replies that
     agree with each other but not with the anchor replace it: a corrupted anchor costs
