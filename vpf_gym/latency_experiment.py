@@ -11,7 +11,6 @@ front end.
 
 from __future__ import annotations
 
-import csv
 import json
 import os
 from collections.abc import Sequence
@@ -21,7 +20,7 @@ import numpy as np
 
 from vpf_gym.paper_setup import SPEEDS, PaperSetup
 from vpf_gym.stats import median_iqr, wilson_interval
-from vpf_gym.sweep import run_cells
+from vpf_gym.sweep import run_cells, write_runs_csv
 
 AGENTS = ("nc", "sc", "fc", "pid", "pure_pursuit")
 DELAYS = (0.0, 0.1, 0.2, 0.3, 0.4, 0.6)  # [s]
@@ -98,10 +97,7 @@ def run_latency(
     os.makedirs(out_dir, exist_ok=True)
     with open(os.path.join(out_dir, "latency.json"), "w", encoding="utf-8") as f:
         json.dump({"setup": setup.as_dict(), "rows": summary}, f, indent=1)
-    with open(os.path.join(out_dir, "latency_runs.csv"), "w", newline="", encoding="utf-8") as f:
-        writer = csv.DictWriter(f, fieldnames=list(runs[0]))
-        writer.writeheader()
-        writer.writerows(runs)
+    write_runs_csv(runs, os.path.join(out_dir, "latency_runs.csv"))
     with open(os.path.join(out_dir, "latency.md"), "w", encoding="utf-8") as f:
         f.write(latency_markdown(summary, agents, speeds, delays, seeds))
     plot_latency(summary, agents, speeds, os.path.join(out_dir, "latency.png"))

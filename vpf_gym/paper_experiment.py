@@ -10,7 +10,6 @@ samples (Table 3's cut). ``vpf-gym bench paper`` is the front end.
 
 from __future__ import annotations
 
-import csv
 import json
 import math
 import os
@@ -21,7 +20,7 @@ import numpy as np
 
 from vpf_gym.paper_setup import REFERENCES, SPEEDS, VARIANTS, PaperSetup
 from vpf_gym.stats import median_iqr, wilson_interval
-from vpf_gym.sweep import run_cells
+from vpf_gym.sweep import run_cells, write_runs_csv
 
 # The paper's Tables 1-3: (Z_IAE [m s], theta_IAE [rad s], v_TV [m/s], omega_TV [rad/s]).
 # Table 1: v = 0.05 m/s, 550 samples; Table 2: 0.1 m/s, 275 samples; Table 3: 0.2 m/s,
@@ -156,7 +155,7 @@ def run_paper(
     os.makedirs(out_dir, exist_ok=True)
     with open(os.path.join(out_dir, "paper.json"), "w", encoding="utf-8") as f:
         json.dump({"setup": setup.as_dict(), "rows": summary}, f, indent=1, default=_json)
-    _write_runs(runs, os.path.join(out_dir, "paper_runs.csv"))
+    write_runs_csv(runs, os.path.join(out_dir, "paper_runs.csv"))
     with open(os.path.join(out_dir, "paper.md"), "w", encoding="utf-8") as f:
         f.write(paper_markdown(summary, setup, seeds))
     from vpf_gym.paths import paper_path
@@ -171,14 +170,6 @@ def _json(value: Any) -> Any:
     if isinstance(value, (np.floating, np.integer)):
         return value.item()
     raise TypeError(f"not JSON serialisable: {value!r}")
-
-
-def _write_runs(runs: Sequence[dict[str, Any]], filename: str) -> None:
-    keys = [k for k in runs[0] if k != "trace"]
-    with open(filename, "w", newline="", encoding="utf-8") as f:
-        writer = csv.DictWriter(f, fieldnames=keys, extrasaction="ignore")
-        writer.writeheader()
-        writer.writerows(runs)
 
 
 def format_rate(row: dict[str, Any]) -> str:

@@ -8,12 +8,22 @@ the same numbers on 1 or N cores.
 
 from __future__ import annotations
 
+import csv
 import os
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from typing import Any, TypeVar
 
 T = TypeVar("T")
+
+
+def write_runs_csv(runs: Sequence[dict[str, Any]], filename: str) -> None:
+    """One CSV row per finished cell (columns of the first; a ``trace`` is left out)."""
+    keys = [k for k in runs[0] if k != "trace"]
+    with open(filename, "w", newline="", encoding="utf-8") as f:
+        writer = csv.DictWriter(f, fieldnames=keys, extrasaction="ignore")
+        writer.writeheader()
+        writer.writerows(runs)
 
 
 def default_workers() -> int:
