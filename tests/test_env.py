@@ -90,8 +90,8 @@ def test_spaces_and_info():
     assert env.spec.max_episode_steps == vpf_gym.MAX_EPISODE_STEPS
 
 
-def test_features_observation_is_the_ground_truth():
-    env = make(obs_type="features", path="circle")
+def test_state_observation_is_the_ground_truth():
+    env = make(obs_type="state", path="circle")
     obs, info = env.reset(seed=0)
     for _ in range(5):
         obs, *_, info = env.step(np.array([0.2], np.float32))
@@ -99,6 +99,40 @@ def test_features_observation_is_the_ground_truth():
     assert obs.dtype == np.float32 and len(obs) == len(FEATURE_NAMES)
     assert np.allclose(obs, expected, atol=1e-6)
     assert obs[2] == pytest.approx(1 / 0.6, rel=1e-5)
+
+
+def test_features_observation_is_the_vision_estimate():
+    """``features`` is what the vision module makes of the frame, as on the real robot."""
+    from vpf_gym.vision.features import extract
+
+    env = make(obs_type="features", path="circle", start_offset=0.03, start_heading=0.1)
+    obs, info = env.reset(seed=0)
+    for _ in range(5):
+        # a proportional law on the truth keeps the tape in view
+        a = np.clip(-(5.0 * info["Z"] + info["theta_r"]), -1, 1)
+        obs, *_, info = env.step(np.array([a], np.float32))
+        gray = env.unwrapped.floor.camera_image(env.unwrapped.camera, info["pose"], gray=True)
+        f = extract(gray, env.unwrapped.camera, window=env.unwrapped.task.view_window)
+        assert f.visible
+        assert np.allclose(obs[:3], [f.Z, f.theta_r, f.curvature], atol=1e-6)
+        assert np.allclose(obs[3:], [info["v"], info["omega"]], atol=1e-6)
+        # an estimate, not the truth: close to it, not equal
+        assert abs(obs[0] - info["Z"]) < 0.01 and abs(obs[1] - info["theta_r"]) < 0.05
+    assert obs[0] != pytest.approx(info["Z"], abs=1e-7)
+
+
+def test_features_hold_the_last_estimate_while_the_path_is_out_of_view():
+    env = make(obs_type="features", path="line", view_window=None)
+    obs, _ = env.reset(seed=0)
+    held = None
+    for _ in range(60):  # full turn: the tape leaves the image
+        obs, _, terminated, _, info = env.step(np.array([1.0], np.float32))
+        if not info["path_visible"]:
+            held = obs[:3].copy() if held is None else held
+            assert np.array_equal(obs[:3], held)
+        if terminated:
+            break
+    assert held is not None and terminated
 
 
 def rollout_digest(seed: int, steps: int = 15, **kwargs) -> str:

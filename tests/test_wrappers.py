@@ -19,7 +19,7 @@ def make(**kwargs):
 
 def legacy_step(self, action):
     """VisualPathFollowEnv.step before the compute delay moved into the core (delay 0)."""
-    command = self._action.to_command(action)
+    command = self._core.command(action)
     a = command.action
     total = self.robot.ticks_in(self.task.dt)
     late = min(self.robot.ticks_in(0.0), total)
@@ -41,10 +41,10 @@ def legacy_step(self, action):
         "progress": w.progress * ds,
         "lateral": -w.lateral * abs(truth["Z"]) / 0.1,
         "heading": -w.heading * abs(truth["theta_r"]) / 0.8,
-        "action_change": -w.action_change * float(np.abs(a - self._prev_action).sum()),
+        "action_change": -w.action_change * float(np.abs(a - self._core.prev_action).sum()),
         "path_lost": -w.path_lost if (lost and not success) else 0.0,
     }
-    self._prev_action = a
+    self._core.prev_action = a
     self._last = truth
     obs = self._observe(truth)
     info = self._info(truth, command, terms, success)

@@ -22,9 +22,8 @@ there is nothing to regulate, and holding keeps turning the way it was turning, 
 likeliest way to bring the path back into view. Such frames are counted in
 ``counters["not_visible"]``.
 
-Action mapping: ``omega`` actions are ``clip(omega / omega_max, -1, 1)``; ``unicycle``
-actions ``(v / v_max, omega / omega_max)``; ``wheels`` actions the wheel references of
-eq 42 divided by the wheel speed limit.
+Action mapping: the env's action type's own inverse
+(:meth:`vpf_gym.envs.actions.ActionType.to_action`).
 """
 
 from __future__ import annotations
@@ -37,11 +36,12 @@ from typing import Any
 import numpy as np
 
 from vpf_gym.config import PAPER_VIEW_WINDOW, RobotConfig, check_view_window
-from vpf_gym.kinematics import inverse_kinematics
+from vpf_gym.envs.actions import ACTION_TYPES as _ACTION_CLASSES
+from vpf_gym.envs.actions import make_action_type
 
 LOG = logging.getLogger(__name__)
 
-ACTION_TYPES: tuple[str, ...] = ("omega", "unicycle", "wheels")
+ACTION_TYPES: tuple[str, ...] = tuple(_ACTION_CLASSES)
 SOURCES: tuple[str, ...] = ("auto", "image", "features")
 VISION_METHODS: tuple[str, ...] = ("lsq", "three_point")
 
@@ -77,7 +77,7 @@ def env_settings(env: Any) -> dict[str, Any]:
 
 
 class ActionMapper:
-    """(v, omega) -> the env's normalised action for one action type."""
+    """(v, omega) -> the env's normalised action: the action type's own inverse."""
 
     def __init__(self, action_type: str, robot: RobotConfig, speed: float) -> None:
         if action_type not in ACTION_TYPES:
@@ -85,19 +85,10 @@ class ActionMapper:
         self.action_type = action_type
         self.robot = robot
         self.speed = speed
+        self._inverse = make_action_type(action_type, robot, speed).to_action
 
     def __call__(self, omega: float) -> np.ndarray:
-        r = self.robot
-        if self.action_type == "omega":
-            return np.array([np.clip(omega / r.omega_max, -1.0, 1.0)], dtype=np.float32)
-        if self.action_type == "unicycle":
-            return np.array(
-                [np.clip(self.speed / r.v_max, -1.0, 1.0), np.clip(omega / r.omega_max, -1.0, 1.0)],
-                dtype=np.float32,
-            )
-        om = float(np.clip(omega, -r.omega_max, r.omega_max))
-        w1, w2 = inverse_kinematics(self.speed, om, r)
-        return np.clip(np.array([w1, w2]) / r.wheel_speed_limit, -1.0, 1.0).astype(np.float32)
+        return self._inverse(self.speed, omega)
 
 
 class FeatureReader:

@@ -1,6 +1,7 @@
 """Action types: how a normalised Box action in [-1, 1] becomes wheel speed references.
 
-Each type has ``space()`` and ``to_command(action) -> WheelCommand``. All physical
+Each type has ``space()``, ``to_command(action) -> WheelCommand`` and its inverse
+``to_action(v, omega) -> action``, which agents that compute (v, omega) call. All physical
 commands go through the paper's saturation of omega (eq 41) and inverse kinematics
 (eq 42). Actions outside [-1, 1] are clipped; NaN or infinite actions raise
 ``ValueError``. The real robot env uses the same classes, so agents run unchanged.
@@ -55,6 +56,15 @@ class ActionType:
     def to_command(self, action: np.ndarray | float) -> WheelCommand:
         raise NotImplementedError
 
+    def to_action(self, v: float, omega: float) -> np.ndarray:
+        """The normalised action (float32, clipped to [-1, 1]) that commands (v [m/s],
+        omega [rad/s]): the inverse of :meth:`to_command` inside the action's range."""
+        raise NotImplementedError
+
+    @staticmethod
+    def _clipped(*values: float) -> np.ndarray:
+        return np.clip(np.array(values, dtype=np.float64), -1.0, 1.0).astype(np.float32)
+
     def _from_velocities(self, v: float, omega: float, action: np.ndarray) -> WheelCommand:
         omega = saturate_omega(omega, self.robot)
         return WheelCommand(v, omega, inverse_kinematics(v, omega, self.robot), action)
@@ -69,6 +79,9 @@ class OmegaAction(ActionType):
         a = self.validate(action)
         return self._from_velocities(self.speed, float(a[0]) * self.robot.omega_max, a)
 
+    def to_action(self, v: float, omega: float) -> np.ndarray:
+        return self._clipped(omega / self.robot.omega_max)  # v is the task's, fixed
+
 
 class UnicycleAction(ActionType):
     """a = (v / v_max, omega / omega_max)."""
@@ -82,6 +95,9 @@ class UnicycleAction(ActionType):
             float(a[0]) * self.robot.v_max, float(a[1]) * self.robot.omega_max, a
         )
 
+    def to_action(self, v: float, omega: float) -> np.ndarray:
+        return self._clipped(v / self.robot.v_max, omega / self.robot.omega_max)
+
 
 class WheelsAction(ActionType):
     """a = (right, left) wheel speed references / wheel_speed_limit."""
@@ -94,6 +110,11 @@ class WheelsAction(ActionType):
         w1, w2 = (float(x) * self.robot.wheel_speed_limit for x in a)
         v, omega = forward_kinematics(w1, w2, self.robot)
         return WheelCommand(v, omega, (w1, w2), a)
+
+    def to_action(self, v: float, omega: float) -> np.ndarray:
+        w1, w2 = inverse_kinematics(v, saturate_omega(omega, self.robot), self.robot)
+        limit = self.robot.wheel_speed_limit
+        return self._clipped(w1 / limit, w2 / limit)
 
 
 ACTION_TYPES: dict[str, type[ActionType]] = {

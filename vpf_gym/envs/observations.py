@@ -1,23 +1,30 @@
-"""Observation types: the camera image, the ground-truth features, or both.
+"""Observation types: the camera image, the path features, the true state, or both.
 
-Each type has ``space()`` and ``observe(image, features) -> obs``. Images are uint8
-H x W x C (C = 3 for ``rgb``, 1 for ``gray``), the layout Stable-Baselines3's CnnPolicy
-expects. ``features`` is float32 ``[Z, theta_r, c, v, omega]``: the ground truth at the
-horizon line ([m], [rad], [1/m]) and the robot's measured velocities from its wheel
-encoders ([m/s], [rad/s]), clipped to the space's bounds.
+Each type has ``space()`` and ``observe(image, features, state) -> obs``. Images are
+uint8 H x W x C (C = 3 for ``rgb``, 1 for ``gray``), the layout Stable-Baselines3's
+CnnPolicy expects. The two vector types share one layout, float32
+``[Z, theta_r, c, v, omega]`` ([m], [rad], [1/m], [m/s], [rad/s]), clipped to the
+space's bounds, and differ in where (Z, theta_r, c) come from:
+
+* ``features``: what the vision module estimates from the camera image
+  (:class:`vpf_gym.envs.core.FeatureEstimator`), on the simulator as on the robot;
+* ``state``: the simulator's ground truth at the horizon line (privileged information,
+  for privileged training; the real robot has none).
+
+(v, omega) are the robot's measured velocities from its wheel encoders in both.
 """
 
 from __future__ import annotations
 
 import math
-from typing import TypeAlias
+from typing import Any, TypeAlias
 
 import numpy as np
 from gymnasium import spaces
 
-from vpf_gym.config import CameraConfig, RobotConfig
+from vpf_gym.config import RobotConfig
 
-# What an env's reset/step return: an image or the features (np.ndarray), or a dict of both
+# What an env's reset/step return: an image or a vector (np.ndarray), or a dict of both
 Observation: TypeAlias = np.ndarray | dict[str, np.ndarray]
 
 FEATURE_NAMES = ("Z", "theta_r", "curvature", "v", "omega")
@@ -26,6 +33,7 @@ CURVATURE_BOUND = 50.0  # [1/m]
 
 
 def feature_space(robot: RobotConfig) -> spaces.Box:
+    """The Box of a ``[Z, theta_r, c, v, omega]`` vector for ``robot``."""
     v_lim = robot.wheel_speed_max  # [m/s]
     w_lim = 2.0 * robot.wheel_speed_max / robot.track_width  # [rad/s]
     high = np.array([Z_BOUND, math.pi, CURVATURE_BOUND, v_lim, w_lim], dtype=np.float32)
@@ -33,86 +41,111 @@ def feature_space(robot: RobotConfig) -> spaces.Box:
 
 
 class ObservationType:
+    """Base: ``image_size`` is (height, width) [pixels] of the camera image.
+
+    ``image``: the env must render the camera image for it (``"rgb"``, ``"gray"``,
+    ``None``: no image); ``estimate``: it holds the vision estimate (the env runs the
+    vision module on the image); ``truth``: it holds the ground truth.
+    """
+
     name = ""
+    image: str | None = "rgb"
+    estimate = False
+    truth = False
 
-    def __init__(self, camera: CameraConfig, robot: RobotConfig) -> None:
-        self.camera = camera
-        self.features_space = feature_space(robot)
+    def __init__(self, image_size: tuple[int, int], robot: RobotConfig) -> None:
+        self.height, self.width = (int(n) for n in image_size)
+        self.vector_space = feature_space(robot)
 
-    @property
-    def needs_image(self) -> bool:
-        return True
-
-    @property
-    def gray(self) -> bool:
-        return False
-
-    def space(self) -> spaces.Space:
+    def space(self) -> spaces.Space[Any]:
         raise NotImplementedError
 
-    def observe(self, image: np.ndarray | None, features: np.ndarray) -> Observation:
+    def observe(
+        self, image: np.ndarray | None, features: np.ndarray | None, state: np.ndarray | None
+    ) -> Observation:
+        """The observation from the image, the estimated and the true vectors."""
         raise NotImplementedError
 
-    def _features(self, features: np.ndarray) -> np.ndarray:
-        low, high = self.features_space.low, self.features_space.high
-        return np.clip(np.asarray(features, dtype=np.float32), low, high)
+    def _image_space(self, channels: int) -> spaces.Box:
+        return spaces.Box(0, 255, (self.height, self.width, channels), np.uint8)
+
+    def _vector(self, vector: np.ndarray | None) -> np.ndarray:
+        low, high = self.vector_space.low, self.vector_space.high
+        return np.clip(np.asarray(vector, dtype=np.float32), low, high)
 
 
 class RGBObservation(ObservationType):
     name = "rgb"
 
     def space(self) -> spaces.Box:
-        return spaces.Box(0, 255, (self.camera.height, self.camera.width, 3), np.uint8)
+        return self._image_space(3)
 
-    def observe(self, image, features):
+    def observe(self, image, features, state):
         return image
 
 
 class GrayObservation(ObservationType):
     name = "gray"
-
-    @property
-    def gray(self) -> bool:
-        return True
+    image = "gray"
 
     def space(self) -> spaces.Box:
-        return spaces.Box(0, 255, (self.camera.height, self.camera.width, 1), np.uint8)
+        return self._image_space(1)
 
-    def observe(self, image, features):
-        return image.reshape(self.camera.height, self.camera.width, 1)
+    def observe(self, image, features, state):
+        return image.reshape(self.height, self.width, 1)
 
 
 class FeaturesObservation(ObservationType):
     name = "features"
-
-    @property
-    def needs_image(self) -> bool:
-        return False
+    image = "gray"  # the vision module reads grey levels
+    estimate = True
 
     def space(self) -> spaces.Box:
-        return self.features_space
+        return self.vector_space
 
-    def observe(self, image, features):
-        return self._features(features)
+    def observe(self, image, features, state):
+        return self._vector(features)
+
+
+class StateObservation(ObservationType):
+    name = "state"
+    image = None
+    truth = True
+
+    def space(self) -> spaces.Box:
+        return self.vector_space
+
+    def observe(self, image, features, state):
+        return self._vector(state)
 
 
 class DictObservation(ObservationType):
     name = "dict"
+    estimate = True
 
     def space(self) -> spaces.Dict:
-        image = spaces.Box(0, 255, (self.camera.height, self.camera.width, 3), np.uint8)
-        return spaces.Dict({"image": image, "features": self.features_space})
+        return spaces.Dict({"image": self._image_space(3), "features": self.vector_space})
 
-    def observe(self, image, features):
-        return {"image": image, "features": self._features(features)}
+    def observe(self, image, features, state):
+        return {"image": image, "features": self._vector(features)}
 
 
 OBSERVATION_TYPES: dict[str, type[ObservationType]] = {
-    cls.name: cls for cls in (RGBObservation, GrayObservation, FeaturesObservation, DictObservation)
+    cls.name: cls
+    for cls in (
+        RGBObservation,
+        GrayObservation,
+        FeaturesObservation,
+        StateObservation,
+        DictObservation,
+    )
 }
 
 
-def make_observation_type(name: str, camera: CameraConfig, robot: RobotConfig) -> ObservationType:
+def make_observation_type(
+    name: str, image_size: tuple[int, int], robot: RobotConfig
+) -> ObservationType:
+    """The observation type ``name`` for images of ``image_size`` = (height, width)."""
     if name not in OBSERVATION_TYPES:
         raise ValueError(f"unknown obs_type {name!r}; allowed: {', '.join(OBSERVATION_TYPES)}")
-    return OBSERVATION_TYPES[name](camera, robot)
+    return OBSERVATION_TYPES[name](image_size, robot)

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-import numbers
 from collections.abc import Mapping
 from typing import TYPE_CHECKING, Any
 
@@ -16,12 +15,12 @@ from vpf_gym.config import (
     RandomizationConfig,
     RobotConfig,
     TaskConfig,
-    check_range,
 )
-from vpf_gym.envs.actions import WheelCommand, make_action_type
+from vpf_gym.envs.actions import WheelCommand
+from vpf_gym.envs.core import TaskCore
 from vpf_gym.envs.ground import FLOOR_TEXTURE_STD, Floor, perturb_image
-from vpf_gym.envs.observations import Observation, make_observation_type
-from vpf_gym.envs.task import TaskSpec, pose_on_path, reward_terms
+from vpf_gym.envs.observations import Observation
+from vpf_gym.envs.task import pose_on_path
 from vpf_gym.envs.world import DiffDriveRobot
 from vpf_gym.kinematics import forward_kinematics
 from vpf_gym.paths import Path, make_path
@@ -80,10 +79,14 @@ class VisualPathFollowEnv(gym.Env[Observation, np.ndarray]):
 
     Picked by ``obs_type``: ``rgb`` (default) a uint8 image (height, width, 3);
     ``gray`` uint8 (height, width, 1); ``features`` float32
-    ``[Z, theta_r, c, v, omega]`` (ground truth at the horizon line in m, rad, 1/m, and
-    the speeds measured by odometry over the last period: 1 degree encoder counts
-    differenced over Ts, in m/s, rad/s); ``dict`` with keys ``image`` (rgb) and
-    ``features``. The default image is 96 x 128 (``camera={"width":..., "height":...}``).
+    ``[Z, theta_r, c, v, omega]``: (Z, theta_r, c) as the vision module estimates them
+    from the camera image (m, rad, 1/m; the last visible values held while the path is
+    not seen), exactly as on the real robot, and the speeds measured by odometry over
+    the last period (1 degree encoder counts differenced over Ts, in m/s, rad/s);
+    ``state`` the same vector with the *true* (Z, theta_r, c) at the horizon line
+    (privileged information, e.g. for training a teacher; no image is rendered);
+    ``dict`` with keys ``image`` (rgb) and ``features``. The default image is 96 x 128
+    (``camera={"width":..., "height":...}``). The true values are in ``info`` always.
 
     ## Rewards
 
@@ -142,7 +145,9 @@ class VisualPathFollowEnv(gym.Env[Observation, np.ndarray]):
       the ``paper`` path follows the paper's evidence (its sharp predecessor is
       ``paper_sharp``); the path counts as visible only inside the paper's calibrated
       view window; the encoders count 1 degree tacho steps and (v, omega) are odometry
-      over each period; ``compute_delay`` drops frames beyond Ts; ``path_lost`` = 100.
+      over each period; ``compute_delay`` drops frames beyond Ts; ``path_lost`` = 100;
+      ``features`` is the vision estimate (as on the robot) and the ground-truth vector
+      is the ``state`` observation.
     """
 
     metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 5}
@@ -183,29 +188,17 @@ class VisualPathFollowEnv(gym.Env[Observation, np.ndarray]):
         self.robot_config = RobotConfig.coerce(robot)
         self.camera_config = CameraConfig.coerce(camera)
         self.randomization = RandomizationConfig.coerce(randomization)
-        if self.task.speed > self.robot_config.v_max:
-            raise ValueError(
-                f"speed must be in [0, robot.v_max = {self.robot_config.v_max}] "
-                f"m/s, got {self.task.speed}"
-            )
         self.render_mode = render_mode
         self.metadata = {**self.metadata, "render_fps": 1.0 / self.task.dt}
 
         self.camera = Camera.from_config(self.camera_config)
-        self._action = make_action_type(action_type, self.robot_config, self.task.speed)
-        self._obs = make_observation_type(obs_type, self.camera_config, self.robot_config)
+        self._core = TaskCore(
+            self.task, self.robot_config, self.camera, obs_type, action_type, type(self).__name__
+        )
         self.action_type, self.obs_type = action_type, obs_type
-        self.task_spec = TaskSpec(
-            camera=self.camera,
-            robot=self.robot_config,
-            speed=self.task.speed,
-            dt=self.task.dt,
-            action_type=action_type,
-            obs_type=obs_type,
-            view_window=self.task.view_window,
-        )  # what agents read (``env.get_wrapper_attr("task_spec")``)
-        self.action_space = self._action.space()
-        self.observation_space = self._obs.space()
+        self.task_spec = self._core.spec  # what agents read: get_wrapper_attr("task_spec")
+        self.action_space = self._core.action_space  # type: ignore[assignment]
+        self.observation_space = self._core.observation_space
 
         # A fixed path is built once; "random" draws a new one each reset.
         self._random_path = isinstance(self.task.path, str) and self.task.path == "random"
@@ -219,7 +212,6 @@ class VisualPathFollowEnv(gym.Env[Observation, np.ndarray]):
         self._last: dict[str, Any] = {}
         self._observed_image: np.ndarray | None = None  # the last observed camera image
         self._command: WheelCommand | None = None  # driving the wheels; None: at rest
-        self.compute_delay = self.task.compute_delay  # [s] validated by the property
 
     # ------------------------------------------------------------------ gym API
     def reset(
@@ -262,7 +254,7 @@ class VisualPathFollowEnv(gym.Env[Observation, np.ndarray]):
         self._odometry_angles = self.robot.measured_angles
         self._measured = (0.0, 0.0)  # [m/s, rad/s] at rest
 
-        self._prev_action = np.zeros(self.action_space.shape, dtype=np.float64)
+        self._core.start()
         self._trail = [self.robot.pose[:2]]
         self._steps = 0
         truth = self._ground_truth(None)
@@ -276,13 +268,13 @@ class VisualPathFollowEnv(gym.Env[Observation, np.ndarray]):
     def step(self, action: np.ndarray) -> tuple[Observation, float, bool, bool, dict[str, Any]]:
         if self._floor_recipe is None:
             raise RuntimeError("call reset() before step(): the episode has not started")
-        command = self._action.to_command(action)
+        command = self._core.command(action)
         if self._steps == 0:
             self._command = None  # a new episode starts at rest
         # The agent was busy for d = compute_delay: the floor(d / Ts) frames captured
         # meanwhile are dropped (whole periods on the previous command), then the new
         # command takes effect d mod Ts into the next period.
-        dt, delay = self.task.dt, self._compute_delay
+        dt, delay = self.task.dt, self._core.compute_delay
         total = self.robot.ticks_in(dt)
         dropped = math.floor(delay / dt + 1e-9)  # the tolerance keeps 0.6 / 0.2 at 3
         late = min(self.robot.ticks_in(max(delay - dropped * dt, 0.0)), total)
@@ -290,7 +282,7 @@ class VisualPathFollowEnv(gym.Env[Observation, np.ndarray]):
         skipped_reward = 0.0
         for _ in range(dropped):
             self.robot.advance_ticks(total)
-            truth, terms, success, terminated = self._end_period(self._prev_action)
+            truth, terms, success, terminated = self._end_period(self._core.prev_action)
             info = self._info(truth, self._command, terms, success)
             if terminated:  # the episode ended before the new command took effect
                 obs = self._observe(truth)
@@ -326,15 +318,11 @@ class VisualPathFollowEnv(gym.Env[Observation, np.ndarray]):
         d < Ts: the previous command runs for d (rounded to the inner-loop tick), the new
         one for the rest of the period; d >= Ts also drops floor(d / Ts) frames.
         """
-        return self._compute_delay
+        return self._core.compute_delay
 
     @compute_delay.setter
     def compute_delay(self, delay: float) -> None:
-        lo, hi, unit, *_ = TaskConfig._ranges["compute_delay"]
-        if isinstance(delay, numbers.Real) and not isinstance(delay, bool):
-            delay = float(delay)
-        check_range(type(self).__name__, "compute_delay", delay, lo, hi, unit)
-        self._compute_delay = float(delay)
+        self._core.compute_delay = delay
 
     def _end_period(
         self, action: np.ndarray
@@ -353,20 +341,10 @@ class VisualPathFollowEnv(gym.Env[Observation, np.ndarray]):
         lost = not truth["visible"]
         success = self._reached_end(truth, prev_s)
 
-        w = self.task.reward
         # A jump of P_r between branches of a self-crossing path is not progress.
         max_ds = 2.0 * self.robot_config.wheel_speed_max * self.task.dt
         ds = float(np.clip(truth["s"] - prev_s, -max_ds, max_ds))
-        terms = reward_terms(
-            w,
-            self.task_spec.reward_scale,
-            ds,
-            truth["Z"],
-            truth["theta_r"],
-            float(np.abs(action - self._prev_action).sum()),
-            lost and not success,
-        )
-        self._prev_action = action
+        terms = self._core.reward(ds, truth["Z"], truth["theta_r"], action, lost and not success)
         self._last = truth
         return truth, terms, success, success or lost
 
@@ -379,7 +357,7 @@ class VisualPathFollowEnv(gym.Env[Observation, np.ndarray]):
         self._odometry_angles = (a1, a2)
 
     def _add_delay_info(self, info: dict[str, Any], skipped: list[dict[str, Any]]) -> None:
-        info["compute_delay"] = self._compute_delay
+        info["compute_delay"] = self._core.compute_delay
         info["frames_dropped"] = len(skipped)
         info["skipped_frames"] = skipped
 
@@ -442,10 +420,10 @@ class VisualPathFollowEnv(gym.Env[Observation, np.ndarray]):
     def camera_image(self) -> np.ndarray:
         """The camera image at the current pose, RGB uint8 (height, width, 3); a copy.
 
-        It is the image last *observed* (with any configured randomization; a ``gray``
-        observation converted to RGB) when the observation holds an image and the robot
-        has not moved since; otherwise (``features`` observations, or frames dropped by
-        ``compute_delay``) it is the noise-free view through the nominal camera, without
+        It is the image last rendered for the observation (with any configured
+        randomization; a grey one converted to RGB) when the robot has not moved since;
+        otherwise (``state`` observations, or frames dropped by ``compute_delay``) it is
+        the noise-free view through the nominal camera, without
         camera jitter or photometric randomization. Either way it draws nothing from
         ``np_random``, so calling it (or :meth:`render`, whose inset it is) never changes
         the episode. Call :meth:`reset` first.
@@ -476,11 +454,13 @@ class VisualPathFollowEnv(gym.Env[Observation, np.ndarray]):
         return image
 
     def _observe(self, truth: dict[str, Any]) -> Observation:
-        image = self._camera_image(self._obs.gray) if self._obs.needs_image else None
+        kind = self._core.obs.image
+        image = self._camera_image(kind == "gray") if kind else None
+        if self._core.obs.estimate:
+            self._core.estimate(image)
         self._observed_image = image  # for camera_image() / render(), until the robot moves
-        v, omega = self._measured
-        features = np.array([truth["Z"], truth["theta_r"], truth["curvature"], v, omega])
-        return self._obs.observe(image, features)
+        true = (truth["Z"], truth["theta_r"], truth["curvature"])
+        return self._core.observe(image, self._measured, true)
 
     def _ground_truth(self, previous: dict[str, Any] | None) -> dict[str, Any]:
         """Z, theta_r, c and s at P_r, the crossing of the horizon line nearest the axis."""
