@@ -15,7 +15,9 @@ from typing import Any, ClassVar
 
 from vpf_gym.agents import FrameAgent, Observation
 from vpf_gym.config import PAPER_VIEW_WINDOW, RobotConfig
-from vpf_gym.mpc_agents.nmpc import NMPCConfig, NMPCController, SolveReport
+from vpf_gym.mpc_agents.nmpc import NMPCController
+from vpf_gym.mpc_agents.nmpc_config import NMPCConfig
+from vpf_gym.mpc_agents.reporting import SolveReport
 
 
 class NMPCAgent(FrameAgent):
