@@ -1,10 +1,10 @@
 """The floor: a top-down raster of the tape path, and the synthetic camera image.
 
 The floor is rasterised once per reset (light, mildly mottled floor, dark tape) at
-``RESOLUTION`` metres per texel. Each step the camera image is one
-``cv2.warpPerspective`` of that raster: the composition
-texture <- world <- robot <- image of the robot pose and the inverse ground-to-image
-homography of the camera, passed with ``WARP_INVERSE_MAP`` so OpenCV inverts nothing.
+``RESOLUTION`` metres per texel, on a north-up map of the world. Each step the camera
+image is one ``cv2.warpPerspective`` of that raster through the camera at the robot
+pose; the raster machinery (texel map, sub-texel drawing, the warp) is
+:mod:`vpf_gym.vision.raster`, shared with the vision tests' synthetic images.
 """
 
 from __future__ import annotations
@@ -14,13 +14,13 @@ import numpy as np
 
 from vpf_gym.paths import Path
 from vpf_gym.vision.camera import Camera
+from vpf_gym.vision.raster import TexelMap, camera_view, draw_polyline
 
 RESOLUTION = 0.002  # [m/texel] floor raster resolution (the tape is ~10 texels wide)
 MARGIN = 0.7  # [m] floor drawn around the path: more than the camera's reach (~0.53 m)
 FLOOR_RGB = (206, 200, 188)  # light grey-beige floor
 TAPE_RGB = (38, 38, 44)  # black electrical tape
 FLOOR_TEXTURE_STD = 5.0  # [grey levels] mild mottling of the default floor
-_SUBPIXEL_BITS = 4  # cv2 drawing shift: 1/16 texel precision
 
 
 class Floor:
@@ -39,25 +39,10 @@ class Floor:
         width, height = int(size[0]), int(size[1])
         self.top = float(lo[1] - MARGIN + height * RESOLUTION)  # [m] world y of row 0
         # World (x, y) [m] -> texel (col, row); rows grow downwards (y up in the world).
-        self.world_to_texel = np.array(
-            [
-                [1.0 / RESOLUTION, 0.0, -self.origin[0] / RESOLUTION],
-                [0.0, -1.0 / RESOLUTION, self.top / RESOLUTION],
-                [0.0, 0.0, 1.0],
-            ]
-        )
+        self.texels = TexelMap.map_view(self.origin[0], self.top, RESOLUTION)
+        self.world_to_texel = self.texels.matrix
         self.rgb = _floor_texture(width, height, rng, texture_std)
-        pts = self.to_texel(path.xy)
-        thickness = max(1, round(line_width / RESOLUTION))
-        cv2.polylines(
-            self.rgb,
-            [np.round(pts * (1 << _SUBPIXEL_BITS)).astype(np.int32)],
-            isClosed=False,
-            color=TAPE_RGB,
-            thickness=thickness,
-            lineType=cv2.LINE_AA,
-            shift=_SUBPIXEL_BITS,
-        )
+        draw_polyline(self.rgb, self.texels, path.xy, line_width, TAPE_RGB)
         self.gray = cv2.cvtColor(self.rgb, cv2.COLOR_RGB2GRAY)
         # Grey level of the bare floor, for the view beyond the raster's edge.
         self.floor_gray = int(
@@ -66,30 +51,21 @@ class Floor:
 
     def to_texel(self, xy: np.ndarray) -> np.ndarray:
         """World points (N, 2) [m] -> texel coordinates (N, 2)."""
-        m = self.world_to_texel
-        return np.asarray(xy) @ m[:2, :2].T + m[:2, 2]
+        return self.texels.to_texel(xy)
 
     def image_to_texel(self, camera: Camera, pose: tuple[float, float, float]) -> np.ndarray:
         """3x3 map from camera pixels to floor texels for a robot at ``pose``."""
-        x, y, theta = pose
-        c, s = np.cos(theta), np.sin(theta)
-        robot_to_world = np.array([[c, -s, x], [s, c, y], [0.0, 0.0, 1.0]])
-        return self.world_to_texel @ robot_to_world @ camera.inverse
+        return self.texels.image_to_texel(camera, pose)
 
     def camera_image(
         self, camera: Camera, pose: tuple[float, float, float], gray: bool = False
     ) -> np.ndarray:
         """The camera's view of the floor: (h, w, 3) RGB or (h, w) grey uint8."""
-        src = self.gray if gray else self.rgb
-        border = self.floor_gray if gray else FLOOR_RGB
-        return cv2.warpPerspective(
-            src,
-            self.image_to_texel(camera, pose),
-            (camera.width, camera.height),
-            flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
-            borderMode=cv2.BORDER_CONSTANT,
-            borderValue=border,
-        )
+        if gray:
+            return camera_view(
+                self.gray, self.image_to_texel(camera, pose), camera, self.floor_gray
+            )
+        return camera_view(self.rgb, self.image_to_texel(camera, pose), camera, FLOOR_RGB)
 
 
 def _floor_texture(

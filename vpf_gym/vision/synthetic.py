@@ -1,23 +1,23 @@
 """Synthetic camera images of tape drawn on a flat floor, for tests and benchmarks.
 
-The picture is made the way the simulated env makes its own: the tape is drawn top-down
-on a light floor raster in ground coordinates (robot frame {R}, x forward, y left, [m]),
-then one ``cv2.warpPerspective`` through the camera's ground-to-image homography
-composed with the raster's metre-to-texel map gives the camera image. The vision tests
-use it so that they do not depend on the env, and so that the geometry (a line at a
-known offset and angle, a circle of known radius) is exact by construction.
+The picture is made with the simulated env's own machinery (:mod:`vpf_gym.vision.raster`):
+the tape is drawn top-down on a light floor raster in ground coordinates (robot frame
+{R}, x forward, y left, [m]), then one ``cv2.warpPerspective`` through the camera's
+ground-to-image homography composed with the raster's metre-to-texel map gives the
+camera image. The vision tests use it so that they do not depend on the env, and so
+that the geometry (a line at a known offset and angle, a circle of known radius) is
+exact by construction.
 """
 
 from __future__ import annotations
 
-import cv2
 import numpy as np
 
 from vpf_gym.vision.camera import Camera
+from vpf_gym.vision.raster import TexelMap, camera_view, draw_polyline
 
 FLOOR_GRAY = 200  # [grey level] light floor
 TAPE_GRAY = 40  # [grey level] dark tape
-_SHIFT = 4  # cv2 drawing sub-texel bits (1/16 texel)
 
 
 def render_polyline(
@@ -43,35 +43,11 @@ def render_polyline(
     cols = int(np.ceil((hi[1] - lo[1]) / resolution))
     rows = int(np.ceil((hi[0] - lo[0]) / resolution))
     # Raster: column grows with -y (left of the image is +y), row grows with -x (far at top).
-    ground_to_texel = np.array(
-        [
-            [0.0, -1.0 / resolution, hi[1] / resolution],
-            [-1.0 / resolution, 0.0, hi[0] / resolution],
-            [0.0, 0.0, 1.0],
-        ]
-    )
+    texels = TexelMap.forward_view(hi[0], hi[1], resolution)
     raster = np.full((rows, cols), floor, np.uint8)
-    thickness = max(1, round(line_width / resolution))
     for poly in [points, *(extra or [])]:
-        pts = np.asarray(poly, float) @ ground_to_texel[:2, :2].T + ground_to_texel[:2, 2]
-        cv2.polylines(
-            raster,
-            [np.round(pts * (1 << _SHIFT)).astype(np.int32)],
-            False,
-            int(tape),
-            thickness,
-            cv2.LINE_AA,
-            _SHIFT,
-        )
-    image_to_texel = ground_to_texel @ camera.inverse
-    return cv2.warpPerspective(
-        raster,
-        image_to_texel,
-        (camera.width, camera.height),
-        flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
-        borderMode=cv2.BORDER_CONSTANT,
-        borderValue=int(floor),
-    )
+        draw_polyline(raster, texels, poly, line_width, int(tape))
+    return camera_view(raster, texels.image_to_texel(camera), camera, int(floor))
 
 
 def line_points(
