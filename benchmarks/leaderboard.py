@@ -110,8 +110,9 @@ def main() -> None:
         f"path_options {RANDOM_OPTIONS}). IAE = sum |e| Ts [m s, rad s]; omega_TV = sum "
         "|omega_k - omega_(k-1)| of the measured omega [rad/s]; compute_ms = median agent "
         "time per frame (image to action for rgb). `rgb` agents see the camera image; "
-        "`features` agents see the env's ground-truth (Z, theta_r, c, v, omega), which is "
-        "an easier task than acting from the image.",
+        "`state` agents see the env's ground truth (Z, theta_r, c, v, omega), privileged "
+        "information and an easier task than acting from the image; `features` agents see "
+        "the same vector with (Z, theta_r, c) estimated from the image by the vision module.",
         "",
         format_table(rows, list(rows[0])),
         "",

@@ -2,13 +2,14 @@
 
 Two subcommands:
 
-``train`` trains one policy (PPO or SAC, on ``features`` or on camera images with
-SB3's CnnPolicy) on seeded random paths with :func:`vpf_gym.rl.train`, then copies the
-policy, its env settings (JSON) and its learning curves (CSV, binned by 5,000 env
-steps, and the paper-path evaluations) to ``--models`` and draws
-the curves (episode return and success rate against env steps and wall time, plus the
-periodic deterministic episode on the paper path) to ``benchmarks/results/rl_<name>.png``.
-Checkpoints stay in ``--run-dir``.
+``train`` trains one policy (PPO or SAC; on ``state``, the ground-truth vector, or
+``features``, the same vector estimated by the vision module, with SB3's MlpPolicy, or
+on camera images with its CnnPolicy) on seeded random paths with
+:func:`vpf_gym.rl.train`, then copies the policy, its env settings (JSON) and its
+learning curves (CSV, binned by 5,000 env steps, and the paper-path evaluations) to
+``--models`` and draws the curves (episode return and success rate against env steps
+and wall time, plus the periodic deterministic episode on the paper path) to
+``benchmarks/results/rl_<name>.png``. Checkpoints stay in ``--run-dir``.
 
 ``evaluate`` loads committed policies (no retraining) and rolls each of them, and FC
 (``make_agent("fc", env)``) with the same observation type and camera, on the ``paper``
@@ -19,20 +20,24 @@ in ``benchmarks/results/rl.md`` (the rest of that file is left alone) and report
 training wall time at which each policy first completed the paper path, FC's
 completion rate there being 1 (a single deterministic episode).
 
+The committed ``models/*_features*`` policies were trained on the ground-truth vector,
+which is now called ``state`` (their sidecars say so; the file names predate the
+rename): ``--obs state`` retrains them, under the name ``<algo>_state...``.
+
 Usage:
-  python benchmarks/train_rl.py train --algo ppo --obs features --steps 300000 --seed 0
-  python benchmarks/train_rl.py train --algo sac --obs features --steps 100000 --seed 0
+  python benchmarks/train_rl.py train --algo ppo --obs state --steps 300000 --seed 0
+  python benchmarks/train_rl.py train --algo sac --obs state --steps 100000 --seed 0
   python benchmarks/train_rl.py train --algo ppo --obs gray --camera-size 64 48 --steps 500000
   python benchmarks/train_rl.py evaluate --episodes 20
   python benchmarks/train_rl.py train --help     # every flag, with defaults
 
 Train flags:
   --algo          ppo or sac
-  --obs           features (MlpPolicy) | gray | rgb (CnnPolicy)
+  --obs           state | features (MlpPolicy) | gray | rgb (CnnPolicy); default state
   --steps         env steps over all parallel envs
   --seed          seed of the model and of the training envs (env i is seeded seed + i)
   --n-envs        parallel envs in one process (default: 4 for PPO, 1 for SAC)
-  --camera-size   W H image size [px] for image observations (default 128 96)
+  --camera-size   W H camera image size [px] for gray/rgb and features (default 128 96)
   --eval-every    env steps between the deterministic paper-path episodes of the curve
   --checkpoint-every  env steps between checkpoints (in --run-dir/<name>/checkpoints)
   --resample-steps    env steps a random training path is kept (see RandomPathEnv)
@@ -68,7 +73,9 @@ from vpf_gym.evaluation import make_agent, run_episode
 from vpf_gym.metrics import episode_metrics
 from vpf_gym.rl import (
     ALGOS,
+    DEFAULT_OBS_TYPE,
     EVAL_SEED_OFFSET,
+    OBS_HELP,
     OBS_TYPES,
     TRAIN_REWARD,
     EnvSpec,
@@ -227,7 +234,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         name = os.path.basename(file)[:-4]
         spec = EnvSpec(spec.obs_type, args.speed, spec.camera_size)
         size = f"{spec.camera_size[0]}x{spec.camera_size[1]}" if spec.camera_size else "128x96"
-        obs = spec.obs_type if spec.obs_type == "features" else f"{spec.obs_type} {size}"
+        obs = spec.obs_type if spec.obs_type == "state" else f"{spec.obs_type} {size}"
         settings = {
             "paper": (lambda spec=spec: spec.make("paper"), [0]),
             f"random x{len(held_out)}": (
@@ -331,12 +338,7 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
         "train", help="train one policy, save it and its learning curves", formatter_class=fmt
     )
     t.add_argument("--algo", default="ppo", choices=ALGOS, help="SB3 algorithm")
-    t.add_argument(
-        "--obs",
-        default="features",
-        choices=OBS_TYPES,
-        help="features (MlpPolicy) or camera image (CnnPolicy)",
-    )
+    t.add_argument("--obs", default=DEFAULT_OBS_TYPE, choices=OBS_TYPES, help=OBS_HELP)
     t.add_argument("--steps", type=int, default=300_000, help="env steps over all envs")
     t.add_argument("--seed", type=int, default=0, help="seed of the model and the envs")
     t.add_argument(

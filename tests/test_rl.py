@@ -14,13 +14,18 @@ import pytest
 
 pytest.importorskip("stable_baselines3")
 
-from vpf_gym.evaluation import run_episode
+import vpf_gym.rl
+from vpf_gym.evaluation import make_agent, run_episode
 from vpf_gym.rl import (
+    ALGOS,
     EnvSpec,
     RandomPathEnv,
     TrainConfig,
+    default_hyperparams,
     first_reach,
     load_policy,
+    policy_class,
+    read_policy_meta,
     register_cli,
     train,
 )
@@ -31,7 +36,7 @@ MODELS = os.path.join(os.path.dirname(os.path.dirname(__file__)), "models")
 def test_ppo_smoke_training_saves_a_model_that_loads_and_evaluates_deterministically(tmp_path):
     cfg = TrainConfig(
         algo="ppo",
-        obs_type="features",
+        obs_type="state",
         steps=2_000,
         seed=3,
         out=str(tmp_path),
@@ -46,7 +51,7 @@ def test_ppo_smoke_training_saves_a_model_that_loads_and_evaluates_deterministic
     assert os.listdir(tmp_path / "checkpoints"), "a checkpoint was due at 1,000 steps"
 
     model, spec, meta = load_policy(result.model_path)
-    assert spec == EnvSpec("features", 0.1, None)
+    assert spec == EnvSpec("state", 0.1, None)
     assert meta["algo"] == "ppo" and meta["seed"] == 3 and meta["steps"] == result.steps
 
     # The learning curves: one row per finished episode, env steps never decreasing.
@@ -113,8 +118,64 @@ def test_committed_policy_loads_and_acts_inside_the_action_space(name):
     env.close()
 
 
+def test_committed_vector_policies_were_trained_on_the_state():
+    """The ``*_features*`` policies predate the rename: trained on ground truth (``state``)."""
+    for name in COMMITTED:
+        _, spec, _ = read_policy_meta(os.path.join(MODELS, name + ".zip"))
+        assert spec.obs_type == ("gray" if name == "ppo_gray" else "state"), name
+
+
+def test_both_vector_obs_types_get_the_mlp_and_its_hyperparams():
+    for algo in ALGOS:
+        mlp = default_hyperparams(algo, "state")
+        assert default_hyperparams(algo, "features") == mlp != default_hyperparams(algo, "gray")
+    assert [policy_class(t) for t in ("state", "features", "gray", "rgb")] == [
+        "MlpPolicy",
+        "MlpPolicy",
+        "CnnPolicy",
+        "CnnPolicy",
+    ]
+    assert TrainConfig().obs_type == EnvSpec().obs_type == "state"
+    assert TrainConfig().name == "ppo_state"
+    assert TrainConfig(obs_type="features").params == TrainConfig().params
+    assert EnvSpec("features", camera_size=(32, 24)).camera_size == (32, 24)  # no CNN there
+    assert not EnvSpec("features").is_image and EnvSpec("gray").is_image
+
+
+def test_state_and_features_envs_share_the_space_a_vector_policy_was_trained_on():
+    model, spec, _ = load_policy(os.path.join(MODELS, "ppo_features.zip"))
+    for obs_type in ("state", "features"):
+        env = EnvSpec(obs_type, spec.speed).make("line")
+        assert env.observation_space == model.observation_space, obs_type
+        obs, _ = env.reset(seed=0)
+        action, _ = model.predict(obs, deterministic=True)
+        assert env.action_space.contains(np.asarray(action, dtype=np.float32))
+        env.close()
+
+
+def test_make_agent_loads_a_state_policy_through_the_one_loader_for_a_state_env(monkeypatch):
+    calls = []
+
+    def recording_loader(*args, **kwargs):
+        calls.append(args)
+        return load_policy(*args, **kwargs)
+
+    monkeypatch.setattr(vpf_gym.rl, "load_policy", recording_loader)
+    file = os.path.join(MODELS, "ppo_features.zip")
+    env = EnvSpec("state").make("line")
+    model = make_agent(f"ppo:{file}", env)
+    assert calls == [(file, "ppo")]
+    trace = run_episode(env, model, seed=0, max_steps=3)
+    assert len(trace) == 4
+    env.close()
+    features = EnvSpec("features").make("line")
+    with pytest.raises(ValueError, match=r"obs_type 'state'.*has obs_type 'features'"):
+        make_agent(file, features)
+    features.close()
+
+
 def test_random_path_env_is_seeded_and_resamples_after_the_step_budget():
-    spec = EnvSpec("features")
+    spec = EnvSpec("state")
     env_a = RandomPathEnv(spec, {"length": 2.0}, resample_steps=5)
     env_b = RandomPathEnv(spec, {"length": 2.0}, resample_steps=5)
     obs_a, _ = env_a.reset(seed=7)
@@ -181,5 +242,7 @@ def test_module_import_does_not_import_torch_and_cli_parses():
         ["train", "--algo", "sac", "--obs", "gray", "--steps", "10", "--camera-size", "64", "48"]
     )
     assert (args.algo, args.obs, args.steps, args.camera_size) == ("sac", "gray", 10, [64, 48])
+    assert parser.parse_args(["train"]).obs == "state"
+    assert parser.parse_args(["train", "--obs", "features"]).obs == "features"
     with pytest.raises(SystemExit):
         parser.parse_args(["train", "--algo", "dqn"])

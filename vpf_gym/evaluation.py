@@ -15,13 +15,16 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable, Mapping
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import gymnasium as gym
 import numpy as np
 
 from vpf_gym.metrics import Trace
 from vpf_gym.platform import PlatformModel, agent_work, make_platform
+
+if TYPE_CHECKING:
+    from vpf_gym.rl import EnvSpec
 
 
 def _nmpc(variant: str, reference: str = "zero") -> Callable[..., Any]:
@@ -80,7 +83,7 @@ def parse_policy_name(name: str) -> tuple[str | None, str] | None:
     return algo, model_path
 
 
-def policy_spec(name: str) -> Any:
+def policy_spec(name: str) -> EnvSpec | None:
     """The :class:`vpf_gym.rl.EnvSpec` a named SB3 policy was trained with (observation
     type, camera size, speed), read from its JSON sidecar without loading the model;
     None for the project's own agents. Missing files and an ``algo:`` prefix that
@@ -93,8 +96,13 @@ def policy_spec(name: str) -> Any:
     return read_policy_meta(parsed[1], parsed[0])[1]
 
 
-def _check_policy_env(model_file: str, spec: Any, model: Any, env: gym.Env) -> None:
-    """Raise ``ValueError`` when ``env`` does not give the policy what it was trained on."""
+def _check_policy_env(model_file: str, spec: EnvSpec, model: Any, env: gym.Env) -> None:
+    """Raise ``ValueError`` when ``env`` does not give the policy what it was trained on.
+
+    The observation type must be the sidecar's: ``state`` (ground truth) and ``features``
+    (the vision estimate) share a layout but not a meaning, so a ``state`` policy runs on
+    a ``state`` env only. Image policies also need the camera size they were trained on.
+    """
     from vpf_gym.config import CameraConfig
 
     task = env.get_wrapper_attr("task_spec")
@@ -104,7 +112,7 @@ def _check_policy_env(model_file: str, spec: Any, model: Any, env: gym.Env) -> N
             f"this env has obs_type {task.obs_type!r}"
         )
     camera = task.camera
-    if spec.obs_type != "features":
+    if spec.is_image:  # a vector policy's input does not depend on the image size
         default = CameraConfig()
         want = spec.camera_size or (default.width, default.height)
         if (camera.width, camera.height) != tuple(want):
