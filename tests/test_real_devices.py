@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import os
 import random
 import struct
@@ -34,14 +35,16 @@ def test_ev3_brick_runs_a_timed_command_then_brakes() -> None:
     with SimEV3Brick() as brick:
         port = serial.serial_for_url(brick.url, timeout=0.05)
         ops = ev3.op_output_time_speed("BC", 30, 0, 200, 0, brake=True)
-        port.write(ev3.direct_command(ops, 1, reply=False))
-        time.sleep(0.1)
+        # the reply comes once the brick has applied the command
+        assert ev3.parse_direct_reply(_exchange(port, ev3.direct_command(ops, 1), 5)).ok
         snap = brick.drive.snapshot()
         assert snap.ref1 == pytest.approx(snap.ref2) and snap.ref1 > 5.0  # 30 % of 1050 deg/s
-        time.sleep(0.25)  # past the 200 ms run time: the brick stopped the motors itself
+        # past the 200 ms run time the brick stops the motors itself, and they brake to rest
+        assert brick.wait_until(lambda: len(brick.stop_events) == 1)
         assert brick.drive.snapshot().ref1 == 0.0
-        assert len(brick.stop_events) == 1
-        assert brick.stop_events[0].stop_latency == pytest.approx(0.2, abs=0.05)
+        assert brick.stop_events[0].stop_latency == pytest.approx(0.2, abs=0.015)  # device ticks
+        assert brick.wait_until(lambda: brick.at_rest_since < math.inf)
+        assert brick.at_rest_since - brick.stop_events[0].commanded_stop < 0.3
         port.close()
 
 
@@ -67,13 +70,15 @@ def test_bridge_firmware_watchdog_and_bad_frames() -> None:
         state = bp.FrameDecoder().feed(wire)[0]
         assert isinstance(state, bp.State) and state.echo_seq == 3
         assert fw.drive.snapshot().ref1 == pytest.approx(2.0)
-        time.sleep(0.25)
+        assert fw.wait_until(lambda: len(fw.stop_events) == 1)  # the 150 ms lease expired
         assert fw.drive.snapshot().ref1 == 0.0 and fw.core.flags & bp.FLAG_WATCHDOG
-        assert fw.stop_events[0].stop_latency == pytest.approx(0.15, abs=0.05)
+        assert fw.stop_events[0].stop_latency == pytest.approx(0.15, abs=0.015)  # device ticks
         bad = bytearray(bp.encode(bp.Stop(4)))
         bad[2] ^= 0x10
-        assert _exchange(port, bytes(bad), 1, timeout=0.1) == b""  # dropped, not answered
-        assert fw.core.crc_errors == 1
+        port.write(bytes(bad))
+        assert fw.wait_until(lambda: fw.core.crc_errors == 1)
+        fw.wait_ticks(2)  # a reply would have been written by now
+        assert port.read(1) == b""  # dropped, not answered
         port.close()
 
 
@@ -81,15 +86,26 @@ def test_faults_are_injected_and_counted() -> None:
     faults = Faults(garbage_prob=1.0, split=True)
     with SimBridgeFirmware(faults=faults, seed=1) as fw:
         port = serial.serial_for_url(fw.url, timeout=0.05)
-        wire = _exchange(port, bp.encode(bp.Stop(9)), 40, timeout=0.3)
-        dec = bp.FrameDecoder()
-        msgs = dec.feed(wire)
+        port.write(bp.encode(bp.Stop(9)))
+        assert fw.wait_until(lambda: fw.core.stops_accepted == 1)
+        # every STATE frame has the same length; the reply is complete once its last
+        # bytes are one frame (no zero inside, the delimiter last): garbage comes first
+        size = len(bp.encode(bp.State(9)))
+        wire, deadline = b"", time.monotonic() + 5.0
+        while wire[-size:].find(b"\x00") != size - 1 and time.monotonic() < deadline:
+            wire += port.read(64)
+        assert len(wire) > size and bp.decode(wire[-size:-1]).seq == 9  # garbage, then it
+        msgs = bp.FrameDecoder().feed(wire)
         # the garbage lands in front of the frame (no delimiter between): the frame is lost
         assert msgs == [] or msgs[0].seq == 9
         assert fw.injected["garbage"] == 1 and fw.injected["split"] == 1
         faults.garbage_prob, faults.split = 0.0, False
-        faults.mute_until = time.monotonic() + 0.2
-        assert _exchange(port, bp.encode(bp.Stop(10)), 1, timeout=0.1) == b""
+        faults.mute_until = time.monotonic() + 60.0  # silence: the host is ignored
+        stop = bp.encode(bp.Stop(10))
+        port.write(stop)
+        assert fw.wait_until(lambda: fw.ignored_bytes == len(stop))
+        fw.wait_ticks(2)
+        assert port.read(1) == b"" and fw.core.stops_accepted == 1
         port.close()
 
 

@@ -77,11 +77,19 @@ def test_sim_link_lease_and_stop() -> None:
     now = [0.0]
     link = SimLink(lease=0.25, clock=lambda: now[0])
     link.send_wheel_refs(5.0, 5.0)
+    now[0] = 0.1
+    early = link.latest_state()
     now[0] = 0.2
-    assert link.latest_state().speed1 == pytest.approx(5.0, abs=0.1)
+    st = link.latest_state()
+    # the PID tracks 5 rad/s on average; the true speed dithers around it (1-count encoders)
+    assert (st.tacho1 - early.tacho1) / 0.1 == pytest.approx(5.0, rel=0.05)
+    assert st.speed1 == pytest.approx(5.0, abs=1.0)
     now[0] = 1.0  # no command for 1 s: the lease expired at 0.25 s and the wheels braked
     st = link.latest_state()
-    assert abs(st.speed1) < 1e-3 and abs(st.speed2) < 1e-3
+    assert st.speed1 == 0.0 and st.speed2 == 0.0
+    now[0] = 3.0  # and they stay at rest
+    held = link.latest_state()
+    assert (held.tacho1, held.tacho2, held.speed1) == (st.tacho1, st.tacho2, 0.0)
     link.send_wheel_refs(2.0, 2.0)
     link.stop()
     assert link.drive.snapshot().ref1 == 0.0
@@ -90,7 +98,7 @@ def test_sim_link_lease_and_stop() -> None:
 
 
 def _at_rest(snap: DriveSnapshot) -> bool:
-    return abs(snap.w1) < 1e-3 and abs(snap.w2) < 1e-3
+    return snap.w1 == 0.0 and snap.w2 == 0.0  # a stop brakes the wheels to rest
 
 
 @pytest.mark.parametrize("transport", ["pty", "socket"])
@@ -116,15 +124,15 @@ def test_wheel_one_is_the_right_wheel(backend: str, transport: str) -> None:
             assert moving.speed1 > moving.speed2 > 0.0
             assert 0.0 < moving.rtt < link.reply_timeout
             # brake, and let the wheels come to rest: then the odometry the link reports
-            # must agree with the simulated wheel angles (to the device's 1 deg counts)
+            # must be the simulated encoders' counts
             assert link.send_wheel_refs(0.0, 0.0) is not None
             assert dev.wait_until(lambda: _at_rest(dev.drive.snapshot()))
             rest = link.send_wheel_refs(0.0, 0.0)
             assert rest is not None
             snap = dev.drive.snapshot()
             assert rest.tacho1 > rest.tacho2 > 0.0
-            assert rest.tacho1 == pytest.approx(snap.tacho1, abs=0.02)
-            assert rest.tacho2 == pytest.approx(snap.tacho2, abs=0.02)
+            assert rest.tacho1 == pytest.approx(snap.tacho1, abs=1e-9)
+            assert rest.tacho2 == pytest.approx(snap.tacho2, abs=1e-9)
             assert link.stats.timeouts == 0 and link.stats.crc_errors == 0
             stops_before = dev.host_stops
         # leaving the with-block sent STOP and returned once the device acknowledged it;
@@ -158,18 +166,23 @@ def test_bridge_reports_saturation_flag() -> None:
         assert dev.core.ref1_mrad == 5000
 
 
-def test_sim_link_over_the_pymunk_robot() -> None:
-    from vpf_gym.real.sim_robot import PymunkDrive
+def test_sim_link_drives_the_simulators_robot() -> None:
+    from vpf_gym.envs.world import DiffDriveRobot
 
     now = [0.0]
-    link = SimLink(drive=PymunkDrive(), lease=0.5, clock=lambda: now[0])
+    link = SimLink(lease=0.5, clock=lambda: now[0])
+    robot = DiffDriveRobot()  # what VisualPathFollow-v0 simulates
     for k in range(1, 6):
         link.send_wheel_refs(4.0, 2.0)
+        robot.set_wheel_refs(4.0, 2.0)
         now[0] = 0.1 * k
+        robot.advance(0.1)
     st = link.latest_state()
     snap = link.drive.snapshot()
+    assert (snap.x, snap.y, snap.psi) == robot.pose  # one robot model, tick for tick
+    assert (st.tacho1, st.tacho2) == robot.measured_angles
     assert snap.psi > 0.0  # right wheel faster: a left turn
-    assert st.speed1 == pytest.approx(4.0, rel=0.1) and st.speed2 == pytest.approx(2.0, rel=0.1)
+    assert st.speed1 == pytest.approx(4.0, abs=1.0) and st.speed2 == pytest.approx(2.0, abs=1.0)
     assert st.tacho1 > st.tacho2 > 0.0
 
 
@@ -213,7 +226,7 @@ def test_ev3_recovers_from_a_corrupted_first_reply(bit: int) -> None:
         assert dev.wait_until(lambda: _at_rest(dev.drive.snapshot()))
         rest = link.send_wheel_refs(0.0, 0.0)
         assert rest is not None
-        assert rest.tacho1 == pytest.approx(dev.drive.snapshot().tacho1, abs=0.02)
+        assert rest.tacho1 == pytest.approx(dev.drive.snapshot().tacho1, abs=1e-9)
         # the corrupted count did not stick: a flipped bit 17 alone is 2^17 deg = 2288 rad,
         # while the wheel turned a few rad (more when a loaded machine slows the host)
         assert 0.0 < rest.tacho1 < 100.0

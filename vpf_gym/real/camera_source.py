@@ -14,9 +14,10 @@ Images are RGB uint8 (H, W, 3).
   fills. The driver may pick another mode than the size asked for: the first frame is
   checked, and a different aspect ratio is a :class:`CameraError` naming both sizes.
 * :class:`VideoFileSource` -- replays a file at its frame rate (for offline dry runs).
-* :class:`SyntheticSource` -- renders the view of a simulated robot
-  (:class:`~vpf_gym.real.sim_robot.SimDrive`) on a floor raster by warping it through
-  the :class:`~vpf_gym.vision.camera.Camera` homography (``vpf_gym.envs.ground.Floor``);
+* :class:`SyntheticSource` -- renders the view of the simulated robot
+  (:class:`~vpf_gym.real.sim_robot.SimDrive`, the simulator's pymunk robot) on a floor
+  raster by warping it through the :class:`~vpf_gym.vision.camera.Camera` homography
+  (``vpf_gym.envs.ground.Floor``);
   :meth:`SyntheticSource.stall` makes it stop delivering (fault injection).
 """
 
@@ -32,7 +33,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from vpf_gym.real.sim_robot import Drive
+from vpf_gym.real.sim_robot import SimDrive
 from vpf_gym.vision.camera import Camera
 
 logger = logging.getLogger(__name__)
@@ -298,7 +299,7 @@ class SyntheticSource(FrameSource):
 
     def __init__(
         self,
-        drive: Drive,
+        drive: SimDrive,
         camera: Camera,
         floor: object,
         fps: float = 30.0,

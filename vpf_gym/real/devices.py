@@ -3,14 +3,14 @@
 Each device runs in its own thread behind a real OS transport -- a pseudo-terminal pair
 (``os.openpty``; the host opens ``device.url``, a ``/dev/pts/N`` path, exactly like
 ``/dev/rfcomm0``) or a TCP socket (``socket://127.0.0.1:PORT``) -- and drives a
-:class:`~vpf_gym.real.sim_robot.SimDrive` in real time:
+:class:`~vpf_gym.real.sim_robot.SimDrive` (the simulator's pymunk robot) in real time:
 
 * :class:`SimEV3Brick` interprets LEGO direct commands (the subset the EV3 link uses
   plus a few neighbours), including the time limit of ``opOUTPUT_TIME_SPEED``: a motor
   whose run time is over brakes by itself.
 * :class:`SimBridgeFirmware` runs :class:`~vpf_gym.real.bridge_protocol.BridgeCore`,
-  the same state machine as ``firmware/bridge_core.c``, with its watchdog, and the
-  PI wheel loop of the drive model.
+  the same state machine as ``firmware/bridge_core.c``, with its watchdog; the wheel
+  PID is the robot's own.
 
 Fault injection (:class:`Faults`, changeable while running): garbage bytes and
 corrupted bytes on replies, corrupted host bytes, replies split into pieces or merged
@@ -50,7 +50,7 @@ from dataclasses import dataclass
 from vpf_gym.config import RobotConfig
 from vpf_gym.real import bridge_protocol as bp
 from vpf_gym.real import ev3_protocol as ev3
-from vpf_gym.real.sim_robot import Drive, SimDrive
+from vpf_gym.real.sim_robot import SimDrive
 
 logger = logging.getLogger(__name__)
 
@@ -207,7 +207,7 @@ class SimDevice:
 
     def __init__(
         self,
-        drive: Drive | None = None,
+        drive: SimDrive | None = None,
         robot: RobotConfig | None = None,
         transport: str = "pty",
         faults: Faults | None = None,
@@ -606,7 +606,7 @@ class SimEV3Brick(SimDevice):
 
 # ================================================================ bridge firmware
 class SimBridgeFirmware(SimDevice):
-    """The bridge firmware: :class:`BridgeCore`, its watchdog and the PI wheel loop."""
+    """The bridge firmware: :class:`BridgeCore` and its watchdog over the robot's wheel PID."""
 
     def __init__(
         self,

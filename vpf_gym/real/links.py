@@ -5,7 +5,8 @@
   (the EV3's USB port is a HID device, not a serial port).
 * :class:`BridgeLink` -- a microcontroller running the wheel PID loop and the bridge
   protocol (:mod:`vpf_gym.real.bridge_protocol`), e.g. ``"bridge:/dev/ttyACM0"``.
-* :class:`SimLink` -- the same interface over an in-process simulated robot, ``"sim"``.
+* :class:`SimLink` -- the same interface over the simulator's pymunk robot in-process,
+  ``"sim"``.
 
 The serial backends accept any pyserial URL through ``serial.serial_for_url``: a tty
 (``/dev/ttyUSB0``, ``/dev/rfcomm0``), a Windows ``COM3``, ``socket://host:port``,
@@ -54,7 +55,7 @@ from typing import Any
 from vpf_gym.config import RobotConfig
 from vpf_gym.real import bridge_protocol as bp
 from vpf_gym.real import ev3_protocol as ev3
-from vpf_gym.real.sim_robot import Drive, SimDrive
+from vpf_gym.real.sim_robot import SimDrive
 
 logger = logging.getLogger(__name__)
 
@@ -774,17 +775,19 @@ class BridgeLink(_SerialLink):
 
 # ================================================================ simulation
 class SimLink(Link):
-    """The link interface over an in-process :class:`~vpf_gym.real.sim_robot.SimDrive`.
+    """The link interface over an in-process :class:`~vpf_gym.real.sim_robot.SimDrive`,
+    the simulator's pymunk robot.
 
     The drive is advanced to the wall clock (``time.monotonic``) on every call, so it
-    behaves like a robot running in real time. Share ``drive`` with a synthetic camera
+    behaves like a robot running in real time; a STOP (or an expired lease) brakes its
+    wheels to rest. Share ``drive`` with a synthetic camera
     (:class:`~vpf_gym.real.camera_source.SyntheticSource`) for full dry runs.
     ``lease`` [s] emulates the device watchdog.
     """
 
     def __init__(
         self,
-        drive: Drive | None = None,
+        drive: SimDrive | None = None,
         robot: RobotConfig | None = None,
         lease: float = 0.25,
         clock: Callable[[], float] = time.monotonic,
