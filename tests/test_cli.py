@@ -15,7 +15,7 @@ import sys
 import numpy as np
 import pytest
 
-from vpf_gym import cli
+from vpf_gym import cli, cli_run
 from vpf_gym.metrics import Trace
 
 MODELS = os.path.join(os.path.dirname(os.path.dirname(__file__)), "models")
@@ -141,7 +141,7 @@ def test_policy_obs_type_comes_from_its_sidecar(tmp_path):
     )
     assert result.returncode == 1, result.stderr  # not completed in 3 steps
     first = result.stdout.splitlines()[0]
-    assert first == "PPO policy ppo_features on 'line' at v = 0.1 m/s, features obs"
+    assert first == "PPO policy ppo_features on 'line' at v = 0.1 m/s, state obs"
     assert (tmp_path / "ppo_features_line_v0.1.png").exists()
 
 
@@ -157,7 +157,7 @@ def test_policy_flags_that_contradict_the_sidecar_are_named(tmp_path):
         "--out",
         str(tmp_path),
     )
-    assert_one_line_error(result, "trained on --obs features", "not --obs rgb")
+    assert_one_line_error(result, "trained on --obs state", "not --obs rgb")
     gray = os.path.join(MODELS, "ppo_gray.zip")
     result = run_cli(
         "run",
@@ -199,7 +199,7 @@ def test_make_agent_checks_the_env_against_the_sidecar():
     from vpf_gym.evaluation import make_agent
 
     env = gym.make("VisualPathFollow-v0", path="line")  # rgb
-    with pytest.raises(ValueError, match=r"trained on obs_type 'features'.*has obs_type 'rgb'"):
+    with pytest.raises(ValueError, match=r"trained on obs_type 'state'.*has obs_type 'rgb'"):
         make_agent(f"ppo:{PPO_FEATURES}", env)
     with pytest.raises(ValueError, match="is a PPO policy"):
         make_agent(f"sac:{PPO_FEATURES}", env)
@@ -217,11 +217,12 @@ def test_without_the_rl_extra_the_error_says_what_to_install(monkeypatch, capsys
     from vpf_gym.evaluation import make_agent
 
     monkeypatch.setitem(sys.modules, "stable_baselines3", None)  # import fails
-    env = gym.make("VisualPathFollow-v0", obs_type="features", path="line")
+    env = gym.make("VisualPathFollow-v0", obs_type="state", path="line")
     with pytest.raises(gym.error.DependencyNotInstalled, match=r'pip install "vpf_gym\[rl\]"'):
         make_agent(f"ppo:{PPO_FEATURES}", env)
     env.close()
-    assert cli.main(["run", "--agent", f"ppo:{PPO_FEATURES}", *FAST]) == 2
+    # --obs left out: the policy's sidecar names it
+    assert cli.main(["run", "--agent", f"ppo:{PPO_FEATURES}", "--path", "line"]) == 2
     err = capsys.readouterr().err.strip()
     assert err.startswith("vpf-gym: error: loading the policy") and "\n" not in err
     assert err.endswith('pip install "vpf_gym[rl]"')
@@ -301,16 +302,16 @@ def _trace(visible, success=False, terminated=False, truncated=False):
 
 
 def test_outcome_sentences():
-    assert cli._outcome(_trace([1, 1, 1], success=True, terminated=True)) == (
+    assert cli_run._outcome(_trace([1, 1, 1], success=True, terminated=True)) == (
         "completed the path in 0.4 s"
     )
-    assert cli._outcome(_trace([1, 1, 0], terminated=True)) == (
+    assert cli_run._outcome(_trace([1, 1, 0], terminated=True)) == (
         "path lost after 0.4 s at 20 % of the path"
     )
-    assert cli._outcome(_trace([1, 1, 1, 1], truncated=True)) == (
+    assert cli_run._outcome(_trace([1, 1, 1, 1], truncated=True)) == (
         "not completed: stopped by the env's step limit after 0.6 s at 30 % of the path"
     )
-    assert cli._outcome(_trace([1, 1])) == (
+    assert cli_run._outcome(_trace([1, 1])) == (
         "not completed: stopped by --max-steps after 0.2 s at 10 % of the path"
     )
 
@@ -336,9 +337,9 @@ def test_seed_is_in_the_title_only_when_it_matters(tmp_path):
 
 
 def test_agent_labels_are_readable():
-    assert cli.agent_label("fc") == "FC (feasible NMPC)"
-    assert cli.agent_label(f"ppo:{PPO_FEATURES}") == "PPO policy ppo_features"
-    assert cli.agent_label(PPO_FEATURES) == "PPO policy ppo_features"  # algo from sidecar
+    assert cli_run.agent_label("fc") == "FC (feasible NMPC)"
+    assert cli_run.agent_label(f"ppo:{PPO_FEATURES}") == "PPO policy ppo_features"
+    assert cli_run.agent_label(PPO_FEATURES) == "PPO policy ppo_features"  # algo from sidecar
 
 
 # --------------------------------------------------------------------------- files
@@ -404,7 +405,7 @@ def test_train_rounds_up_visibly_and_the_bar_shows_the_real_total(tmp_path):
         "--steps 1024: rounded up to 2048 steps, a whole number of rollouts of 2048"
         in result.stdout
     )
-    meta = json.loads((tmp_path / "ppo_features.json").read_text())
+    meta = json.loads((tmp_path / "ppo_state.json").read_text())  # the default obs type
     assert meta["steps"] == 2048
     totals = {int(t) for t in re.findall(r"\d+/(\d+) \[", result.stderr)}
     assert totals == {2048}, result.stderr[-500:]
@@ -422,3 +423,39 @@ def test_steps_to_train():
     )
     assert steps_to_train(TrainConfig(algo="sac", steps=1001)) == (1001, 1)
     assert steps_to_train(TrainConfig(algo="sac", steps=1001, n_envs=2)) == (1002, 2)
+
+
+# --------------------------------------------------------------------------- the robot
+def test_run_on_the_robot_stack_records_and_replays(tmp_path):
+    """``--link sim --camera sim`` is a dry run of the robot stack; ``--record`` saves
+    it and ``--camera FILE.npz`` replays it with the same agent."""
+    file = str(tmp_path / "dry.npz")
+    common = ["--agent", "pid", "--link", "sim", "--max-steps", "4", "--out", str(tmp_path)]
+    result = run_cli("run", *common, "--camera", "sim", "--record", file)
+    assert result.returncode == 1, result.stderr  # 4 steps do not complete a path
+    assert "robot link sim" in result.stdout.splitlines()[0]
+    assert f"wrote {file} (5 frames)" in result.stdout
+    assert os.path.exists(tmp_path / "pid_paper_v0.1.png")
+    replay = run_cli("run", *common, "--camera", file)
+    assert replay.returncode == 1, replay.stderr
+    rows = list(csv.DictReader(open(tmp_path / "pid_paper_v0.1.csv", encoding="utf-8")))
+    recorded = np.load(file)["Z"]
+    assert np.allclose([float(r["Z [m]"]) for r in rows], recorded[: len(rows)], atol=1e-12)
+
+
+@pytest.mark.parametrize(
+    ("args", "phrases"),
+    [
+        (["--camera", "0"], ["--camera and --calibration", "need --link"]),
+        (["--link", "sim", "--video", "x.mp4"], ["--video", "--record"]),
+        (["--link", "sim", "--record", "x.txt"], [".npz file", "x.txt"]),
+        (["--link", "sim", "--obs", "state"], ["'state'", "ground truth", "features"]),
+        (["--link", "sim", "--camera", "nofile.npz"], ["cannot read the recording"]),
+        (["--link", "nosuch:port"], ["link"]),
+    ],
+)
+def test_robot_run_bad_input_is_one_line_and_exit_2(tmp_path, args, phrases):
+    assert_one_line_error(
+        run_cli("run", "--agent", "pid", "--max-steps", "2", "--out", str(tmp_path), *args),
+        *phrases,
+    )

@@ -14,7 +14,7 @@ from vpf_gym.paths import Path
 
 def plot_episode(
     trace: Trace,
-    path: Path,
+    path: Path | None,
     filename: str | os.PathLike[str],
     title: str = "",
     z_bound: float = PAPER_BOUNDS[0],
@@ -28,7 +28,7 @@ def plot_episode(
 
 def episode_figure(
     trace: Trace,
-    path: Path,
+    path: Path | None,
     title: str = "",
     z_bound: float = PAPER_BOUNDS[0],
     theta_bound: float = PAPER_BOUNDS[1],
@@ -39,6 +39,7 @@ def episode_figure(
     paper's bounds, (c) the control actions v and omega, (d) the agent's compute time
     per frame [ms].
 
+    ``path`` None (the real robot has no map) leaves the path out of panel (a).
     ``horizon`` = H [m] (``env.unwrapped.camera.H``) also draws the look-ahead point
     P + H x_R, the centre of the horizon line, where Z, theta_r and the progress are
     measured: it reaches the path's end while the robot P is still H behind.
@@ -53,10 +54,22 @@ def episode_figure(
     fig = Figure(figsize=(13, 8.5), layout="constrained")
     grid = fig.add_gridspec(2, 3, height_ratios=(1.2, 1))
     ax = fig.add_subplot(grid[0, :])
-    ax.plot(path.xy[:, 0], path.xy[:, 1], "-", color="0.6", lw=5, alpha=0.6, label="path")
-    ax.plot(*path.xy[-1], "ks", ms=6, label="path end")
-    ax.plot(trace["x"], trace["y"], "-", color="tab:red", lw=1.2, label="robot P")
-    ax.plot(trace["x"][-1], trace["y"][-1], "o", color="tab:red", ms=4)
+    if path is not None:
+        ax.plot(path.xy[:, 0], path.xy[:, 1], "-", color="0.6", lw=5, alpha=0.6, label="path")
+        ax.plot(*path.xy[-1], "ks", ms=6, label="path end")
+    if "x" not in trace:  # the real robot: no map, no pose
+        ax.text(
+            0.5,
+            0.5,
+            "no pose on the robot (no map): see the errors below",
+            ha="center",
+            va="center",
+            transform=ax.transAxes,
+        )
+        ax.set_axis_off()
+    else:
+        ax.plot(trace["x"], trace["y"], "-", color="tab:red", lw=1.2, label="robot P")
+        ax.plot(trace["x"][-1], trace["y"][-1], "o", color="tab:red", ms=4)
     if horizon is not None and "heading" in trace:
         ahead_x = trace["x"] + horizon * np.cos(trace["heading"])
         ahead_y = trace["y"] + horizon * np.sin(trace["heading"])
@@ -73,7 +86,8 @@ def episode_figure(
     ax.set_aspect("equal", adjustable="datalim")
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
-    ax.legend(loc="best", framealpha=0.9)
+    if "x" in trace:
+        ax.legend(loc="best", framealpha=0.9)
     ax.set_title(title or "trajectory")
 
     ax = fig.add_subplot(grid[1, 0])

@@ -456,7 +456,7 @@ class VisualPathFollowEnv(gym.Env[Observation, np.ndarray]):
     def _observe(self, truth: dict[str, Any]) -> Observation:
         kind = self._core.obs.image
         image = self._camera_image(kind == "gray") if kind else None
-        if self._core.obs.estimate:
+        if image is not None and self._core.obs.estimate:
             self._core.estimate(image)
         self._observed_image = image  # for camera_image() / render(), until the robot moves
         true = (truth["Z"], truth["theta_r"], truth["curvature"])

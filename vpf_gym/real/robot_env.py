@@ -17,10 +17,9 @@ import gymnasium as gym
 import numpy as np
 from gymnasium.envs.registration import EnvSpec
 
-from vpf_gym.config import CameraConfig, RobotConfig, TaskConfig
-from vpf_gym.envs.actions import make_action_type
-from vpf_gym.envs.observations import make_observation_type
-from vpf_gym.envs.task import TaskSpec, pose_on_path, reward_terms
+from vpf_gym.config import RobotConfig, TaskConfig
+from vpf_gym.envs.core import TaskCore
+from vpf_gym.envs.task import pose_on_path
 from vpf_gym.kinematics import forward_kinematics
 from vpf_gym.real.camera_source import CameraError, Frame, FrameSource, VideoFileSource
 from vpf_gym.real.links import Link, SimLink, open_link
@@ -70,9 +69,10 @@ class RealRobotEnv(gym.Env):
 
     Identical to ``VisualPathFollow-v0`` (``vpf_gym.envs.observations``): ``rgb``,
     ``gray``, ``features`` or ``dict``, with the image size of the calibration. The
-    ``features`` are *measured*: ``[Z, theta_r, c]`` from ``vision.features.extract``
-    (the last visible values are held while the path is not visible) and ``[v, omega]``
-    from the wheel speeds via eqs 2-3.
+    ``features`` mean what they mean on the simulator: ``[Z, theta_r, c]`` from
+    ``vision.features.extract`` (the last visible values are held while the path is not
+    visible) and ``[v, omega]`` from the wheel speeds via eqs 2-3. ``state`` (the
+    simulator's ground truth) does not exist here and is refused.
 
     ## Rewards
 
@@ -109,9 +109,10 @@ class RealRobotEnv(gym.Env):
 
     ## Safety
 
-    ``close()``, the context-manager exit, SIGINT (when built in the main thread; the
-    previous handler then runs, so Ctrl-C still raises ``KeyboardInterrupt``) and
-    interpreter exit (``atexit``) all send STOP. Each command is a lease (``lease`` [s],
+    ``close()``, the context-manager exit, SIGINT, SIGTERM and SIGHUP (when built in the
+    main thread; the previous handler then runs, so Ctrl-C still raises
+    ``KeyboardInterrupt`` and a SIGTERM still ends the process) and interpreter exit
+    (``atexit``) all send STOP. Each command is a lease (``lease`` [s],
     default ``dt + 0.1``): the device stops the motors by itself if the host goes silent.
 
     ## Errors
@@ -124,8 +125,9 @@ class RealRobotEnv(gym.Env):
     ## Arguments
 
     ``link`` (spec string ``"ev3:/dev/rfcomm0"``, ``"bridge:socket://host:5000"``,
-    ``"sim"`` or a :class:`Link`), ``camera`` (webcam index, video file path,
-    ``"sim"`` or a :class:`FrameSource`), ``calibration`` (path of a ``vpf-gym
+    ``"sim"`` or a :class:`Link`), ``camera`` (webcam index, video file path, a
+    recording ``FILE.npz`` of :class:`vpf_gym.recording.Recorder`, replayed one frame
+    per step, ``"sim"`` or a :class:`FrameSource`), ``calibration`` (path of a ``vpf-gym
     calibrate`` file or a :class:`Camera`; default: the ideal camera of
     ``CameraConfig()``, for dry runs), ``obs_type``, ``action_type``, ``robot``,
     ``task`` and TaskConfig fields (``speed``, ``dt``, ``path``), ``lost_frames`` (3),
@@ -140,7 +142,8 @@ class RealRobotEnv(gym.Env):
     ``"paper"``; :class:`~vpf_gym.real.camera_source.SyntheticSource`) through the
     calibration, and the default reset routine puts the robot on the path at
     ``task.start_s`` with Z = ``task.start_offset`` (:class:`SimReset`) instead of
-    asking an operator. The dry run's path is ``env.sim_path``.
+    asking an operator. The dry run's path is ``env.sim_path``; its ``info`` also has the
+    simulated robot's ``pose`` (x, y, psi).
 
     ## Version History
 
@@ -197,21 +200,19 @@ class RealRobotEnv(gym.Env):
             if dry_camera and calibration is None
             else self._load_camera(calibration)
         )
-        self.action_type = action_type
-        self._action = make_action_type(action_type, self.robot_config, self.task.speed)
-        cam_cfg = CameraConfig(width=self.camera.width, height=self.camera.height)
-        self._obs = make_observation_type(obs_type, cam_cfg, self.robot_config)
-        self.action_space = self._action.space()
-        self.observation_space = self._obs.space()
-        self.task_spec = TaskSpec(
-            camera=self.camera,
-            robot=self.robot_config,
-            speed=self.task.speed,
-            dt=self.task.dt,
-            action_type=action_type,
-            obs_type=obs_type,
-            view_window=self.task.view_window,
-        )  # what agents read, as on the simulator
+        self.action_type, self.obs_type = action_type, obs_type
+        self._core = TaskCore(
+            self.task,
+            self.robot_config,
+            self.camera,
+            obs_type,
+            action_type,
+            type(self).__name__,
+            has_truth=False,
+        )
+        self.action_space = self._core.action_space
+        self.observation_space = self._core.observation_space
+        self.task_spec = self._core.spec  # what agents read, as on the simulator
         self.lost_frames = lost_frames
         self.link_timeout = link_timeout
         self.camera_timeout = camera_timeout
@@ -236,19 +237,34 @@ class RealRobotEnv(gym.Env):
                 self.task.start_s,
                 self.task.start_offset,
             )
+        if reset_routine is None and type(self.source).__name__ == "RecordingSource":
+            reset_routine = _replay_reset  # the recording starts where it started
         self.reset_routine = reset_routine or operator_reset()
 
         self._closed = False
         self._install_safety(handle_sigint)
         self._frame: Frame | None = None
-        self._held = np.zeros(3)  # last visible (Z, theta_r, c)
         self._lost = 0
         self._deadline = time.monotonic()
         self._last_fresh = time.monotonic()
-        self._prev_action = np.zeros(self.action_space.shape)
         self._steps = 0
         self._frame_timeouts = 0
-        self._features_fn = _features_function()
+
+    @property
+    def compute_delay(self) -> float:
+        """[s] Extra delay from a frame to its command, in [0, 10] s (default 0).
+
+        On the robot the agent's own computing time is real already; a non-zero value
+        (``task.compute_delay``, or ``env.set_wrapper_attr("compute_delay", d)``) holds
+        each command back by d more, to test an agent's margin. With d >= Ts steps
+        overrun and the camera's newest frame is used, so frames are dropped as on a
+        slow computer.
+        """
+        return self._core.compute_delay
+
+    @compute_delay.setter
+    def compute_delay(self, delay: float) -> None:
+        self._core.compute_delay = delay
 
     # ------------------------------------------------------------------ construction
     @staticmethod
@@ -273,6 +289,10 @@ class RealRobotEnv(gym.Env):
             )
         if isinstance(camera, str) and camera.strip().lower() == "sim":
             return self._synthetic_camera()
+        if isinstance(camera, str) and camera.endswith(".npz"):
+            from vpf_gym.recording import RecordingSource
+
+            return RecordingSource(camera)  # a Recorder's file, replayed frame by frame
         if isinstance(camera, str) and not camera.startswith("/dev/"):
             return VideoFileSource(camera)
         from vpf_gym.real.camera_source import WebcamSource
@@ -349,6 +369,7 @@ class RealRobotEnv(gym.Env):
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
         self.link.stop()
+        self._core.start()
         self.reset_routine(self)
         deadline = time.monotonic() + self.reset_timeout
         features = None
@@ -368,10 +389,8 @@ class RealRobotEnv(gym.Env):
                 f"the path is not visible after the reset routine ({reason}); "
                 "place the robot so that the tape crosses the image centre row"
             )
-        self._held = np.array([features.Z, features.theta_r, features.curvature])
         self._lost = 0
         self._steps = 0
-        self._prev_action = np.zeros(self.action_space.shape)
         now = time.monotonic()
         self._deadline = now
         self._last_fresh = now
@@ -380,8 +399,9 @@ class RealRobotEnv(gym.Env):
         return self._observe(), info
 
     def step(self, action):
-        command = self._action.to_command(action)  # raises ValueError on NaN / inf
-        a = command.action
+        command = self._core.command(action)  # raises ValueError on NaN / inf
+        if self._core.compute_delay > 0:
+            time.sleep(self._core.compute_delay)  # the modelled compute time (property)
         self.link.send_wheel_refs(*command.wheel_refs)
         # Fixed-rate schedule on the monotonic clock; an overrun re-anchors the schedule
         # instead of trying to catch up with a burst of short steps.
@@ -402,11 +422,7 @@ class RealRobotEnv(gym.Env):
             self._frame_timeouts += 1
         features = self._extract(self._frame.image) if fresh else None  # type: ignore[union-attr]
         if features is not None:
-            if features.visible:
-                self._held = np.array([features.Z, features.theta_r, features.curvature])
-                self._lost = 0
-            else:
-                self._lost += 1
+            self._lost = 0 if self._core.estimator.visible else self._lost + 1
         self._steps += 1
 
         state = self.link.latest_state()
@@ -421,20 +437,18 @@ class RealRobotEnv(gym.Env):
             self.link.stop()
 
         v, _ = self._velocities()
-        z, theta_r = float(self._held[0]), float(self._held[1])
+        z, theta_r, _ = self._core.estimator.held
         # No map of the path here: P_r's progress is estimated from the speed along it.
-        terms = reward_terms(
-            self.task.reward,
-            self.task_spec.reward_scale,
-            v * math.cos(theta_r) * self.task.dt,
-            z,
-            theta_r,
-            float(np.abs(a - self._prev_action).sum()),
-            terminated,
-        )
-        self._prev_action = a
+        progress = v * math.cos(theta_r) * self.task.dt
+        terms = self._core.reward(progress, z, theta_r, command.action, terminated)
         info = self._info(features, command, now, fresh, overrun, fault, terms)
         return self._observe(), float(sum(terms.values())), terminated, truncated, info
+
+    def camera_image(self) -> np.ndarray:
+        """The last camera frame, RGB uint8 (height, width, 3) at the calibration's size."""
+        if self._frame is None:
+            raise RuntimeError("call reset() first: no camera frame yet")
+        return self._image(gray=False).copy()
 
     def render(self):
         if self.render_mode == "rgb_array" and self._frame is not None:
@@ -474,7 +488,7 @@ class RealRobotEnv(gym.Env):
             image = cv2.resize(
                 image, (self.camera.width, self.camera.height), interpolation=cv2.INTER_AREA
             )
-        return self._features_fn(image, self.camera, window=self.task.view_window)
+        return self._core.estimate(image)
 
     def _velocities(self) -> tuple[float, float]:
         state = self.link.latest_state()
@@ -483,10 +497,9 @@ class RealRobotEnv(gym.Env):
         return forward_kinematics(state.speed1, state.speed2, self.robot_config)
 
     def _observe(self):
-        image = self._image(self._obs.gray) if self._obs.needs_image else None
-        v, omega = self._velocities()
-        features = np.array([*self._held, v, omega])
-        return self._obs.observe(image, features)
+        kind = self._core.obs.image
+        image = self._image(kind == "gray") if kind else None
+        return self._core.observe(image, self._velocities())
 
     def _info(
         self,
@@ -501,11 +514,12 @@ class RealRobotEnv(gym.Env):
         state = self.link.latest_state()
         v, omega = self._velocities()
         st = self.link.stats
-        return {
-            "Z": float(self._held[0]),
-            "theta_r": float(self._held[1]),
-            "curvature": float(self._held[2]),
-            "path_visible": bool(features is not None and features.visible),
+        z, theta_r, curvature = (float(x) for x in self._core.estimator.held)
+        info = {
+            "Z": z,
+            "theta_r": theta_r,
+            "curvature": curvature,
+            "path_visible": bool(features is not None and self._core.estimator.visible),
             "v": v,
             "omega": omega,
             "wheel_speeds": np.array([state.speed1, state.speed2]) if state else np.zeros(2),
@@ -526,12 +540,14 @@ class RealRobotEnv(gym.Env):
             "time": self._steps * self.task.dt,
             "reward_terms": dict(terms),
         }
+        if isinstance(self.link, SimLink):  # a dry run knows where its robot is
+            snap = self.link.drive.snapshot()
+            info["pose"] = np.array([snap.x, snap.y, snap.psi])
+        return info
 
 
-def _features_function() -> Callable[..., Any]:
-    from vpf_gym.vision.features import extract
-
-    return extract
+def _replay_reset(env: RealRobotEnv) -> None:
+    """Reset routine of a replayed recording: nothing to place."""
 
 
 class SimReset:

@@ -10,6 +10,7 @@ import argparse
 import dataclasses
 from typing import Any
 
+from vpf_gym.cli_types import positive_int
 from vpf_gym.rl.config import (
     ALGOS,
     DEFAULT_OBS_TYPE,
@@ -47,13 +48,6 @@ def _train_cmd(args: argparse.Namespace) -> int:
     return 0
 
 
-def _positive_int(text: str) -> int:
-    value = int(text)
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be an integer >= 1, got {value}")
-    return value
-
-
 def register_cli(subparsers: Any) -> None:
     """Add ``vpf-gym train`` (SB3 PPO/SAC on random paths, see :func:`vpf_gym.rl.train`)."""
     p = subparsers.add_parser(
@@ -67,7 +61,7 @@ def register_cli(subparsers: Any) -> None:
     p.add_argument("--obs", default=DEFAULT_OBS_TYPE, choices=OBS_TYPES, help=OBS_HELP)
     p.add_argument(
         "--steps",
-        type=_positive_int,
+        type=positive_int,
         default=200_000,
         help="env steps over all envs, rounded up to whole rollouts (PPO on state or "
         "features: 4 envs x 512 steps = 2048)",
@@ -83,5 +77,5 @@ def register_cli(subparsers: Any) -> None:
         help="camera image size [px] (the input of gray/rgb, what the vision module reads "
         "for features); None: 128 x 96",
     )
-    p.add_argument("--threads", type=_positive_int, default=1, help="torch CPU threads")
+    p.add_argument("--threads", type=positive_int, default=1, help="torch CPU threads")
     p.set_defaults(func=_train_cmd)
