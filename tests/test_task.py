@@ -57,3 +57,35 @@ def test_both_envs_describe_the_task_alike_through_wrappers():
         assert (other.speed, other.dt, other.action_type) == (0.08, 0.2, "omega")
         assert other.camera.H == pytest.approx(spec.camera.H)
         assert other.reward_scale == (0.1, 0.8)
+
+
+def test_the_dry_run_camera_sees_the_simulators_floor():
+    """``camera="sim"`` renders the simulator's floor: the same first frame."""
+    from vpf_gym.real.robot_env import RealRobotEnv
+
+    sim = gym.make("VisualPathFollow-v0", path="paper", start_offset=0.02)
+    sim_obs, _ = sim.reset(seed=0)
+    with RealRobotEnv(link="sim", camera="sim", path="paper", start_offset=0.02) as real:
+        real_obs, info = real.reset(seed=0)
+    assert np.array_equal(real_obs, sim_obs)
+    assert info["Z"] == pytest.approx(0.02, abs=0.003)  # the vision estimate
+
+
+@pytest.mark.parametrize(
+    ("env_id", "kwargs"),
+    [("VisualPathFollow-v0", {}), ("vpf_gym/RealRobot-v0", {"link": "sim", "camera": "sim"})],
+)
+def test_an_fc_agent_from_env_runs_unchanged_on_both_backends(env_id, kwargs):
+    from vpf_gym.mpc_agents import FeasibleNMPC
+
+    env = gym.make(env_id, path="paper", **kwargs)
+    try:
+        agent = FeasibleNMPC.from_env(env, compile=False)
+        obs, info = env.reset(seed=0)
+        for _ in range(15):  # 3 s on the paper path's first bend
+            obs, _, terminated, truncated, info = env.step(agent.predict(obs)[0])
+            assert not (terminated or truncated)
+            assert abs(info["Z"]) < 0.03 and abs(info["theta_r"]) < 0.3
+        assert agent.controller.counters.as_dict()["failures"] == 0
+    finally:
+        env.close()
