@@ -146,7 +146,7 @@ def _sigint_and_atexit_send_stop() -> None:
         assert dev.drive.snapshot().ref1 == 0.0
         env.step(np.array([0.0], np.float32))
         assert dev.drive.snapshot().ref1 != 0.0
-        env._atexit()  # what the interpreter runs at exit
+        env._guard._at_exit()  # what the interpreter runs at exit
         assert env.link.stats.stop_acks == acks + 2
         assert dev.drive.snapshot().ref1 == 0.0
 

@@ -19,6 +19,7 @@ from vpf_gym.config import (
 from vpf_gym.envs.actions import WheelCommand
 from vpf_gym.envs.core import TaskCore
 from vpf_gym.envs.ground import FLOOR_TEXTURE_STD, Floor, perturb_image
+from vpf_gym.envs.ground_truth import horizon_truth, reached_end
 from vpf_gym.envs.observations import Observation
 from vpf_gym.envs.task import pose_on_path
 from vpf_gym.envs.world import DiffDriveRobot
@@ -463,40 +464,11 @@ class VisualPathFollowEnv(gym.Env[Observation, np.ndarray]):
         return self._core.observe(image, self._measured, true)
 
     def _ground_truth(self, previous: dict[str, Any] | None) -> dict[str, Any]:
-        """Z, theta_r, c and s at P_r, the crossing of the horizon line nearest the axis."""
-        x, y, theta = self.robot.pose
-        x_r = np.array([math.cos(theta), math.sin(theta)])
-        y_r = np.array([-x_r[1], x_r[0]])
-        centre = np.array([x, y]) + self.camera.H * x_r
-        y_min, y_max = self.camera.horizon_y_range
-        reach = max(abs(y_min), abs(y_max))
-        visible = [c for c in self.path.line_crossings(centre, y_r, reach) if y_min <= c.t <= y_max]
-        if visible:
-            best = min(visible, key=lambda c: abs(c.t))
-            s, z = best.s, -best.t
-        else:
-            # Not in view: report the nearest path point to the horizon centre instead.
-            s = float(self.path.project(centre)[0])
-            z = -float((self.path.position(s) - centre) @ y_r)
-        theta_r = _wrap(theta - float(self.path.heading(s)))
-        in_view = bool(visible)
-        window = self.task.view_window
-        if in_view and window is not None:
-            # The paper's calibrated view (section 4): outside it the path is lost.
-            in_view = abs(z) <= window[0] and abs(theta_r) <= window[1]
-        return {
-            "Z": float(z),
-            "theta_r": theta_r,
-            "curvature": float(self.path.curvature(s)),
-            "s": float(s),
-            "visible": in_view,
-            "horizon_centre": centre,
-        }
+        """Z, theta_r, c and s at P_r (:func:`~vpf_gym.envs.ground_truth.horizon_truth`)."""
+        return horizon_truth(self.path, self.robot.pose, self.camera, self.task.view_window)
 
     def _reached_end(self, truth: dict[str, Any], prev_s: float) -> bool:
-        """P_r arrived (continuously, not by a branch jump) within tolerance of the end."""
-        near_end = truth["s"] >= self.path.length - self.task.end_tolerance
-        return bool(near_end and prev_s >= 0.5 * self.path.length)
+        return reached_end(self.path, truth["s"], prev_s, self.task.end_tolerance)
 
     def _info(
         self,
@@ -525,8 +497,3 @@ class VisualPathFollowEnv(gym.Env[Observation, np.ndarray]):
             "time": self._steps * self.task.dt,
             "reward_terms": dict(terms),
         }
-
-
-def _wrap(angle: float) -> float:
-    """Wrap an angle [rad] to (-pi, pi]."""
-    return math.atan2(math.sin(angle), math.cos(angle))

@@ -2,14 +2,11 @@
 
 from __future__ import annotations
 
-import atexit
 import logging
 import math
-import signal
-import threading
 import time
 import weakref
-from collections.abc import Callable, Mapping
+from collections.abc import Mapping
 from typing import Any
 
 import cv2
@@ -19,15 +16,15 @@ from gymnasium.envs.registration import EnvSpec
 
 from vpf_gym.config import RobotConfig, TaskConfig
 from vpf_gym.envs.core import TaskCore
-from vpf_gym.envs.task import pose_on_path
 from vpf_gym.kinematics import forward_kinematics
-from vpf_gym.real.camera_source import CameraError, Frame, FrameSource, VideoFileSource
+from vpf_gym.real.camera_choice import is_sim, load_camera, open_source
+from vpf_gym.real.camera_source import CameraError, Frame, FrameSource
 from vpf_gym.real.links import Link, SimLink, open_link
+from vpf_gym.real.resets import ResetRoutine, SimReset, operator_reset, replay_reset
+from vpf_gym.real.safety import StopGuard
 from vpf_gym.vision.camera import Camera
 
 logger = logging.getLogger(__name__)
-
-ResetRoutine = Callable[["RealRobotEnv"], None]
 
 
 class RealRobotError(RuntimeError):
@@ -36,15 +33,6 @@ class RealRobotError(RuntimeError):
 
 class ResetError(RealRobotError):
     """The reset routine finished but the camera does not see the path (or no frames)."""
-
-
-def operator_reset(prompt: Callable[[str], str] = input) -> ResetRoutine:
-    """Default reset routine: ask the operator to place the robot, wait for Enter."""
-
-    def routine(env: RealRobotEnv) -> None:
-        prompt("vpf_gym: place the robot at the start of the path, then press Enter ")
-
-    return routine
 
 
 class RealRobotEnv(gym.Env):
@@ -193,12 +181,11 @@ class RealRobotEnv(gym.Env):
             "vpf_gym/RealRobot-v0", "vpf_gym.real.robot_env:RealRobotEnv", nondeterministic=True
         )
 
-        dry_camera = isinstance(camera, str) and camera.strip().lower() == "sim"
         # the synthetic camera *is* the ideal camera: no calibration needed or warned about
         self.camera = (
             Camera.from_config()
-            if dry_camera and calibration is None
-            else self._load_camera(calibration)
+            if is_sim(camera) and calibration is None
+            else load_camera(calibration)
         )
         self.action_type, self.obs_type = action_type, obs_type
         self._core = TaskCore(
@@ -223,9 +210,9 @@ class RealRobotEnv(gym.Env):
         if isinstance(link, str) and link.strip().lower() != "sim":
             options.setdefault("lease", self.task.dt + 0.1)
         self.link = open_link(link, **options)
-        self.sim_path = None  # the dry run's path (camera="sim")
         try:
-            self.source = self._open_camera(camera)
+            # sim_path: the dry run's path (camera="sim"), else None
+            self.source, self.sim_path = open_source(camera, self.camera, self.link, self.task)
         except BaseException:
             self.link.close()
             raise
@@ -238,11 +225,14 @@ class RealRobotEnv(gym.Env):
                 self.task.start_offset,
             )
         if reset_routine is None and type(self.source).__name__ == "RecordingSource":
-            reset_routine = _replay_reset  # the recording starts where it started
+            reset_routine = replay_reset  # the recording starts where it started
         self.reset_routine = reset_routine or operator_reset()
 
         self._closed = False
-        self._install_safety(handle_sigint)
+        # STOP at exit and on SIGINT/SIGTERM/SIGHUP; a weak reference, so the guard does
+        # not keep an abandoned env (and its link) alive
+        ref = weakref.ref(self)
+        self._guard = StopGuard(lambda: _stop_if_open(ref), signals=handle_sigint)
         self._frame: Frame | None = None
         self._lost = 0
         self._deadline = time.monotonic()
@@ -267,104 +257,6 @@ class RealRobotEnv(gym.Env):
         self._core.compute_delay = delay
 
     # ------------------------------------------------------------------ construction
-    @staticmethod
-    def _load_camera(calibration: str | Camera | None) -> Camera:
-        if calibration is None:
-            logger.warning(
-                "RealRobotEnv: no calibration given, using the ideal camera of "
-                "CameraConfig() (fine for dry runs, not for a real robot)"
-            )
-            return Camera.from_config()
-        if isinstance(calibration, Camera):
-            return calibration
-        return Camera.load(calibration)
-
-    def _open_camera(self, camera: int | str | FrameSource) -> FrameSource:
-        if isinstance(camera, FrameSource):
-            return camera
-        if isinstance(camera, bool) or not isinstance(camera, (int, str)):
-            raise TypeError(
-                "camera must be a webcam index, a video file path, 'sim' or a FrameSource, "
-                f"got {camera!r}"
-            )
-        if isinstance(camera, str) and camera.strip().lower() == "sim":
-            return self._synthetic_camera()
-        if isinstance(camera, str) and camera.endswith(".npz"):
-            from vpf_gym.recording import RecordingSource
-
-            return RecordingSource(camera)  # a Recorder's file, replayed frame by frame
-        if isinstance(camera, str) and not camera.startswith("/dev/"):
-            return VideoFileSource(camera)
-        from vpf_gym.real.camera_source import WebcamSource
-
-        # the driver may pick another mode: one of another aspect ratio than the
-        # calibration is a CameraError (naming both sizes), never a silent resize
-        return WebcamSource(
-            camera,
-            width=self.camera.width,
-            height=self.camera.height,
-            fps=30,
-            size_source="calibration's",
-        )
-
-    def _synthetic_camera(self) -> FrameSource:
-        """``camera="sim"``: the view of the SimLink's robot on a floor with ``task.path``."""
-        from vpf_gym.envs.ground import Floor
-        from vpf_gym.paths import make_path
-        from vpf_gym.real.camera_source import SyntheticSource
-
-        if not isinstance(self.link, SimLink):
-            raise ValueError(
-                'camera="sim" renders the simulated robot of link="sim" (a SimLink); '
-                f"with link {self.link!r} pass a webcam index, a video file or a FrameSource"
-            )
-        path = make_path(self.task.path, np.random.default_rng(0), self.task.path_options)
-        width = path.line_width or self.task.line_width
-        floor = Floor(path, width, np.random.default_rng(0))
-        self.sim_path = path
-        return SyntheticSource(self.link.drive, self.camera, floor)
-
-    def _install_safety(self, handle_sigint: bool) -> None:
-        ref = weakref.ref(self)
-
-        def stop_at_exit() -> None:
-            env = ref()
-            if env is not None and not env._closed:
-                env.link.stop()
-
-        self._atexit = stop_at_exit
-        atexit.register(stop_at_exit)
-        # SIGINT (Ctrl-C), SIGTERM (kill, systemd, a job scheduler) and SIGHUP (the
-        # terminal or ssh session went away) send STOP, then chain to the handler that
-        # was there: a Python callable is called; SIG_DFL does the default (SIGINT:
-        # KeyboardInterrupt; SIGTERM/SIGHUP: the process dies by the signal); SIG_IGN
-        # stays ignored after the STOP. A handler installed outside Python (getsignal
-        # None) can neither be chained to nor restored: that signal is left alone.
-        # signum -> (previous handler, ours), for close() to restore
-        self._signal_handlers: dict[int, tuple[Any, Any]] = {}
-        if not handle_sigint or threading.current_thread() is not threading.main_thread():
-            return
-        names = ("SIGINT", "SIGTERM", "SIGHUP")  # SIGHUP does not exist on Windows
-        for signum in [getattr(signal, n) for n in names if hasattr(signal, n)]:
-            previous = signal.getsignal(signum)
-            if previous is None:
-                continue
-
-            def on_signal(signum: int, frame: Any, previous: Any = previous) -> None:
-                env = ref()
-                if env is not None and not env._closed:
-                    env.link.stop()
-                if callable(previous):
-                    previous(signum, frame)
-                elif previous == signal.SIG_DFL:
-                    if signum == signal.SIGINT:
-                        raise KeyboardInterrupt
-                    signal.signal(signum, signal.SIG_DFL)
-                    signal.raise_signal(signum)  # terminates, as without the env
-
-            self._signal_handlers[signum] = (previous, on_signal)
-            signal.signal(signum, on_signal)
-
     # ------------------------------------------------------------------ gym API
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
@@ -464,12 +356,7 @@ class RealRobotEnv(gym.Env):
             self.link.close()
         finally:
             self.source.close()
-            atexit.unregister(self._atexit)
-            if threading.current_thread() is threading.main_thread():
-                for signum, (previous, ours) in self._signal_handlers.items():
-                    # only if still ours: a handler installed after the env's stays
-                    if signal.getsignal(signum) is ours:
-                        signal.signal(signum, previous)
+            self._guard.release()
 
     # ------------------------------------------------------------------ helpers
     def _image(self, gray: bool) -> np.ndarray:
@@ -546,34 +433,10 @@ class RealRobotEnv(gym.Env):
         return info
 
 
-def _replay_reset(env: RealRobotEnv) -> None:
-    """Reset routine of a replayed recording: nothing to place."""
-
-
-class SimReset:
-    """Reset routine for dry runs: put the simulated robot at a pose on the path.
-
-    ``pose`` is (x, y, psi) in the world frame; :meth:`on_path` computes the pose whose
-    horizon line crosses ``path`` at arc length ``s`` with Z = ``offset`` [m] (eq 4).
-    Waits for the drive to stand still, then for a frame taken after the move.
-    """
-
-    def __init__(self, drive: Any, pose: tuple[float, float, float]) -> None:
-        self.drive = drive
-        self.pose = pose
-
-    @classmethod
-    def on_path(
-        cls, drive: Any, path: Any, camera: Camera, s: float = 0.05, offset: float = 0.0
-    ) -> SimReset:
-        return cls(drive, pose_on_path(path, s, camera.H, offset))
-
-    def __call__(self, env: RealRobotEnv) -> None:
+def _stop_if_open(ref: weakref.ReferenceType[RealRobotEnv]) -> None:
+    env = ref()
+    if env is not None and not env._closed:
         env.link.stop()
-        self.drive.set_pose(*self.pose)
-        # frames already captured (or being rendered) may predate the move: skip two
-        env.source.read(timeout=0.0)
-        env.source.read(timeout=0.5)
 
 
 __all__ = [
