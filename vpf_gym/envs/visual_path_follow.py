@@ -436,7 +436,11 @@ class VisualPathFollowEnv(gym.Env[Observation, np.ndarray]):
             return np.repeat(image[:, :, None], 3, axis=2)
         return image.copy()
 
-    def _camera_image(self, gray: bool) -> np.ndarray:
+    def _camera_image(
+        self, gray: bool, pose: tuple[float, float, float] | None = None
+    ) -> np.ndarray:
+        """The observed camera image at ``pose`` (default: the robot's), with the
+        configured camera jitter and photometric randomization drawn from np_random."""
         rnd, rng = self.randomization, self.np_random
         camera = self.camera
         if rnd.camera_jitter > 0:
@@ -447,7 +451,9 @@ class VisualPathFollowEnv(gym.Env[Observation, np.ndarray]):
                     tilt=float(np.clip(cfg.tilt + rng.normal(0.0, rnd.camera_jitter), 0.05, 1.5)),
                 )
             )
-        image = self.floor.camera_image(camera, self.robot.pose, gray=gray)
+        if pose is None:
+            pose = self.robot.pose
+        image = self.floor.camera_image(camera, pose, gray=gray)
         if rnd.image_noise or rnd.blur or rnd.brightness or rnd.contrast:
             image = perturb_image(
                 image, rng, rnd.image_noise, rnd.blur, rnd.brightness, rnd.contrast

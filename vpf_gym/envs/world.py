@@ -49,6 +49,7 @@ Ts = 0.2 s one count is 0.087 rad/s of wheel speed, 20 times finer than per tick
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import pymunk
 
@@ -56,6 +57,72 @@ from vpf_gym.config import RobotConfig
 from vpf_gym.kinematics import forward_kinematics
 
 GRAVITY = 9.81  # [m/s^2]
+
+
+class TickConstants(NamedTuple):
+    """The constants of one inner-loop tick, derived once from a :class:`RobotConfig`.
+
+    Both implementations of the tick read them from here: the scalar
+    :meth:`DiffDriveRobot._step_tick` (plain floats, the fast path for one robot) and the
+    batched :meth:`vpf_gym.envs.batch_world.RobotBatch.tick` (NumPy over N robots), which
+    repeats its equations in the same order, so the two agree bit for bit.
+    """
+
+    dt: float  # [s] tick length, 1 / control_rate
+    r: float  # [m] wheel radius
+    jw: float  # [kg m^2] rotor + gear inertia at the wheel
+    kp: float  # [PWM per rad/s] PID proportional gain
+    ki: float  # [PWM per rad] PID integral gain
+    kd: float  # [PWM s per rad] PID derivative gain
+    stall: float  # [N m] motor stall torque at the wheel
+    w_nl: float  # [rad/s] motor no-load speed
+    mass: float  # [kg]
+    half: float  # [m] half the track width
+    k_diag: float  # [s/kg] diagonal of the implicit tyre-solve matrix K
+    k_off: float  # [s/kg] off-diagonal of K
+    det: float  # [(s/kg)^2] determinant of K
+    f_max: float  # [N] Coulomb limit of each wheel's longitudinal force, mu m g / 2
+    f_lat_max: float  # [N] Coulomb limit of the lateral force at the axle, mu m g
+    res: float  # [rad/count] encoder resolution; 0: ideal encoders
+    window: int  # [ticks] count-difference window k of the speed estimate
+    quantum: float  # [rad/s] speed of one count over the window, res / (k dt)
+
+
+def tick_constants(cfg: RobotConfig) -> TickConstants:
+    """The tick constants of ``cfg`` (see :class:`TickConstants` and the module docstring).
+
+    The tyre solve (step 3): with a = 1/m + (l/2)^2/I and b = 1/m - (l/2)^2/I,
+    K = dt [[r^2/Jw + a, b], [b, r^2/Jw + a]] maps the wheel forces to the change of
+    slip over the tick.
+    """
+    dt = 1.0 / cfg.control_rate
+    half = cfg.track_width / 2.0
+    r, jw = cfg.wheel_radius, cfg.rotor_inertia
+    a = 1.0 / cfg.mass + half * half / cfg.inertia
+    b = 1.0 / cfg.mass - half * half / cfg.inertia
+    k_diag = dt * (r * r / jw + a)
+    k_off = dt * b
+    res, k = cfg.encoder_resolution, cfg.speed_window
+    return TickConstants(
+        dt=dt,
+        r=r,
+        jw=jw,
+        kp=cfg.pid_kp,
+        ki=cfg.pid_ki,
+        kd=cfg.pid_kd,
+        stall=cfg.motor_stall_torque,
+        w_nl=cfg.motor_no_load_speed,
+        mass=cfg.mass,
+        half=half,
+        k_diag=k_diag,
+        k_off=k_off,
+        det=k_diag**2 - k_off**2,
+        f_max=cfg.friction * cfg.mass * GRAVITY / 2.0,
+        f_lat_max=cfg.friction * cfg.mass * GRAVITY,
+        res=res,
+        window=k,
+        quantum=res / (k * dt),
+    )
 
 
 class DiffDriveRobot:
@@ -81,30 +148,16 @@ class DiffDriveRobot:
         self.space.gravity = (0.0, 0.0)
         self.body = pymunk.Body(cfg.mass, cfg.inertia)
         self.space.add(self.body)
-        self.tick = 1.0 / cfg.control_rate  # [s]
-        # Constants of the implicit tyre solve, see _step_tick.
-        self._half = half = cfg.track_width / 2.0
-        r, jw, dt = cfg.wheel_radius, cfg.rotor_inertia, self.tick
-        a = 1.0 / cfg.mass + half * half / cfg.inertia
-        b = 1.0 / cfg.mass - half * half / cfg.inertia
-        self._k_diag = dt * (r * r / jw + a)
-        self._k_off = dt * b
-        self._det = self._k_diag**2 - self._k_off**2
-        self._f_max = cfg.friction * cfg.mass * GRAVITY / 2.0  # [N] per wheel
-        self._f_lat_max = cfg.friction * cfg.mass * GRAVITY  # [N] at the axle
-        self._constants = (
-            r,
-            jw,
-            cfg.pid_kp,
-            cfg.pid_ki,
-            cfg.pid_kd,
-            cfg.motor_stall_torque,
-            cfg.motor_no_load_speed,
-            cfg.mass,
-        )
+        # One definition of the tick's constants, shared with the batched tick
+        # (vpf_gym.envs.batch_world.RobotBatch): same parameters, same derived values.
+        k = self.constants = tick_constants(cfg)
+        self.tick = k.dt  # [s]
+        self._half = k.half
+        self._k_diag, self._k_off, self._det = k.k_diag, k.k_off, k.det
+        self._f_max, self._f_lat_max = k.f_max, k.f_lat_max
+        self._constants = (k.r, k.jw, k.kp, k.ki, k.kd, k.stall, k.w_nl, k.mass)
         # Encoder model: resolution [rad/count], window k [ticks], speed quantum [rad/s].
-        res, k = cfg.encoder_resolution, cfg.speed_window
-        self._encoder = (res, k, res / (k * self.tick))
+        self._encoder = (k.res, k.window, k.quantum)
         self.reset(0.0, 0.0, 0.0)
 
     def reset(self, x: float, y: float, theta: float) -> None:
