@@ -77,3 +77,146 @@ def test_batched_ground_truth_matches_horizon_truth():
                 assert out[key][i] == pytest.approx(truth[key], abs=1e-9)
             visible += int(truth["visible"])
     assert 0 < visible < 8 * num  # both cases were exercised
+
+
+def _policy(info, k, num):
+    """Follow the path on the true errors for 60 steps, then turn hard (the path is
+    lost, so every sub-env autoresets), then follow again: long episodes and resets."""
+    if 60 <= k < 75:
+        return np.full((num, 1), 1.0, dtype=np.float32)
+    a = -8.0 * info["Z"] - 2.0 * info["theta_r"] + 0.05 * np.sin(0.3 * k + np.arange(num))
+    return np.clip(a, -1, 1).astype(np.float32)[:, None]
+
+
+def _gap(a, b):
+    if isinstance(a, dict):
+        return max(_gap(a[key], b[key]) for key in a)
+    return float(np.abs(np.asarray(a, float) - np.asarray(b, float)).max())
+
+
+@pytest.mark.parametrize(
+    "kwargs",
+    [
+        {"obs_type": "state", "path": "random"},
+        {"obs_type": "state", "action_type": "unicycle"},
+        {"obs_type": "rgb", "path": "random", "randomization": {"image_noise": 3.0}},
+        {"obs_type": "features"},
+        {"obs_type": "dict", "path": "random"},
+    ],
+)
+def test_sub_env_i_equals_a_single_env_with_seed_plus_i(kwargs):
+    """Sub-env i of the vector env and gym.make's single env reset with seed + i, given
+    the same actions, see the same observations, rewards and episode ends for 200
+    steps, random paths and autoresets (next-step mode) included."""
+    import gymnasium as gym
+
+    import vpf_gym  # noqa: F401
+
+    num, seed = 3, 11
+    vec = gym.make_vec("VisualPathFollow-v0", num_envs=num, **kwargs)
+    singles = [gym.make("VisualPathFollow-v0", **kwargs) for _ in range(num)]
+    obs, info = vec.reset(seed=seed)
+    for i, env in enumerate(singles):
+        o, _ = env.reset(seed=seed + i)
+        assert _gap(o, {k: v[i] for k, v in obs.items()} if isinstance(obs, dict) else obs[i]) == 0
+    done = np.zeros(num, dtype=bool)
+    resets, longest, length = 0, 0, np.zeros(num, dtype=int)
+    for k in range(200):
+        action = _policy(info, k, num)
+        if vec.unwrapped.action_type == "unicycle":
+            action = np.hstack([np.full((num, 1), 0.3, np.float32), action])
+        obs, reward, terminated, truncated, info = vec.step(action)
+        for i, env in enumerate(singles):
+            if done[i]:
+                o, _ = env.reset()
+                r, term, trunc = 0.0, False, False
+                resets += 1
+                length[i] = 0
+            else:
+                o, r, term, trunc, _ = env.step(action[i])
+                length[i] += 1
+                longest = max(longest, length[i])
+            o_vec = {key: v[i] for key, v in obs.items()} if isinstance(obs, dict) else obs[i]
+            if isinstance(o, dict) or o.dtype == np.uint8:
+                assert _gap(o, o_vec) <= 1, (k, i)  # within one grey level
+            else:
+                assert _gap(o, o_vec) <= 1e-6, (k, i)
+            assert reward[i] == pytest.approx(r, abs=1e-9)
+            assert (terminated[i], truncated[i]) == (term, trunc), (k, i)
+            done[i] = term or trunc
+    assert resets >= num and longest >= 50  # long episodes and autoresets were tested
+    vec.close()
+
+
+def test_make_vec_returns_the_native_env_with_gymnasium_conventions():
+    import gymnasium as gym
+    from gymnasium.vector import AutoresetMode
+
+    import vpf_gym
+    from vpf_gym.envs.vector import VisualPathFollowVectorEnv
+
+    vec = gym.make_vec("VisualPathFollow-v0", num_envs=4, obs_type="state")
+    assert isinstance(vec, VisualPathFollowVectorEnv)
+    assert vec.metadata["autoreset_mode"] is AutoresetMode.NEXT_STEP
+    assert vec.max_episode_steps == vpf_gym.MAX_EPISODE_STEPS
+    obs, info = vec.reset(seed=0)
+    assert obs in vec.observation_space and obs.shape == (4, 5)
+    assert info["_Z"].all() and info["Z"].shape == (4,)
+    again, _ = vec.reset(seed=0)
+    assert np.array_equal(obs, again)  # seeded reset is deterministic
+
+
+def test_autoreset_and_truncation_match_gymnasiums_sync_vector_env():
+    """Same obs, rewards, terminated, truncated as SyncVectorEnv of the single env
+    (Gymnasium's reference for next-step autoreset), with a short time limit."""
+    import gymnasium as gym
+
+    import vpf_gym  # noqa: F401
+
+    kwargs = {"obs_type": "state", "max_episode_steps": 25}
+    native = gym.make_vec("VisualPathFollow-v0", num_envs=3, **kwargs)
+    sync = gym.make_vec("VisualPathFollow-v0", num_envs=3, vectorization_mode="sync", **kwargs)
+    a_obs, info = native.reset(seed=4)
+    b_obs, _ = sync.reset(seed=4)
+    truncations = 0
+    for k in range(80):
+        action = _policy(info, k, 3)
+        a_obs, a_r, a_te, a_tr, info = native.step(action)
+        b_obs, b_r, b_te, b_tr, _ = sync.step(action)
+        assert _gap(a_obs, b_obs) <= 1e-6
+        np.testing.assert_allclose(a_r, b_r, atol=1e-9)
+        assert np.array_equal(a_te, b_te) and np.array_equal(a_tr, b_tr)
+        truncations += int(a_tr.sum())
+    assert truncations >= 3
+
+
+def test_shared_floor_and_reset_mask():
+    import gymnasium as gym
+
+    import vpf_gym  # noqa: F401
+
+    vec = gym.make_vec("VisualPathFollow-v0", num_envs=3, obs_type="gray")
+    obs, _ = vec.reset(seed=0)
+    floors = {id(env.floor) for env in vec.unwrapped.envs}
+    assert len(floors) == 1  # one raster for a fixed path
+    stepped, *_ = vec.step(np.zeros((3, 1), np.float32))
+    again, _ = vec.reset(options={"reset_mask": np.array([True, False, False])})
+    assert np.array_equal(again[1:], stepped[1:])  # the others keep their observation
+
+
+def test_bad_arguments_and_actions_raise_errors_naming_them():
+    from vpf_gym.envs.vector import VisualPathFollowVectorEnv
+
+    for bad in (0, -2, 2.5, "4", True):
+        with pytest.raises(ValueError, match="num_envs must be an integer >= 1"):
+            VisualPathFollowVectorEnv(num_envs=bad, obs_type="state")
+    with pytest.raises(TypeError, match="unknown VisualPathFollowEnv argument"):
+        VisualPathFollowVectorEnv(num_envs=2, obs_typo="state")
+    with pytest.raises(ValueError, match="compute_delay"):
+        VisualPathFollowVectorEnv(num_envs=2, obs_type="state", compute_delay=0.4)
+    vec = VisualPathFollowVectorEnv(num_envs=2, obs_type="state")
+    vec.reset(seed=0)
+    with pytest.raises(ValueError, match=r"sub-env\(s\) \[1\]"):
+        vec.step(np.array([[0.0], [np.nan]], np.float32))
+    with pytest.raises(ValueError, match="shape"):
+        vec.step(np.zeros((3, 1), np.float32))

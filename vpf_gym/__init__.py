@@ -4,6 +4,10 @@
 ``vpf_gym/RealRobot-v0`` (the real robot, :class:`vpf_gym.real.RealRobotEnv`; a dry run
 without hardware: ``gym.make("vpf_gym/RealRobot-v0", link="sim", camera="sim")``) with
 Gymnasium, lazily, by string entry point, so importing the package stays cheap.
+``gym.make_vec("VisualPathFollow-v0", num_envs=N, **kwargs)`` returns the native vector
+env :class:`vpf_gym.envs.vector.VisualPathFollowVectorEnv` (its ``vector_entry_point``;
+``vectorization_mode="sync"`` or ``"async"`` still gives Gymnasium's wrappers of N
+single envs).
 """
 
 from gymnasium.envs.registration import register, registry
@@ -18,6 +22,7 @@ if "VisualPathFollow-v0" not in registry:
     register(
         id="VisualPathFollow-v0",
         entry_point="vpf_gym.envs.visual_path_follow:VisualPathFollowEnv",
+        vector_entry_point="vpf_gym.envs.vector:VisualPathFollowVectorEnv",
         max_episode_steps=MAX_EPISODE_STEPS,
     )
 

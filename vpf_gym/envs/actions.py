@@ -56,6 +56,47 @@ class ActionType:
     def to_command(self, action: np.ndarray | float) -> WheelCommand:
         raise NotImplementedError
 
+    def validate_batch(self, actions: np.ndarray) -> np.ndarray:
+        """:meth:`validate` for an (N, size) batch (row i: sub-env i); raises
+        ``ValueError`` naming the shape or the sub-envs with non-finite actions."""
+        a = np.asarray(actions, dtype=np.float64)
+        if a.ndim == 1 and self.size == 1:
+            a = a[:, None]
+        if a.ndim != 2 or a.shape[1] != self.size:
+            raise ValueError(
+                f"{self.name!r} actions must have shape (num_envs, {self.size}) with values "
+                f"in [-1, 1], got shape {np.shape(actions)}"
+            )
+        bad = ~np.all(np.isfinite(a), axis=1)
+        if bad.any():
+            raise ValueError(
+                f"actions must be finite; NaN or infinite values for sub-env(s) "
+                f"{np.nonzero(bad)[0].tolist()}"
+            )
+        return np.clip(a, -1.0, 1.0)
+
+    def batch_command(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`to_command` of (N, size) clipped actions, in arrays: (v [m/s] (N,),
+        omega [rad/s] (N,), wheel_refs [rad/s] (2, N)), the same operations as the
+        scalar path (eqs 41-42), so each row equals its :meth:`to_command` exactly."""
+        raise NotImplementedError
+
+    def _batch_from_velocities(
+        self, v: np.ndarray, omega: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Eq 41 then eq 42 (:func:`inverse_kinematics`) on arrays."""
+        robot = self.robot
+        omega = np.clip(omega, -robot.omega_max, robot.omega_max)
+        half = robot.track_width / 2.0
+        refs = np.stack(
+            [(v + half * omega) / robot.wheel_radius, (v - half * omega) / robot.wheel_radius]
+        )
+        peak = np.abs(refs).max(axis=0)
+        over = peak > robot.wheel_speed_limit
+        if over.any():
+            refs[:, over] = refs[:, over] * (robot.wheel_speed_limit / peak[over])
+        return v, omega, refs
+
     def to_action(self, v: float, omega: float) -> np.ndarray:
         """The normalised action (float32, clipped to [-1, 1]) that commands (v [m/s],
         omega [rad/s]): the inverse of :meth:`to_command` inside the action's range."""
@@ -79,6 +120,10 @@ class OmegaAction(ActionType):
         a = self.validate(action)
         return self._from_velocities(self.speed, float(a[0]) * self.robot.omega_max, a)
 
+    def batch_command(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        v = np.full(len(actions), float(self.speed))
+        return self._batch_from_velocities(v, actions[:, 0] * self.robot.omega_max)
+
     def to_action(self, v: float, omega: float) -> np.ndarray:
         return self._clipped(omega / self.robot.omega_max)  # v is the task's, fixed
 
@@ -93,6 +138,11 @@ class UnicycleAction(ActionType):
         a = self.validate(action)
         return self._from_velocities(
             float(a[0]) * self.robot.v_max, float(a[1]) * self.robot.omega_max, a
+        )
+
+    def batch_command(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        return self._batch_from_velocities(
+            actions[:, 0] * self.robot.v_max, actions[:, 1] * self.robot.omega_max
         )
 
     def to_action(self, v: float, omega: float) -> np.ndarray:
@@ -110,6 +160,11 @@ class WheelsAction(ActionType):
         w1, w2 = (float(x) * self.robot.wheel_speed_limit for x in a)
         v, omega = forward_kinematics(w1, w2, self.robot)
         return WheelCommand(v, omega, (w1, w2), a)
+
+    def batch_command(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        refs = actions.T * self.robot.wheel_speed_limit
+        v1, v2 = self.robot.wheel_radius * refs[0], self.robot.wheel_radius * refs[1]
+        return 0.5 * (v1 + v2), (v1 - v2) / self.robot.track_width, refs
 
     def to_action(self, v: float, omega: float) -> np.ndarray:
         w1, w2 = inverse_kinematics(v, saturate_omega(omega, self.robot), self.robot)
