@@ -18,7 +18,7 @@ from vpf_gym.cli_run import add_run_parser
 from vpf_gym.cli_types import comma_list, non_negative_float, positive_float, positive_int
 
 # Modules that add subcommands; each has register_cli(subparsers).
-PLUGINS = ("vpf_gym.rl", "vpf_gym.real.calibration")
+PLUGINS = ("vpf_gym.rl", "vpf_gym.real.calibration", "vpf_gym.sweep.cli")
 
 
 EXIT_CODES = """exit codes:

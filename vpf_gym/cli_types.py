@@ -41,3 +41,28 @@ def non_negative_float(text: str) -> float:
     if not value >= 0 or math.isinf(value):
         raise argparse.ArgumentTypeError(f"must be a number >= 0, got {text}")
     return value
+
+
+def int_ranges(text: str) -> list[int]:
+    """``"0,1,5-7"`` -> ``[0, 1, 5, 6, 7]``: comma-separated integers and inclusive
+    ranges ``a-b`` (a <= b), in the order given."""
+    out: list[int] = []
+    for item in (x.strip() for x in text.split(",")):
+        if not item:
+            continue
+        first, dash, last = item.partition("-")
+        try:
+            if not dash:
+                out.append(int(item))
+                continue
+            lo, hi = int(first), int(last)
+        except ValueError:
+            raise argparse.ArgumentTypeError(
+                f"expected integers or ranges a-b separated by commas, got {item!r}"
+            ) from None
+        if lo > hi:
+            raise argparse.ArgumentTypeError(f"range {item!r} is empty (a-b needs a <= b)")
+        out.extend(range(lo, hi + 1))
+    if not out:
+        raise argparse.ArgumentTypeError(f"no integers in {text!r}")
+    return out

@@ -1,0 +1,88 @@
+"""The Ray backend of :func:`vpf_gym.sweep.run_cells`: one Ray task per cell.
+
+Local by default: Ray is started in this process with ``num_cpus=workers`` (one CPU per
+task, so ``workers`` cells run at once) and shut down after; with ``address`` the
+sweep joins that cluster. A Ray session that is already initialised is used as it is
+and left running. Ray's own output stays out of the terminal: no dashboard, worker
+logs not forwarded to the driver, Ray's loggers at ERROR.
+
+A task whose worker process died is rerun by Ray (``max_retries``), as is one that
+raised an exception of :data:`~vpf_gym.sweep.runner.TRANSIENT`; a cell still failing
+after that is returned as failed with Ray's error.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import math
+import os
+import sys
+from collections.abc import Callable, Iterator, Sequence
+from typing import Any
+
+from vpf_gym.sweep.runner import TRANSIENT, Outcome, call_cell
+
+
+@contextlib.contextmanager
+def _driver_path() -> Iterator[None]:
+    """``PYTHONPATH`` = the driver's ``sys.path`` while the local Ray starts: its workers
+    inherit it, so they import what the driver imports (as a forked process pool does),
+    e.g. cell functions in tests/ or a benchmark's folder. Restored after."""
+    old = os.environ.get("PYTHONPATH")
+    os.environ["PYTHONPATH"] = os.pathsep.join(p for p in sys.path if p)
+    try:
+        yield
+    finally:
+        if old is None:
+            del os.environ["PYTHONPATH"]
+        else:
+            os.environ["PYTHONPATH"] = old
+
+
+@contextlib.contextmanager
+def ray_session(workers: int, address: str | None = None) -> Iterator[Any]:
+    """The ``ray`` module with a connected session: the current one if Ray is already
+    initialised, else a new local instance (``num_cpus=workers``) or a connection to the
+    cluster at ``address``, shut down on exit."""
+    import ray
+
+    if ray.is_initialized():
+        yield ray
+        return
+    quiet: dict[str, Any] = {"log_to_driver": False, "logging_level": logging.ERROR}
+    if address:
+        ray.init(address=address, **quiet)
+    else:
+        with _driver_path():
+            ray.init(num_cpus=workers, include_dashboard=False, **quiet)
+    try:
+        yield ray
+    finally:
+        ray.shutdown()
+
+
+def run_on_ray(
+    fn: Callable[..., Any],
+    items: Sequence[tuple[int, Any]],
+    workers: int,
+    address: str | None,
+    max_retries: int,
+) -> Iterator[Outcome]:
+    """Submit every ``(index, cell)`` as a task; yield each outcome as it finishes."""
+    with ray_session(workers, address) as ray:
+        task = ray.remote(num_cpus=1, max_retries=max_retries, retry_exceptions=list(TRANSIENT))(
+            call_cell
+        )
+        fn_ref = ray.put(fn)
+        index = {task.remote(fn_ref, cell): i for i, cell in items}
+        pending = list(index)
+        while pending:
+            ready, pending = ray.wait(pending, num_returns=1)
+            for ref in ready:
+                try:
+                    status, value, seconds = ray.get(ref)
+                except ray.exceptions.RayError as exc:  # worker died, or TRANSIENT retries spent
+                    text = " ".join(str(exc).split())
+                    status, value, seconds = "failed", f"{type(exc).__name__}: {text}", math.nan
+                yield index[ref], status, value, seconds
