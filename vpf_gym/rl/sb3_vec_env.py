@@ -66,13 +66,14 @@ class GymnasiumVecEnv(VecEnv):
         for i in range(self.num_envs):
             infos[i]["TimeLimit.truncated"] = bool(truncated[i] and not terminated[i])
         if dones.any():
-            for i in np.nonzero(dones)[0]:
-                infos[i]["terminal_observation"] = _row(obs, int(i))
+            finished = [int(j) for j in np.nonzero(dones)[0]]
+            for j in finished:
+                infos[j]["terminal_observation"] = _row(obs, j)
             fresh, reset_info = self.venv.reset(options={"reset_mask": dones})
             obs = _merge_rows(obs, fresh, dones)
             reset_list = _info_list(reset_info, self.num_envs)
-            for i in np.nonzero(dones)[0]:
-                self.reset_infos[i] = reset_list[i]
+            for j in finished:
+                self.reset_infos[j] = reset_list[j]
         return obs, np.asarray(rewards, dtype=np.float32), dones, infos
 
     def close(self) -> None:
