@@ -295,7 +295,8 @@ def add_run_parser(
         "--agent",
         default="fc",
         help="nc, sc, fc (NMPC: nominal, stable, feasible), nc_eq, sc_eq, fc_eq "
-        "(regulating theta_r to the curve equilibrium), pid, pure_pursuit, "
+        "(regulating theta_r to the curve equilibrium), pid, pure_pursuit, distilled_fc "
+        "(FC distilled into an MLP, models/distilled_fc.npz), "
         "or <algo>:<model.zip> / <model.zip>, a Stable-Baselines3 policy with its JSON "
         "sidecar <model>.json (which names the algorithm and the observation type)",
     )

@@ -47,6 +47,12 @@ def _baseline(name: str) -> Callable[..., Any]:
     return build
 
 
+def _distilled(env: gym.Env, **kwargs: Any) -> Any:
+    from vpf_gym.distilled import DistilledFC
+
+    return DistilledFC.from_env(env, **kwargs)
+
+
 AGENTS: dict[str, Callable[..., Any]] = {
     "nc": _nmpc("nc"),
     "sc": _nmpc("sc"),
@@ -57,6 +63,8 @@ AGENTS: dict[str, Callable[..., Any]] = {
     "fc_eq": _nmpc("fc", "equilibrium"),
     "pid": _baseline("PIDController"),
     "pure_pursuit": _baseline("PurePursuit"),
+    # FC distilled into a small MLP (models/distilled_fc.npz; benchmarks/distill_fc.py).
+    "distilled_fc": _distilled,
 }
 
 
@@ -132,7 +140,8 @@ def make_agent(name: str, env: gym.Env, **kwargs: Any) -> Any:
     """Build an agent for ``env`` by name.
 
     ``nc``, ``sc``, ``fc`` (the paper's NMPC), ``nc_eq``, ``sc_eq``, ``fc_eq`` (the same
-    regulating theta_r to the curve's equilibrium), ``pid``, ``pure_pursuit``, or a
+    regulating theta_r to the curve's equilibrium), ``pid``, ``pure_pursuit``,
+    ``distilled_fc`` (FC distilled into an MLP, :mod:`vpf_gym.distilled`), or a
     saved Stable-Baselines3 policy: ``<algo>:<file.zip>`` (``ppo:models/ppo.zip``) or
     just ``<file.zip>``. A policy is loaded by :func:`vpf_gym.rl.load_policy` from its
     ``.zip`` and JSON sidecar (which names the algorithm and the observation type); an

@@ -1,0 +1,70 @@
+"""``distilled_fc``: the paper's FC NMPC distilled into a small MLP, run in plain NumPy.
+
+:class:`DistilledFC` is a :class:`vpf_gym.agents.FrameAgent` like FC itself: it reads
+the frame with the same :class:`~vpf_gym.agents.FeatureReader` (the vision module for
+images, or a ``features`` vector), holds its last command when the path is not visible,
+saturates to ``omega_max`` and maps omega to the env's action. Only :meth:`decide`
+differs: instead of an SQP solve it evaluates one
+:class:`~vpf_gym.distilled.policy.MLPPolicy`, a few small matrix products and ``tanh``
+in NumPy (torch is needed to train it, not to run it).
+
+The policy's inputs are named in its weights file, each something the agent sees:
+
+* ``Z`` [m], ``theta_r`` [rad], ``curvature`` [1/m]: the frame's features, the ones FC
+  uses (FC holds c constant over its horizon, as the paper does);
+* ``speed`` [m/s]: the agent's forward speed v, a fixed setting of the task (FC's
+  model uses it too);
+* ``prev_omega`` [rad/s]: the agent's own previous command (FC's warm start carries
+  its previous plan from frame to frame).
+
+Weights: ``models/distilled_fc.npz`` at the repository's top (written by
+``benchmarks/distill_fc.py``; its JSON sidecar ``models/distilled_fc.json`` says how it
+was trained).
+
+To the platform model (:func:`vpf_gym.platform.agent_work`) a decision is one policy
+evaluation (``Work(evaluations=1)``): the agent has no solver report.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from vpf_gym.agents import FrameAgent, Observation
+from vpf_gym.config import PAPER_VIEW_WINDOW, RobotConfig
+from vpf_gym.distilled.policy import DEFAULT_WEIGHTS, INPUTS, MLPPolicy
+
+
+class DistilledFC(FrameAgent):
+    """FC's decisions from one :class:`MLPPolicy` evaluation per visible frame.
+
+    The arguments of :class:`vpf_gym.agents.FrameAgent`, plus ``weights``: a path to
+    an ``.npz`` file (default :data:`DEFAULT_WEIGHTS`) or an :class:`MLPPolicy`.
+    """
+
+    def __init__(
+        self,
+        H: float,
+        speed: float,
+        robot: RobotConfig | None = None,
+        camera: Any = None,
+        dt: float = 0.2,
+        action_type: str = "omega",
+        source: str = "auto",
+        view_window: tuple[float, float] | None = PAPER_VIEW_WINDOW,
+        vision_method: str = "lsq",
+        weights: str | MLPPolicy = DEFAULT_WEIGHTS,
+    ) -> None:
+        super().__init__(
+            H, speed, robot, camera, dt, action_type, source, view_window, vision_method
+        )
+        self.policy = weights if isinstance(weights, MLPPolicy) else MLPPolicy.load(weights)
+        self._pick = tuple(INPUTS.index(n) for n in self.policy.inputs)
+
+    def features(self, o: Observation) -> list[float]:
+        """The policy's raw inputs for a frame (in the order of ``policy.inputs``)."""
+        every = (o.Z, o.theta_r, o.curvature, self.speed, self._last_omega)  # = INPUTS
+        return [every[i] for i in self._pick]
+
+    def decide(self, o: Observation) -> float:
+        """One MLP evaluation: omega [rad/s] (saturated afterwards by eq 41)."""
+        return self.policy(self.features(o))
