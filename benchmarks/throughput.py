@@ -1,64 +1,99 @@
-"""Throughput of VisualPathFollow-v0 against baselines measured in the same run.
+"""Throughput of VisualPathFollow-v0, single and vectorised, against baselines in the same run.
 
-Measures steps per second of:
-  1. the default env (rgb observations, omega actions) with random actions, resets
-     included, through ``gymnasium.make`` (so with Gymnasium's standard wrappers);
-  2. the same env with ``obs_type="features"`` (no image);
-  3. a 2-worker ``AsyncVectorEnv`` of the default env (total env steps per second);
+Measures env steps per second (robot-steps for vector envs: vector steps x N) of:
+  1. the single env through ``gymnasium.make`` (so with Gymnasium's standard wrappers):
+     ``rgb`` (the default, 96 x 128 x 3 images; the baseline of every ratio), ``state``
+     (ground truth, no image) and ``features`` (a grey image and the vision module);
+  2. the native vector env (``gym.make_vec``, :class:`VisualPathFollowVectorEnv`) at
+     N = 1, 8, 64, 256 with ``state`` and ``rgb``, and ``features`` at N = 64;
+  3. Gymnasium's ``SyncVectorEnv`` (N = 8) and ``AsyncVectorEnv`` (2 workers) of the
+     single env, ``state`` and ``rgb``;
   4. the bare ``cv2.warpPerspective`` of one camera frame of our floor (the image part
      of a step, nothing else);
-  5. Gymnasium's ``CarRacing-v3`` (96 x 96 pixels) with random actions, when box2d is
-     installed.
-and prints them as ratios. Machines are noisy: compare ratios, not absolute numbers.
+  5. Gymnasium's ``CarRacing-v3`` (96 x 96 pixels) with random actions, if box2d is
+     installed (the table says so otherwise).
+It also reports the memory allocated per sub-env of the native vector env (tracemalloc:
+the floor raster is shared on a fixed path, one per sub-env on random paths).
+
+Every VisualPathFollow env is driven by the same policy: a proportional controller on
+the true errors in ``info`` (a = clip(-8 Z - 2 theta_r + noise, -1, 1), uniform noise of
++-0.3 from ``--seed``), so episodes last as they do for a working agent (to the path's
+end, then reset) rather than a few steps of random actions; resets are included.
+Machines are noisy: compare the ratios, which are measured in the same run.
 
 Usage:
-  python benchmarks/throughput.py [--steps 3000] [--seed 0] [--out benchmarks/results/throughput.md]
+  python benchmarks/throughput.py [--steps 3000] [--seed 0] [--repeats 2]
+                                  [--out benchmarks/results/throughput.md]
 
 Flags:
-  --steps   env steps per measurement (the warp is timed over 10x as many frames)
-  --seed    seed of the env resets and of the random actions
-  --out     Markdown file the table is written to
+  --steps   env steps per single-env measurement; vector envs run max(20, 2 x steps / N)
+            vector steps; the warp is timed over 10x as many frames
+  --seed    seed of the env resets and of the policy noise
+  --repeats rounds over all measurements; each row reports its best round (load noise)
+  --out     Markdown file for the table (a .json with the same numbers beside it)
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import platform
 import time
+import tracemalloc
+from collections.abc import Callable
+from typing import Any
 
 import cv2
 import gymnasium as gym
+import numpy as np
 
 import vpf_gym  # noqa: F401  (registers the env)
 
+ENV_ID = "VisualPathFollow-v0"
+NATIVE_SIZES = (1, 8, 64, 256)
 
-def steps_per_second(env: gym.Env, steps: int, seed: int) -> float:
-    env.action_space.seed(seed)
-    env.reset(seed=seed)
+
+def _policy(info: dict[str, Any], rng: np.random.Generator, shape: tuple[int, ...]) -> np.ndarray:
+    """P-control on the true (Z, theta_r) of ``info`` plus noise (scalar or batched)."""
+    z, th = np.asarray(info.get("Z", 0.0)), np.asarray(info.get("theta_r", 0.0))
+    a = -8.0 * z - 2.0 * th
+    return np.clip(a.reshape(shape) + rng.uniform(-0.3, 0.3, shape), -1, 1).astype(np.float32)
+
+
+def single_rate(make: Callable[[], gym.Env], steps: int, seed: int) -> float:
+    """Steps/s of one env, resets included."""
+    env = make()
+    rng = np.random.default_rng(seed)
+    _, info = env.reset(seed=seed)
+    shape = env.action_space.shape
     t0 = time.perf_counter()
     for _ in range(steps):
-        _, _, terminated, truncated, _ = env.step(env.action_space.sample())
+        _, _, terminated, truncated, info = env.step(_policy(info, rng, shape))
         if terminated or truncated:
-            env.reset()
-    return steps / (time.perf_counter() - t0)
+            _, info = env.reset()
+    rate = steps / (time.perf_counter() - t0)
+    env.close()
+    return rate
 
 
-def vector_steps_per_second(steps: int, seed: int, workers: int = 2) -> float:
-    envs = gym.vector.AsyncVectorEnv(
-        [lambda: gym.make("VisualPathFollow-v0") for _ in range(workers)]
-    )
-    envs.action_space.seed(seed)
-    envs.reset(seed=seed)
+def vector_rate(make: Callable[[], gym.vector.VectorEnv], steps: int, seed: int) -> float:
+    """Robot-steps/s (vector steps x N) of a vector env with its own autoreset."""
+    envs = make()
+    rng = np.random.default_rng(seed)
+    _, info = envs.reset(seed=seed)
+    shape = envs.action_space.shape
+    n_steps = max(20, 2 * steps // envs.num_envs)
+    envs.step(_policy(info, rng, shape))  # warm-up: first images, caches
     t0 = time.perf_counter()
-    for _ in range(steps // workers):
-        envs.step(envs.action_space.sample())  # autoreset inside
-    rate = (steps // workers) * workers / (time.perf_counter() - t0)
+    for _ in range(n_steps):
+        _, _, _, _, info = envs.step(_policy(info, rng, shape))
+    rate = n_steps * envs.num_envs / (time.perf_counter() - t0)
     envs.close()
     return rate
 
 
-def warp_per_second(frames: int, seed: int) -> float:
-    env = gym.make("VisualPathFollow-v0").unwrapped
+def warp_rate(frames: int, seed: int) -> float:
+    env = gym.make(ENV_ID).unwrapped
     env.reset(seed=seed)
     floor, camera = env.floor, env.camera
     m = floor.image_to_texel(camera, env.robot.pose)
@@ -76,61 +111,153 @@ def warp_per_second(frames: int, seed: int) -> float:
     return frames / (time.perf_counter() - t0)
 
 
+def car_racing_rate(steps: int, seed: int) -> float | None:
+    try:
+        env = gym.make("CarRacing-v3")
+    except gym.error.DependencyNotInstalled:
+        return None
+    env.action_space.seed(seed)
+    env.reset(seed=seed)
+    t0 = time.perf_counter()
+    for _ in range(steps):
+        _, _, terminated, truncated, _ = env.step(env.action_space.sample())
+        if terminated or truncated:
+            env.reset()
+    rate = steps / (time.perf_counter() - t0)
+    env.close()
+    return rate
+
+
+def memory_per_sub_env(num: int, seed: int, **kwargs: Any) -> float:
+    """[MB] Python/NumPy memory allocated per sub-env by building and resetting the
+    native vector env (tracemalloc peak over the construction and a reset)."""
+    tracemalloc.start()
+    envs = gym.make_vec(ENV_ID, num_envs=num, **kwargs)
+    envs.reset(seed=seed)
+    _, peak = tracemalloc.get_traced_memory()
+    tracemalloc.stop()
+    envs.close()
+    return peak / num / 1e6
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=3000, help="env steps per measurement")
-    parser.add_argument("--seed", type=int, default=0, help="seed of resets and actions")
+    parser.add_argument("--seed", type=int, default=0, help="seed of resets and policy noise")
+    parser.add_argument("--repeats", type=int, default=2, help="rounds; best of each row")
     parser.add_argument(
         "--out", default="benchmarks/results/throughput.md", help="Markdown file for the table"
     )
     args = parser.parse_args()
+    steps, seed = args.steps, args.seed
 
-    rows: list[tuple[str, float]] = []
-    default = steps_per_second(gym.make("VisualPathFollow-v0"), args.steps, args.seed)
-    rows.append(("VisualPathFollow-v0 (rgb 96x128, omega)", default))
-    rows.append(
+    def single(obs_type: str) -> Callable[[], float]:
+        return lambda: single_rate(lambda: gym.make(ENV_ID, obs_type=obs_type), steps, seed)
+
+    def vec(n: int, **kwargs: Any) -> Callable[[], float]:
+        return lambda: vector_rate(lambda: gym.make_vec(ENV_ID, num_envs=n, **kwargs), steps, seed)
+
+    measurements: list[tuple[str, Callable[[], float | None]]] = [
+        ("single env, rgb 96x128 (baseline)", single("rgb")),
+        ("single env, state (no image)", single("state")),
+        ("single env, features (grey image + vision)", single("features")),
+    ]
+    for obs_type in ("state", "rgb"):
+        measurements += [
+            (f"native vector env N={n}, {obs_type}", vec(n, obs_type=obs_type))
+            for n in NATIVE_SIZES
+        ]
+    measurements.append(("native vector env N=64, features", vec(64, obs_type="features")))
+    for obs_type in ("state", "rgb"):
+        for mode, n in (("sync", 8), ("async", 2)):
+            name = f"{'Sync' if mode == 'sync' else 'Async'}VectorEnv N={n}, {obs_type}"
+            measurements.append((name, vec(n, vectorization_mode=mode, obs_type=obs_type)))
+    measurements.append(
+        ("bare cv2.warpPerspective of one frame", lambda: warp_rate(10 * steps, seed))
+    )
+    measurements.append(
         (
-            "VisualPathFollow-v0 (features, no image)",
-            steps_per_second(
-                gym.make("VisualPathFollow-v0", obs_type="features"), args.steps, args.seed
-            ),
+            "CarRacing-v3 (96x96, random actions)",
+            lambda: car_racing_rate(max(200, steps // 10), seed),
         )
     )
-    rows.append(
-        (
-            "VisualPathFollow-v0, AsyncVectorEnv x2 (total)",
-            vector_steps_per_second(args.steps, args.seed),
-        )
-    )
-    warp = warp_per_second(10 * args.steps, args.seed)
-    rows.append(("bare cv2.warpPerspective of one frame", warp))
-    car = None
-    try:
-        car = steps_per_second(gym.make("CarRacing-v3"), max(200, args.steps // 10), args.seed)
-        rows.append(("CarRacing-v3 (96x96, random actions)", car))
-    except gym.error.DependencyNotInstalled:
-        pass
+    # Rounds over all measurements, best of each: a loaded machine slows some runs.
+    best: dict[str, float | None] = {}
+    for _ in range(args.repeats):
+        for name, measure in measurements:
+            rate = measure()
+            previous = best.get(name)
+            best[name] = rate if previous is None or (rate or 0) > previous else previous
+    rows = list(best.items())
+    baseline = best["single env, rgb 96x128 (baseline)"] or 1.0
+    warp = best["bare cv2.warpPerspective of one frame"] or 0.0
+    car = best["CarRacing-v3 (96x96, random actions)"]
+    native = {
+        o: {n: best[f"native vector env N={n}, {o}"] or 0.0 for n in NATIVE_SIZES}
+        for o in ("state", "rgb")
+    }
+    memory = {
+        "fixed path (paper), rgb": memory_per_sub_env(16, seed, obs_type="rgb"),
+        "random paths, rgb": memory_per_sub_env(16, seed, obs_type="rgb", path="random"),
+        "fixed path (paper), state": memory_per_sub_env(16, seed, obs_type="state"),
+    }
 
+    best_state = max(native["state"].values())
+    best_rgb = max(native["rgb"].values())
     lines = [
         "# Throughput",
         "",
-        f"Command: `python benchmarks/throughput.py --steps {args.steps} --seed {args.seed}`  ",
-        f"Machine: {platform.processor() or platform.machine()}, {platform.python_version()}, "
-        f"cv2 {cv2.__version__}, {cv2.getNumThreads()} OpenCV threads",
+        f"Command: `python benchmarks/throughput.py --steps {steps} --seed {seed} "
+        f"--repeats {args.repeats}`  ",
+        f"Machine: {platform.processor() or platform.machine()}, Python "
+        f"{platform.python_version()}, cv2 {cv2.__version__}, {cv2.getNumThreads()} OpenCV "
+        "threads, one process (AsyncVectorEnv: 2 workers)",
         "",
-        "| what | steps/s | ratio to default env |",
+        "Steps are robot-steps (a vector step of N sub-envs counts N); resets included; "
+        "policy: P-control on the true errors plus noise (see the script's docstring); "
+        f"each row the best of {args.repeats} rounds.",
+        "",
+        "| what | steps/s | ratio to single env rgb |",
         "|---|---|---|",
     ]
-    lines += [f"| {name} | {rate:,.0f} | {rate / default:.2f} |" for name, rate in rows]
-    lines.append("")
-    lines.append(f"- default env vs goal of 3,000 steps/s: {default / 3000:.2f}x")
+    for name, rate in rows:
+        if rate is None:
+            lines.append(f"| {name} | box2d not installed | - |")
+        else:
+            lines.append(f"| {name} | {rate:,.0f} | {rate / baseline:.2f} |")
+    lines += [
+        "",
+        f"- native vector env, best N, state: {best_state:,.0f} steps/s "
+        f"({best_state / 100_000:.2f}x the goal of 100,000)",
+        f"- native vector env, best N, rgb: {best_rgb:,.0f} steps/s "
+        f"({best_rgb / 15_000:.2f}x the goal of 15,000)",
+    ]
     if car:
-        lines.append(f"- default env vs CarRacing-v3: {default / car:.1f}x (goal >= 40x)")
-    lines.append(f"- bare warp vs default env: {warp / default:.1f}x (goal <= 3x)")
+        ratio = best_rgb / car
+        lines.append(
+            f"- native vector env rgb (best N) vs CarRacing-v3: {ratio:.0f}x (goal >= 100x)"
+        )
+    else:
+        lines.append("- CarRacing-v3: not measured, box2d is not installed (`pip install box2d`)")
+    lines.append(f"- bare warp vs single env rgb: {warp / baseline:.1f}x")
+    lines += ["", "Memory allocated per sub-env (N = 16, tracemalloc peak of build + reset):", ""]
+    lines += [f"- {name}: {mb:.2f} MB" for name, mb in memory.items()]
     text = "\n".join(lines) + "\n"
     print(text)
     with open(args.out, "w", encoding="utf-8") as f:
         f.write(text)
+    with open(args.out.rsplit(".", 1)[0] + ".json", "w", encoding="utf-8") as f:
+        json.dump(
+            {
+                "command": f"python benchmarks/throughput.py --steps {steps} --seed {seed} "
+                f"--repeats {args.repeats}",
+                "steps_per_s": {name: rate for name, rate in rows},
+                "baseline": "single env, rgb 96x128 (baseline)",
+                "memory_mb_per_sub_env": memory,
+            },
+            f,
+            indent=2,
+        )
 
 
 if __name__ == "__main__":

@@ -14,25 +14,16 @@ from vpf_gym.envs.batch_truth import HorizonBatch
 from vpf_gym.envs.batch_world import RobotBatch
 from vpf_gym.envs.ground import Floor
 from vpf_gym.envs.task import reward_terms
-from vpf_gym.envs.visual_path_follow import VisualPathFollowEnv
-
-INFO_KEYS = (
-    "Z",
-    "theta_r",
-    "curvature",
-    "s",
-    "progress",
-    "path_visible",
-    "v",
-    "omega",
-    "is_success",
-    "v_cmd",
-    "omega_cmd",
-    "time",
-    "pose",
-    "wheel_speeds",
-    "wheel_refs",
+from vpf_gym.envs.vector_io import (
+    copy_obs,
+    copy_rows,
+    gymnasium_infos,
+    info_columns,
+    new_obs,
+    put_info,
+    put_obs,
 )
+from vpf_gym.envs.visual_path_follow import VisualPathFollowEnv
 
 
 class VisualPathFollowVectorEnv(VectorEnv):
@@ -182,7 +173,8 @@ class VisualPathFollowVectorEnv(VectorEnv):
         self._odometry = np.zeros((2, n))  # [rad] encoder angles at the last frame
         self._measured = np.zeros((2, n))  # [m/s, rad/s] (v, omega) over the last period
         self._autoreset = np.zeros(n, dtype=bool)
-        self._obs_buffer: Any = None
+        self._obs_buffer: Any = None  # the last batch of observations
+        self._last_cols: dict[str, Any] = {}  # the last info columns
         self._started = False
 
     # ------------------------------------------------------------------ gym API
@@ -208,14 +200,14 @@ class VisualPathFollowVectorEnv(VectorEnv):
         if not self._started and not mask.all():
             raise ValueError("the first reset() must reset every sub-env (no reset_mask)")
         obs = self._new_obs()
-        cols = self._info_columns()
+        cols = info_columns(self.num_envs)
         for i in np.nonzero(mask)[0]:
             o, info = self._reset_one(int(i), seeds[i], options or None)
-            self._put_obs(obs, int(i), o)
-            self._put_info(cols, int(i), info)
+            put_obs(obs, int(i), o)
+            put_info(cols, int(i), info)
         keep = ~mask
         if keep.any():
-            self._copy_rows(obs, self._obs_buffer, keep)
+            copy_rows(obs, self._obs_buffer, keep)
             for key, col in self._last_cols.items():
                 if key == "reward_terms":
                     for name, values in col.items():
@@ -280,8 +272,8 @@ class VisualPathFollowVectorEnv(VectorEnv):
         cols = self._step_info(truth, poses, success, v_cmd, omega_cmd, refs, terms)
         for i in np.nonzero(resetting)[0]:
             o, info = self._reset_one(int(i), None, None)
-            self._put_obs(obs, int(i), o)
-            self._put_info(cols, int(i), info)
+            put_obs(obs, int(i), o)
+            put_info(cols, int(i), info)
         reward[resetting] = 0.0
         terminated[resetting] = False
         truncated[resetting] = False
@@ -358,51 +350,11 @@ class VisualPathFollowVectorEnv(VectorEnv):
                 env._core.estimate(image)
             true = (truth["Z"][i], truth["theta_r"][i], truth["curvature"][i])
             o = env._core.observe(image, (measured[0, i], measured[1, i]), true)
-            self._put_obs(obs, int(i), o)
+            put_obs(obs, int(i), o)
         return obs
 
     def _new_obs(self) -> Any:
-        space = self.observation_space
-        if self._obs.name == "dict":
-            return {k: np.zeros(sp.shape, sp.dtype) for k, sp in space.spaces.items()}  # type: ignore[attr-defined]
-        return np.zeros(space.shape, space.dtype)  # type: ignore[arg-type]
-
-    @staticmethod
-    def _put_obs(obs: Any, i: int, o: Any) -> None:
-        if isinstance(obs, dict):
-            for key in obs:
-                obs[key][i] = o[key]
-        else:
-            obs[i] = o
-
-    @staticmethod
-    def _copy_rows(dst: Any, src: Any, rows: np.ndarray) -> None:
-        if isinstance(dst, dict):
-            for key in dst:
-                dst[key][rows] = src[key][rows]
-        else:
-            dst[rows] = src[rows]
-
-    def _info_columns(self) -> dict[str, Any]:
-        n = self.num_envs
-        cols: dict[str, Any] = {key: np.zeros(n) for key in INFO_KEYS}
-        cols["path_visible"] = np.zeros(n, dtype=bool)
-        cols["is_success"] = np.zeros(n, dtype=bool)
-        cols["pose"] = np.zeros((n, 3))
-        cols["wheel_speeds"] = np.zeros((n, 2))
-        cols["wheel_refs"] = np.zeros((n, 2))
-        cols["reward_terms"] = {
-            name: np.zeros(n)
-            for name in ("progress", "lateral", "heading", "action_change", "path_lost")
-        }
-        return cols
-
-    @staticmethod
-    def _put_info(cols: dict[str, Any], i: int, info: Mapping[str, Any]) -> None:
-        for key in INFO_KEYS:
-            cols[key][i] = info[key]
-        for name, col in cols["reward_terms"].items():
-            col[i] = info["reward_terms"].get(name, 0.0)
+        return new_obs(self.observation_space)
 
     def _step_info(
         self,
@@ -435,21 +387,7 @@ class VisualPathFollowVectorEnv(VectorEnv):
         return cols
 
     def _finish(self, obs: Any, cols: dict[str, Any]) -> tuple[Any, dict[str, Any]]:
-        """Remember the batch (for masked resets); the info dict with Gymnasium's masks."""
+        """Remember the batch (for masked resets); a copy of it and the infos."""
         self._obs_buffer = obs
         self._last_cols = cols
-        infos: dict[str, Any] = {}
-        everywhere = np.ones(self.num_envs, dtype=bool)
-        for key, col in cols.items():
-            if key == "reward_terms":
-                infos[key] = {name: values.copy() for name, values in col.items()}
-            else:
-                infos[key] = col.copy()
-            infos["_" + key] = everywhere.copy()
-        return _copy_obs(obs), infos
-
-
-def _copy_obs(obs: Any) -> Any:
-    if isinstance(obs, dict):
-        return {key: value.copy() for key, value in obs.items()}
-    return obs.copy()
+        return copy_obs(obs), gymnasium_infos(cols, self.num_envs)
