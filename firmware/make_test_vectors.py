@@ -12,6 +12,7 @@ import random
 from pathlib import Path
 
 from vpf_gym.real import bridge_protocol as bp
+from vpf_gym.real.testing.bridge_core import BridgeCore, Measurement
 
 
 def main() -> None:
@@ -79,8 +80,8 @@ def main() -> None:
     ]
     bad_frames = [{"frame": f.hex(), "error": e} for f, e in bad]
     # a firmware session: each step is a command and the lines the core must print
-    core = bp.BridgeCore(100, 360, 15000)
-    meas = bp.Measurement()
+    core = BridgeCore(100, 360, 15000)
+    meas = Measurement()
     session: list[dict[str, object]] = []
 
     def feed(ms: int, data: bytes) -> None:

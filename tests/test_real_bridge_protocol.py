@@ -9,6 +9,7 @@ from pathlib import Path
 import pytest
 
 from vpf_gym.real import bridge_protocol as bp
+from vpf_gym.real.testing.bridge_core import BridgeCore, Measurement
 
 VECTORS = json.loads(
     (Path(__file__).parents[1] / "firmware" / "test_vectors.json").read_text(encoding="utf-8")
@@ -121,8 +122,8 @@ def test_decoder_fuzz_never_raises_and_counts() -> None:
 
 
 def test_core_session_python() -> None:
-    core = bp.BridgeCore(100, 360, 15000)
-    meas = bp.Measurement()
+    core = BridgeCore(100, 360, 15000)
+    meas = Measurement()
     for step in VECTORS["core_session"]:
         words = step["cmd"].split()
         if words[0] == "feed":
@@ -132,7 +133,7 @@ def test_core_session_python() -> None:
             expired = core.tick(int(words[1]))
             lines = [f"REFS {core.ref1_mrad} {core.ref2_mrad} {core.flags} {int(expired)}"]
         else:
-            meas = bp.Measurement(*map(int, words[1:]))
+            meas = Measurement(*map(int, words[1:]))
             lines = ["OK"]
         assert lines == step["out"], step["cmd"]
 
@@ -140,8 +141,8 @@ def test_core_session_python() -> None:
 def test_core_reports_a_watchdog_trip_once() -> None:
     # FLAG_WATCHDOG must reach the host: it is reported in the next STATE (whichever
     # request that answers) and then cleared, so each trip shows up exactly once.
-    core = bp.BridgeCore(100, 360, 15000)
-    meas = bp.Measurement()
+    core = BridgeCore(100, 360, 15000)
+    meas = Measurement()
     dec = bp.FrameDecoder()
 
     def flags(msg: bp.Message, ms: int) -> int:

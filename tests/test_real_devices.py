@@ -14,7 +14,7 @@ import serial
 
 from vpf_gym.real import bridge_protocol as bp
 from vpf_gym.real import ev3_protocol as ev3
-from vpf_gym.real.devices import Faults, SimBridgeFirmware, SimEV3Brick
+from vpf_gym.real.testing import Faults, SimBridgeFirmware, SimEV3Brick
 
 
 def _exchange(
@@ -122,6 +122,19 @@ def test_threads_always_join_even_after_unplug() -> None:
             if transport == "pty":
                 assert not os.path.exists(path) or path.startswith("/dev/pts/")
     assert threading.active_count() <= before
+
+
+def test_an_unplugged_pty_path_does_not_come_back() -> None:
+    # The host retries the path after an unplug: a new pty (of this or any other process)
+    # must not appear under it while the device lives, or the host would talk to it.
+    with SimBridgeFirmware() as dev:
+        dev.unplug()
+        # the path goes once the device thread's pending select on the master returns
+        assert dev.wait_until(lambda: not os.path.exists(dev.url))
+        with SimEV3Brick() as other:
+            assert other.url != dev.url
+        with pytest.raises(ValueError, match="pty cannot be plugged back"):
+            dev.unplug(replug=True)
 
 
 def test_bad_transport_name() -> None:

@@ -1,6 +1,6 @@
 """Every injected fault against RealRobotEnv on both simulated devices.
 
-Each case runs one short episode (``vpf_gym.real.fault_suite.run_fault``): the env must
+Each case runs one short episode (``vpf_gym.real.testing.fault_suite.run_fault``): the env must
 never block a step beyond its timeouts, raise nothing, report the fault in ``info``, and
 after the host stops commanding (silence, unplug, a hung agent) the simulated motors
 must be commanded to zero within the lease and be at rest within 0.5 s.
@@ -10,8 +10,8 @@ from __future__ import annotations
 
 import pytest
 
-from vpf_gym.real.devices import Faults, SimBridgeFirmware, SimEV3Brick
-from vpf_gym.real.fault_suite import BACKENDS, FAULTS, STANDSTILL_LIMIT, run_fault
+from vpf_gym.real.testing import Faults, SimBridgeFirmware, SimEV3Brick
+from vpf_gym.real.testing.fault_suite import BACKENDS, FAULTS, STANDSTILL_LIMIT, run_fault
 
 
 @pytest.mark.parametrize("backend", BACKENDS)
@@ -47,7 +47,7 @@ def test_crc_fault_corrupts_the_bytes_to_the_device_too(backend: str) -> None:
     # device-bound corruption on both backends: the EV3 protocol has no CRC, so the
     # brick must survive (and answer) corrupted commands -- test_fault_is_survived runs
     # it end to end; this checks the injection itself, independent of the random draws
-    from vpf_gym.real.fault_suite import FaultResult, _inject
+    from vpf_gym.real.testing.fault_suite import FaultResult, _inject
 
     faults = Faults()
     cls = SimBridgeFirmware if backend == "bridge" else SimEV3Brick

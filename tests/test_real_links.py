@@ -7,7 +7,6 @@ import time
 
 import pytest
 
-from vpf_gym.real.devices import Faults, SimBridgeFirmware, SimEV3Brick
 from vpf_gym.real.links import (
     BridgeLink,
     EV3DirectLink,
@@ -17,6 +16,7 @@ from vpf_gym.real.links import (
     parse_link_spec,
 )
 from vpf_gym.real.sim_robot import DriveSnapshot
+from vpf_gym.real.testing import Faults, SimBridgeFirmware, SimEV3Brick
 
 
 @pytest.mark.parametrize(

@@ -16,9 +16,9 @@ import pytest
 from vpf_gym.envs.ground import Floor
 from vpf_gym.paths import make_path
 from vpf_gym.real.camera_source import CameraError, SyntheticSource
-from vpf_gym.real.devices import SimBridgeFirmware, SimDevice, SimEV3Brick
 from vpf_gym.real.robot_env import RealRobotEnv, ResetError, SimReset
 from vpf_gym.real.sim_robot import SimDrive
+from vpf_gym.real.testing import SimBridgeFirmware, SimDevice, SimEV3Brick
 from vpf_gym.vision.camera import Camera
 
 CAMERA = Camera.from_config()

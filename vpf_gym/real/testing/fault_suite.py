@@ -26,7 +26,7 @@ for 1 s), ``unplug`` (the cable is pulled mid-episode), ``replug`` (socket only:
 and reconnected), ``camera`` (the camera stops delivering), ``host_silent`` (the agent
 hangs for 1 s between steps).
 
-Run ``python -m vpf_gym.real.fault_suite`` for the table in ``docs/real_robot.md``.
+Run ``python -m vpf_gym.real.testing.fault_suite`` for the table in ``docs/real_robot.md``.
 """
 
 from __future__ import annotations
@@ -35,13 +35,17 @@ import argparse
 import math
 import time
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
 from vpf_gym.real.camera_source import SyntheticSource
-from vpf_gym.real.devices import Faults, SimBridgeFirmware, SimDevice, SimEV3Brick
+from vpf_gym.real.links import Link, SerialLink
 from vpf_gym.real.robot_env import RealRobotEnv, RealRobotError, SimReset
 from vpf_gym.real.sim_robot import SimDrive
+from vpf_gym.real.testing.bridge_firmware import SimBridgeFirmware
+from vpf_gym.real.testing.devices import Faults, SimDevice
+from vpf_gym.real.testing.ev3_brick import SimEV3Brick
 from vpf_gym.vision.camera import Camera
 
 FAULTS = (
@@ -91,8 +95,9 @@ class FaultResult:
 
 
 def _device(backend: str, drive: SimDrive, transport: str, faults: Faults, seed: int) -> SimDevice:
-    cls = SimBridgeFirmware if backend == "bridge" else SimEV3Brick
-    return cls(drive=drive, transport=transport, faults=faults, seed=seed)
+    if backend == "bridge":
+        return SimBridgeFirmware(drive=drive, transport=transport, faults=faults, seed=seed)
+    return SimEV3Brick(drive=drive, transport=transport, faults=faults, seed=seed)
 
 
 def run_fault(
@@ -136,12 +141,10 @@ def run_fault(
             reset_routine=SimReset.on_path(drive, path, camera, 0.05, 0.01),
         )
         link = env.link
-        result.step_bound = (
-            dt
-            + env.frame_timeout
-            + 2 * link.reply_timeout  # type: ignore[attr-defined]
-            + 0.1
-        )  # scheduling margin of a loaded 2-core machine
+        assert isinstance(link, SerialLink)  # f"{backend}:{device.url}"
+        # a step's deadline, one reply (maybe a timeout) and a scheduling margin of a
+        # loaded 2-core machine
+        result.step_bound = dt + env.frame_timeout + 2 * link.reply_timeout + 0.1
         agent = PIDController.from_env(env)
         obs, info = env.reset(seed=seed)
         at = steps // 3
@@ -222,14 +225,13 @@ def _inject(
     elif fault == "unplug":
         device.unplug()
     elif fault == "replug":
-        device.injected["unplug"] += 1
-        device._endpoint.unplug(refuse=False)  # type: ignore[attr-defined]
+        device.unplug(replug=True)
     elif fault == "camera":
         source.stall()
 
 
-def _reported(fault: str, info: dict, result: FaultResult, link: object) -> bool:
-    stats = link.stats  # type: ignore[attr-defined]
+def _reported(fault: str, info: dict[str, Any], result: FaultResult, link: Link) -> bool:
+    stats = link.stats
     result.detected = (
         stats.timeouts
         + stats.framing_errors
