@@ -7,7 +7,7 @@ one run; a metric over seeds as its median and interquartile range.
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
 
@@ -42,3 +42,47 @@ def median_iqr(values: Sequence[float]) -> tuple[float, tuple[float, float]]:
         return math.nan, (math.nan, math.nan)
     q25, q50, q75 = np.percentile(a, [25, 50, 75])
     return float(q50), (float(q25), float(q75))
+
+
+def iqm(values: Sequence[float]) -> float:
+    """Interquartile mean: the mean of the middle 50 % of the finite values.
+
+    Sorted values, the lowest and the highest quarter dropped with fractional weights at
+    the cut points (as scipy.stats.trim_mean(0.25) for n divisible by 4, and as rliable's
+    IQM), so it is defined for any n >= 1: robust to one run gone wrong out of five,
+    less noisy than the median. NaN if there are no finite values.
+    """
+    a = np.sort(np.asarray(values, dtype=float))
+    a = a[np.isfinite(a)]
+    n = a.size
+    if n == 0:
+        return math.nan
+    lo, hi = 0.25 * n, 0.75 * n  # the kept mass: positions [lo, hi) of the n unit cells
+    cells = np.arange(n)
+    weights = np.clip(np.minimum(cells + 1, hi) - np.maximum(cells, lo), 0.0, 1.0)
+    return float(weights @ a / weights.sum())
+
+
+def bootstrap_interval(
+    values: Sequence[float],
+    statistic: Callable[[np.ndarray], float] = iqm,
+    resamples: int = 10_000,
+    level: float = 0.95,
+    seed: int = 0,
+) -> tuple[float, float]:
+    """Percentile bootstrap interval of ``statistic`` over the finite ``values``.
+
+    Resamples the values (e.g. one per training seed) with replacement ``resamples``
+    times with a seeded generator, so the interval is reproducible. With 5 values the
+    interval is wide, which is the point: it says how little 5 seeds pin down.
+    """
+    a = np.asarray(values, dtype=float)
+    a = a[np.isfinite(a)]
+    if a.size == 0:
+        return math.nan, math.nan
+    rng = np.random.default_rng(seed)
+    draws = a[rng.integers(0, a.size, size=(resamples, a.size))]
+    stats = np.array([statistic(row) for row in draws])
+    alpha = (1.0 - level) / 2.0
+    lo, hi = np.quantile(stats, [alpha, 1.0 - alpha])
+    return float(lo), float(hi)
