@@ -50,7 +50,14 @@ def _bench(args: argparse.Namespace) -> int:
     if args.which == "paper":
         from vpf_gym.paper_experiment import run_paper
 
-        run_paper(args.out, seeds=seeds, workers=args.workers, speeds=args.speeds, setup=setup)
+        run_paper(
+            args.out,
+            seeds=seeds,
+            workers=args.workers,
+            speeds=args.speeds,
+            setup=setup,
+            address=args.address,
+        )
         print(f"wrote {os.path.join(args.out, 'paper.md')} and paper.json, paper_runs.csv, figures")
     else:
         from vpf_gym.latency_experiment import run_latency
@@ -63,6 +70,7 @@ def _bench(args: argparse.Namespace) -> int:
             seeds=seeds,
             workers=args.workers,
             setup=setup,
+            address=args.address,
         )
         print(f"wrote {os.path.join(args.out, 'latency.md')} and latency.json, latency.png")
     return 0
@@ -150,7 +158,14 @@ def build_parser() -> argparse.ArgumentParser:
         "--workers",
         type=positive_int,
         default=None,
-        help="worker processes (default: one per core)",
+        help="cells at once: one Ray task per cell on a local Ray instance with this many "
+        "CPUs when Ray is installed (the dist extra), else worker processes (default: one "
+        "per core); 1 runs every cell in this process",
+    )
+    bench.add_argument(
+        "--address",
+        default=None,
+        help="run the cells on this Ray cluster (auto, or ray://host:10001) instead",
     )
     bench.add_argument(
         "--on-failure",

@@ -82,8 +82,17 @@ def run_latency(
     seeds: Sequence[int] = tuple(range(10)),
     workers: int | None = None,
     setup: PaperSetup | None = None,
+    address: str | None = None,
 ) -> list[dict[str, Any]]:
     """Every (agent, speed, delay, seed); writes ``latency.md/.json``, runs CSV and a figure."""
+    from vpf_gym.evaluation import AGENTS as KNOWN
+    from vpf_gym.evaluation import parse_policy_name
+
+    unknown = [a for a in agents if a not in KNOWN and parse_policy_name(a) is None]
+    if unknown:  # before any cell runs (a cell's error would be recorded, not raised)
+        raise ValueError(
+            f"unknown agent {unknown[0]!r}; allowed: {', '.join(KNOWN)} or <algo>:<model.zip>"
+        )
     setup = setup or PaperSetup.fitted()
     cells = [
         (a, float(v), float(d), int(s), setup)
@@ -92,7 +101,7 @@ def run_latency(
         for d in delays
         for s in seeds
     ]
-    runs = run_cells(latency_cell, cells, workers, desc="latency")
+    runs = run_cells(latency_cell, cells, workers, desc="latency", address=address)
     summary = summarise(runs)
     os.makedirs(out_dir, exist_ok=True)
     with open(os.path.join(out_dir, "latency.json"), "w", encoding="utf-8") as f:

@@ -135,12 +135,15 @@ def run_paper(
     speeds: Sequence[float] = SPEEDS,
     references: Sequence[str] = REFERENCES,
     setup: PaperSetup | None = None,
+    address: str | None = None,
 ) -> list[dict[str, Any]]:
     """Every cell of the paper experiment over ``seeds``; writes tables and figures.
 
     Writes into ``out_dir``: ``paper.json`` (the summary rows), ``paper_runs.csv`` (one
     row per run), ``paper.md`` (Tables 1-4 beside the paper's) and ``paper_v{speed}.png``
-    (median run and interquartile band per agent). Returns the summary rows.
+    (median run and interquartile band per agent). Returns the summary rows. The
+    cells run through :func:`vpf_gym.sweep.run_cells` (Ray tasks on ``workers`` CPUs
+    when Ray is installed, or on the Ray cluster at ``address``).
     """
     setup = setup or PaperSetup.fitted()
     cells = [
@@ -150,7 +153,7 @@ def run_paper(
         for variant in VARIANTS
         for seed in seeds
     ]
-    runs = run_cells(paper_cell, cells, workers, desc="paper")
+    runs = run_cells(paper_cell, cells, workers, desc="paper", address=address)
     summary = summarise(runs)
     os.makedirs(out_dir, exist_ok=True)
     with open(os.path.join(out_dir, "paper.json"), "w", encoding="utf-8") as f:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import shlex
 import sys
@@ -39,6 +40,8 @@ def command_line(args: argparse.Namespace) -> str:
     parts += ["--platforms", ",".join(args.platforms)]
     if args.obs:
         parts += ["--obs", ",".join(args.obs)]
+    if args.path_options:
+        parts += ["--path-options", json.dumps(args.path_options)]
     if args.workers:
         parts += ["--workers", str(args.workers)]
     if args.address:
@@ -46,10 +49,24 @@ def command_line(args: argparse.Namespace) -> str:
     return shlex.join([*parts, "--out", args.out])
 
 
+def json_object(text: str) -> dict[str, Any]:
+    """A JSON object (``'{"length": 4.0}'``)."""
+    try:
+        value = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise argparse.ArgumentTypeError(f"not JSON ({exc.msg}): {text!r}") from None
+    if not isinstance(value, dict):
+        raise argparse.ArgumentTypeError(f"expected a JSON object {{...}}, got {text!r}")
+    return value
+
+
 def _sweep(args: argparse.Namespace) -> int:
     from vpf_gym.sweep.grid import make_grid, run_sweep
 
-    cells = make_grid(args.agents, args.paths, args.speeds, args.seeds, args.platforms, args.obs)
+    env_kwargs = {"path_options": args.path_options} if args.path_options else None
+    cells = make_grid(
+        args.agents, args.paths, args.speeds, args.seeds, args.platforms, args.obs, env_kwargs
+    )
     command = command_line(args)
     _, results = run_sweep(
         args.out,
@@ -76,6 +93,8 @@ def _sweep(args: argparse.Namespace) -> int:
 
 def register_cli(subparsers: Any) -> None:
     """Add ``vpf-gym sweep`` (see :mod:`vpf_gym.sweep.grid`)."""
+    from vpf_gym.cli import _HelpFormatter  # defaults in the help, but no "default: None"
+
     p = subparsers.add_parser(
         "sweep",
         help="run a grid of agents, paths, speeds, seeds as Ray tasks",
@@ -86,28 +105,28 @@ def register_cli(subparsers: Any) -> None:
         "completion rate with Wilson 95 %% interval and median (IQR) of the metrics over "
         "seeds. Exit code 1 when cells failed (recorded with their errors).",
         epilog=EXAMPLE,
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+        formatter_class=_HelpFormatter,
     )
     p.add_argument(
         "--agents",
         type=comma_list(str),
-        default=["fc", "pid"],
+        default="fc,pid",
         help="comma-separated: nc, sc, fc, nc_eq, sc_eq, fc_eq, pid, pure_pursuit or "
         "<algo>:<model.zip> (an SB3 policy with its JSON sidecar)",
     )
     p.add_argument(
-        "--paths", type=comma_list(str), default=["paper"], help="comma-separated path names"
+        "--paths", type=comma_list(str), default="paper", help="comma-separated path names"
     )
     p.add_argument(
-        "--speeds", type=comma_list(positive_float), default=[0.1], help="comma-separated [m/s]"
+        "--speeds", type=comma_list(positive_float), default="0.1", help="comma-separated [m/s]"
     )
     p.add_argument(
-        "--seeds", type=int_ranges, default=[0], help="reset seeds: comma list and ranges (0-19)"
+        "--seeds", type=int_ranges, default="0", help="reset seeds: comma list and ranges (0-19)"
     )
     p.add_argument(
         "--platforms",
         type=comma_list(str),
-        default=["none"],
+        default="none",
         help="comma-separated: none (the env's delay), paper_pc (each decision's compute "
         "time modelled on the paper's PC)",
     )
@@ -117,6 +136,13 @@ def register_cli(subparsers: Any) -> None:
         default=None,
         help="comma-separated observation types (rgb, gray, features, state, dict); "
         "default: each policy's from its sidecar, rgb for the other agents",
+    )
+    p.add_argument(
+        "--path-options",
+        type=json_object,
+        default=None,
+        help='options of the path generators, a JSON object (random: \'{"length": 4.0, '
+        '"max_curvature": 1.8}\')',
     )
     p.add_argument(
         "--workers",
