@@ -105,11 +105,6 @@ class BridgeLink(SerialLink):
         also_accept: tuple[int, ...] = (),
     ) -> bp.Message | None:
         """Send ``msg``; the ``want`` reply echoing its seq (or one in ``also_accept``)."""
-        sent_at = time.monotonic()
-        self.stats.requests += 1
-        # a leading delimiter ends any partial frame garbage left in the firmware's buffer
-        if not self._write(b"\x00" + bp.encode(msg)):
-            return None
         found: list[bp.Message] = []
         before = (self._decoder.crc_errors, self._decoder.framing_errors, self._decoder.malformed)
 
@@ -121,14 +116,10 @@ class BridgeLink(SerialLink):
                 self.stats.stale_replies += 1
             return False
 
-        ok = self._read_until(handle, timeout)
+        # a leading delimiter ends any partial frame garbage left in the firmware's buffer
+        ok = self._exchange(b"\x00" + bp.encode(msg), handle, timeout)
         self._sync_decoder_stats(before)
-        if not ok:
-            self.stats.timeouts += 1
-            return None
-        self.stats.replies += 1
-        self.stats.last_rtt = time.monotonic() - sent_at
-        return found[0]
+        return found[0] if ok else None
 
     def _to_state(self, m: bp.State) -> WheelState:
         cpr = self.firmware.counts_per_rev if self.firmware else 360

@@ -140,10 +140,6 @@ class EV3DirectLink(SerialLink):
         """
         counter = self._next_counter()
         msg = ev3.direct_command(ops, counter, reply=True, global_bytes=global_bytes)
-        sent_at = time.monotonic()
-        self.stats.requests += 1
-        if not self._write(msg):
-            return counter, None
         found: list[ev3.DirectReply] = []
 
         def handle(data: bytes) -> bool:
@@ -158,12 +154,9 @@ class EV3DirectLink(SerialLink):
             return False
 
         wait = self.reply_timeout if timeout is None else timeout
-        if not self._read_until(handle, wait):
-            self.stats.timeouts += 1
+        if not self._exchange(msg, handle, wait):
             self._reader.clear()  # a half-received reply would poison the next one
             return counter, None
-        self.stats.replies += 1
-        self.stats.last_rtt = time.monotonic() - sent_at
         reply = found[0]
         if not reply.ok or len(reply.data) < global_bytes:
             self.stats.framing_errors += 1

@@ -139,6 +139,22 @@ class SerialLink(Link):
             self._drop_port(exc)
             return False
 
+    def _exchange(self, request: bytes, handle: Callable[[bytes], bool], timeout: float) -> bool:
+        """Write ``request``, then feed the bytes received to ``handle`` until it accepts
+        a reply (returns True) or ``timeout`` [s] passes; counts requests, replies,
+        timeouts and the round-trip time in :attr:`stats`. Whether a reply was accepted.
+        """
+        sent_at = time.monotonic()
+        self.stats.requests += 1
+        if not self._write(request):
+            return False
+        if not self._read_until(handle, timeout):
+            self.stats.timeouts += 1
+            return False
+        self.stats.replies += 1
+        self.stats.last_rtt = time.monotonic() - sent_at
+        return True
+
     def _read_until(self, handle: Callable[[bytes], bool], timeout: float) -> bool:
         """Feed received bytes to ``handle`` until it returns True or ``timeout`` [s]."""
         import serial
