@@ -76,7 +76,7 @@ import numpy as np
 import vpf_gym  # noqa: F401  (registers the env)
 from vpf_gym.distilled import INPUTS, DistilledFC, MLPPolicy
 from vpf_gym.distilled.training import columns, fit, init_policy
-from vpf_gym.evaluation import run_episode
+from vpf_gym.evaluation import make_agent, run_episode
 from vpf_gym.metrics import episode_metrics
 from vpf_gym.mpc_agents.agent import FeasibleNMPC
 from vpf_gym.paper_setup import SPEEDS, PaperSetup
@@ -144,6 +144,14 @@ def rollout(
 
 
 # ---------------------------------------------------------------------- training
+def teacher_backend() -> str:
+    """How FC solves here: ``sqp-compiled`` with a C compiler, else ``sqp``."""
+    env = make_env("paper", 0.1, 0.0, 0.0)
+    backend = FeasibleNMPC.from_env(env).controller.backend
+    env.close()
+    return backend
+
+
 def train(args: argparse.Namespace) -> int:
     t_start = time.perf_counter()
     inputs = tuple(args.inputs.split(","))
@@ -151,7 +159,9 @@ def train(args: argparse.Namespace) -> int:
     rng = np.random.default_rng(args.seed)  # the mixture draws
     paper_seeds = [args.seed * 1000 + 100 + k for k in range(args.paper_episodes)]
     random_seeds = [args.seed * 1000 + 500 + k for k in range(args.random_episodes)]
-    assert not set(random_seeds) & set(HELD_OUT), "training seeds must not be held out"
+    used = {s + 37 * i for s in paper_seeds + random_seeds for i in range(args.iterations + 1)}
+    if used & set(HELD_OUT) or used & set(range(args.eval_seeds)):
+        raise SystemExit("training reset seeds overlap the evaluation seeds; change --seed")
     x_all = np.zeros((0, len(INPUTS)))
     y_all = np.zeros(0)
     policy: MLPPolicy | None = None
@@ -198,10 +208,12 @@ def train(args: argparse.Namespace) -> int:
     policy.save(args.out)
     import torch
 
+    iters = range(args.iterations + 1)
     meta = {
         "agent": "distilled_fc",
-        "teacher": "fc (FeasibleNMPC, reference zero, from_env defaults)",
-        "command": "python benchmarks/distill_fc.py " + " ".join(sys.argv[1:]),
+        "teacher": "fc: FeasibleNMPC.from_env(env, vision_method=...), reference zero, "
+        f"on_failure fallback, solver backend {teacher_backend()}",
+        "command": " ".join(["python benchmarks/distill_fc.py", *sys.argv[1:]]),
         "args": vars(args),
         "inputs": list(inputs),
         "hidden": list(hidden),
@@ -212,9 +224,15 @@ def train(args: argparse.Namespace) -> int:
             + " / ".join(VISION)
             + " per episode), frames with the path visible",
             "labels": "FC's omega on the same frame, FC run in shadow with its own warm start",
-            "paper_path": {"setup": "PaperSetup.fitted()", "reset_seeds": paper_seeds},
-            "random_paths": {"path_options": RANDOM_OPTIONS, "reset_seeds": random_seeds},
-            "reset_seed_of_iteration": "seed + 37 * iteration",
+            "paper_path": {
+                "setup": "PaperSetup.fitted(start_offset, start_heading)",
+                "reset_seeds": sorted({s + 37 * i for s in paper_seeds for i in iters}),
+            },
+            "random_paths": {
+                "path_options": RANDOM_OPTIONS,
+                "reset_seeds": sorted({s + 37 * i for s in random_seeds for i in iters}),
+            },
+            "reset_seed_of_iteration": "base seed + 37 * iteration",
             "speeds": list(SPEEDS),
             "start_offset_m": args.start_offset,
             "start_heading_rad": args.start_heading,
@@ -256,25 +274,37 @@ def timed_decide(agent: Any) -> list[float]:
 
 
 def eval_episode(
-    name: str, make: Callable[[], gym.Env], seed: int, vision: str, weights: str, plat: Any
+    name: str,
+    make: Callable[[], gym.Env],
+    seed: int,
+    agent_kwargs: dict[str, Any],
+    plat: Any,
 ) -> dict[str, Any]:
+    """One episode of the registered agent ``name``; metrics and per-decision times."""
     env = make()
-    if name == "fc":
-        agent: Any = FeasibleNMPC.from_env(env, vision_method=vision)
-    else:
-        agent = DistilledFC.from_env(env, vision_method=vision, weights=weights)
+    agent = make_agent(name, env, **agent_kwargs)
     decide = timed_decide(agent)
     trace = run_episode(env, agent, seed=seed, platform=plat)
     env.close()
-    m = episode_metrics(trace)
-    return {**m, "wall": trace["compute_time"][1:].tolist(), "decide": decide}
+    wall = trace["compute_time"][1:]
+    modelled = trace["platform_time"][1:] if "platform_time" in trace else np.zeros(1)
+    return {
+        **episode_metrics(trace),
+        "wall": wall[np.isfinite(wall)].tolist(),
+        "decide": decide,
+        "modelled": modelled[np.isfinite(modelled)].tolist(),
+    }
 
 
 def evaluate(args: argparse.Namespace) -> int:
-    import vpf_gym.evaluation as ev  # the registered name must build this agent
-
     setup = PaperSetup.fitted()
-    settings: list[tuple[str, float, Callable[[], gym.Env], list[int], str, Any]] = []
+    fc_paper = setup.agent_kwargs("FC", "zero")  # as the paper experiment runs FC
+    paper_kwargs = {
+        "fc": fc_paper,
+        "distilled_fc": {"vision_method": setup.vision_method, "weights": args.out},
+    }
+    random_kwargs: dict[str, dict[str, Any]] = {"fc": {}, "distilled_fc": {"weights": args.out}}
+    settings: list[tuple[str, float, Callable[[], gym.Env], list[int], Any, Any]] = []
     for speed in SPEEDS:
         settings.append(
             (
@@ -282,7 +312,7 @@ def evaluate(args: argparse.Namespace) -> int:
                 speed,
                 lambda v=speed: gym.make("VisualPathFollow-v0", **setup.env_kwargs(v)),
                 list(range(args.eval_seeds)),
-                setup.vision_method,
+                paper_kwargs,
                 make_platform(setup.platform),
             )
         )
@@ -299,19 +329,17 @@ def evaluate(args: argparse.Namespace) -> int:
                     path_options=dict(RANDOM_OPTIONS),
                 ),
                 list(HELD_OUT),
-                "lsq",
+                random_kwargs,
                 None,
             )
         )
-    probe = settings[0][2]()
-    assert isinstance(ev.make_agent("distilled_fc", probe, weights=args.out), DistilledFC)
-    probe.close()
     rows, goal = [], []
-    for path, speed, make, seeds, vision, plat in settings:
+    summary: list[tuple[bool, float, float]] = []
+    for path, speed, make, seeds, kwargs, plat in settings:
         res: dict[str, list[dict[str, Any]]] = {"fc": [], "distilled_fc": []}
         for seed in seeds:  # interleaved, so that both see the same machine load
             for name in res:
-                res[name].append(eval_episode(name, make, seed, vision, args.out, plat))
+                res[name].append(eval_episode(name, make, seed, kwargs[name], plat))
         cell: dict[str, dict[str, float]] = {}
         for name, runs in res.items():
             n_ok = int(sum(r["completed"] >= 1.0 for r in runs))
@@ -328,6 +356,7 @@ def evaluate(args: argparse.Namespace) -> int:
                 "dec_med": float(np.median(dec)),
                 "dec_p99": float(np.percentile(dec, 99)),
                 "rest_med": float(np.median(wall) - np.median(dec)),
+                "model_med": float(np.median(np.concatenate([r["modelled"] for r in runs]))) * 1e3,
                 **{
                     k: float(np.median([r[k] for r in runs]))
                     for k in ("Z_IAE", "theta_IAE", "omega_TV")
@@ -340,7 +369,8 @@ def evaluate(args: argparse.Namespace) -> int:
                 f"[{c['lo']:.2f}, {c['hi']:.2f}] | {c['Z_IAE']:.3g} | {c['theta_IAE']:.3g} | "
                 f"{c['omega_TV']:.3g} | {c['wall_med']:.3f} / {c['wall_p99']:.3f} | "
                 f"{c['dec_med'] * 1e3:.1f} / {c['dec_p99'] * 1e3:.1f} | {c['rest_med']:.3f} | "
-                f"{c['wall_med'] / fc['wall_med']:.2f} | {c['dec_med'] / fc['dec_med']:.3f} |"
+                f"{c['wall_med'] / fc['wall_med']:.2f} | {c['dec_med'] / fc['dec_med']:.3f} | "
+                + (f"{c['model_med']:.1f} |" if plat is not None else "- |")
             )
         d = cell["distilled_fc"]
         goal.append(
@@ -349,7 +379,16 @@ def evaluate(args: argparse.Namespace) -> int:
             f"{'yes' if d['dec_med'] <= fc['dec_med'] / 10 else 'NO'} "
             f"({d['dec_med'] / fc['dec_med']:.3f}) | "
             f"{'yes' if d['wall_med'] <= fc['wall_med'] / 10 else 'NO'} "
-            f"({d['wall_med'] / fc['wall_med']:.2f}) |"
+            f"({d['wall_med'] / fc['wall_med']:.2f}) | "
+            + (
+                f"{'yes' if d['model_med'] <= fc['model_med'] / 10 else 'NO'} "
+                f"({d['model_med']:.1f} vs {fc['model_med']:.1f} ms) |"
+                if plat is not None
+                else "- |"
+            )
+        )
+        summary.append(
+            (d["ok"] >= fc["ok"], d["dec_med"] / fc["dec_med"], d["wall_med"] / fc["wall_med"])
         )
         print(rows[-2], rows[-1], sep="\n", flush=True)
     with open(os.path.splitext(args.out)[0] + ".json", encoding="utf-8") as f:
@@ -366,7 +405,8 @@ def evaluate(args: argparse.Namespace) -> int:
         "",
         "Settings. **paper**: the paper experiment's setup (`PaperSetup.fitted()`: rgb, "
         "three-point curvature, start pose noise +-3 mm / +-5 mrad, the `paper_pc` "
-        f"platform in the loop), reset seeds 0-{args.eval_seeds - 1}. **held-out random**: "
+        f'platform in the loop; FC with the experiment\'s `on_failure="saturate"`), reset '
+        f"seeds 0-{args.eval_seeds - 1}. **held-out random**: "
         "10 random paths (length 4 m, max curvature 1.8 1/m) with reset seeds 10000-10009, "
         "never used in training, as the leaderboard runs them (rgb, lsq curvature, no "
         "platform, no start noise). Both agents run the same episodes, interleaved.",
@@ -378,18 +418,28 @@ def evaluate(args: argparse.Namespace) -> int:
         "(vision module and action mapping, shared by both; median wall minus median "
         "decide) [ms]; and the ratios to FC of the median wall time and of the median "
         "decision time. On the `paper_pc` platform model the MLP is one policy evaluation "
-        "(`Work(evaluations=1)`, priced 0 s there) against FC's SQP iterations.",
+        "(`Work(evaluations=1)`, priced 0 s there) against FC's SQP iterations: the last "
+        "column is the median modelled compute time per decision on that platform.",
         "",
         "| path | v [m/s] | agent | completed [95 % CI] | Z_IAE | theta_IAE | omega_TV | "
-        "wall med / p99 [ms] | decide med / p99 [us] | rest [ms] | wall / FC | decide / FC |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "wall med / p99 [ms] | decide med / p99 [us] | rest [ms] | wall / FC | decide / FC | "
+        "paper_pc model [ms] |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|",
         *rows,
         "",
         "## The goal: completes at least as often as FC, at <= 1/10 of FC's compute per step",
         "",
-        "| path | v [m/s] | completes >= FC | decision <= FC / 10 | whole step <= FC / 10 |",
-        "|---|---|---|---|---|",
+        "| path | v [m/s] | completes >= FC | decision <= FC / 10 | whole step <= FC / 10 | "
+        "paper_pc model <= FC / 10 |",
+        "|---|---|---|---|---|---|",
         *goal,
+        "",
+        f"Completion: at least FC's on {sum(s[0] for s in summary)} of {len(summary)} "
+        f"settings. Decision-only compute (the MLP against FC's NMPC solve, median wall "
+        f"time): {min(s[1] for s in summary):.3f}-{max(s[1] for s in summary):.3f} of FC's. "
+        f"Whole step (image to action): {min(s[2] for s in summary):.2f}-"
+        f"{max(s[2] for s in summary):.2f} of FC's: the vision module, which both agents run "
+        "on every frame, is most of a step, and distillation does not touch it.",
         "",
         f"Machine: {platform.machine()}, {os.cpu_count()} cores, shared; Python "
         f"{platform.python_version()}; FC runs its compiled SQP when a C compiler is found. "

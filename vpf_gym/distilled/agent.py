@@ -59,6 +59,7 @@ class DistilledFC(FrameAgent):
         )
         self.policy = weights if isinstance(weights, MLPPolicy) else MLPPolicy.load(weights)
         self._pick = tuple(INPUTS.index(n) for n in self.policy.inputs)
+        self._frame_and_speed = self.policy.inputs == ("Z", "theta_r", "curvature", "speed")
 
     def features(self, o: Observation) -> list[float]:
         """The policy's raw inputs for a frame (in the order of ``policy.inputs``)."""
@@ -67,4 +68,6 @@ class DistilledFC(FrameAgent):
 
     def decide(self, o: Observation) -> float:
         """One MLP evaluation: omega [rad/s] (saturated afterwards by eq 41)."""
+        if self._frame_and_speed:  # the committed policy's inputs, without the indexing
+            return self.policy((o.Z, o.theta_r, o.curvature, self.speed))
         return self.policy(self.features(o))

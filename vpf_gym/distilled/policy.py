@@ -101,8 +101,8 @@ class MLPPolicy:
         bufs = [np.ones(w.shape[0] + 1) for w in ws[:-1]]
         self._layers = tuple((w, buf, buf[:-1]) for w, buf in zip(aug[:-1], bufs, strict=True))
         self._last = aug[-1][0]
-        self._lo = np.append(self.x_low, 1.0)
-        self._hi = np.append(self.x_high, 1.0)
+        self._lo, self._hi = tuple(self.x_low.tolist()), tuple(self.x_high.tolist())
+        self._call = self._two_hidden() if len(self._layers) == 2 else self._any_depth
 
     @property
     def hidden(self) -> tuple[int, ...]:
@@ -126,13 +126,26 @@ class MLPPolicy:
         The same function as :meth:`forward`, computed with as few NumPy calls as
         possible; it reuses internal buffers, so one policy serves one thread.
         """
-        v = np.array([*x, 1.0])
-        np.minimum(v, self._hi, out=v)
-        np.maximum(v, self._lo, out=v)
+        return self._call(x)
+
+    def _any_depth(self, x: Sequence[float]) -> float:
+        v = np.array([*map(min, map(max, x, self._lo), self._hi), 1.0])
         for w, buf, head in self._layers:
-            np.tanh(w @ v, out=head)
+            np.tanh(w.dot(v), out=head)
             v = buf
         return float(self._last.dot(v))
+
+    def _two_hidden(self) -> Any:
+        """:meth:`_any_depth` unrolled for two hidden layers, on local names (faster)."""
+        (w0, buf0, head0), (w1, buf1, head1) = self._layers
+        last, lo, hi, tanh, array = self._last, self._lo, self._hi, np.tanh, np.array
+
+        def call(x: Sequence[float]) -> float:
+            tanh(w0.dot(array([*map(min, map(max, x, lo), hi), 1.0])), out=head0)
+            tanh(w1.dot(buf0), out=head1)
+            return float(last.dot(buf1))
+
+        return call
 
     def arrays(self) -> dict[str, np.ndarray]:
         """The arrays :meth:`save` writes (and :meth:`load` reads)."""
