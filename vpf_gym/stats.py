@@ -65,7 +65,7 @@ def iqm(values: Sequence[float]) -> float:
 
 def bootstrap_interval(
     values: Sequence[float],
-    statistic: Callable[[np.ndarray], float] = iqm,
+    statistic: Callable[[Sequence[float]], float] = iqm,
     resamples: int = 10_000,
     level: float = 0.95,
     seed: int = 0,
