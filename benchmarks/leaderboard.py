@@ -42,7 +42,7 @@ from vpf_gym.stats import wilson_interval
 from vpf_gym.sweep import CellFailure, run_cells
 from vpf_gym.sweep.grid import format_seeds, make_grid, sweep_cell
 
-CLASSICAL = ["nc", "sc", "fc", "nc_eq", "sc_eq", "fc_eq", "pid", "pure_pursuit"]
+CLASSICAL = ["nc", "sc", "fc", "nc_eq", "sc_eq", "fc_eq", "pid", "pure_pursuit", "distilled_fc"]
 RANDOM_OPTIONS = {"length": 4.0, "max_curvature": 1.8}
 HELD_OUT_SEED = 10_000
 BOOTSTRAP = 2000  # resamples of the mean's 95 % interval (seeded: the table is reproducible)
