@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+import threading
 import time
 
 import cv2
@@ -20,16 +22,21 @@ from vpf_gym.vision.camera import Camera
 
 
 class _Counter(FrameSource):
-    """Frames whose pixel value is their grab number, at about 200 Hz."""
+    """Frames whose pixel value is their grab number, at about 200 Hz; ``reached`` is set
+    once ``target`` frames have been grabbed."""
 
     def __init__(self) -> None:
         super().__init__("counter")
         self.n = 0
+        self.target = math.inf
+        self.reached = threading.Event()
         self.start()
 
     def _grab(self) -> np.ndarray:
-        time.sleep(0.005)
+        time.sleep(0.005)  # the device's frame rate
         self.n += 1
+        if self.n >= self.target:
+            self.reached.set()
         return np.full((4, 4, 3), self.n % 256, np.uint8)
 
 
@@ -37,7 +44,8 @@ def test_newest_frame_only_and_never_twice() -> None:
     with _Counter() as src:
         first = src.read(1.0)
         assert first is not None
-        time.sleep(0.1)  # ~20 frames arrive meanwhile: only the newest is kept
+        src.target = first.index + 10  # 9 more frames published: only the newest is kept
+        assert src.reached.wait(5.0)
         second = src.read(1.0)
         assert second is not None and second.index > first.index + 5
         assert second.t > first.t
