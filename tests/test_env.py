@@ -39,7 +39,7 @@ def pd_action(info, kz=4.0, kt=1.5):
     return np.clip([-(kz * info["Z"] + kt * info["theta_r"])], -1, 1).astype(np.float32)
 
 
-@pytest.mark.parametrize("obs_type", ["rgb", "gray", "features", "dict"])
+@pytest.mark.parametrize("obs_type", ["rgb", "gray", "features", "state", "dict"])
 @pytest.mark.parametrize("action_type", ["omega", "unicycle", "wheels"])
 def test_env_checkers_pass_without_warnings(obs_type, action_type, monkeypatch):
     # check_env also builds the env in human mode: headless on purpose, not by accident
