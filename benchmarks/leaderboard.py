@@ -101,8 +101,8 @@ def main() -> None:
         runs = [r for c, r in mine if c[1] == "random" and not isinstance(r, CellFailure)]
         done = [r for r in runs if r["completed"]]
         lo, hi = wilson_interval(len(done), len(runs))
-        obs = next(c[5] for c in mine)
-        size = next(c[6] for c in mine).get("camera")
+        first_cell = mine[0][0]
+        obs, size = first_cell[5], first_cell[6].get("camera")
         cmd = (
             f"vpf-gym run --agent {name} --obs {obs} --path paper --speed {args.speed:g} "
             f"--seed {args.seed}"
