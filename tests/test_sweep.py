@@ -181,3 +181,17 @@ def test_cli_sweep_bad_seed_range_is_an_argparse_error(capsys):
         cli.main(["sweep", "--seeds", "5-1"])
     assert exc.value.code == 2
     assert "range '5-1' is empty" in capsys.readouterr().err
+
+
+def test_without_ray_a_process_pool_runs_the_cells_with_a_one_line_note(monkeypatch, caplog):
+    from gymnasium.error import DependencyNotInstalled
+
+    from vpf_gym.sweep import runner
+
+    monkeypatch.setattr(runner, "ray_available", lambda: False)
+    with caplog.at_level("WARNING", logger="vpf_gym.sweep.runner"):
+        assert run_cells(sweep_cells.square, [(x,) for x in range(4)], 2) == [0, 1, 4, 9]
+    (note,) = [r.getMessage() for r in caplog.records]
+    assert "Ray is not installed" in note and "[dist]" in note and "\n" not in note
+    with pytest.raises(DependencyNotInstalled, match=r"\.\[dist\]"):
+        run_cells(sweep_cells.square, [(1,), (2,)], 2, backend="ray")
