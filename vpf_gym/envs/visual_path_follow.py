@@ -95,11 +95,9 @@ class VisualPathFollowEnv(gym.Env[Observation, np.ndarray]):
     |Z| / 0.1 m, minus ``heading`` x |theta_r| / 0.8 rad, minus ``action_change`` x
     |a_k - a_(k-1)|, and ``path_lost`` once when the path leaves the view. Weights in
     ``TaskConfig.reward`` (``reward={"path_lost": ...}``), by default 10 per metre, 0.1,
-    0.05, 0.05 and 100: completing the 5.5 m paper path earns about +55 in progress, so
-    the one-off -100 for losing the path outweighs the per-step penalties of even a
-    jittery completion (with the earlier default of 10, losing the path at once could
-    score better). Each term is reported in ``info["reward_terms"]`` (of the last period
-    when a step drops frames; the step's reward is the sum over its periods).
+    0.05, 0.05 and 100 (so losing the path scores below even a jittery completion). Each
+    term is in ``info["reward_terms"]`` (of the last period when a step drops frames;
+    the step's reward is the sum over its periods).
 
     ## Starting State
 
@@ -167,16 +165,8 @@ class VisualPathFollowEnv(gym.Env[Observation, np.ndarray]):
     ) -> None:
         unknown = sorted(set(task_fields) - set(TaskConfig.field_names()))
         if unknown:
-            allowed = [
-                "render_mode",
-                "obs_type",
-                "action_type",
-                "robot",
-                "camera",
-                "randomization",
-                "task",
-                *TaskConfig.field_names(),
-            ]
+            own = "render_mode obs_type action_type robot camera randomization task"
+            allowed = [*own.split(), *TaskConfig.field_names()]
             raise TypeError(
                 f"unknown VisualPathFollowEnv argument(s) {unknown}; allowed: {', '.join(allowed)}"
             )
