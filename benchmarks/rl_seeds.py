@@ -83,6 +83,9 @@ def evaluate_all(args: argparse.Namespace) -> None:
         for seed in args.seeds:
             name = run_name(algo, obs, seed)
             model = os.path.join(args.out, name, f"{algo}_{obs}_seed{seed}.zip")
+            if not os.path.exists(model):  # not trained (yet): the table counts the seeds
+                print(f"missing {model}: left out")
+                continue
             _, spec, meta = read_policy_meta(model)
             kwargs = {"camera": {"width": size[0], "height": size[1]}} if size else {}
             agents.append((f"{algo}:{model}", spec.obs_type, kwargs))
