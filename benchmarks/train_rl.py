@@ -40,7 +40,8 @@ Train flags:
   --camera-size   W H camera image size [px] for gray/rgb and features (default 128 96)
   --eval-every    env steps between the deterministic paper-path episodes of the curve
   --checkpoint-every  env steps between checkpoints (in --run-dir/<name>/checkpoints)
-  --resample-steps    env steps a random training path is kept (see RandomPathEnv)
+  --resample-steps    env steps a random training path is kept (TaskConfig.path_steps)
+  --vec-env           native (VisualPathFollowVectorEnv, default) or dummy (DummyVecEnv)
   --threads       torch CPU threads
   --reward-lateral, --reward-action-change, --reward-path-lost
                   training reward weights (RewardConfig fields)
@@ -185,6 +186,7 @@ def cmd_train(args: argparse.Namespace) -> int:
         eval_every=args.eval_every,
         threads=args.threads,
         resample_steps=args.resample_steps,
+        vec_env=args.vec_env,
     )
     result = train(cfg)
     print(
@@ -365,6 +367,12 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
         "--resample-steps", type=int, default=1_000, help="env steps a random training path is kept"
     )
     t.add_argument("--threads", type=int, default=1, help="torch CPU threads")
+    t.add_argument(
+        "--vec-env",
+        default="native",
+        choices=("native", "dummy"),
+        help="native: VisualPathFollowVectorEnv; dummy: SB3's DummyVecEnv of single envs",
+    )
     t.add_argument(
         "--reward-lateral",
         type=float,

@@ -9,11 +9,13 @@ import os
 import subprocess
 import sys
 
+import gymnasium as gym
 import numpy as np
 import pytest
 
 pytest.importorskip("stable_baselines3")
 
+import vpf_gym
 import vpf_gym.rl
 from vpf_gym.evaluation import make_agent, run_episode
 from vpf_gym.rl import (
@@ -47,6 +49,7 @@ def test_ppo_smoke_training_saves_a_model_that_loads_and_evaluates_deterministic
     )
     result = train(cfg)
     assert result.steps >= 2_000
+    assert cfg.vec_env == "native"  # the default
     assert os.path.exists(result.model_path)
     assert os.listdir(tmp_path / "checkpoints"), "a checkpoint was due at 1,000 steps"
 
@@ -73,11 +76,14 @@ def test_ppo_smoke_training_saves_a_model_that_loads_and_evaluates_deterministic
     env.close()
 
 
-def test_same_seed_same_training(tmp_path):
-    """Two trainings with the same seed produce the same policy (CPU, 1 thread)."""
+@pytest.mark.parametrize("vec_env", ["native", "dummy"])
+def test_same_seed_same_training(tmp_path, vec_env):
+    """Two trainings with the same seed produce the same policy (CPU, 1 thread), on the
+    native vector env (the default) and on SB3's DummyVecEnv."""
     out = []
     for run in ("a", "b"):
         cfg = TrainConfig(
+            vec_env=vec_env,
             steps=512,
             seed=1,
             out=str(tmp_path / run),
@@ -208,6 +214,8 @@ def test_bad_input_is_named():
         TrainConfig(steps=0)
     with pytest.raises(ValueError, match="resample_steps"):
         RandomPathEnv(EnvSpec(), resample_steps=0)
+    with pytest.raises(ValueError, match="vec_env must be one of"):
+        TrainConfig(vec_env="subproc")
 
 
 def test_load_policy_needs_its_env_settings(tmp_path):
@@ -246,3 +254,37 @@ def test_module_import_does_not_import_torch_and_cli_parses():
     assert parser.parse_args(["train", "--obs", "features"]).obs == "features"
     with pytest.raises(SystemExit):
         parser.parse_args(["train", "--algo", "dqn"])
+
+
+def test_native_training_env_keeps_paths_and_follows_sb3_seeding():
+    """make_vec_env's default: the native vector env on random paths from path_options,
+    each kept resample_steps steps of its sub-env; seed(s) + reset() seeds sub-env i
+    with s + i; episodes are monitored (``episode`` with ``is_success``)."""
+    from vpf_gym.envs.vector import VisualPathFollowVectorEnv
+    from vpf_gym.rl import make_vec_env
+
+    cfg = TrainConfig(n_envs=3, resample_steps=50, path_options={"length": 2.0})
+    venv = make_vec_env(cfg)
+    native = venv.venv.venv
+    assert isinstance(native, VisualPathFollowVectorEnv) and native.num_envs == 3
+    assert native.task.path == "random" and native.task.path_steps == 50
+    assert native.max_episode_steps == vpf_gym.MAX_EPISODE_STEPS
+    venv.seed(5)
+    obs = venv.reset()
+    single = gym.make(
+        "VisualPathFollow-v0",
+        obs_type="state",
+        path="random",
+        path_options={"length": 2.0},
+        randomization=dict(cfg.randomization),
+    )
+    o, _ = single.reset(seed=6)
+    np.testing.assert_allclose(obs[1], o, atol=1e-6)
+    assert native.envs[1].path.length == pytest.approx(2.0)
+    episodes = 0
+    for _ in range(60):
+        _, _, dones, infos = venv.step(np.full((3, 1), 1.0, np.float32))
+        episodes += sum("episode" in info and "is_success" in info["episode"] for info in infos)
+    assert episodes >= 3
+    venv.close()
+    single.close()

@@ -98,6 +98,7 @@ def _gap(a, b):
     "kwargs",
     [
         {"obs_type": "state", "path": "random"},
+        {"obs_type": "gray", "path": "random", "path_steps": 30},
         {"obs_type": "state", "action_type": "unicycle"},
         {"obs_type": "rgb", "path": "random", "randomization": {"image_noise": 3.0}},
         {"obs_type": "features"},
@@ -220,3 +221,44 @@ def test_bad_arguments_and_actions_raise_errors_naming_them():
         vec.step(np.array([[0.0], [np.nan]], np.float32))
     with pytest.raises(ValueError, match="shape"):
         vec.step(np.zeros((3, 1), np.float32))
+
+
+def test_path_steps_keeps_a_random_path_and_its_floor_for_that_many_env_steps():
+    import gymnasium as gym
+
+    import vpf_gym  # noqa: F401
+
+    env = gym.make("VisualPathFollow-v0", obs_type="gray", path="random", path_steps=5)
+    base = env.unwrapped
+    env.reset(seed=3)
+    first, floor = base.path, base.floor
+    for _ in range(3):
+        env.step(np.zeros(1, np.float32))
+    env.reset()
+    assert base.path is first and base.floor is floor, "kept: 3 of 5 steps spent"
+    for _ in range(2):
+        env.step(np.zeros(1, np.float32))
+    env.reset()
+    assert base.path is not first and base.floor is not floor
+    second = base.path
+    env.reset(seed=3)  # a seeded reset draws anew: the same path as the first reset
+    assert base.path is not second and np.array_equal(base.path.xy, first.xy)
+    with pytest.raises(ValueError, match="path_steps must be an integer >= 0"):
+        gym.make("VisualPathFollow-v0", path="random", path_steps=-1)
+
+    vec = gym.make_vec(
+        "VisualPathFollow-v0",
+        num_envs=2,
+        obs_type="state",
+        path="random",
+        path_steps=4,
+        max_episode_steps=3,
+    )
+    vec.reset(seed=0)
+    paths = [e.path for e in vec.unwrapped.envs]
+    for _ in range(4):  # 3 steps, truncation, then the autoreset step
+        vec.step(np.zeros((2, 1), np.float32))
+    assert [e.path for e in vec.unwrapped.envs] == paths, "3 of 4 steps spent"
+    for _ in range(4):
+        vec.step(np.zeros((2, 1), np.float32))
+    assert all(e.path is not p for e, p in zip(vec.unwrapped.envs, paths, strict=True))

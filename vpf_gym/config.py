@@ -275,6 +275,9 @@ class TaskConfig(_Config):
     dt: float = 0.2  # [s] Ts, the control (camera) period of one env step
     path: Any = "paper"  # name, vpf_gym.paths.Path or (N, 2) waypoints [m]
     path_options: Mapping[str, Any] = dataclasses.field(default_factory=dict)  # generator kwargs
+    # [env steps] with path="random", a drawn path (and its floor raster) is kept for
+    # resets until this many env steps were spent on it; 0: a new path every reset
+    path_steps: int = 0
     line_width: float = 0.019  # [m] width of the tape on the floor
     start_s: float = 0.05  # [m] arc length where the horizon line first crosses the path
     start_offset: float = 0.0  # [m] initial Z (positive: path to the right)
@@ -303,6 +306,10 @@ class TaskConfig(_Config):
     def _validate(self) -> None:
         if not isinstance(self.path_options, Mapping):
             raise TypeError(f"TaskConfig.path_options must be a mapping, got {self.path_options!r}")
+        steps = self.path_steps
+        if isinstance(steps, bool) or not isinstance(steps, numbers.Integral) or steps < 0:
+            raise ValueError(f"TaskConfig.path_steps must be an integer >= 0, got {steps!r}")
+        object.__setattr__(self, "path_steps", int(steps))
         window = check_view_window("TaskConfig", "view_window", self.view_window)
         object.__setattr__(self, "view_window", window)
         object.__setattr__(self, "reward", RewardConfig.coerce(self.reward))

@@ -42,7 +42,9 @@ class VisualPathFollowVectorEnv(VectorEnv):
     the floor does not vary (fixed path, no floor randomization); ``features`` also
     runs the vision module per sub-env. Sub-env i behaves exactly like a single env
     reset with seed ``seed + i``: its own path (``path="random"``), randomization,
-    random stream and episode (``tests/test_vector_env.py`` checks it step by step).
+    random stream and episode (``tests/test_vector_env.py`` checks it step by step);
+    with ``path="random", path_steps=k`` each sub-env keeps its path (and floor raster)
+    until k of its env steps were spent on it, as the single env does.
 
     ## Action Space
 
@@ -168,6 +170,7 @@ class VisualPathFollowVectorEnv(VectorEnv):
         self._floor_varies = first._random_path or rnd.floor_texture > 0 or rnd.line_width > 0
         self._shared_floor: Floor | None = None
         self._steps = np.zeros(n, dtype=np.int64)
+        self._path_steps = np.zeros(n, dtype=np.int64)  # env steps on each random path
         self._prev_s = np.zeros(n)  # [m]
         self._prev_action = np.zeros((n, self.single_action_space.shape[0]))
         self._odometry = np.zeros((2, n))  # [rad] encoder angles at the last frame
@@ -242,6 +245,7 @@ class VisualPathFollowVectorEnv(VectorEnv):
         self._measure_velocity()
         truth = self.truth.compute(poses)
         self._steps += 1
+        self._path_steps += active
         s, prev_s = truth["s"], self._prev_s
         lengths = self.truth._length
         success = (s >= lengths - self.task.end_tolerance) & (prev_s >= 0.5 * lengths)
@@ -311,7 +315,9 @@ class VisualPathFollowVectorEnv(VectorEnv):
             if self._shared_floor is None:
                 self._shared_floor = env.floor
             env._floor = self._shared_floor
+        env._path_steps_used = int(self._path_steps[i])  # path_steps: steps on its path
         obs, info = env.reset(seed=seed, options=options)
+        self._path_steps[i] = env._path_steps_used
         self.robots.reset(i, *env.robot.pose)
         self.truth.set_path(i, env.path)
         self._steps[i] = 0

@@ -10,12 +10,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from vpf_gym.config import (
-    CameraConfig,
-    RandomizationConfig,
-    RobotConfig,
-    TaskConfig,
-)
+from vpf_gym.config import CameraConfig, RandomizationConfig, RobotConfig, TaskConfig
 from vpf_gym.envs.actions import WheelCommand
 from vpf_gym.envs.core import TaskCore
 from vpf_gym.envs.ground import FLOOR_TEXTURE_STD, Floor, perturb_image
@@ -125,7 +120,9 @@ class VisualPathFollowEnv(gym.Env[Observation, np.ndarray]):
     action_type="omega", render_mode=None, robot=None, camera=None,
     randomization=None, task=None, **task_fields)``: ``path`` is a name (``"paper"``,
     ``"line"``, ``"circle"``, ``"s_curve"``, ``"figure_eight"``, ``"random"`` - a new
-    random path per reset), a :class:`vpf_gym.paths.Path` or (N, 2) waypoints [m];
+    random path per reset, or with ``path_steps=k > 0`` one kept (with its floor raster)
+    for the resets until k env steps were spent on it; a seeded reset always draws a new
+    one), a :class:`vpf_gym.paths.Path` or (N, 2) waypoints [m];
     ``robot``, ``camera``, ``randomization`` and ``task`` take the dataclasses of
     :mod:`vpf_gym.config` or dicts of their fields; any :class:`TaskConfig` field may
     also be given directly (``speed``, ``dt``, ``path_options``, ``line_width``, ...).
@@ -213,6 +210,7 @@ class VisualPathFollowEnv(gym.Env[Observation, np.ndarray]):
         self._last: dict[str, Any] = {}
         self._observed_image: np.ndarray | None = None  # the last observed camera image
         self._command: WheelCommand | None = None  # driving the wheels; None: at rest
+        self._path_steps_used = 0  # env steps on the current random path (path_steps)
 
     # ------------------------------------------------------------------ gym API
     def reset(
@@ -229,9 +227,15 @@ class VisualPathFollowEnv(gym.Env[Observation, np.ndarray]):
         rng, rnd = self.np_random, self.randomization
         # The floor is redrawn only when something about it is random. Its recipe is
         # drawn now, so the random stream does not depend on whether images are used.
-        varies = self._random_path or rnd.floor_texture > 0 or rnd.line_width > 0
-        if self._random_path:
+        new_path = self._random_path and (
+            seed is not None
+            or self._floor_recipe is None
+            or self._path_steps_used >= self.task.path_steps
+        )
+        varies = new_path or rnd.floor_texture > 0 or rnd.line_width > 0
+        if new_path:
             self.path = make_path("random", rng, self.task.path_options)
+            self._path_steps_used = 0
         if self._floor_recipe is None or varies:
             self._new_floor_recipe(rng if varies else None)
         z0 = start["start_offset"] + rng.uniform(-rnd.start_offset, rnd.start_offset)
@@ -270,6 +274,7 @@ class VisualPathFollowEnv(gym.Env[Observation, np.ndarray]):
         if self._floor_recipe is None:
             raise RuntimeError("call reset() before step(): the episode has not started")
         command = self._core.command(action)
+        self._path_steps_used += 1
         if self._steps == 0:
             self._command = None  # a new episode starts at rest
         # The agent was busy for d = compute_delay: the floor(d / Ts) frames captured

@@ -16,6 +16,7 @@ from vpf_gym.rl.config import (
     DEFAULT_OBS_TYPE,
     OBS_HELP,
     OBS_TYPES,
+    VEC_ENVS,
     TrainConfig,
     steps_to_train,
 )
@@ -33,6 +34,7 @@ def _train_cmd(args: argparse.Namespace) -> int:
         out=args.out,
         camera_size=size,
         threads=args.threads,
+        vec_env=args.vec_env,
     )
     cfg.env_spec  # noqa: B018  (validates the camera size before torch is imported)
     require_sb3("vpf-gym train")
@@ -78,4 +80,11 @@ def register_cli(subparsers: Any) -> None:
         "for features); None: 128 x 96",
     )
     p.add_argument("--threads", type=positive_int, default=1, help="torch CPU threads")
+    p.add_argument(
+        "--vec-env",
+        default="native",
+        choices=VEC_ENVS,
+        help="native: the vector env VisualPathFollowVectorEnv (one process); dummy: SB3's "
+        "DummyVecEnv of single envs",
+    )
     p.set_defaults(func=_train_cmd)

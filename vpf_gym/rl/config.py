@@ -12,6 +12,7 @@ from typing import Any
 import gymnasium as gym
 
 ALGOS = ("ppo", "sac")
+VEC_ENVS = ("native", "dummy")  # the training VecEnv (TrainConfig.vec_env)
 # The vector observations, float32 [Z, theta_r, c, v, omega] (MlpPolicy): ``state`` has
 # the simulator's ground truth (privileged information, what the committed policies were
 # trained on), ``features`` the vision module's estimate from the camera image (as on
@@ -82,17 +83,26 @@ class EnvSpec:
         go to the env (``path_options``, ``randomization``, ``reward``, ...)."""
         import vpf_gym  # noqa: F401  (registers the env)
 
+        return gym.make("VisualPathFollow-v0", **self._env_kwargs(path), **kwargs)
+
+    def make_vec(self, num_envs: int, path: Any = "paper", **kwargs: Any) -> Any:
+        """``gymnasium.make_vec("VisualPathFollow-v0", num_envs, ...)`` with these settings:
+        the native :class:`~vpf_gym.envs.vector.VisualPathFollowVectorEnv`."""
+        import vpf_gym  # noqa: F401  (registers the env)
+
+        return gym.make_vec(
+            "VisualPathFollow-v0",
+            num_envs=num_envs,
+            vectorization_mode="vector_entry_point",
+            **self._env_kwargs(path),
+            **kwargs,
+        )
+
+    def _env_kwargs(self, path: Any) -> dict[str, Any]:
         camera = None
         if self.camera_size is not None:
             camera = {"width": self.camera_size[0], "height": self.camera_size[1]}
-        return gym.make(
-            "VisualPathFollow-v0",
-            obs_type=self.obs_type,
-            speed=self.speed,
-            path=path,
-            camera=camera,
-            **kwargs,
-        )
+        return {"obs_type": self.obs_type, "speed": self.speed, "path": path, "camera": camera}
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -186,6 +196,9 @@ class TrainConfig:
     eval_every: int = 10_000  # [env steps] deterministic paper-path episode
     threads: int = 1  # torch CPU threads
     resample_steps: int = 1_000  # [env steps] a training path is kept this long
+    # "native": VisualPathFollowVectorEnv (one process, N robots stepped in NumPy) through
+    # GymnasiumVecEnv; "dummy": SB3's DummyVecEnv of RandomPathEnv (the earlier default)
+    vec_env: str = "native"
     path_options: Mapping[str, Any] = dataclasses.field(
         default_factory=lambda: dict(TRAIN_PATH_OPTIONS)
     )
@@ -204,6 +217,8 @@ class TrainConfig:
         for name in ("steps", "checkpoint_every", "eval_every", "threads", "resample_steps"):
             if int(getattr(self, name)) < 1:
                 raise ValueError(f"{name} must be >= 1, got {getattr(self, name)}")
+        if self.vec_env not in VEC_ENVS:
+            raise ValueError(f"vec_env must be one of {VEC_ENVS}, got {self.vec_env!r}")
         if self.n_envs is not None and self.n_envs < 1:
             raise ValueError(f"n_envs must be >= 1 or None, got {self.n_envs}")
 

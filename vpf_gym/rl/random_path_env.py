@@ -73,19 +73,36 @@ class RandomPathEnv(gym.Env):
 
 
 def make_vec_env(cfg: TrainConfig) -> Any:
-    """The training VecEnv: ``cfg.num_envs`` monitored :class:`RandomPathEnv`, seeded
-    ``seed, seed + 1, ...`` (SB3's ``make_vec_env``), ``is_success`` in the episode log."""
+    """The training VecEnv: ``cfg.num_envs`` sub-envs on random paths from
+    ``cfg.path_options``, each path kept for ``cfg.resample_steps`` env steps of its
+    sub-env, seeded ``seed, seed + 1, ...`` by the algorithm (``seed(s)`` then
+    ``reset()``, as SB3's ``make_vec_env``), ``is_success`` in the episode log and
+    episodes cut at ``vpf_gym.MAX_EPISODE_STEPS``.
+
+    ``cfg.vec_env == "native"`` (the default): one :class:`VisualPathFollowVectorEnv`
+    with ``path="random", path_steps=resample_steps`` through :class:`GymnasiumVecEnv`
+    and ``VecMonitor``. ``"dummy"``: SB3's ``DummyVecEnv`` of monitored
+    :class:`RandomPathEnv`. Both draw paths and starts from the same distributions, but
+    from different random streams, so the same seed gives different episodes.
+    """
     from stable_baselines3.common.env_util import make_vec_env as sb3_make_vec_env
+    from stable_baselines3.common.vec_env import VecMonitor
+
+    from vpf_gym.rl.sb3_vec_env import GymnasiumVecEnv
 
     spec = cfg.env_spec
+    env_kwargs = {"randomization": dict(cfg.randomization), "reward": dict(cfg.reward)}
+    if cfg.vec_env == "native":
+        venv = spec.make_vec(
+            cfg.num_envs,
+            "random",
+            path_options=dict(cfg.path_options),
+            path_steps=cfg.resample_steps,
+            **env_kwargs,
+        )
+        return VecMonitor(GymnasiumVecEnv(venv), info_keywords=("is_success",))
     return sb3_make_vec_env(
-        lambda: RandomPathEnv(
-            spec,
-            cfg.path_options,
-            cfg.resample_steps,
-            randomization=dict(cfg.randomization),
-            reward=dict(cfg.reward),
-        ),
+        lambda: RandomPathEnv(spec, cfg.path_options, cfg.resample_steps, **env_kwargs),
         n_envs=cfg.num_envs,
         seed=cfg.seed,
         monitor_kwargs={"info_keywords": ("is_success",)},

@@ -79,6 +79,7 @@ def train(cfg: TrainConfig) -> TrainResult:
         "seed": cfg.seed,
         "steps": int(model.num_timesteps),
         "n_envs": venv.num_envs,
+        "vec_env": cfg.vec_env,
         "train_time_s": round(train_time, 1),
         "torch_threads": cfg.threads,
         "path_options": dict(cfg.path_options),
