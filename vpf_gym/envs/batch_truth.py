@@ -55,6 +55,7 @@ class HorizonBatch:
         self._length = np.ones(num)  # [m]
         self._spacing = np.ones(num)  # [m]
         self._block_reach2 = np.zeros(num)  # [m^2]
+        self._block_radius = np.zeros(num)  # [m] bound on a sample's distance to its centre
         self._tables = np.zeros((3, num, 2))  # (s [m], psi [rad], kappa [1/m]) per slot
 
     def _alloc(self, blocks: int) -> None:
@@ -95,6 +96,7 @@ class HorizonBatch:
         self._n[i], self._length[i], self._spacing[i] = n, path.length, path.spacing
         reach = self._reach + 0.5 * _BLOCK * path.spacing
         self._block_reach2[i] = reach * reach
+        self._block_radius[i] = (_BLOCK // 2 + 1) * path.spacing * (1.0 + 1e-9) + 1e-12
 
     def compute(self, poses: np.ndarray) -> dict[str, np.ndarray]:
         """Truth of every slot for ``poses`` (N, 3) [m, m, rad]: arrays ``Z`` [m],
@@ -109,6 +111,12 @@ class HorizonBatch:
         cx = self._centres[..., 0] - ox[:, None]
         cy = self._centres[..., 1] - oy[:, None]
         env, block = np.nonzero(cx * cx + cy * cy <= self._block_reach2[:, None])
+        # Of those, only blocks whose samples can lie on both sides of the line: every
+        # sample is within 17 spacings of its block's centre, so a centre farther from
+        # the line has all its samples on one side (no crossing; the same result).
+        fc = cx[env, block] * -dy[env] + cy[env, block] * dx[env]
+        keep = np.abs(fc) <= self._block_radius[env]
+        env, block = env[keep], block[keep]
         xy = self._xy[env, block]  # (M, 34, 2)
         ex, ey = ox[env][:, None], oy[env][:, None]
         f = (xy[..., 0] - ex) * -dy[env][:, None] + (xy[..., 1] - ey) * dx[env][:, None]

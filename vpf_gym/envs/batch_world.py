@@ -21,6 +21,7 @@ from __future__ import annotations
 import numpy as np
 import pymunk
 import pymunk.batch as pb
+from pymunk._chipmunk import ffi, lib
 
 from vpf_gym.config import RobotConfig
 from vpf_gym.envs.world import tick_constants
@@ -28,6 +29,20 @@ from vpf_gym.envs.world import tick_constants
 _READ = pb.BodyFields.ANGLE | pb.BodyFields.VELOCITY | pb.BodyFields.ANGULAR_VELOCITY
 _POSE = pb.BodyFields.ANGLE | pb.BodyFields.POSITION
 _WRITE = pb.BodyFields.FORCE | pb.BodyFields.TORQUE
+# pymunk.batch's get/set_space_bodies without their per-call Python (a new C struct,
+# enum lookups): the same C iterators, called with structs built once per batch.
+_each_body = lib.cpSpaceEachBody
+_space_step = lib.cpSpaceStep
+_GET_FN = ffi.addressof(lib, "pmSpaceBodyGetIteratorFuncBatched")
+_SET_FN = ffi.addressof(lib, "pmSpaceBodySetIteratorFuncBatched")
+
+
+def _batched_data(fields: pb.BodyFields, buffer: pb.Buffer) -> object:
+    data = ffi.new("pmBatchedData *")
+    data.fields = fields.value
+    data.floatArray = buffer._float_arr
+    data.intArray = buffer._int_arr
+    return data
 
 
 class RobotBatch:
@@ -62,6 +77,22 @@ class RobotBatch:
         self._forces = np.zeros((num, 3))  # [N, N, N m] (fx, fy, torque), native order
         self._write = pb.Buffer()
         self._write.set_float_buf(self._forces)
+        self._get_data = _batched_data(_READ, self._read)
+        self._set_data = _batched_data(_WRITE, self._write)
+        self._read_arr, self._write_arr = self._read._float_arr, self._write._float_arr
+        self._space_ptr = self.space._space
+        self.space.step(0.0)  # pymunk's checks of the new bodies; tick() steps in C
+        # The read buffer is filled once to its size and then rewritten in place (it
+        # never grows), so one NumPy view of it serves every tick.
+        pb.get_space_bodies(self.space, _READ, self._read)
+        self._rec = np.frombuffer(self._read.float_buf(), dtype=np.float64).reshape(num, 4)
+        self._tmp = np.zeros((2, num))  # scratch of tick()
+        self._mask = np.zeros((2, num), dtype=bool)
+        self._contact = np.zeros((2, num))  # [m/s] contact speeds v_long +- om l/2
+        self._wheel_forces = np.zeros((4, num))  # [N] f right, f left, f_lat, f_long
+        k = self.constants
+        self._force_lo = np.array([[-k.f_max], [-k.f_max], [-k.f_lat_max]])
+        self._force_hi = -self._force_lo
         shape = (2, num)
         self.wheel_speeds: np.ndarray = np.zeros(shape)
         self.measured_wheel_speeds: np.ndarray = np.zeros(shape)
@@ -71,8 +102,8 @@ class RobotBatch:
         self.pwm: np.ndarray = np.zeros(shape)
         self._integral: np.ndarray = np.zeros(shape)
         self._prev_error: np.ndarray = np.zeros(shape)
-        k = self.constants.window
-        self._count_history = np.zeros((k, 2, num), dtype=np.int64)  # ring buffers
+        window = self.constants.window
+        self._count_history = np.zeros((window, 2, num), dtype=np.int64)  # ring buffers
         self._count_index = np.zeros(num, dtype=np.int64)  # slot of each oldest count
         self._columns = np.arange(num)
 
@@ -118,43 +149,76 @@ class RobotBatch:
         return round(duration / self.tick_length)
 
     def tick(self) -> None:
-        """One inner-loop tick of every robot: ``DiffDriveRobot._step_tick`` on arrays."""
-        k = self.constants
+        """One inner-loop tick of every robot: ``DiffDriveRobot._step_tick`` on arrays.
+
+        The scalar tick's operations in its order, written into preallocated buffers
+        (``out=``) with few NumPy calls: rows of (2, N) arrays for both wheels, the
+        clips as maximum/minimum (the same values as ``min(max(x, lo), hi)``).
+        """
+        k, t = self.constants, self._tmp
         dt, r, jw = k.dt, k.r, k.jw
-        self._read.clear()
-        pb.get_space_bodies(self.space, _READ, self._read)
-        rec = np.frombuffer(self._read.float_buf(), dtype=np.float64).reshape(self.num, 4)
-        if self._inverse is not None:
-            rec = rec[self._inverse]
-        body_angle, vx, vy, om = rec[:, 0], rec[:, 1], rec[:, 2], rec[:, 3]
+        self._read_arr.num = 0
+        _each_body(self._space_ptr, _GET_FN, self._get_data)
+        rec = self._rec if self._inverse is None else self._rec[self._inverse]
+        body_angle, om = rec[:, 0], rec[:, 3]
         w = self.wheel_speeds
         # Step 5's true angles, integrated from the start-of-tick wheel speeds.
-        a = self.wheel_angles + w * dt
+        a = self.wheel_angles
+        np.multiply(w, dt, out=t)
+        np.add(a, t, out=a)
         # Step 1: PID on the measured speed, conditional integration.
         e = self.wheel_refs - self.measured_wheel_speeds
-        integral = self._integral
-        u = k.kp * e + k.ki * (integral + e * dt) + k.kd * (e - self._prev_error) / dt
-        integral = np.where((u > -1.0) & (u < 1.0), integral + e * dt, integral)
-        u = np.clip(u, -1.0, 1.0)
+        acc = e * dt
+        np.add(self._integral, acc, out=acc)  # integral + e dt
+        u = k.kp * e
+        np.multiply(acc, k.ki, out=t)
+        np.add(u, t, out=u)
+        np.subtract(e, self._prev_error, out=t)
+        np.multiply(t, k.kd, out=t)
+        np.divide(t, dt, out=t)
+        np.add(u, t, out=u)
+        np.less(np.abs(u, out=t), 1.0, out=self._mask)
+        np.copyto(self._integral, acc, where=self._mask)
+        np.maximum(u, -1.0, out=u)
+        np.minimum(u, 1.0, out=u)
         # Step 2: DC motors.
-        w = w + dt * k.stall * (u - w / k.w_nl) / jw
+        np.divide(w, k.w_nl, out=t)
+        np.subtract(u, t, out=t)
+        np.multiply(t, dt * k.stall, out=t)
+        np.divide(t, jw, out=t)
+        np.add(w, t, out=w)
         # Step 3: tyre forces along the mid-tick heading.
-        angle = body_angle + 0.5 * om * dt
+        angle = om * 0.5
+        np.multiply(angle, dt, out=angle)
+        np.add(body_angle, angle, out=angle)
         c, s = np.cos(angle), np.sin(angle)
-        om_half = om * k.half
-        v_long = vx * c + vy * s
-        v_lat = vy * c - vx * s
-        slip = np.empty_like(w)
-        slip[0] = r * w[0] - (v_long + om_half)
-        slip[1] = r * w[1] - (v_long - om_half)
-        f = np.clip((k.k_diag * slip - k.k_off * slip[::-1]) / k.det, -k.f_max, k.f_max)
-        f_lat = np.clip(-k.mass * v_lat / dt, -k.f_lat_max, k.f_lat_max)
-        w = w - dt * r * f / jw
-        self.wheel_speeds = w
+        vel = rec[:, 1:3].T  # (vx, vy)
+        vc, vs = vel * c, vel * s
+        v_long = np.add(vc[0], vs[1], out=vc[0])  # vx c + vy s
+        v_lat = np.subtract(vc[1], vs[0], out=vc[1])  # vy c - vx s
+        om_half = np.multiply(om, k.half, out=vs[0])
+        slip, contact = w * r, self._contact
+        np.add(v_long, om_half, out=contact[0])
+        np.subtract(v_long, om_half, out=contact[1])
+        np.subtract(slip, contact, out=slip)
+        forces = self._wheel_forces  # rows: f right, f left, f_lat, f_long
+        f = forces[:2]
+        np.multiply(slip, k.k_diag, out=f)
+        np.multiply(slip[::-1], k.k_off, out=t)
+        np.subtract(f, t, out=f)
+        np.divide(f, k.det, out=f)
+        np.multiply(v_lat, -k.mass, out=forces[2])
+        np.divide(forces[2], dt, out=forces[2])
+        np.maximum(forces[:3], self._force_lo, out=forces[:3])
+        np.minimum(forces[:3], self._force_hi, out=forces[:3])
+        np.multiply(f, dt * r, out=t)
+        np.divide(t, jw, out=t)
+        np.subtract(w, t, out=w)
         # Step 5: encoders.
-        self.wheel_angles = a
         if k.res > 0.0:
-            n = np.floor(a / k.res).astype(np.int64)
+            np.divide(a, k.res, out=t)
+            np.floor(t, out=t)
+            n = t.astype(np.int64)
             if k.window == 1:
                 old = self.tacho_counts
             else:
@@ -166,21 +230,26 @@ class RobotBatch:
             self.tacho_counts = n
             self.measured_wheel_speeds = (n - old) * k.quantum
         else:
-            self.measured_wheel_speeds = w
+            self.measured_wheel_speeds = w.copy()
         self.pwm = u
-        self._integral, self._prev_error = integral, e
-        f_long = f[0] + f[1]
-        out = self._forces
-        order = self._order
-        fx = f_long * c - f_lat * s
-        fy = f_long * s + f_lat * c
-        torque = k.half * (f[0] - f[1])
+        self._prev_error = e
+        np.add(f[0], f[1], out=forces[3])
+        lat_long = forces[2:]  # (f_lat, f_long)
+        pc, ps = lat_long * c, lat_long * s
+        out, order = self._forces, self._order
         if order is None:
-            out[:, 0], out[:, 1], out[:, 2] = fx, fy, torque
+            np.subtract(pc[1], ps[0], out=out[:, 0])  # f_long c - f_lat s
+            np.add(ps[1], pc[0], out=out[:, 1])  # f_long s + f_lat c
+            np.subtract(f[0], f[1], out=out[:, 2])
+            np.multiply(out[:, 2], k.half, out=out[:, 2])
         else:
-            out[:, 0], out[:, 1], out[:, 2] = fx[order], fy[order], torque[order]
-        pb.set_space_bodies(self.space, _WRITE, self._write)
-        self.space.step(dt)
+            out[:, 0] = (pc[1] - ps[0])[order]
+            out[:, 1] = (ps[1] + pc[0])[order]
+            out[:, 2] = (k.half * (f[0] - f[1]))[order]
+        self._write_arr.num = 0
+        _each_body(self._space_ptr, _SET_FN, self._set_data)
+        self._write_arr.num = 3 * self.num
+        _space_step(self._space_ptr, dt)
 
     # ------------------------------------------------------------------ state
     def poses(self) -> np.ndarray:
