@@ -99,6 +99,7 @@ def _gap(a, b):
     [
         {"obs_type": "state", "path": "random"},
         {"obs_type": "gray", "path": "random", "path_steps": 30},
+        {"obs_type": "rgb", "path": "random"},
         {"obs_type": "state", "action_type": "unicycle"},
         {"obs_type": "rgb", "path": "random", "randomization": {"image_noise": 3.0}},
         {"obs_type": "features"},
@@ -262,3 +263,21 @@ def test_path_steps_keeps_a_random_path_and_its_floor_for_that_many_env_steps():
     for _ in range(4):
         vec.step(np.zeros((2, 1), np.float32))
     assert all(e.path is not p for e, p in zip(vec.unwrapped.envs, paths, strict=True))
+
+
+def test_batched_warp_maps_equal_the_single_envs_bit_for_bit():
+    import gymnasium as gym
+
+    import vpf_gym  # noqa: F401
+    from vpf_gym.vision.raster import image_to_texel_batch
+
+    env = gym.make("VisualPathFollow-v0").unwrapped
+    env.reset(seed=0)
+    rng = np.random.default_rng(1)
+    poses = np.column_stack(
+        [rng.uniform(-1, 6, 50), rng.uniform(-1, 2, 50), rng.uniform(-4, 4, 50)]
+    )
+    maps = np.stack([env.floor.world_to_texel] * 50)
+    batch = image_to_texel_batch(maps, env.camera, poses)
+    for pose, m in zip(poses, batch, strict=True):
+        assert np.array_equal(env.floor.image_to_texel(env.camera, tuple(pose)), m)

@@ -5,6 +5,7 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from typing import Any
 
+import cv2
 import numpy as np
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
@@ -12,10 +13,9 @@ from gymnasium.vector.utils import batch_space
 from vpf_gym.config import CameraConfig, RandomizationConfig, RobotConfig, TaskConfig
 from vpf_gym.envs.batch_truth import HorizonBatch
 from vpf_gym.envs.batch_world import RobotBatch
-from vpf_gym.envs.ground import Floor
+from vpf_gym.envs.ground import FLOOR_RGB, Floor
 from vpf_gym.envs.task import reward_terms
 from vpf_gym.envs.vector_io import (
-    copy_obs,
     copy_rows,
     gymnasium_infos,
     info_columns,
@@ -24,6 +24,7 @@ from vpf_gym.envs.vector_io import (
     put_obs,
 )
 from vpf_gym.envs.visual_path_follow import VisualPathFollowEnv
+from vpf_gym.vision.raster import image_to_texel_batch
 
 
 class VisualPathFollowVectorEnv(VectorEnv):
@@ -171,6 +172,7 @@ class VisualPathFollowVectorEnv(VectorEnv):
         self._shared_floor: Floor | None = None
         self._steps = np.zeros(n, dtype=np.int64)
         self._path_steps = np.zeros(n, dtype=np.int64)  # env steps on each random path
+        self._texel_maps = np.zeros((n, 3, 3))  # each sub-env's floor: world -> texel
         self._prev_s = np.zeros(n)  # [m]
         self._prev_action = np.zeros((n, self.single_action_space.shape[0]))
         self._odometry = np.zeros((2, n))  # [rad] encoder angles at the last frame
@@ -318,6 +320,8 @@ class VisualPathFollowVectorEnv(VectorEnv):
         env._path_steps_used = int(self._path_steps[i])  # path_steps: steps on its path
         obs, info = env.reset(seed=seed, options=options)
         self._path_steps[i] = env._path_steps_used
+        if self._obs.image:
+            self._texel_maps[i] = env.floor.world_to_texel
         self.robots.reset(i, *env.robot.pose)
         self.truth.set_path(i, env.path)
         self._steps[i] = 0
@@ -349,6 +353,28 @@ class VisualPathFollowVectorEnv(VectorEnv):
             obs[:] = np.clip(vector, space.low, space.high)  # type: ignore[attr-defined]
             return obs
         kind, estimate = self._obs.image, self._obs.estimate
+        rnd = self.envs[0].randomization
+        plain = not (rnd.camera_jitter or rnd.image_noise or rnd.blur or rnd.brightness)
+        if plain and not rnd.contrast and self._obs.name in ("rgb", "gray"):
+            # The single env's warp (Floor.camera_image), written straight into the batch.
+            gray, camera = kind == "gray", self.camera
+            size, flags = (camera.width, camera.height), cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP
+            maps = image_to_texel_batch(self._texel_maps, camera, poses)
+            for i in np.nonzero(active)[0]:
+                floor = self.envs[i].floor
+                raster, border = (floor.gray, floor.floor_gray) if gray else (floor.rgb, FLOOR_RGB)
+                dst = obs[i, :, :, 0] if gray else obs[i]
+                m = maps[i]
+                cv2.warpPerspective(
+                    raster,
+                    m,
+                    size,
+                    dst=dst,
+                    flags=flags,
+                    borderMode=cv2.BORDER_CONSTANT,
+                    borderValue=border,
+                )
+            return obs
         for i in np.nonzero(active)[0]:
             env = self.envs[i]
             image = env._camera_image(kind == "gray", tuple(poses[i]))
@@ -360,7 +386,7 @@ class VisualPathFollowVectorEnv(VectorEnv):
         return obs
 
     def _new_obs(self) -> Any:
-        return new_obs(self.observation_space)
+        return new_obs(self.observation_space)  # every row is written before it is returned
 
     def _step_info(
         self,
@@ -393,7 +419,10 @@ class VisualPathFollowVectorEnv(VectorEnv):
         return cols
 
     def _finish(self, obs: Any, cols: dict[str, Any]) -> tuple[Any, dict[str, Any]]:
-        """Remember the batch (for masked resets); a copy of it and the infos."""
+        """Remember the batch (for masked resets); it and the infos.
+
+        Each call returns a new batch (no copy needed); the env reads its rows again only
+        for a later ``reset(options={"reset_mask": ...})`` of the other sub-envs."""
         self._obs_buffer = obs
         self._last_cols = cols
-        return copy_obs(obs), gymnasium_infos(cols, self.num_envs)
+        return obs, gymnasium_infos(cols, self.num_envs)

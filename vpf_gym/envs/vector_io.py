@@ -30,10 +30,11 @@ REWARD_TERMS = ("progress", "lateral", "heading", "action_change", "path_lost")
 
 
 def new_obs(space: spaces.Space[Any]) -> Any:
-    """A zeroed batch of the (batched) observation ``space``: an array or a dict of them."""
+    """An uninitialised batch of the (batched) observation ``space``: an array or a dict
+    of them (the caller writes every row)."""
     if isinstance(space, spaces.Dict):
-        return {key: np.zeros(sub.shape or (), sub.dtype) for key, sub in space.spaces.items()}
-    return np.zeros(space.shape or (), space.dtype)
+        return {key: np.empty(sub.shape or (), sub.dtype) for key, sub in space.spaces.items()}
+    return np.empty(space.shape or (), space.dtype)
 
 
 def put_obs(obs: Any, i: int, o: Any) -> None:
@@ -52,13 +53,6 @@ def copy_rows(dst: Any, src: Any, rows: np.ndarray) -> None:
             dst[key][rows] = src[key][rows]
     else:
         dst[rows] = src[rows]
-
-
-def copy_obs(obs: Any) -> Any:
-    """A copy of a batch, so that callers never hold the env's buffers."""
-    if isinstance(obs, dict):
-        return {key: value.copy() for key, value in obs.items()}
-    return obs.copy()
 
 
 def info_columns(n: int) -> dict[str, Any]:
