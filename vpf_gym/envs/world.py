@@ -52,11 +52,16 @@ import math
 from typing import NamedTuple
 
 import pymunk
+from pymunk._chipmunk import lib
 
 from vpf_gym.config import RobotConfig
 from vpf_gym.kinematics import forward_kinematics
 
 GRAVITY = 9.81  # [m/s^2]
+# The C calls behind pymunk's Body properties and Space.step, for the tick's hot loop.
+_get_angle, _get_velocity = lib.cpBodyGetAngle, lib.cpBodyGetVelocity
+_get_angular_velocity = lib.cpBodyGetAngularVelocity
+_set_force, _set_torque, _space_step = lib.cpBodySetForce, lib.cpBodySetTorque, lib.cpSpaceStep
 
 
 class TickConstants(NamedTuple):
@@ -148,6 +153,7 @@ class DiffDriveRobot:
         self.space.gravity = (0.0, 0.0)
         self.body = pymunk.Body(cfg.mass, cfg.inertia)
         self.space.add(self.body)
+        self.space.step(0.0)  # pymunk's checks of the new body; _step_tick steps in C
         # One definition of the tick's constants, shared with the batched tick
         # (vpf_gym.envs.batch_world.RobotBatch): same parameters, same derived values.
         k = self.constants = tick_constants(cfg)
@@ -223,8 +229,8 @@ class DiffDriveRobot:
             i1 += e1 * dt
         if -1.0 < u2 < 1.0:
             i2 += e2 * dt
-        u1 = min(max(u1, -1.0), 1.0)
-        u2 = min(max(u2, -1.0), 1.0)
+        u1 = -1.0 if u1 < -1.0 else (1.0 if u1 > 1.0 else u1)  # min(max(u, -1), 1)
+        u2 = -1.0 if u2 < -1.0 else (1.0 if u2 > 1.0 else u2)
         # DC motors: wheel speed before the tyre forces act.
         w1 += dt * stall * (u1 - w1 / w_nl) / jw
         w2 += dt * stall * (u2 - w2 / w_nl) / jw
@@ -232,10 +238,12 @@ class DiffDriveRobot:
         # Resolve the tyre forces along the heading at the middle of the tick: pymunk
         # moves the body along the new velocity while it turns by omega dt, so the
         # start-of-tick heading would leave a side-slip of v omega dt / 2 every tick.
-        om = body.angular_velocity
-        angle = body.angle + 0.5 * om * dt
+        ptr = body._body  # the C body: pymunk's property wrappers cost more than the math
+        om = _get_angular_velocity(ptr)
+        angle = _get_angle(ptr) + 0.5 * om * dt
         c, s = math.cos(angle), math.sin(angle)
-        vx, vy = body.velocity
+        vel = _get_velocity(ptr)
+        vx, vy = vel.x, vel.y
         om_half = om * self._half
         v_long = vx * c + vy * s
         v_lat = vy * c - vx * s
@@ -243,9 +251,12 @@ class DiffDriveRobot:
         slip_r = r * w1 - (v_long + om_half)
         slip_l = r * w2 - (v_long - om_half)
         kd, ko, det, fmax = self._k_diag, self._k_off, self._det, self._f_max
-        f1 = min(max((kd * slip_r - ko * slip_l) / det, -fmax), fmax)
-        f2 = min(max((kd * slip_l - ko * slip_r) / det, -fmax), fmax)
-        f_lat = min(max(-mass * v_lat / dt, -self._f_lat_max), self._f_lat_max)
+        f1 = (kd * slip_r - ko * slip_l) / det
+        f1 = -fmax if f1 < -fmax else (fmax if f1 > fmax else f1)
+        f2 = (kd * slip_l - ko * slip_r) / det
+        f2 = -fmax if f2 < -fmax else (fmax if f2 > fmax else f2)
+        f_lat, flmax = -mass * v_lat / dt, self._f_lat_max
+        f_lat = -flmax if f_lat < -flmax else (flmax if f_lat > flmax else f_lat)
 
         w1 -= dt * r * f1 / jw
         w2 -= dt * r * f2 / jw
@@ -269,9 +280,9 @@ class DiffDriveRobot:
         self.pwm = (u1, u2)
         self._integral, self._prev_error = (i1, i2), (e1, e2)
         f_long = f1 + f2
-        body.force = (f_long * c - f_lat * s, f_long * s + f_lat * c)
-        body.torque = self._half * (f1 - f2)
-        self.space.step(dt)
+        _set_force(ptr, (f_long * c - f_lat * s, f_long * s + f_lat * c))
+        _set_torque(ptr, self._half * (f1 - f2))
+        _space_step(self.space._space, dt)
         self.time += dt
 
     # ------------------------------------------------------------------ state
