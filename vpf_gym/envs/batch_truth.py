@@ -111,9 +111,8 @@ class HorizonBatch:
         cx = self._centres[..., 0] - ox[:, None]
         cy = self._centres[..., 1] - oy[:, None]
         env, block = np.nonzero(cx * cx + cy * cy <= self._block_reach2[:, None])
-        # Of those, only blocks whose samples can lie on both sides of the line: every
-        # sample is within 17 spacings of its block's centre, so a centre farther from
-        # the line has all its samples on one side (no crossing; the same result).
+        # Of those, only blocks whose samples can lie on both sides of the line (as
+        # Path._near with a normal: a centre farther than 17 spacings has none).
         fc = cx[env, block] * -dy[env] + cy[env, block] * dx[env]
         keep = np.abs(fc) <= self._block_radius[env]
         env, block = env[keep], block[keep]

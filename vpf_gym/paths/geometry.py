@@ -240,10 +240,12 @@ class Path:
         come that close to ``origin`` are searched (a coarse pre-filter keeps long
         paths cheap).
         """
-        lo_hi = (
-            self._near(origin, max_distance) if math.isfinite(max_distance) else [(0, len(self.s))]
-        )
         normal = np.array([-direction[1], direction[0]])
+        lo_hi = (
+            self._near(origin, max_distance, normal)
+            if math.isfinite(max_distance)
+            else [(0, len(self.s))]
+        )
         out = []
         for lo, hi in lo_hi:
             xy = self.xy[lo:hi]
@@ -259,12 +261,23 @@ class Path:
                     )
         return out
 
-    def _near(self, origin: np.ndarray, radius: float) -> list[tuple[int, int]]:
-        """Index ranges [lo, hi) of samples that may lie within ``radius`` of ``origin``."""
+    def _near(
+        self, origin: np.ndarray, radius: float, normal: np.ndarray | None = None
+    ) -> list[tuple[int, int]]:
+        """Index ranges [lo, hi) of samples that may lie within ``radius`` of ``origin``.
+
+        With the ``normal`` of a line through ``origin`` (uniform samples only), also
+        only blocks that may cross that line: each of a block's samples is within 17
+        spacings of its centre, so a centre farther from the line has all of them on
+        one side (dropping such a block loses no crossing).
+        """
         block = _BLOCK
         centres = self.xy[block // 2 :: block]
         reach = radius + 0.5 * block * self.spacing
         near = np.nonzero(np.sum((centres - origin) ** 2, axis=1) <= reach * reach)[0]
+        if normal is not None and self._uniform and len(near):
+            bound = (block // 2 + 1) * self.spacing * (1.0 + 1e-9) + 1e-12
+            near = near[np.abs((centres[near] - origin) @ normal) <= bound]
         ranges: list[tuple[int, int]] = []
         for b in near:
             lo, hi = max(0, b * block - 1), min(len(self.s), (b + 1) * block + 1)
