@@ -5,7 +5,7 @@ Measures env steps per second (robot-steps for vector envs: vector steps x N) of
      ``rgb`` (the default, 96 x 128 x 3 images; the baseline of every ratio), ``state``
      (ground truth, no image) and ``features`` (a grey image and the vision module);
   2. the native vector env (``gym.make_vec``, :class:`VisualPathFollowVectorEnv`) at
-     N = 1, 8, 64, 256 with ``state`` and ``rgb``, and ``features`` at N = 64;
+     N = 1, 8, 64, 256 with ``state`` (also 1024) and ``rgb``, and ``features`` at N = 64;
   3. Gymnasium's ``SyncVectorEnv`` (N = 8) and ``AsyncVectorEnv`` (2 workers) of the
      single env, ``state`` and ``rgb``;
   4. the bare ``cv2.warpPerspective`` of one camera frame of our floor (the image part
@@ -23,7 +23,7 @@ Machines are noisy: compare the ratios, which are measured in the same run.
 
 Usage:
   python benchmarks/throughput.py [--steps 3000] [--seed 0] [--repeats 2]
-                                  [--out benchmarks/results/throughput.md]
+                                  [--out benchmarks/results/throughput.md] [--ppo]
 
 Flags:
   --steps   env steps per single-env measurement; vector envs run max(20, 2 x steps / N)
@@ -31,12 +31,15 @@ Flags:
   --seed    seed of the env resets and of the policy noise
   --repeats rounds over all measurements; each row reports its best round (load noise)
   --out     Markdown file for the table (a .json with the same numbers beside it)
+  --ppo     also PPO's training wall time to reach FC's Z_IAE on the paper path, on the
+            native vector env and on SB3's DummyVecEnv (benchmarks/ppo_reach.py)
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import platform
 import time
 import tracemalloc
@@ -51,6 +54,7 @@ import vpf_gym  # noqa: F401  (registers the env)
 
 ENV_ID = "VisualPathFollow-v0"
 NATIVE_SIZES = (1, 8, 64, 256)
+STATE_SIZES = (*NATIVE_SIZES, 1024)  # state obs is cheap enough to try a larger batch
 
 
 def _policy(info: dict[str, Any], rng: np.random.Generator, shape: tuple[int, ...]) -> np.ndarray:
@@ -140,6 +144,10 @@ def memory_per_sub_env(num: int, seed: int, **kwargs: Any) -> float:
     return peak / num / 1e6
 
 
+def _load(avg: tuple[float, float, float]) -> str:
+    return ", ".join(f"{x:.2f}" for x in avg)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=3000, help="env steps per measurement")
@@ -148,8 +156,16 @@ def main() -> None:
     parser.add_argument(
         "--out", default="benchmarks/results/throughput.md", help="Markdown file for the table"
     )
+    parser.add_argument(
+        "--ppo",
+        action="store_true",
+        help="also PPO's wall time to reach FC's Z_IAE, native vector env vs DummyVecEnv",
+    )
     args = parser.parse_args()
     steps, seed = args.steps, args.seed
+    flags = f"--steps {steps} --seed {seed} --repeats {args.repeats}" + (
+        " --ppo" if args.ppo else ""
+    )
 
     def single(obs_type: str) -> Callable[[], float]:
         return lambda: single_rate(lambda: gym.make(ENV_ID, obs_type=obs_type), steps, seed)
@@ -162,10 +178,9 @@ def main() -> None:
         ("single env, state (no image)", single("state")),
         ("single env, features (grey image + vision)", single("features")),
     ]
-    for obs_type in ("state", "rgb"):
+    for obs_type, sizes in (("state", STATE_SIZES), ("rgb", NATIVE_SIZES)):
         measurements += [
-            (f"native vector env N={n}, {obs_type}", vec(n, obs_type=obs_type))
-            for n in NATIVE_SIZES
+            (f"native vector env N={n}, {obs_type}", vec(n, obs_type=obs_type)) for n in sizes
         ]
     measurements.append(("native vector env N=64, features", vec(64, obs_type="features")))
     for obs_type in ("state", "rgb"):
@@ -181,6 +196,7 @@ def main() -> None:
             lambda: car_racing_rate(max(200, steps // 10), seed),
         )
     )
+    load_start = os.getloadavg()
     # Rounds over all measurements, best of each: a loaded machine slows some runs.
     best: dict[str, float | None] = {}
     for _ in range(args.repeats):
@@ -193,8 +209,8 @@ def main() -> None:
     warp = best["bare cv2.warpPerspective of one frame"] or 0.0
     car = best["CarRacing-v3 (96x96, random actions)"]
     native = {
-        o: {n: best[f"native vector env N={n}, {o}"] or 0.0 for n in NATIVE_SIZES}
-        for o in ("state", "rgb")
+        o: {n: best[f"native vector env N={n}, {o}"] or 0.0 for n in sizes}
+        for o, sizes in (("state", STATE_SIZES), ("rgb", NATIVE_SIZES))
     }
     memory = {
         "fixed path (paper), rgb": memory_per_sub_env(16, seed, obs_type="rgb"),
@@ -207,11 +223,12 @@ def main() -> None:
     lines = [
         "# Throughput",
         "",
-        f"Command: `python benchmarks/throughput.py --steps {steps} --seed {seed} "
-        f"--repeats {args.repeats}`  ",
+        f"Command: `python benchmarks/throughput.py {flags}`  ",
         f"Machine: {platform.processor() or platform.machine()}, Python "
         f"{platform.python_version()}, cv2 {cv2.__version__}, {cv2.getNumThreads()} OpenCV "
-        "threads, one process (AsyncVectorEnv: 2 workers)",
+        "threads, one process (AsyncVectorEnv: 2 workers); load average (1, 5, 15 min) "
+        f"{_load(load_start)} at the start, {_load(os.getloadavg())} at the end of the "
+        f"speed rows, on {os.cpu_count()} cores",
         "",
         "Steps are robot-steps (a vector step of N sub-envs counts N); resets included; "
         "policy: P-control on the true errors plus noise (see the script's docstring); "
@@ -242,6 +259,14 @@ def main() -> None:
     lines.append(f"- bare warp vs single env rgb: {warp / baseline:.1f}x")
     lines += ["", "Memory allocated per sub-env (N = 16, tracemalloc peak of build + reset):", ""]
     lines += [f"- {name}: {mb:.2f} MB" for name, mb in memory.items()]
+    ppo: dict[str, Any] = {}
+    if args.ppo:
+        from ppo_reach import fc_target, markdown, ppo_reach
+
+        target = fc_target()
+        runs = [ppo_reach(v, target, seed) for v in ("native", "dummy")]
+        ppo = {"fc": target, "runs": runs}
+        lines += ["", *markdown(target, runs, seed)]
     text = "\n".join(lines) + "\n"
     print(text)
     with open(args.out, "w", encoding="utf-8") as f:
@@ -249,11 +274,11 @@ def main() -> None:
     with open(args.out.rsplit(".", 1)[0] + ".json", "w", encoding="utf-8") as f:
         json.dump(
             {
-                "command": f"python benchmarks/throughput.py --steps {steps} --seed {seed} "
-                f"--repeats {args.repeats}",
+                "command": f"python benchmarks/throughput.py {flags}",
                 "steps_per_s": {name: rate for name, rate in rows},
                 "baseline": "single env, rgb 96x128 (baseline)",
                 "memory_mb_per_sub_env": memory,
+                "ppo_reach": ppo,
             },
             f,
             indent=2,

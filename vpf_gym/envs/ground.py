@@ -12,6 +12,7 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+from vpf_gym.config import RandomizationConfig
 from vpf_gym.paths import Path
 from vpf_gym.vision.camera import Camera
 from vpf_gym.vision.raster import TexelMap, camera_view, draw_polyline
@@ -66,6 +67,21 @@ class Floor:
                 self.gray, self.image_to_texel(camera, pose), camera, self.floor_gray
             )
         return camera_view(self.rgb, self.image_to_texel(camera, pose), camera, FLOOR_RGB)
+
+
+def floor_recipe(
+    width: float, rnd: RandomizationConfig, rng: np.random.Generator | None, fixed_seed: int
+) -> tuple[float, float, int]:
+    """(tape width [m], texture std, mottling seed) of a floor: the nominal ``width`` and
+    texture with ``fixed_seed`` if ``rng`` is None, else drawn per ``rnd`` from ``rng``."""
+    texture, seed = FLOOR_TEXTURE_STD, fixed_seed
+    if rng is not None:
+        if rnd.line_width > 0:
+            width *= 1.0 + rng.uniform(-rnd.line_width, rnd.line_width)
+        if rnd.floor_texture > 0:
+            texture += rng.uniform(0.0, rnd.floor_texture)
+        seed = int(rng.integers(2**63))
+    return (float(width), float(texture), seed)
 
 
 def _floor_texture(

@@ -56,7 +56,8 @@ class VisualPathFollowVectorEnv(VectorEnv):
     ## Observation Space
 
     The single env's ``obs_type`` batched: ``(num_envs, ...)`` arrays (for ``dict``, a
-    dict of them).
+    dict of them), new arrays at every step and reset (the env keeps a reference to
+    the last batch only to return the rows it does not reset under ``reset_mask``).
 
     ## Rewards
 

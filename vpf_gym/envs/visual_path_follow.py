@@ -13,7 +13,7 @@ from gymnasium import spaces
 from vpf_gym.config import CameraConfig, RandomizationConfig, RobotConfig, TaskConfig
 from vpf_gym.envs.actions import WheelCommand
 from vpf_gym.envs.core import TaskCore
-from vpf_gym.envs.ground import FLOOR_TEXTURE_STD, Floor, perturb_image
+from vpf_gym.envs.ground import Floor, floor_recipe, perturb_image
 from vpf_gym.envs.ground_truth import horizon_truth, reached_end
 from vpf_gym.envs.observations import Observation
 from vpf_gym.envs.task import pose_on_path
@@ -227,11 +227,8 @@ class VisualPathFollowEnv(gym.Env[Observation, np.ndarray]):
         rng, rnd = self.np_random, self.randomization
         # The floor is redrawn only when something about it is random. Its recipe is
         # drawn now, so the random stream does not depend on whether images are used.
-        new_path = self._random_path and (
-            seed is not None
-            or self._floor_recipe is None
-            or self._path_steps_used >= self.task.path_steps
-        )
+        kept = self._floor_recipe is not None and self._path_steps_used < self.task.path_steps
+        new_path = self._random_path and (seed is not None or not kept)
         varies = new_path or rnd.floor_texture > 0 or rnd.line_width > 0
         if new_path:
             self.path = make_path("random", rng, self.task.path_options)
@@ -401,16 +398,8 @@ class VisualPathFollowEnv(gym.Env[Observation, np.ndarray]):
     # ------------------------------------------------------------------ internals
     def _new_floor_recipe(self, rng: np.random.Generator | None) -> None:
         """Draw tape width, floor texture and mottling seed; ``None``: the fixed floor."""
-        rnd = self.randomization
         width = self.path.line_width or self.task.line_width
-        texture, seed = FLOOR_TEXTURE_STD, FIXED_FLOOR_SEED
-        if rng is not None:
-            if rnd.line_width > 0:
-                width *= 1.0 + rng.uniform(-rnd.line_width, rnd.line_width)
-            if rnd.floor_texture > 0:
-                texture += rng.uniform(0.0, rnd.floor_texture)
-            seed = int(rng.integers(2**63))
-        self._floor_recipe = (float(width), float(texture), seed)
+        self._floor_recipe = floor_recipe(width, self.randomization, rng, FIXED_FLOOR_SEED)
         self._floor = None
 
     @property
