@@ -106,13 +106,18 @@ def _gap(a, b):
         {"obs_type": "dict", "path": "random"},
     ],
 )
-def test_sub_env_i_equals_a_single_env_with_seed_plus_i(kwargs):
+@pytest.mark.parametrize("tick", ["batched", "scalar"])
+def test_sub_env_i_equals_a_single_env_with_seed_plus_i(kwargs, tick, monkeypatch):
     """Sub-env i of the vector env and gym.make's single env reset with seed + i, given
     the same actions, see the same observations, rewards and episode ends for 200
-    steps, random paths and autoresets (next-step mode) included."""
+    steps, random paths and autoresets (next-step mode) included; with the batched
+    tick (RobotBatch) and the per-robot scalar one (ScalarRobots, few sub-envs)."""
     import gymnasium as gym
 
     import vpf_gym  # noqa: F401
+    from vpf_gym.envs import vector
+
+    monkeypatch.setattr(vector, "SCALAR_TICK_MAX", 0 if tick == "batched" else 3)
 
     num, seed = 3, 11
     vec = gym.make_vec("VisualPathFollow-v0", num_envs=num, **kwargs)

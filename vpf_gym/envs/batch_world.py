@@ -24,7 +24,7 @@ import pymunk.batch as pb
 from pymunk._chipmunk import ffi, lib
 
 from vpf_gym.config import RobotConfig
-from vpf_gym.envs.world import tick_constants
+from vpf_gym.envs.world import DiffDriveRobot, tick_constants
 
 _READ = pb.BodyFields.ANGLE | pb.BodyFields.VELOCITY | pb.BodyFields.ANGULAR_VELOCITY
 _POSE = pb.BodyFields.ANGLE | pb.BodyFields.POSITION
@@ -269,3 +269,44 @@ class RobotBatch:
         if res > 0:
             return self.tacho_counts * res
         return self.wheel_angles.copy()
+
+
+class ScalarRobots:
+    """:class:`RobotBatch`'s interface over ``num`` :class:`DiffDriveRobot` (the scalar
+    tick, one robot at a time): faster for a few robots, where NumPy's per-call cost
+    makes one batched tick dearer than ``num`` scalar ones. The scalar tick is the
+    model's reference, so the trajectories are the same as :class:`RobotBatch`'s."""
+
+    def __init__(self, num: int, config: RobotConfig | None = None) -> None:
+        if num < 1:
+            raise ValueError(f"ScalarRobots needs num >= 1 robots, got {num}")
+        self.config = cfg = config or RobotConfig()
+        self.num = num
+        self.robots = [DiffDriveRobot(cfg) for _ in range(num)]
+        self.tick_length = self.robots[0].tick  # [s]
+
+    def reset(self, i: int, x: float, y: float, theta: float) -> None:
+        self.robots[i].reset(x, y, theta)
+
+    def set_wheel_refs(self, refs: np.ndarray, mask: np.ndarray | None = None) -> None:
+        for i, robot in enumerate(self.robots):
+            if mask is None or mask[i]:
+                robot.set_wheel_refs(float(refs[0, i]), float(refs[1, i]))
+
+    def advance_ticks(self, ticks: int) -> None:
+        for robot in self.robots:
+            robot.advance_ticks(ticks)
+
+    def ticks_in(self, duration: float) -> int:
+        return round(duration / self.tick_length)
+
+    def poses(self) -> np.ndarray:
+        return np.array([robot.pose for robot in self.robots])
+
+    @property
+    def measured_angles(self) -> np.ndarray:
+        return np.array([robot.measured_angles for robot in self.robots]).T
+
+    @property
+    def wheel_speeds(self) -> np.ndarray:
+        return np.array([robot.wheel_speeds for robot in self.robots]).T

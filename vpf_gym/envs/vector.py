@@ -12,7 +12,7 @@ from gymnasium.vector.utils import batch_space
 
 from vpf_gym.config import CameraConfig, RandomizationConfig, RobotConfig, TaskConfig
 from vpf_gym.envs.batch_truth import HorizonBatch
-from vpf_gym.envs.batch_world import RobotBatch
+from vpf_gym.envs.batch_world import RobotBatch, ScalarRobots
 from vpf_gym.envs.ground import FLOOR_RGB, Floor
 from vpf_gym.envs.task import reward_terms
 from vpf_gym.envs.vector_io import (
@@ -26,6 +26,10 @@ from vpf_gym.envs.vector_io import (
 from vpf_gym.envs.visual_path_follow import VisualPathFollowEnv
 from vpf_gym.vision.raster import image_to_texel_batch
 
+# Up to this many sub-envs the robots run the scalar tick one by one (ScalarRobots):
+# below it NumPy's per-call cost makes the batched tick dearer (same trajectories).
+SCALAR_TICK_MAX = 12  # measured: scalar 1.5x faster at N = 8, equal at N = 16
+
 
 class VisualPathFollowVectorEnv(VectorEnv):
     """
@@ -36,7 +40,8 @@ class VisualPathFollowVectorEnv(VectorEnv):
     the N robots are N bodies of one ``pymunk.Space`` (no shapes, so they never
     collide) whose inner-loop tick (PID, motors, tyre forces, encoders) runs in NumPy
     over all of them (:class:`~vpf_gym.envs.batch_world.RobotBatch`, bit-identical to
-    the single env's tick), and the ground truth at the horizon line
+    the single env's tick; up to ``SCALAR_TICK_MAX`` = 12 robots the scalar tick runs
+    per robot instead, which is faster there), and the ground truth at the horizon line
     (:class:`~vpf_gym.envs.batch_truth.HorizonBatch`), odometry, commands and reward
     (:func:`~vpf_gym.envs.task.reward_terms`) are array operations too. Images are one
     ``warpPerspective`` per sub-env through a floor raster shared by all sub-envs when
@@ -166,7 +171,8 @@ class VisualPathFollowVectorEnv(VectorEnv):
         self.action_space = batch_space(self.single_action_space, n)
         self.render_mode = None
 
-        self.robots = RobotBatch(n, self.robot_config)
+        robots = ScalarRobots if n <= SCALAR_TICK_MAX else RobotBatch
+        self.robots: RobotBatch | ScalarRobots = robots(n, self.robot_config)
         self.truth = HorizonBatch(n, self.camera, self.task.view_window)
         rnd = first.randomization
         self._floor_varies = first._random_path or rnd.floor_texture > 0 or rnd.line_width > 0
