@@ -98,19 +98,26 @@ def _gap(a, b):
     "kwargs",
     [
         {"obs_type": "state", "path": "random"},
+        {"obs_type": "gray", "path": "random", "path_steps": 30},
+        {"obs_type": "rgb", "path": "random"},
         {"obs_type": "state", "action_type": "unicycle"},
         {"obs_type": "rgb", "path": "random", "randomization": {"image_noise": 3.0}},
         {"obs_type": "features"},
         {"obs_type": "dict", "path": "random"},
     ],
 )
-def test_sub_env_i_equals_a_single_env_with_seed_plus_i(kwargs):
+@pytest.mark.parametrize("tick", ["batched", "scalar"])
+def test_sub_env_i_equals_a_single_env_with_seed_plus_i(kwargs, tick, monkeypatch):
     """Sub-env i of the vector env and gym.make's single env reset with seed + i, given
     the same actions, see the same observations, rewards and episode ends for 200
-    steps, random paths and autoresets (next-step mode) included."""
+    steps, random paths and autoresets (next-step mode) included; with the batched
+    tick (RobotBatch) and the per-robot scalar one (ScalarRobots, few sub-envs)."""
     import gymnasium as gym
 
     import vpf_gym  # noqa: F401
+    from vpf_gym.envs import vector
+
+    monkeypatch.setattr(vector, "SCALAR_TICK_MAX", 0 if tick == "batched" else 3)
 
     num, seed = 3, 11
     vec = gym.make_vec("VisualPathFollow-v0", num_envs=num, **kwargs)
@@ -220,3 +227,62 @@ def test_bad_arguments_and_actions_raise_errors_naming_them():
         vec.step(np.array([[0.0], [np.nan]], np.float32))
     with pytest.raises(ValueError, match="shape"):
         vec.step(np.zeros((3, 1), np.float32))
+
+
+def test_path_steps_keeps_a_random_path_and_its_floor_for_that_many_env_steps():
+    import gymnasium as gym
+
+    import vpf_gym  # noqa: F401
+
+    env = gym.make("VisualPathFollow-v0", obs_type="gray", path="random", path_steps=5)
+    base = env.unwrapped
+    env.reset(seed=3)
+    first, floor = base.path, base.floor
+    for _ in range(3):
+        env.step(np.zeros(1, np.float32))
+    env.reset()
+    assert base.path is first and base.floor is floor, "kept: 3 of 5 steps spent"
+    for _ in range(2):
+        env.step(np.zeros(1, np.float32))
+    env.reset()
+    assert base.path is not first and base.floor is not floor
+    second = base.path
+    env.reset(seed=3)  # a seeded reset draws anew: the same path as the first reset
+    assert base.path is not second and np.array_equal(base.path.xy, first.xy)
+    with pytest.raises(ValueError, match="path_steps must be an integer >= 0"):
+        gym.make("VisualPathFollow-v0", path="random", path_steps=-1)
+
+    vec = gym.make_vec(
+        "VisualPathFollow-v0",
+        num_envs=2,
+        obs_type="state",
+        path="random",
+        path_steps=4,
+        max_episode_steps=3,
+    )
+    vec.reset(seed=0)
+    paths = [e.path for e in vec.unwrapped.envs]
+    for _ in range(4):  # 3 steps, truncation, then the autoreset step
+        vec.step(np.zeros((2, 1), np.float32))
+    assert [e.path for e in vec.unwrapped.envs] == paths, "3 of 4 steps spent"
+    for _ in range(4):
+        vec.step(np.zeros((2, 1), np.float32))
+    assert all(e.path is not p for e, p in zip(vec.unwrapped.envs, paths, strict=True))
+
+
+def test_batched_warp_maps_equal_the_single_envs_bit_for_bit():
+    import gymnasium as gym
+
+    import vpf_gym  # noqa: F401
+    from vpf_gym.vision.raster import image_to_texel_batch
+
+    env = gym.make("VisualPathFollow-v0").unwrapped
+    env.reset(seed=0)
+    rng = np.random.default_rng(1)
+    poses = np.column_stack(
+        [rng.uniform(-1, 6, 50), rng.uniform(-1, 2, 50), rng.uniform(-4, 4, 50)]
+    )
+    maps = np.stack([env.floor.world_to_texel] * 50)
+    batch = image_to_texel_batch(maps, env.camera, poses)
+    for pose, m in zip(poses, batch, strict=True):
+        assert np.array_equal(env.floor.image_to_texel(env.camera, tuple(pose)), m)

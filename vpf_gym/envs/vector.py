@@ -5,17 +5,17 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from typing import Any
 
+import cv2
 import numpy as np
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from vpf_gym.config import CameraConfig, RandomizationConfig, RobotConfig, TaskConfig
 from vpf_gym.envs.batch_truth import HorizonBatch
-from vpf_gym.envs.batch_world import RobotBatch
-from vpf_gym.envs.ground import Floor
+from vpf_gym.envs.batch_world import RobotBatch, ScalarRobots
+from vpf_gym.envs.ground import FLOOR_RGB, Floor
 from vpf_gym.envs.task import reward_terms
 from vpf_gym.envs.vector_io import (
-    copy_obs,
     copy_rows,
     gymnasium_infos,
     info_columns,
@@ -24,6 +24,11 @@ from vpf_gym.envs.vector_io import (
     put_obs,
 )
 from vpf_gym.envs.visual_path_follow import VisualPathFollowEnv
+from vpf_gym.vision.raster import image_to_texel_batch
+
+# Up to this many sub-envs the robots run the scalar tick one by one (ScalarRobots):
+# below it NumPy's per-call cost makes the batched tick dearer (same trajectories).
+SCALAR_TICK_MAX = 12  # measured: scalar 1.5x faster at N = 8, equal at N = 16
 
 
 class VisualPathFollowVectorEnv(VectorEnv):
@@ -35,14 +40,17 @@ class VisualPathFollowVectorEnv(VectorEnv):
     the N robots are N bodies of one ``pymunk.Space`` (no shapes, so they never
     collide) whose inner-loop tick (PID, motors, tyre forces, encoders) runs in NumPy
     over all of them (:class:`~vpf_gym.envs.batch_world.RobotBatch`, bit-identical to
-    the single env's tick), and the ground truth at the horizon line
+    the single env's tick; up to ``SCALAR_TICK_MAX`` = 12 robots the scalar tick runs
+    per robot instead, which is faster there), and the ground truth at the horizon line
     (:class:`~vpf_gym.envs.batch_truth.HorizonBatch`), odometry, commands and reward
     (:func:`~vpf_gym.envs.task.reward_terms`) are array operations too. Images are one
     ``warpPerspective`` per sub-env through a floor raster shared by all sub-envs when
     the floor does not vary (fixed path, no floor randomization); ``features`` also
     runs the vision module per sub-env. Sub-env i behaves exactly like a single env
     reset with seed ``seed + i``: its own path (``path="random"``), randomization,
-    random stream and episode (``tests/test_vector_env.py`` checks it step by step).
+    random stream and episode (``tests/test_vector_env.py`` checks it step by step);
+    with ``path="random", path_steps=k`` each sub-env keeps its path (and floor raster)
+    until k of its env steps were spent on it, as the single env does.
 
     ## Action Space
 
@@ -53,7 +61,8 @@ class VisualPathFollowVectorEnv(VectorEnv):
     ## Observation Space
 
     The single env's ``obs_type`` batched: ``(num_envs, ...)`` arrays (for ``dict``, a
-    dict of them).
+    dict of them), new arrays at every step and reset (the env keeps a reference to
+    the last batch only to return the rows it does not reset under ``reset_mask``).
 
     ## Rewards
 
@@ -162,12 +171,15 @@ class VisualPathFollowVectorEnv(VectorEnv):
         self.action_space = batch_space(self.single_action_space, n)
         self.render_mode = None
 
-        self.robots = RobotBatch(n, self.robot_config)
+        robots = ScalarRobots if n <= SCALAR_TICK_MAX else RobotBatch
+        self.robots: RobotBatch | ScalarRobots = robots(n, self.robot_config)
         self.truth = HorizonBatch(n, self.camera, self.task.view_window)
         rnd = first.randomization
         self._floor_varies = first._random_path or rnd.floor_texture > 0 or rnd.line_width > 0
         self._shared_floor: Floor | None = None
         self._steps = np.zeros(n, dtype=np.int64)
+        self._path_steps = np.zeros(n, dtype=np.int64)  # env steps on each random path
+        self._texel_maps = np.zeros((n, 3, 3))  # each sub-env's floor: world -> texel
         self._prev_s = np.zeros(n)  # [m]
         self._prev_action = np.zeros((n, self.single_action_space.shape[0]))
         self._odometry = np.zeros((2, n))  # [rad] encoder angles at the last frame
@@ -242,6 +254,7 @@ class VisualPathFollowVectorEnv(VectorEnv):
         self._measure_velocity()
         truth = self.truth.compute(poses)
         self._steps += 1
+        self._path_steps += active
         s, prev_s = truth["s"], self._prev_s
         lengths = self.truth._length
         success = (s >= lengths - self.task.end_tolerance) & (prev_s >= 0.5 * lengths)
@@ -311,7 +324,11 @@ class VisualPathFollowVectorEnv(VectorEnv):
             if self._shared_floor is None:
                 self._shared_floor = env.floor
             env._floor = self._shared_floor
+        env._path_steps_used = int(self._path_steps[i])  # path_steps: steps on its path
         obs, info = env.reset(seed=seed, options=options)
+        self._path_steps[i] = env._path_steps_used
+        if self._obs.image:
+            self._texel_maps[i] = env.floor.world_to_texel
         self.robots.reset(i, *env.robot.pose)
         self.truth.set_path(i, env.path)
         self._steps[i] = 0
@@ -343,6 +360,28 @@ class VisualPathFollowVectorEnv(VectorEnv):
             obs[:] = np.clip(vector, space.low, space.high)  # type: ignore[attr-defined]
             return obs
         kind, estimate = self._obs.image, self._obs.estimate
+        rnd = self.envs[0].randomization
+        plain = not (rnd.camera_jitter or rnd.image_noise or rnd.blur or rnd.brightness)
+        if plain and not rnd.contrast and self._obs.name in ("rgb", "gray"):
+            # The single env's warp (Floor.camera_image), written straight into the batch.
+            gray, camera = kind == "gray", self.camera
+            size, flags = (camera.width, camera.height), cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP
+            maps = image_to_texel_batch(self._texel_maps, camera, poses)
+            for i in np.nonzero(active)[0]:
+                floor = self.envs[i].floor
+                raster, border = (floor.gray, floor.floor_gray) if gray else (floor.rgb, FLOOR_RGB)
+                dst = obs[i, :, :, 0] if gray else obs[i]
+                m = maps[i]
+                cv2.warpPerspective(
+                    raster,
+                    m,
+                    size,
+                    dst=dst,
+                    flags=flags,
+                    borderMode=cv2.BORDER_CONSTANT,
+                    borderValue=border,
+                )
+            return obs
         for i in np.nonzero(active)[0]:
             env = self.envs[i]
             image = env._camera_image(kind == "gray", tuple(poses[i]))
@@ -354,7 +393,7 @@ class VisualPathFollowVectorEnv(VectorEnv):
         return obs
 
     def _new_obs(self) -> Any:
-        return new_obs(self.observation_space)
+        return new_obs(self.observation_space)  # every row is written before it is returned
 
     def _step_info(
         self,
@@ -387,7 +426,10 @@ class VisualPathFollowVectorEnv(VectorEnv):
         return cols
 
     def _finish(self, obs: Any, cols: dict[str, Any]) -> tuple[Any, dict[str, Any]]:
-        """Remember the batch (for masked resets); a copy of it and the infos."""
+        """Remember the batch (for masked resets); it and the infos.
+
+        Each call returns a new batch (no copy needed); the env reads its rows again only
+        for a later ``reset(options={"reset_mask": ...})`` of the other sub-envs."""
         self._obs_buffer = obs
         self._last_cols = cols
-        return copy_obs(obs), gymnasium_infos(cols, self.num_envs)
+        return obs, gymnasium_infos(cols, self.num_envs)

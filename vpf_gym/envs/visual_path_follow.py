@@ -10,15 +10,10 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from vpf_gym.config import (
-    CameraConfig,
-    RandomizationConfig,
-    RobotConfig,
-    TaskConfig,
-)
+from vpf_gym.config import CameraConfig, RandomizationConfig, RobotConfig, TaskConfig
 from vpf_gym.envs.actions import WheelCommand
 from vpf_gym.envs.core import TaskCore
-from vpf_gym.envs.ground import FLOOR_TEXTURE_STD, Floor, perturb_image
+from vpf_gym.envs.ground import Floor, floor_recipe, perturb_image
 from vpf_gym.envs.ground_truth import horizon_truth, reached_end
 from vpf_gym.envs.observations import Observation
 from vpf_gym.envs.task import pose_on_path
@@ -123,7 +118,9 @@ class VisualPathFollowEnv(gym.Env[Observation, np.ndarray]):
     action_type="omega", render_mode=None, robot=None, camera=None,
     randomization=None, task=None, **task_fields)``: ``path`` is a name (``"paper"``,
     ``"line"``, ``"circle"``, ``"s_curve"``, ``"figure_eight"``, ``"random"`` - a new
-    random path per reset), a :class:`vpf_gym.paths.Path` or (N, 2) waypoints [m];
+    random path per reset, or with ``path_steps=k > 0`` one kept (with its floor raster)
+    for the resets until k env steps were spent on it; a seeded reset always draws a new
+    one), a :class:`vpf_gym.paths.Path` or (N, 2) waypoints [m];
     ``robot``, ``camera``, ``randomization`` and ``task`` take the dataclasses of
     :mod:`vpf_gym.config` or dicts of their fields; any :class:`TaskConfig` field may
     also be given directly (``speed``, ``dt``, ``path_options``, ``line_width``, ...).
@@ -203,6 +200,7 @@ class VisualPathFollowEnv(gym.Env[Observation, np.ndarray]):
         self._last: dict[str, Any] = {}
         self._observed_image: np.ndarray | None = None  # the last observed camera image
         self._command: WheelCommand | None = None  # driving the wheels; None: at rest
+        self._path_steps_used = 0  # env steps on the current random path (path_steps)
 
     # ------------------------------------------------------------------ gym API
     def reset(
@@ -219,9 +217,12 @@ class VisualPathFollowEnv(gym.Env[Observation, np.ndarray]):
         rng, rnd = self.np_random, self.randomization
         # The floor is redrawn only when something about it is random. Its recipe is
         # drawn now, so the random stream does not depend on whether images are used.
-        varies = self._random_path or rnd.floor_texture > 0 or rnd.line_width > 0
-        if self._random_path:
+        kept = self._floor_recipe is not None and self._path_steps_used < self.task.path_steps
+        new_path = self._random_path and (seed is not None or not kept)
+        varies = new_path or rnd.floor_texture > 0 or rnd.line_width > 0
+        if new_path:
             self.path = make_path("random", rng, self.task.path_options)
+            self._path_steps_used = 0
         if self._floor_recipe is None or varies:
             self._new_floor_recipe(rng if varies else None)
         z0 = start["start_offset"] + rng.uniform(-rnd.start_offset, rnd.start_offset)
@@ -260,6 +261,7 @@ class VisualPathFollowEnv(gym.Env[Observation, np.ndarray]):
         if self._floor_recipe is None:
             raise RuntimeError("call reset() before step(): the episode has not started")
         command = self._core.command(action)
+        self._path_steps_used += 1
         if self._steps == 0:
             self._command = None  # a new episode starts at rest
         # The agent was busy for d = compute_delay: the floor(d / Ts) frames captured
@@ -386,16 +388,8 @@ class VisualPathFollowEnv(gym.Env[Observation, np.ndarray]):
     # ------------------------------------------------------------------ internals
     def _new_floor_recipe(self, rng: np.random.Generator | None) -> None:
         """Draw tape width, floor texture and mottling seed; ``None``: the fixed floor."""
-        rnd = self.randomization
         width = self.path.line_width or self.task.line_width
-        texture, seed = FLOOR_TEXTURE_STD, FIXED_FLOOR_SEED
-        if rng is not None:
-            if rnd.line_width > 0:
-                width *= 1.0 + rng.uniform(-rnd.line_width, rnd.line_width)
-            if rnd.floor_texture > 0:
-                texture += rng.uniform(0.0, rnd.floor_texture)
-            seed = int(rng.integers(2**63))
-        self._floor_recipe = (float(width), float(texture), seed)
+        self._floor_recipe = floor_recipe(width, self.randomization, rng, FIXED_FLOOR_SEED)
         self._floor = None
 
     @property
