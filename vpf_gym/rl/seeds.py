@@ -56,6 +56,9 @@ def train_cell(
         progress_bar=False,
         tag=f"seed{seed}",
         eval_every=25_000,
+        # the study's runs were trained on SB3's DummyVecEnv over RandomPathEnv (before
+        # the native vector env became the default); kept so that every seed is alike
+        vec_env="dummy",
     )
     result = train(cfg)
     return {
