@@ -87,13 +87,18 @@ class Circle:
     def cross_x(self, x: float, a0: float = 0.0) -> float:
         """Local abscissa a where the curve crosses the ground line x = const (Newton)."""
         a = a0
-        c, bb, tx, ty = self.c, self.B, self.tx, self.ty
+        c, bb, dd, tx, ty, ox = self.c, self.B, self.D, self.tx, self.ty, self.ox
+        sqrt = math.sqrt
         for _ in range(8):
-            b = self.b_at(a)
-            if not math.isfinite(b):
+            q = c * a * a + bb * a + dd  # b_at(a), inlined: this loop is on the hot path
+            disc = 1.0 - c * q
+            if disc < 0:
+                return NAN
+            b = q / (1.0 + sqrt(disc))
+            if b != b or b in (math.inf, -math.inf):
                 return NAN
             m = (2.0 * c * a + bb) / (2.0 - 2.0 * c * b)
-            f = self.ox + a * tx - b * ty - x
+            f = ox + a * tx - b * ty - x
             df = tx - m * ty
             if abs(df) < 1e-9:
                 return NAN
@@ -108,7 +113,8 @@ def fit_circle(
     a: np.ndarray, b: np.ndarray, r2: np.ndarray, w: np.ndarray
 ) -> tuple[float, float, float]:
     """Weighted LSQ of c (a^2 + b^2) + B a + D = 2 b, unknowns (c, B, D)."""
-    x = np.array((r2, a, np.ones_like(a)))
+    x = np.empty((3, a.size))  # rows r2, a, 1 (cheaper than np.array of a tuple)
+    x[0], x[1], x[2] = r2, a, 1.0
     xw = x * w
     m = (xw @ x.T).tolist()
     r = (xw @ (2.0 * b)).tolist()

@@ -181,6 +181,7 @@ class FeatureExtractor:
         self.view_window = check_view_window("FeatureExtractor", "view_window", view_window)
         self.min_extent = 3.0 * self.line_width  # [m] shortest tape piece taken for the path
         self._t = row_tables(camera, self.line_width)
+        self._rows = np.arange(camera.height + 1)  # row bounds searched in the runs
         k = 2 * math.ceil(1.5 * float(self._t.expected_width.max())) + 1
         self._kernel = np.ones((k, k), np.uint8)  # flat-field closing, > 1.5 tape widths
         # 16-bit labels are cheaper; at most h * w / 4 components can exist.
@@ -248,11 +249,18 @@ class FeatureExtractor:
         # --- main point: on the rows around the horizon, closest to y = 0 ----------
         # A gap in the tape at the horizon: look a few rows further (the fit bridges it).
         r0, r1 = tb.horizon_rows
+        # Index of the first run on each row 0..h (runs are sorted by row): one call
+        # instead of a searchsorted per row range below.
+        first_run = row.searchsorted(self._rows).tolist()
+        h = len(first_run) - 1
         best = -1
         for extra in _GAP_ROWS:
-            lo_i, hi_i = np.searchsorted(row, (r0 - extra, r1 + extra + 1))
-            cand = np.arange(lo_i, hi_i)
-            for i in (cand[np.abs(py[cand]).argsort()] if cand.size > 1 else cand).tolist():
+            lo_i, hi_i = first_run[max(r0 - extra, 0)], first_run[min(r1 + extra + 1, h)]
+            cand = range(lo_i, hi_i)
+            if hi_i - lo_i > 1:
+                ay = py[lo_i:hi_i].tolist()
+                cand = sorted(cand, key=lambda i: abs(ay[i - lo_i]))  # type: ignore[assignment]
+            for i in cand:
                 # A blob is not the tape: the tape's centres extend over several rows
                 # and several tape widths on the ground (runs are sorted by row).
                 same = (label == label[i]).nonzero()[0]
@@ -269,8 +277,10 @@ class FeatureExtractor:
             return invisible("no tape on or near the horizon rows")
 
         # --- first fit on a band of rows of that component -------------------------
-        lo_i, hi_i = row.searchsorted((row[best] - 8, row[best] + 9))
-        band = (label[lo_i:hi_i] == label[best]).nonzero()[0] + lo_i
+        row_best = int(row[best])
+        lo_i, hi_i = first_run[max(row_best - 8, 0)], first_run[min(row_best + 9, h)]
+        band = (label[lo_i:hi_i] == label[best]).nonzero()[0]
+        band += lo_i
         rb = row[band]
         if band.size > 1 and (rb[1:] == rb[:-1]).any():
             # One run per row: the one nearest (in u) to the chosen run.
@@ -315,7 +325,7 @@ class FeatureExtractor:
         a_in = a[inl]
         if max(float(a_in.min()), -float(a_in.max())) > self.max_gap:
             return invisible("no tape seen within max_gap of the horizon")
-        order = np.argsort(a_in)
+        order = a_in.argsort()
         inl = inl[order]
         a_in = a_in[order]
 

@@ -19,6 +19,22 @@ from vpf_gym.vision.row_tables import RowTables, ground_centres
 
 __all__ = ["flat_field", "gray_image", "gray_levels", "tape_runs"]
 
+_LEVELS = np.arange(256, dtype=np.float32)  # the uint8 grey levels
+_LEVELS.setflags(write=False)
+_ARANGE = np.arange(1 << 16, dtype=np.intp)  # gather offsets (sliced, not rebuilt)
+_ARANGE.setflags(write=False)
+
+
+def _arange(n: int) -> np.ndarray:
+    return _ARANGE[:n] if n <= _ARANGE.size else np.arange(n)
+
+
+def _median(v: np.ndarray) -> float:
+    """np.median of a 1-D float array without NaN, at a fraction of its cost."""
+    v = np.sort(v)
+    k = v.size // 2
+    return float(v[k]) if v.size % 2 else float((v[k - 1] + v[k]) / 2.0)
+
 
 def gray_image(image: np.ndarray, cam: Camera) -> np.ndarray:
     """The image as a contiguous grey uint8 array, checked against the camera."""
@@ -100,48 +116,62 @@ def tape_runs(
     m = mask.ravel()
     # Transitions alternate start, end, start, ... once the ends are padded with 0.
     # (Nonzero on a bool array is ~10x faster than on the int8 difference.)
-    edges = (m[1:] != m[:-1]).nonzero()[0] + 1
+    edges = (m[1:] != m[:-1]).nonzero()[0]
+    edges += 1
     if m[0] or m[-1]:
         edges = np.concatenate([[0]] * int(m[0]) + [edges] + [[m.size]] * int(m[-1]))
     if edges.size == 0:
         return None
+    # Few NumPy calls on these ~100-element arrays: each costs more than its work.
     starts, ends = edges[0::2], edges[1::2]
     row, s = np.divmod(starts, w)  # s: first dark column
     e = ends - row * w  # one past the last dark column
-    # e > w: a run wrapping over a row end; e - s == w: a whole dark row.
-    if int(e.max()) > w or int((e - s).max()) >= w:
+    # e > w: a run wrapping over a row end; e - s == w: a whole dark row (both give
+    # max(e, e - s + 1) > w).
+    if int(np.maximum(e, e - s + 1).max()) > w:
         keep = (e <= w) & (e - s < w)
         row, s, e = row[keep], s[keep], e[keep]
     if row.size == 0:
         return None
     # Coverage (floor - grey) / (floor - tape) in [0, 1], summed over each run
     # +- 2 px (the blurred, anti-aliased edges) on a gather of those pixels only.
-    lo = np.maximum(s - 2, 0)
-    hi = np.minimum(e + 2, w)
+    lo = s - 2
+    np.maximum(lo, 0, out=lo)
+    hi = e + 2
+    np.minimum(hi, w, out=hi)
     length = hi - lo
     first = np.zeros(row.size, np.intp)
     np.cumsum(length[:-1], out=first[1:])
     total = int(first[-1] + length[-1])
-    col = np.arange(total) - np.repeat(first - lo, length)
-    flat = g.ravel()[np.repeat(row * w, length) + col].astype(np.float32)
-    cov = (floor - flat) * (1.0 / (floor - tape))
-    np.minimum(np.maximum(cov, 0.0, out=cov), 1.0, out=cov)  # np.clip is slower here
+    lo -= first  # the column of a run's pixel is its gather index plus this
+    col = np.repeat(lo, length)
+    col += _arange(total)
+    # The grey levels' coverage from a 256-entry table (the same float32 arithmetic
+    # as on the gathered pixels, element by element).
+    lut = (floor - _LEVELS) * (1.0 / (floor - tape))
+    np.minimum(np.maximum(lut, 0.0, out=lut), 1.0, out=lut)  # np.clip is slower here
+    row_w = row * w
+    cov = lut[g.ravel()[np.repeat(row_w, length) + col]]
     m0 = np.add.reduceat(cov, first)
-    m1 = np.add.reduceat(cov * col, first)
+    col_cov = cov * col
+    m1 = np.add.reduceat(col_cov, first)
     ew = tb.expected_width[row]
     cut_l = s == 0
     cut = cut_l | (e == w)
+    any_cut = bool(cut.any())
     wide_enough = m0 >= 0.3 * ew
-    if cut.any():
+    if any_cut:
         wide_enough |= cut & (m0 >= 1.0)  # a cut run only needs to be seen
     ok = wide_enough & (m0 <= 4.5 * ew + 2.0)
     if not ok.all():
         if not ok.any():
             return None
         row, s, m0, m1, cut_l, cut = row[ok], s[ok], m0[ok], m1[ok], cut_l[ok], cut[ok]
+        row_w = row * w
+        any_cut = bool(cut.any())
     uc = m1 / m0
     weight = tb.weight[row]
-    if np.any(cut):
+    if any_cut:
         # The tape runs out of the image: its inner edge is seen (the dark length m0
         # is measured from the border at -0.5 or w - 0.5), its centre is half a tape
         # chord beyond it. The chord [m] is the median of the complete runs' (it
@@ -149,7 +179,7 @@ def tape_runs(
         # quarter of the weight.
         mpp = tb.metres_per_px[row]
         full = ~cut
-        chord = float(np.median(m0[full] * mpp[full])) if np.any(full) else line_width
+        chord = _median(m0[full] * mpp[full]) if full.any() else line_width
         half = 0.5 * chord / mpp[cut]
         inner = np.where(cut_l[cut], m0[cut] - 0.5 - half, w - 0.5 - m0[cut] + half)
         uc[cut] = inner
@@ -157,4 +187,4 @@ def tape_runs(
     # Back-project both edges and average on the ground (exact under perspective).
     px, py = ground_centres(tb, row, uc, m0)
     # Weight ~ 1 / (ground size of a pixel)^2: near rows are measured more finely.
-    return row, uc, labels[row, s], px + 1j * py, weight
+    return row, uc, labels.ravel()[row_w + s], px + 1j * py, weight
