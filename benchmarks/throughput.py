@@ -11,7 +11,11 @@ Measures env steps per second (robot-steps for vector envs: vector steps x N) of
   4. the bare ``cv2.warpPerspective`` of one camera frame of our floor (the image part
      of a step, nothing else);
   5. Gymnasium's ``CarRacing-v3`` (96 x 96 pixels) with random actions, if box2d is
-     installed (the table says so otherwise).
+     installed (``pip install -e .[bench]``; the table says so otherwise);
+  6. the vision front end: the median time per frame of ``vision.features.extract`` and
+     of FC's image-to-action (``make_agent("fc", env).predict`` on the rgb frame: vision,
+     NMPC with the compiled solver when a C compiler is present, and the wheel mapping),
+     over frames of the paper path, each as a ratio to the bare warp's time per frame.
 It also reports the memory allocated per sub-env of the native vector env (tracemalloc:
 the floor raster is shared on a fixed path, one per sub-env on random paths).
 
@@ -115,10 +119,44 @@ def warp_rate(frames: int, seed: int) -> float:
     return frames / (time.perf_counter() - t0)
 
 
+def vision_times(frames: int, seed: int) -> dict[str, float]:
+    """[s] Median per frame of ``extract`` and of FC's ``predict`` (image to action)."""
+    from vpf_gym.evaluation import make_agent
+    from vpf_gym.vision.features import extract
+
+    env = gym.make(ENV_ID)  # rgb frames of the paper path
+    rng = np.random.default_rng(seed)
+    obs, info = env.reset(seed=seed)
+    images = []
+    for _ in range(frames):
+        images.append(obs)
+        obs, _, terminated, truncated, info = env.step(_policy(info, rng, (1,)))
+        if terminated or truncated:
+            obs, info = env.reset()
+    camera = env.unwrapped.camera
+    for image in images[:20]:  # warm-up: per-camera tables
+        extract(image, camera)
+    t_extract = []
+    for image in images:
+        t0 = time.perf_counter()
+        extract(image, camera)
+        t_extract.append(time.perf_counter() - t0)
+    agent = make_agent("fc", env)
+    agent.predict(images[0])  # warm-up: the solver (compiled and cached on first use)
+    agent.reset()
+    t_fc = []
+    for image in images:
+        t0 = time.perf_counter()
+        agent.predict(image)
+        t_fc.append(time.perf_counter() - t0)
+    env.close()
+    return {"extract": float(np.median(t_extract)), "fc": float(np.median(t_fc))}
+
+
 def car_racing_rate(steps: int, seed: int) -> float | None:
     try:
         env = gym.make("CarRacing-v3")
-    except gym.error.DependencyNotInstalled:
+    except (gym.error.DependencyNotInstalled, ImportError):
         return None
     env.action_space.seed(seed)
     env.reset(seed=seed)
@@ -199,11 +237,14 @@ def main() -> None:
     load_start = os.getloadavg()
     # Rounds over all measurements, best of each: a loaded machine slows some runs.
     best: dict[str, float | None] = {}
+    vision: dict[str, float] = {}  # [s] per frame, best (lowest) median of the rounds
     for _ in range(args.repeats):
         for name, measure in measurements:
             rate = measure()
             previous = best.get(name)
             best[name] = rate if previous is None or (rate or 0) > previous else previous
+        for name, t in vision_times(max(300, steps // 10), seed).items():
+            vision[name] = min(t, vision.get(name, t))
     rows = list(best.items())
     baseline = best["single env, rgb 96x128 (baseline)"] or 1.0
     warp = best["bare cv2.warpPerspective of one frame"] or 0.0
@@ -250,13 +291,28 @@ def main() -> None:
         f"({best_rgb / 15_000:.2f}x the goal of 15,000)",
     ]
     if car:
-        ratio = best_rgb / car
-        lines.append(
-            f"- native vector env rgb (best N) vs CarRacing-v3: {ratio:.0f}x (goal >= 100x)"
-        )
+        lines += [
+            f"- native vector env state (best N) vs CarRacing-v3: {best_state / car:,.0f}x",
+            f"- native vector env rgb (best N) vs CarRacing-v3: {best_rgb / car:,.0f}x "
+            "(goal >= 100x)",
+        ]
     else:
-        lines.append("- CarRacing-v3: not measured, box2d is not installed (`pip install box2d`)")
+        lines.append(
+            "- CarRacing-v3: not measured, box2d is not installed (`pip install -e .[bench]`)"
+        )
     lines.append(f"- bare warp vs single env rgb: {warp / baseline:.1f}x")
+    warp_s = 1.0 / warp if warp else float("nan")
+    lines += [
+        "",
+        f"Vision, median per frame over {max(300, steps // 10)} rgb frames of the paper path "
+        f"(best of {args.repeats} rounds), as a ratio to the bare warp "
+        f"({warp_s * 1e6:.0f} us per frame in this run):",
+        "",
+        f"- `vision.features.extract`: {vision['extract'] * 1e6:.0f} us, "
+        f"{vision['extract'] / warp_s:.1f}x the warp (goal <= 100 us)",
+        f"- FC image to action (`make_agent('fc', env).predict`, vision + NMPC + mapping): "
+        f"{vision['fc'] * 1e6:.0f} us, {vision['fc'] / warp_s:.1f}x the warp (goal <= 300 us)",
+    ]
     lines += ["", "Memory allocated per sub-env (N = 16, tracemalloc peak of build + reset):", ""]
     lines += [f"- {name}: {mb:.2f} MB" for name, mb in memory.items()]
     ppo: dict[str, Any] = {}
@@ -278,6 +334,8 @@ def main() -> None:
                 "steps_per_s": {name: rate for name, rate in rows},
                 "baseline": "single env, rgb 96x128 (baseline)",
                 "memory_mb_per_sub_env": memory,
+                "vision_median_s": vision,
+                "warp_s_per_frame": warp_s,
                 "ppo_reach": ppo,
             },
             f,
