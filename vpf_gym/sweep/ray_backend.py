@@ -62,6 +62,16 @@ def ray_session(workers: int, address: str | None = None) -> Iterator[Any]:
         ray.shutdown()
 
 
+def _one_cpu_cell(fn: Callable[..., Any], cell: Sequence[Any]) -> tuple[str, Any, float]:
+    """:func:`call_cell` in a worker that owns one CPU: OpenCV's thread pool cut to one
+    thread, as Ray does for OpenMP, so that ``workers`` tasks do not oversubscribe the
+    cores with OpenCV's own threads (each warp's result is the same on any thread count)."""
+    import cv2
+
+    cv2.setNumThreads(1)
+    return call_cell(fn, cell)
+
+
 def run_on_ray(
     fn: Callable[..., Any],
     items: Sequence[tuple[int, Any]],
@@ -72,7 +82,7 @@ def run_on_ray(
     """Submit every ``(index, cell)`` as a task; yield each outcome as it finishes."""
     with ray_session(workers, address) as ray:
         task = ray.remote(num_cpus=1, max_retries=max_retries, retry_exceptions=list(TRANSIENT))(
-            call_cell
+            _one_cpu_cell
         )
         fn_ref = ray.put(fn)
         index = {task.remote(fn_ref, cell): i for i, cell in items}
