@@ -95,9 +95,9 @@ def test_one_validation_for_both_envs():
     """The task core validates both envs alike; the robot refuses the simulator's truth."""
     from vpf_gym.real.robot_env import RealRobotEnv
 
-    with pytest.raises(ValueError, match=r"VisualPathFollowEnv: speed .* v_max = 0.3"):
+    with pytest.raises(ValueError, match=r"VisualPathFollowEnv: speed .*v_max = 0\.3"):
         gym.make("VisualPathFollow-v0", speed=0.5)
-    with pytest.raises(ValueError, match=r"RealRobotEnv: speed .* v_max = 0.3"):
+    with pytest.raises(ValueError, match=r"RealRobotEnv: speed .*v_max = 0\.3"):
         RealRobotEnv(link="sim", camera="sim", speed=0.5)
     with pytest.raises(ValueError, match=r"'state' is the simulator's ground truth"):
         RealRobotEnv(link="sim", camera="sim", obs_type="state")
