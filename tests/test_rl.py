@@ -124,11 +124,17 @@ def test_committed_policy_loads_and_acts_inside_the_action_space(name):
     env.close()
 
 
-def test_committed_vector_policies_were_trained_on_the_state():
-    """The ``*_features*`` policies predate the rename: trained on ground truth (``state``)."""
+def test_committed_policies_name_what_they_were_trained_on():
+    """The ``*_features*`` policies of the single-seed study predate the rename: trained on
+    ground truth (``state``); the ``<algo>_<obs>_best`` ones (benchmarks/rl_seeds.py)
+    carry their observation type in the name."""
     for name in COMMITTED:
         _, spec, _ = read_policy_meta(os.path.join(MODELS, name + ".zip"))
-        assert spec.obs_type == ("gray" if name == "ppo_gray" else "state"), name
+        if name.endswith("_best"):
+            expected = name.split("_")[1]
+        else:
+            expected = "gray" if name == "ppo_gray" else "state"
+        assert spec.obs_type == expected, name
 
 
 def test_both_vector_obs_types_get_the_mlp_and_its_hyperparams():
