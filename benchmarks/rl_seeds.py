@@ -128,7 +128,8 @@ def copy_best(rows: list[dict], runs: dict) -> dict[str, str]:
         stem = os.path.basename(model).rsplit("_seed", 1)[0]
         target = os.path.join("models", f"{stem}_best")
         shutil.copyfile(model, target + ".zip")
-        meta = json.load(open(model[: -len(".zip")] + ".json", encoding="utf-8"))
+        with open(model[: -len(".zip")] + ".json", encoding="utf-8") as f:
+            meta = json.load(f)
         meta["selected"] = (
             f"best of training seeds {run_seeds(runs, label)} by Z_IAE on the paper path at "
             f"0.1 m/s ({z:.4g} m s) among the seeds completing every paper setting "

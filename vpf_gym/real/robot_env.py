@@ -22,6 +22,7 @@ from vpf_gym.real.camera_source import CameraError, Frame, FrameSource
 from vpf_gym.real.links import Link, SimLink, open_link
 from vpf_gym.real.resets import ResetRoutine, SimReset, operator_reset, replay_reset
 from vpf_gym.real.safety import StopGuard
+from vpf_gym.recording import RecordingSource
 from vpf_gym.vision.camera import Camera
 
 logger = logging.getLogger(__name__)
@@ -224,7 +225,7 @@ class RealRobotEnv(gym.Env):
                 self.task.start_s,
                 self.task.start_offset,
             )
-        if reset_routine is None and type(self.source).__name__ == "RecordingSource":
+        if reset_routine is None and isinstance(self.source, RecordingSource):
             reset_routine = replay_reset  # the recording starts where it started
         self.reset_routine = reset_routine or operator_reset()
 
