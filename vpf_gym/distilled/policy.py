@@ -1,4 +1,4 @@
-"""The distilled policy: a small MLP evaluated in plain NumPy, and its weights file.
+"""The distilled policy: a small MLP (NumPy, compiled per frame), and its weights file.
 
 :class:`MLPPolicy` is the net with its input clipping and standardisation:
 ``omega = out_scale * (W_L h_(L-1) + b_L)``, ``h_i = tanh(W_i h_(i-1) + b_i)``,
@@ -17,6 +17,8 @@ from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
+
+from vpf_gym.compiled import compiled
 
 # The repository's models/distilled_fc.npz (written by benchmarks/distill_fc.py).
 DEFAULT_WEIGHTS = os.path.join(
@@ -91,18 +93,14 @@ class MLPPolicy:
         self.activation = activation
         # The per-frame path (__call__): the standardisation folded into the first layer,
         # the output scale into the last, each bias as a last weight column acting on a
-        # constant 1 kept at the end of preallocated buffers. Small NumPy calls cost about
-        # a microsecond each whatever their size, so fewer calls is what makes it fast.
+        # constant 1, in one compiled call (NumPy calls cost ~1 us each at this size).
         w0 = self.weights[0] / self.x_std
         ws = [w0, *self.weights[1:]]
         bs = [self.biases[0] - w0 @ self.x_mean, *self.biases[1:]]
         ws[-1], bs[-1] = ws[-1] * self.out_scale, bs[-1] * self.out_scale
         aug = [np.hstack([w, b[:, None]]) for w, b in zip(ws, bs, strict=True)]
-        bufs = [np.ones(w.shape[0] + 1) for w in ws[:-1]]
-        self._layers = tuple((w, buf, buf[:-1]) for w, buf in zip(aug[:-1], bufs, strict=True))
-        self._last = aug[-1][0]
-        self._lo, self._hi = tuple(self.x_low.tolist()), tuple(self.x_high.tolist())
-        self._call = self._two_hidden() if len(self._layers) == 2 else self._any_depth
+        self._hidden_layers = tuple(aug[:-1])
+        self._last = np.ascontiguousarray(aug[-1][0])
 
     @property
     def hidden(self) -> tuple[int, ...]:
@@ -123,29 +121,11 @@ class MLPPolicy:
     def __call__(self, x: Sequence[float]) -> float:
         """omega [rad/s] for one input vector (the agent's per-frame call).
 
-        The same function as :meth:`forward`, computed with as few NumPy calls as
-        possible; it reuses internal buffers, so one policy serves one thread.
+        The same function as :meth:`forward` (to rounding), compiled.
         """
-        return self._call(x)
-
-    def _any_depth(self, x: Sequence[float]) -> float:
-        v = np.array([*map(min, map(max, x, self._lo), self._hi), 1.0])
-        for w, buf, head in self._layers:
-            np.tanh(w.dot(v), out=head)
-            v = buf
-        return float(self._last.dot(v))
-
-    def _two_hidden(self) -> Any:
-        """:meth:`_any_depth` unrolled for two hidden layers, on local names (faster)."""
-        (w0, buf0, head0), (w1, buf1, head1) = self._layers
-        last, lo, hi, tanh, array = self._last, self._lo, self._hi, np.tanh, np.array
-
-        def call(x: Sequence[float]) -> float:
-            tanh(w0.dot(array([*map(min, map(max, x, lo), hi), 1.0])), out=head0)
-            tanh(w1.dot(buf0), out=head1)
-            return float(last.dot(buf1))
-
-        return call
+        return _forward(
+            tuple(map(float, x)), self.x_low, self.x_high, self._hidden_layers, self._last
+        )
 
     def arrays(self) -> dict[str, np.ndarray]:
         """The arrays :meth:`save` writes (and :meth:`load` reads)."""
@@ -195,3 +175,32 @@ class MLPPolicy:
                 return cls.from_arrays(data)
         except (OSError, ValueError, KeyError, TypeError, zipfile.BadZipFile) as exc:
             raise WeightsError(f"{path} is not a valid distilled FC weights file: {exc}") from exc
+
+
+@compiled
+def _forward(
+    x: tuple[float, ...],
+    low: np.ndarray,
+    high: np.ndarray,
+    hidden: tuple[np.ndarray, ...],
+    last: np.ndarray,
+) -> float:
+    """The net on one input: clip, then each augmented layer [W | b] on [h, 1]."""
+    n = len(x)
+    v = np.empty(n + 1)
+    for i in range(n):
+        v[i] = min(max(x[i], low[i]), high[i])
+    v[n] = 1.0
+    for w in hidden:
+        h = np.empty(w.shape[0] + 1)
+        for r in range(w.shape[0]):
+            s = 0.0
+            for c in range(w.shape[1]):
+                s += w[r, c] * v[c]
+            h[r] = np.tanh(s)
+        h[-1] = 1.0
+        v = h
+    s = 0.0
+    for c in range(last.size):
+        s += last[c] * v[c]
+    return s

@@ -4,6 +4,8 @@
 (origin and unit tangent in {R}), which degrades gracefully to a straight line (c = 0)
 and is linear in its unknowns; :func:`fit_circle` is its weighted algebraic
 least-squares fit, :func:`reframe` and :func:`advance` move its frame along the curve.
+The fit's loops over the points are compiled (:func:`circle_sums`, :func:`frame_sums`,
+:func:`window_inliers`).
 """
 
 from __future__ import annotations
@@ -12,9 +14,20 @@ import math
 
 import numpy as np
 
+from vpf_gym.compiled import compiled
 from vpf_gym.vision.path_features import NAN
 
-__all__ = ["Circle", "advance", "fit_circle", "reframe", "unit_forward"]
+__all__ = [
+    "Circle",
+    "advance",
+    "circle_sums",
+    "fit_circle",
+    "frame_sums",
+    "reframe",
+    "solve_circle",
+    "unit_forward",
+    "window_inliers",
+]
 
 
 class Circle:
@@ -113,17 +126,17 @@ def fit_circle(
     a: np.ndarray, b: np.ndarray, r2: np.ndarray, w: np.ndarray
 ) -> tuple[float, float, float]:
     """Weighted LSQ of c (a^2 + b^2) + B a + D = 2 b, unknowns (c, B, D)."""
-    x = np.empty((3, a.size))  # rows r2, a, 1 (cheaper than np.array of a tuple)
-    x[0], x[1], x[2] = r2, a, 1.0
-    xw = x * w
-    m = (xw @ x.T).tolist()
-    r = (xw @ (2.0 * b)).tolist()
-    # 3x3 solve by Cramer's rule in plain floats: np.linalg.solve costs ~10x more here.
-    (p, q, u), (_, v, y), (_, _, z) = m
+    return solve_circle(circle_sums(a, b, r2, w))
+
+
+def solve_circle(sums: np.ndarray) -> tuple[float, float, float]:
+    """(c, B, D) from the normal equations of :func:`circle_sums` (NaN when
+    singular): a 3x3 solve by Cramer's rule in plain floats (np.linalg.solve costs ~10x
+    more here)."""
+    p, q, u, v, y, z, r0, r1, r2 = sums.tolist()
     det = p * (v * z - y * y) - q * (q * z - y * u) + u * (q * y - v * u)
     if not math.isfinite(det) or abs(det) < 1e-300:
         return NAN, NAN, NAN
-    r0, r1, r2 = r
     c = (r0 * (v * z - y * y) - q * (r1 * z - y * r2) + u * (r1 * y - v * r2)) / det
     bb = (p * (r1 * z - y * r2) - r0 * (q * z - y * u) + u * (q * r2 - r1 * u)) / det
     d = (p * (v * r2 - r1 * y) - q * (q * r2 - r1 * u) + r0 * (q * y - v * u)) / det
@@ -173,3 +186,110 @@ def unit_forward(vx: float, vy: float) -> tuple[float, float]:
     if vx < 0:
         norm = -norm
     return vx / norm, vy / norm
+
+
+@compiled
+def _normal_sums(a: float, b: float, r2: float, w: float, acc: np.ndarray) -> None:
+    """Add one point to the weighted normal equations of c r2 + B a + D = 2 b."""
+    wr, wa = w * r2, w * a
+    acc[0] += wr * r2
+    acc[1] += wr * a
+    acc[2] += wr
+    acc[3] += wa * a
+    acc[4] += wa
+    acc[5] += w
+    acc[6] += wr * 2.0 * b
+    acc[7] += wa * 2.0 * b
+    acc[8] += w * 2.0 * b
+
+
+@compiled
+def circle_sums(a: np.ndarray, b: np.ndarray, r2: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """Normal equations of the weighted fit c r2 + B a + D = 2 b (X rows r2, a, 1):
+    the entries [rr, ra, r1, aa, a1, 11] of X W X^T, then [r, a, 1] of X W (2 b)."""
+    acc = np.zeros(9)
+    for i in range(a.size):
+        _normal_sums(a[i], b[i], r2[i], w[i], acc)
+    return acc
+
+
+@compiled
+def _local(x: float, y: float, frame: tuple[float, float, float, float]):
+    """(a, b) of the ground point (x, y) in the frame (ox, oy, tx, ty), with the
+    arithmetic of the complex product (z - o) * conj(t) of ``Circle.local``."""
+    ox, oy, tx, ty = frame
+    dx, dy = x - ox, y - oy
+    return dx * tx - dy * (-ty), dx * (-ty) + dy * tx
+
+
+@compiled
+def frame_sums(
+    px: np.ndarray,
+    py: np.ndarray,
+    w: np.ndarray,
+    idx: np.ndarray,
+    frame: tuple[float, float, float, float],
+) -> np.ndarray:
+    """:func:`circle_sums` of the points ``idx`` in the local frame (ox, oy, tx, ty)."""
+    acc = np.zeros(9)
+    for j in idx:
+        a, b = _local(px[j], py[j], frame)
+        _normal_sums(a, b, a * a + b * b, w[j], acc)
+    return acc
+
+
+@compiled
+def window_inliers(
+    px: np.ndarray,
+    py: np.ndarray,
+    w: np.ndarray,
+    frame: tuple[float, float, float, float],
+    conic: tuple[float, float, float],
+    tol: float,
+    half: float,
+):
+    """The points near the curve within a window of arc symmetric about the frame's
+    origin (``vpf_gym.vision.curvature.symmetric_window``), for the next fit.
+
+    ``frame`` (ox, oy, tx, ty) and ``conic`` (c, B, D) are a ``Circle``'s; a point is
+    near when its residual |c r2 + B a - 2 b + D| / 2 < ``tol`` [m]. Returns the inliers'
+    indices ordered by their abscissa a [m], those abscissae, the sum of their squared
+    residuals [m^2] and their normal equations (:func:`circle_sums`) in the frame.
+    """
+    c, bb, dd = conic
+    n = px.size
+    a = np.empty(n)
+    b = np.empty(n)
+    res = np.empty(n)
+    near = np.zeros(n, np.bool_)
+    a_min, a_max = np.inf, -np.inf
+    for i in range(n):
+        ai, bi = _local(px[i], py[i], frame)
+        a[i], b[i] = ai, bi
+        res[i] = abs(c * (ai * ai + bi * bi) + bb * ai - 2.0 * bi + dd) * 0.5
+        if res[i] < tol:
+            near[i] = True
+            a_min, a_max = min(a_min, ai), max(a_max, ai)
+    lo = hi = 0.0
+    if a_max >= a_min:  # some point is near
+        below, above = max(0.0, -a_min), max(0.0, a_max)
+        if below >= half and above >= half:
+            lo, hi = -half, half
+        elif below < above:
+            lo, hi = -below, min(above, 2.0 * half - below)
+        else:
+            lo, hi = -min(below, 2.0 * half - above), above
+    idx = np.empty(n, np.int64)
+    k = 0
+    for i in range(n):
+        if near[i] and lo <= a[i] <= hi:
+            idx[k] = i
+            k += 1
+    idx = idx[:k]
+    idx = idx[np.argsort(a[idx])]
+    acc = np.zeros(9)
+    sq = 0.0
+    for j in idx:
+        _normal_sums(a[j], b[j], a[j] * a[j] + b[j] * b[j], w[j], acc)
+        sq += res[j] * res[j]
+    return idx, a[idx], sq, acc

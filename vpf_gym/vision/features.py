@@ -97,16 +97,16 @@ import logging
 import math
 from typing import Literal
 
-import cv2
 import numpy as np
 
 from vpf_gym.config import PAPER_VIEW_WINDOW, check_view_window
 from vpf_gym.vision.camera import Camera
-from vpf_gym.vision.circle import Circle, fit_circle, unit_forward
-from vpf_gym.vision.curvature import lookahead_curvature, recentre, symmetric_window, three_point
+from vpf_gym.vision.circle import Circle, frame_sums, solve_circle, unit_forward, window_inliers
+from vpf_gym.vision.curvature import lookahead_curvature, recentre, three_point
+from vpf_gym.vision.kernels import main_point
 from vpf_gym.vision.path_features import EMPTY1, EMPTY2, NAN, PathFeatures
 from vpf_gym.vision.row_tables import row_tables
-from vpf_gym.vision.tape import flat_field, gray_image, gray_levels, tape_runs
+from vpf_gym.vision.tape import blurred_gray, flat_field, gray_levels, tape_runs
 
 __all__ = ["FeatureExtractor", "PathFeatures", "extract"]
 
@@ -181,11 +181,11 @@ class FeatureExtractor:
         self.view_window = check_view_window("FeatureExtractor", "view_window", view_window)
         self.min_extent = 3.0 * self.line_width  # [m] shortest tape piece taken for the path
         self._t = row_tables(camera, self.line_width)
-        self._rows = np.arange(camera.height + 1)  # row bounds searched in the runs
+        # The pixels Otsu's threshold is computed from: every other one (those of a
+        # nearest-neighbour resize to half size), a quarter of the histogram work.
+        self._otsu_sample = _half_sample(camera.height), _half_sample(camera.width)
         k = 2 * math.ceil(1.5 * float(self._t.expected_width.max())) + 1
         self._kernel = np.ones((k, k), np.uint8)  # flat-field closing, > 1.5 tape widths
-        # 16-bit labels are cheaper; at most h * w / 4 components can exist.
-        self._ltype = cv2.CV_16U if camera.width * camera.height < 4 * 65535 else cv2.CV_32S
         # Refinement passes: (half window [m], inlier tolerance [m]).
         self._passes = ((self.window, 1.5 * self.tolerance),)
 
@@ -213,7 +213,6 @@ class FeatureExtractor:
             raise ValueError(f"lookahead must be an int >= 0, got {lookahead!r}")
         if not (isinstance(lookahead_step, (int, float)) and 0.005 <= lookahead_step <= 0.5):
             raise ValueError(f"lookahead_step must be in [0.005, 0.5] m, got {lookahead_step!r}")
-        gray = gray_image(image, self.camera)
         la_s = np.arange(1, lookahead + 1) * float(lookahead_step) if lookahead else EMPTY1
 
         def invisible(reason: str) -> PathFeatures:
@@ -223,14 +222,14 @@ class FeatureExtractor:
             )
 
         tb = self._t
-        g = cv2.GaussianBlur(gray, (3, 3), 0)
+        g = blurred_gray(image, self.camera)
         if self.threshold == "adaptive":
             # Flat-field: uneven light becomes a uniform floor before the global step.
             g = flat_field(g, self._kernel)
-        levels = gray_levels(g)
+        levels = gray_levels(g, *self._otsu_sample)
         if levels is None:
             return invisible("uniform image")
-        tape, floor, separation, dark_share, mask = levels
+        tape, floor, separation, dark_share, thr = levels
         if floor - tape < self.min_contrast:
             return invisible(f"contrast {floor - tape:.0f} < {self.min_contrast:g} grey levels")
         if separation < self.min_separation:
@@ -238,81 +237,55 @@ class FeatureExtractor:
         if not 0.002 <= dark_share <= 0.4:
             return invisible(f"dark share {dark_share:.2f} not that of a tape")
 
-        # Plain labelling is ~5x cheaper than connectedComponentsWithStats here.
-        _, labels = cv2.connectedComponents(mask, connectivity=8, ltype=self._ltype)
-        runs = tape_runs(g, mask, labels, tape, floor, tb, self.line_width)
+        runs = tape_runs(g, thr, tape, floor, tb, self.line_width)
         if runs is None:
             return invisible("no tape-like runs")
-        row, uc, label, z, wts = runs
-        px, py = z.real, z.imag
+        floats, ints = runs
+        px, py, wts = floats[:, 1], floats[:, 2], floats[:, 3]
 
-        # --- main point: on the rows around the horizon, closest to y = 0 ----------
-        # A gap in the tape at the horizon: look a few rows further (the fit bridges it).
-        r0, r1 = tb.horizon_rows
-        # Index of the first run on each row 0..h (runs are sorted by row): one call
-        # instead of a searchsorted per row range below.
-        first_run = row.searchsorted(self._rows).tolist()
-        h = len(first_run) - 1
-        best = -1
-        for extra in _GAP_ROWS:
-            lo_i, hi_i = first_run[max(r0 - extra, 0)], first_run[min(r1 + extra + 1, h)]
-            cand = range(lo_i, hi_i)
-            if hi_i - lo_i > 1:
-                ay = py[lo_i:hi_i].tolist()
-                cand = sorted(cand, key=lambda i: abs(ay[i - lo_i]))  # type: ignore[assignment]
-            for i in cand:
-                # A blob is not the tape: the tape's centres extend over several rows
-                # and several tape widths on the ground (runs are sorted by row).
-                same = (label == label[i]).nonzero()[0]
-                j, k = same[0], same[-1]
-                if (
-                    row[k] - row[j] >= 4
-                    and math.hypot(px[k] - px[j], py[k] - py[j]) >= self.min_extent
-                ):
-                    best = i
-                    break
-            if best >= 0:
-                break
+        # --- main point: on the rows around the horizon, closest to y = 0 (a gap in
+        # the tape there: a few rows further; the fit bridges it), and the band of rows
+        # of its component for a first fit --------------------------------------------
+        best, band = main_point(
+            floats,
+            ints,
+            self.camera.height,
+            tb.horizon_rows,
+            _GAP_ROWS,
+            self.min_extent,
+        )
         if best < 0:
             return invisible("no tape on or near the horizon rows")
-
-        # --- first fit on a band of rows of that component -------------------------
-        row_best = int(row[best])
-        lo_i, hi_i = first_run[max(row_best - 8, 0)], first_run[min(row_best + 9, h)]
-        band = (label[lo_i:hi_i] == label[best]).nonzero()[0]
-        band += lo_i
-        rb = row[band]
-        if band.size > 1 and (rb[1:] == rb[:-1]).any():
-            # One run per row: the one nearest (in u) to the chosen run.
-            order = np.lexsort((np.abs(uc[band] - uc[best]), row[band]))
-            band = band[order]
-            first = np.ones(band.size, bool)
-            first[1:] = row[band][1:] != row[band][:-1]
-            band = band[first]
         if band.size < 3:
             return invisible("too few tape rows at the horizon")
         tx, ty = unit_forward(float(px[band[-1]] - px[band[0]]), float(py[band[-1]] - py[band[0]]))
         circle = Circle(float(px[best]), float(py[best]), tx, ty)
-        circle.c, circle.B, circle.D = fit_circle(*circle.local(z[band]), wts[band])
+        circle.c, circle.B, circle.D = solve_circle(
+            frame_sums(px, py, wts, band, (circle.ox, circle.oy, tx, ty))
+        )
         if not math.isfinite(circle.c):
             return invisible("degenerate fit")
 
         # --- re-centre on P_r, full window, all runs consistent with the circle ----
         # (one pass measured as accurate as two on the benchmark, at less cost)
-        inl = band
         for half, tol in self._passes:
             recentred = recentre(circle, tb.H)
             if recentred is None:
                 return invisible("the fitted path does not reach the horizon")
             circle = recentred
-            a, b, r2 = circle.local(z)
-            res = circle.residual(a, b, r2)
-            near = res < tol
-            lo, hi = symmetric_window(a[near], half)
-            inl = (near & (a >= lo) & (a <= hi)).nonzero()[0]
+            # inliers ordered along the path, their abscissae a [m] in the new frame
+            inl, a_in, sq_res, sums = window_inliers(
+                px,
+                py,
+                wts,
+                (circle.ox, circle.oy, circle.tx, circle.ty),
+                (circle.c, circle.B, circle.D),
+                tol,
+                half,
+            )
             if inl.size < 6:
                 return invisible("too few tape points near the horizon")
-            circle.c, circle.B, circle.D = fit_circle(a[inl], b[inl], r2[inl], wts[inl])
+            circle.c, circle.B, circle.D = solve_circle(sums)
             if not math.isfinite(circle.c):
                 return invisible("degenerate fit")
 
@@ -322,12 +295,8 @@ class FeatureExtractor:
         y0, y1 = tb.y_range
         if not y0 <= final.oy <= y1:
             return invisible("the path crosses the horizon outside the image")
-        a_in = a[inl]
-        if max(float(a_in.min()), -float(a_in.max())) > self.max_gap:
+        if max(float(a_in[0]), -float(a_in[-1])) > self.max_gap:
             return invisible("no tape seen within max_gap of the horizon")
-        order = a_in.argsort()
-        inl = inl[order]
-        a_in = a_in[order]
 
         Z = -final.oy
         theta_r = -math.atan2(final.ty, final.tx)
@@ -346,8 +315,7 @@ class FeatureExtractor:
                 f"|theta_r| <= {self.view_window[1]:g} rad)"
             )
 
-        r_in = res[inl]
-        rms = math.sqrt(float(r_in @ r_in) / r_in.size)
+        rms = math.sqrt(sq_res / inl.size)
         support = float(a_in[-1] - a_in[0])
         confidence = (
             min(1.0, support / (2.0 * self.window))
@@ -355,7 +323,7 @@ class FeatureExtractor:
             * math.exp(-((rms / self.tolerance) ** 2))
         )
         la_c = (
-            lookahead_curvature(final, z, wts, la_s, self.window, self.tolerance)
+            lookahead_curvature(final, px + 1j * py, wts, la_s, self.window, self.tolerance)
             if lookahead
             else EMPTY1
         )
@@ -365,10 +333,17 @@ class FeatureExtractor:
             curvature,
             True,
             min(max(confidence, 0.0), 1.0),
-            z[inl].view(np.float64).reshape(-1, 2),
+            floats[inl, 1:3],
             la_s,
             la_c,
         )
+
+
+def _half_sample(n: int) -> np.ndarray:
+    """Indices [px] a nearest-neighbour resize of n pixels to max(n // 2, 1) keeps
+    (OpenCV's rule: floor(i * n / m))."""
+    m = max(n // 2, 1)
+    return np.floor(np.arange(m) * (n / m)).astype(np.int64)
 
 
 @functools.lru_cache(maxsize=16)

@@ -2,7 +2,7 @@
 
 Each image row v has constant v terms in the homography's numerators and denominator,
 so back-projecting a pixel (u, v) to the ground point (x, y) [m] in {R} costs a few
-multiplies in u (:func:`ground_centres`). The tables also hold what the tape's runs are
+multiplies in u (``kernels.dark_runs``). The tables also hold what the tape's runs are
 checked against: the expected tape width and the ground size of a pixel per row, and
 the rows straddling the horizon. Built once per camera and tape width
 (:func:`row_tables`, cached).
@@ -18,7 +18,7 @@ import numpy as np
 
 from vpf_gym.vision.camera import Camera
 
-__all__ = ["RowTables", "ground_centres", "row_tables"]
+__all__ = ["RowTables", "row_tables"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -28,7 +28,7 @@ class RowTables:
     expected_width: np.ndarray  # (H,) [px] tape width across a row for a path along x
     metres_per_px: np.ndarray  # (H,) [m] ground width of one pixel on each row (centre)
     horizon_rows: tuple[int, ...]  # rows straddling the horizon row
-    inv_u: tuple[float, float, float]  # image -> ground homography, u column
+    inv_u: np.ndarray  # (3,) image -> ground homography, u column
     row_x: np.ndarray  # (H,) v and constant terms of the x numerator per row
     row_y: np.ndarray  # (H,) same for the y numerator
     row_d: np.ndarray  # (H,) same for the denominator
@@ -38,6 +38,9 @@ class RowTables:
     row_inv_d: np.ndarray  # (H,) 1 / denominator per row when affine_rows
     y_range: tuple[float, float]  # [m] lateral extent of the horizon line in the image
     H: float  # [m] distance of the horizon line ahead of P
+    # (H, 8) the per-row columns above for the compiled runs (one argument, not eight):
+    # expected_width, metres_per_px, weight, row_x, row_y, row_d, row_x_ground, row_inv_d
+    packed: np.ndarray
 
 
 @functools.lru_cache(maxsize=16)
@@ -70,13 +73,16 @@ def _build_row_tables(camera: Camera, line_width: float) -> RowTables:
     affine = abs(inv[2, 0]) * w < 1e-9 * float(np.abs(row_d).min())
     row_inv_d = 1.0 / row_d
     row_x_ground = row_x * row_inv_d
-    for arr in (mpp, row_x, row_y, row_d, weight, row_inv_d, row_x_ground):
+    expected = line_width / mpp
+    packed = np.column_stack([expected, mpp, weight, row_x, row_y, row_d, row_x_ground, row_inv_d])
+    inv_u = inv[:, 0].copy()
+    for arr in (mpp, row_x, row_y, row_d, weight, row_inv_d, row_x_ground, expected, packed, inv_u):
         arr.setflags(write=False)
     return RowTables(
-        expected_width=line_width / mpp,
+        expected_width=expected,
         metres_per_px=mpp,
         horizon_rows=(rows[0], rows[-1]),
-        inv_u=(float(inv[0, 0]), float(inv[1, 0]), float(inv[2, 0])),
+        inv_u=inv_u,
         row_x=row_x,
         row_y=row_y,
         row_d=row_d,
@@ -86,29 +92,5 @@ def _build_row_tables(camera: Camera, line_width: float) -> RowTables:
         row_inv_d=row_inv_d,
         y_range=camera.horizon_y_range,
         H=camera.H,
+        packed=packed,
     )
-
-
-def ground_centres(
-    tb: RowTables, row: np.ndarray, uc: np.ndarray, m0: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
-    """Ground points (x, y) [m] of tape runs: centre ``uc`` [px], width ``m0`` [px].
-
-    Both edges are back-projected and averaged on the ground (exact under perspective).
-    """
-    # Per row the homography's v terms are constants (tables), leaving u terms.
-    (i00, i10, i20), ny = tb.inv_u, tb.row_y[row]
-    if tb.affine_rows:
-        # No camera roll: each row is a ground line x = const mapped affinely in u,
-        # so the mean of the back-projected edges is the back-projected centre.
-        px = tb.row_x_ground[row]
-        py = (i10 * uc + ny) * tb.row_inv_d[row]
-    else:
-        half = 0.5 * m0
-        ul, ur = uc - half, uc + half
-        nx, nd = tb.row_x[row], tb.row_d[row]
-        dl = 1.0 / (i20 * ul + nd)
-        dr = 1.0 / (i20 * ur + nd)
-        px = 0.5 * ((i00 * ul + nx) * dl + (i00 * ur + nx) * dr)
-        py = 0.5 * ((i10 * ul + ny) * dl + (i10 * ur + ny) * dr)
-    return px, py
