@@ -1,4 +1,4 @@
-"""``distilled_fc``: the paper's FC NMPC distilled into a small MLP, run in plain NumPy.
+"""``distilled_fc``: the paper's FC NMPC distilled into a small MLP, one compiled call.
 
 :class:`DistilledFC` is a :class:`vpf_gym.agents.FrameAgent` like FC itself: it reads
 the frame with the same :class:`~vpf_gym.agents.FeatureReader` (the vision module for
@@ -6,7 +6,7 @@ images, or a ``features`` vector), holds its last command when the path is not v
 saturates to ``omega_max`` and maps omega to the env's action. Only :meth:`decide`
 differs: instead of an SQP solve it evaluates one
 :class:`~vpf_gym.distilled.policy.MLPPolicy`, a few small matrix products and ``tanh``
-in NumPy (torch is needed to train it, not to run it).
+in one compiled loop (torch is needed to train it, not to run it).
 
 The policy's inputs are named in its weights file, each something the agent sees:
 

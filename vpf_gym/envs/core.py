@@ -47,7 +47,7 @@ class FeatureEstimator:
 
     def update(self, image: np.ndarray) -> Any:
         """Run the vision module on ``image``; returns its ``PathFeatures``."""
-        from vpf_gym.vision.features import extract  # OpenCV front end, loaded on use
+        from vpf_gym.vision.features import extract  # compiled front end, loaded on use
 
         f = extract(image, self.camera, window=self.window)
         self.last = f

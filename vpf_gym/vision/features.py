@@ -17,25 +17,26 @@ Sign conventions (identical to the env's ground truth, see ``vpf_gym/paths.py``)
 * ``curvature`` [1/m] = d(psi_path)/ds along that same direction: c > 0 when the path
   bends left (towards +y) as seen travelling away from the robot.
 
-Method (all vectorised; per-camera tables are computed once per camera):
+Method (per-camera tables are computed once per camera; the pixel, run and fit loops
+are compiled, :mod:`~vpf_gym.vision.kernels`):
 
-1. Grey image, 3x3 Gaussian smoothing (noise), then a global Otsu threshold computed
-   from the 256-bin histogram. The two class medians give the tape and floor grey
-   levels; the final threshold is their midpoint, which is insensitive to the tape's
-   small share of the image (Otsu alone drifts towards the floor mode). Brightness and
-   contrast changes move both levels together, so nothing is tuned to absolute grey
-   values. ``threshold="adaptive"`` first divides the image by its floor as seen
-   through a grey-level closing wider than the tape (uneven light, vignetting).
+1. Grey image, 3x3 Gaussian smoothing (noise), then Otsu's global threshold from the
+   histogram of every other pixel; the means of the two classes (over all pixels) are
+   the tape and floor grey levels, from which the coverage below is measured.
+   Brightness and contrast changes move both levels together, so nothing is tuned to
+   absolute grey values. ``threshold="adaptive"`` first divides the image by its floor
+   as seen through a grey-level closing wider than the tape (uneven light, vignetting).
    The image is declared path-free when the two classes are not separated by at least
    ``min_separation`` within-class standard deviations, their contrast is below
    ``min_contrast`` grey levels, or the dark share is implausible for a tape.
-2. Dark runs on every row (starts/ends from one ``np.diff``); each run's sub-pixel
+2. Dark runs on every row, and their 8-connected components; each run's sub-pixel
    centre and width come from the *coverage* (floor - grey) / (floor - tape) summed
-   over the run +-2 px with row-wise cumulative sums. The run's two edges are
-   back-projected with ``camera.image_to_ground``'s homography and averaged on the
-   ground, which is exact for a straight tape even under perspective. Runs touching
-   the image border (truncated) or whose width is implausible for the tape at that
-   row (stray blobs, the tape running along a row) are dropped.
+   over the run +-2 px. The run's two edges are back-projected with
+   ``camera.image_to_ground``'s homography and averaged on the ground, which is exact
+   for a straight tape even under perspective. Runs whose width is implausible for the
+   tape at that row (stray blobs, the tape running along a row) are dropped; a run cut
+   by the image's side is kept with its centre half a tape chord beyond its inner edge
+   (and a quarter of the weight).
 3. Main point: among the runs on the two rows around the horizon (or, for a gap in
    the tape there, the nearest rows within 10) whose connected component extends over
    at least 5 rows and 3 tape widths on the ground (stray blobs do not), the one
