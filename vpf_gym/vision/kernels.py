@@ -35,7 +35,6 @@ __all__ = [
     "threshold_and_sums",
 ]
 
-_jit = compiled
 
 # Luma (ITU-R BT.601) in OpenCV's 15-bit fixed point: the same grey level as
 # cv2.cvtColor(RGB2GRAY) for all 2^24 colours (checked exhaustively).
@@ -43,7 +42,7 @@ _R, _G, _B, _SHIFT = 9798, 19235, 3735, 15
 _FLT_EPSILON = 1.1920928955078125e-07
 
 
-@_jit
+@compiled
 def _reflect(i: int, n: int) -> int:
     """Index i in [-1, n] reflected into [0, n) without repeating the edge
     (OpenCV's BORDER_REFLECT_101)."""
@@ -54,7 +53,7 @@ def _reflect(i: int, n: int) -> int:
     return i
 
 
-@_jit
+@compiled
 def _blur_rows(hs: np.ndarray) -> np.ndarray:
     """The vertical [1 2 1] pass over row sums ``hs``, rounded: the blurred uint8 image."""
     h, w = hs.shape
@@ -66,7 +65,7 @@ def _blur_rows(hs: np.ndarray) -> np.ndarray:
     return out
 
 
-@_jit
+@compiled
 def _row_sum(gy: np.ndarray, hy: np.ndarray) -> None:
     """The horizontal [1 2 1] pass over one grey row."""
     w = gy.size
@@ -77,7 +76,7 @@ def _row_sum(gy: np.ndarray, hy: np.ndarray) -> None:
         hy[w - 1] = gy[w - 2] + 2 * gy[w - 1] + gy[_reflect(w, w)]
 
 
-@_jit
+@compiled
 def blurred_gray(image: np.ndarray) -> np.ndarray:
     """Grey uint8 (H, W) of an RGB (H, W, 3) uint8 image, blurred 3x3.
 
@@ -101,7 +100,7 @@ def blurred_gray(image: np.ndarray) -> np.ndarray:
     return _blur_rows(hs)
 
 
-@_jit
+@compiled
 def blurred(gray: np.ndarray) -> np.ndarray:
     """A grey uint8 (H, W) image blurred as in :func:`blurred_gray`."""
     h, w = gray.shape
@@ -111,7 +110,7 @@ def blurred(gray: np.ndarray) -> np.ndarray:
     return _blur_rows(hs)
 
 
-@_jit
+@compiled
 def threshold_and_sums(g: np.ndarray, rows: np.ndarray, cols: np.ndarray):
     """Otsu's threshold of ``g`` at ``rows`` x ``cols`` (the pixels a nearest-neighbour
     resize keeps) and exact integer sums of the grey levels of every pixel: (threshold,
@@ -133,7 +132,7 @@ def threshold_and_sums(g: np.ndarray, rows: np.ndarray, cols: np.ndarray):
     return thr, n0, s0, q0, s, q
 
 
-@_jit
+@compiled
 def otsu_threshold(hist: np.ndarray) -> int:
     """Otsu's threshold [grey level] of a 256-bin histogram, as OpenCV computes it
     (cv2.threshold(..., THRESH_OTSU) on the image the histogram counts)."""
@@ -165,7 +164,7 @@ def otsu_threshold(hist: np.ndarray) -> int:
     return max_val
 
 
-@_jit
+@compiled
 def _pairwise(a: np.ndarray, lo: int, n: int):
     """Sum of a[lo:lo + n] in NumPy's pairwise order (its float add loop)."""
     if n < 8:
@@ -197,7 +196,7 @@ def _pairwise(a: np.ndarray, lo: int, n: int):
     return _pairwise(a, lo, n2) + _pairwise(a, lo + n2, n - n2)
 
 
-@_jit
+@compiled
 def _reduce(a: np.ndarray, lo: int, hi: int):
     """np.add.reduceat's sum of the segment a[lo:hi] bit for bit: the first element
     plus the pairwise sum of the rest (np.add.reduce of the slice sums differently)."""
@@ -206,7 +205,7 @@ def _reduce(a: np.ndarray, lo: int, hi: int):
     return a[lo] + _pairwise(a, lo + 1, hi - lo - 1)
 
 
-@_jit
+@compiled
 def _find(parent: np.ndarray, i: int) -> int:
     while parent[i] != i:
         parent[i] = parent[parent[i]]
@@ -214,7 +213,7 @@ def _find(parent: np.ndarray, i: int) -> int:
     return i
 
 
-@_jit
+@compiled
 def _segments(g: np.ndarray, thr: int):
     """Per-row dark segments (g <= thr): row, first column, one past the last, and
     their 8-connected component (a union-find root index)."""
@@ -258,7 +257,7 @@ def _segments(g: np.ndarray, thr: int):
     return seg_row[:n], seg_s[:n], seg_e[:n], root
 
 
-@_jit
+@compiled
 def dark_runs(
     g: np.ndarray,
     thr: int,
@@ -385,7 +384,7 @@ def dark_runs(
     return floats, ints
 
 
-@_jit
+@compiled
 def main_point(
     floats: np.ndarray,
     ints: np.ndarray,
