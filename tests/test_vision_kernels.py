@@ -7,12 +7,15 @@ front end against the NumPy version's stored outputs is ``test_vision_reference.
 
 from __future__ import annotations
 
+import math
+
 import cv2
 import numpy as np
 import pytest
 from vision_frames import frames
 
 from vpf_gym.vision import kernels
+from vpf_gym.vision.camera import Camera
 from vpf_gym.vision.features import _half_sample
 from vpf_gym.vision.row_tables import row_tables
 from vpf_gym.vision.tape import coverage_table, gray_levels
@@ -115,12 +118,27 @@ def test_segments_are_the_rows_dark_runs_in_opencvs_components(env_frames):
         assert len(pairs) == len(set(component.tolist())) == len(set(labels[row, start].tolist()))
 
 
-def test_dark_runs_centres_are_the_coverage_centroids(env_frames):
+def _rolled(camera, degrees):
+    """The camera turned about its optical axis (a calibration with roll): image rows
+    are no longer ground lines x = const, the general back-projection runs."""
+    a = math.radians(degrees)
+    cu, cv = (camera.width - 1) / 2.0, (camera.height - 1) / 2.0
+    shift = np.array([[1.0, 0.0, cu], [0.0, 1.0, cv], [0.0, 0.0, 1.0]])
+    turn = np.array([[math.cos(a), -math.sin(a), 0.0], [math.sin(a), math.cos(a), 0.0], [0, 0, 1]])
+    homography = shift @ turn @ np.linalg.inv(shift) @ np.asarray(camera.homography)
+    return Camera(camera.width, camera.height, homography)
+
+
+@pytest.mark.parametrize("roll", [0.0, 2.0])
+def test_dark_runs_centres_are_the_coverage_centroids(env_frames, roll):
     """A kept run not cut by the image edge (those have a quarter of the weight) has the
     centre sum(cov * u) / sum(cov) of one dark run of its row (+-2 px), summed as
-    np.add.reduceat sums; the first and last run of its component are those with its id."""
+    np.add.reduceat sums, and the ground point midway between its back-projected edges;
+    the first and last run of its component are those with its id."""
     images, camera = env_frames
+    camera = _rolled(camera, roll) if roll else camera
     tb = row_tables(camera, 0.019)
+    assert tb.affine_rows == (roll == 0.0)
     checked = 0
     for image in images:
         g, levels = _levels(image, camera)
@@ -131,18 +149,19 @@ def test_dark_runs_centres_are_the_coverage_centroids(env_frames):
         floats, ints = kernels.dark_runs(g, thr, lut, tb.packed, tb.inv_u, tb.affine_rows, 0.019)
         row, start, end, _ = kernels._segments(g, thr)
         w = g.shape[1]
-        for uc, weight, (r, comp, first, last) in zip(
-            floats[:, 0], floats[:, 3], ints, strict=True
-        ):
+        for (uc, px, py, weight), (r, comp, first, last) in zip(floats, ints, strict=True):
             same = (ints[:, 1] == comp).nonzero()[0]
             assert (first, last) == (same[0], same[-1])
-            centres = []
+            sums = []
             for s, e in zip(start[row == r], end[row == r], strict=True):
                 lo, hi = max(s - 2, 0), min(e + 2, w)
                 cov = lut[g[r, lo:hi]]
                 m0 = np.add.reduceat(cov, [0])[0]
-                centres.append(np.add.reduceat(cov * np.arange(lo, hi), [0])[0] / m0)
+                sums.append((np.add.reduceat(cov * np.arange(lo, hi), [0])[0] / m0, m0))
             if weight == tb.weight[r]:  # (a run cut by the image edge: its centre moved)
-                assert uc in centres
+                m0 = dict(sums)[uc]  # KeyError: not the centroid of any run of its row
+                edges = [[uc - m0 / 2.0, r], [uc + m0 / 2.0, r]]
+                want = camera.image_to_ground(np.array(edges)).mean(axis=0)
+                np.testing.assert_allclose([px, py], want, rtol=0, atol=1e-12)
                 checked += 1
     assert checked > 1000
