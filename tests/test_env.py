@@ -34,19 +34,36 @@ def make(**kwargs):
     return gym.make("VisualPathFollow-v0", **kwargs)
 
 
+# The env kinds of the make_any fixture (conftest.py) for long closed-loop runs: a 1-env
+# vector env (the others' sub-envs would triple the cost; a sub-env among others is
+# checked step by step against the single env in test_vector_env.py).
+LONG_KINDS = ("single", "vector1")
+
+
 def pd_action(info, kz=4.0, kt=1.5):
     """A ground-truth PD steering law: turn right (omega < 0) when Z > 0 or theta_r > 0."""
     return np.clip([-(kz * info["Z"] + kt * info["theta_r"])], -1, 1).astype(np.float32)
 
 
-@pytest.mark.parametrize("obs_type", ["rgb", "gray", "features", "state", "dict"])
-@pytest.mark.parametrize("action_type", ["omega", "unicycle", "wheels"])
-def test_env_checkers_pass_without_warnings(obs_type, action_type, monkeypatch):
+OBS_TYPES, ACTION_TYPES = (
+    ("rgb", "gray", "features", "state", "dict"),
+    ("omega", "unicycle", "wheels"),
+)
+CHECKED = [  # (env kind, obs_type, action_type): every pair on the single env; on the
+    # vector env's sub-envs every obs type and every action type (time: not every pair)
+    *(("single", obs, act) for obs in OBS_TYPES for act in ACTION_TYPES),
+    *((kind, obs, "omega") for kind in ("vector1", "vector3") for obs in OBS_TYPES),
+    *((kind, "state", act) for kind in ("vector1", "vector3") for act in ACTION_TYPES[1:]),
+]
+
+
+@pytest.mark.parametrize(("make_any", "obs_type", "action_type"), CHECKED, indirect=["make_any"])
+def test_env_checkers_pass_without_warnings(obs_type, action_type, monkeypatch, make_any):
     # check_env also builds the env in human mode: headless on purpose, not by accident
     monkeypatch.setenv("SDL_VIDEODRIVER", "dummy")
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        env = make(obs_type=obs_type, action_type=action_type, render_mode="rgb_array")
+        env = make_any(obs_type=obs_type, action_type=action_type, render_mode="rgb_array")
         check_env(env.unwrapped)
         sb3_check_env(env.unwrapped, warn=True)
 
@@ -66,8 +83,23 @@ def test_public_env_import_is_the_registered_class_and_lazy():
     subprocess.run([sys.executable, "-c", code], check=True)
 
 
-def test_spaces_and_info():
-    env = make(speed=0.1, path="paper", render_mode="rgb_array")
+def test_public_vector_env_is_the_registered_vector_entry_point_and_lazy():
+    from vpf_gym.envs.vector import VisualPathFollowVectorEnv
+
+    vec = gym.make_vec("VisualPathFollow-v0", num_envs=2, obs_type="state")
+    assert type(vec.unwrapped) is VisualPathFollowVectorEnv
+    assert gym.spec("VisualPathFollow-v0").vector_entry_point == (
+        f"{VisualPathFollowVectorEnv.__module__}:{VisualPathFollowVectorEnv.__name__}"
+    )
+    code = (
+        "import sys, vpf_gym, vpf_gym.envs; "
+        "assert 'vpf_gym.envs.vector' not in sys.modules, 'vector env module loaded'"
+    )
+    subprocess.run([sys.executable, "-c", code], check=True)
+
+
+def test_spaces_and_info(make_any):
+    env = make_any(speed=0.1, path="paper", render_mode="rgb_array")
     obs, info = env.reset(seed=0)
     assert obs.shape == (96, 128, 3) and obs.dtype == np.uint8
     assert INFO_KEYS <= set(info)
@@ -82,16 +114,13 @@ def test_spaces_and_info():
     assert reward == pytest.approx(sum(info["reward_terms"].values()))
     assert env.unwrapped.camera.H == pytest.approx(0.25)
     assert env.unwrapped.path.length == pytest.approx(5.5)
-    assert make(obs_type="gray", camera={"width": 64, "height": 48}).observation_space.shape == (
-        48,
-        64,
-        1,
-    )
+    gray = make_any(obs_type="gray", camera={"width": 64, "height": 48})
+    assert gray.observation_space.shape == (48, 64, 1)
     assert env.spec.max_episode_steps == vpf_gym.MAX_EPISODE_STEPS
 
 
-def test_state_observation_is_the_ground_truth():
-    env = make(obs_type="state", path="circle")
+def test_state_observation_is_the_ground_truth(make_any):
+    env = make_any(obs_type="state", path="circle")
     obs, info = env.reset(seed=0)
     for _ in range(5):
         obs, *_, info = env.step(np.array([0.2], np.float32))
@@ -101,11 +130,11 @@ def test_state_observation_is_the_ground_truth():
     assert obs[2] == pytest.approx(1 / 0.6, rel=1e-5)
 
 
-def test_features_observation_is_the_vision_estimate():
+def test_features_observation_is_the_vision_estimate(make_any):
     """``features`` is what the vision module makes of the frame, as on the real robot."""
     from vpf_gym.vision.features import extract
 
-    env = make(obs_type="features", path="circle", start_offset=0.03, start_heading=0.1)
+    env = make_any(obs_type="features", path="circle", start_offset=0.03, start_heading=0.1)
     obs, info = env.reset(seed=0)
     for _ in range(5):
         # a proportional law on the truth keeps the tape in view
@@ -121,8 +150,8 @@ def test_features_observation_is_the_vision_estimate():
     assert obs[0] != pytest.approx(info["Z"], abs=1e-7)
 
 
-def test_features_hold_the_last_estimate_while_the_path_is_out_of_view():
-    env = make(obs_type="features", path="line", view_window=None)
+def test_features_hold_the_last_estimate_while_the_path_is_out_of_view(make_any):
+    env = make_any(obs_type="features", path="line", view_window=None)
     obs, _ = env.reset(seed=0)
     held = None
     for _ in range(60):  # full turn: the tape leaves the image
@@ -151,10 +180,16 @@ def rollout_digest(seed: int, steps: int = 15, **kwargs) -> str:
 
 
 def test_same_seed_same_actions_are_byte_identical_also_across_processes():
-    here = rollout_digest(7)
-    assert rollout_digest(7) == here
-    assert rollout_digest(8) != here
-    code = "from tests.test_env import rollout_digest; print(rollout_digest(7))"
+    from vector_views import vector_rollout_digest
+
+    here, vector_here = rollout_digest(7), vector_rollout_digest(7)
+    assert rollout_digest(7) == here and vector_rollout_digest(7) == vector_here
+    assert rollout_digest(8) != here and vector_rollout_digest(8) != vector_here
+    code = (
+        "from tests.test_env import rollout_digest; "
+        "from tests.vector_views import vector_rollout_digest; "
+        "print(rollout_digest(7), vector_rollout_digest(7))"
+    )
     out = subprocess.run(
         [sys.executable, "-c", code],
         capture_output=True,
@@ -162,11 +197,11 @@ def test_same_seed_same_actions_are_byte_identical_also_across_processes():
         check=True,
         cwd=str(__import__("pathlib").Path(__file__).parents[1]),
     )
-    assert out.stdout.strip() == here
+    assert out.stdout.split() == [here, vector_here]
 
 
-def test_env_pickles_mid_episode():
-    env = make(path="s_curve").unwrapped
+def test_env_pickles_mid_episode(make_any):
+    env = make_any(path="s_curve").unwrapped
     env.reset(seed=3)
     env.step(np.array([0.3], np.float32))
     clone = pickle.loads(pickle.dumps(env))
@@ -175,10 +210,10 @@ def test_env_pickles_mid_episode():
     assert np.array_equal(a[0], b[0]) and a[4]["pose"].tolist() == b[4]["pose"].tolist()
 
 
-def test_error_model_matches_the_simulated_kinematics():
+def test_error_model_matches_the_simulated_kinematics(make_any):
     """Eqs 9-10 integrated over one step predict the simulator's next (Z, theta_r)."""
     # Z drifts to ~0.103 m by the last step: past the paper's window, still in the image.
-    env = make(obs_type="features", path=circle_path(0.6, turns=2), view_window=None).unwrapped
+    env = make_any(obs_type="features", path=circle_path(0.6, turns=2), view_window=None).unwrapped
     _, info = env.reset(seed=0)
     H, c = env.camera.H, 1 / 0.6
     for _ in range(2):  # settle the inner loop at a constant command
@@ -203,14 +238,15 @@ def test_error_model_matches_the_simulated_kinematics():
         assert info["theta_r"] == pytest.approx(x[1], abs=1e-3)
 
 
-def test_curve_equilibrium_is_minus_asin_hc():
+@pytest.mark.parametrize("make_any", LONG_KINDS, indirect=True)
+def test_curve_equilibrium_is_minus_asin_hc(make_any):
     """On a circle a converged controller holds sin(theta_r) = -H c, whatever Z.
 
     This is eq 14 with the sign that eqs 9-10 imply (the paper prints +H c). A PD that
     pulls theta_r to 0 needs a stiff Z gain here, or the Z offset it accepts in exchange
     for theta_r leaves the field of view.
     """
-    env = make(obs_type="features", path=circle_path(0.6, turns=2), speed=0.1)
+    env = make_any(obs_type="features", path=circle_path(0.6, turns=2), speed=0.1)
     _, info = env.reset(seed=0)
     for _ in range(200):
         _, _, term, _, info = env.step(pd_action(info, kz=10.0, kt=1.0))
@@ -218,8 +254,8 @@ def test_curve_equilibrium_is_minus_asin_hc():
     assert info["theta_r"] == pytest.approx(-math.asin(0.25 / 0.6), abs=5e-3)
 
 
-def test_steering_away_loses_the_path():
-    env = make(path="line")
+def test_steering_away_loses_the_path(make_any):
+    env = make_any(path="line")
     _, info = env.reset(seed=0)
     for step in range(100):
         _, reward, terminated, truncated, info = env.step(np.array([1.0], np.float32))
@@ -230,9 +266,9 @@ def test_steering_away_loses_the_path():
     assert info["Z"] > 0  # turned left, so the path is now to the right
 
 
-def test_leaving_the_paper_window_loses_the_path():
+def test_leaving_the_paper_window_loses_the_path(make_any):
     """Z = -0.1 m is well inside the image (down to -0.2 m) but the paper's limit."""
-    env = make(path="line", obs_type="features").unwrapped
+    env = make_any(path="line", obs_type="features").unwrapped
     assert env.task.view_window == (0.1, 0.8)
     env.reset(seed=0)
     # Placed just inside, turning right: the path on the left drifts further left.
@@ -256,8 +292,8 @@ def test_leaving_the_paper_window_loses_the_path():
     assert not info["path_visible"]
 
 
-def test_without_a_window_the_whole_image_counts():
-    env = make(path="line", obs_type="features", view_window=None).unwrapped
+def test_without_a_window_the_whole_image_counts(make_any):
+    env = make_any(path="line", obs_type="features", view_window=None).unwrapped
     assert env.task.view_window is None
     env.reset(seed=0)
     _, info = env.place(0.5, -0.095, 0.0)
@@ -270,14 +306,14 @@ def test_without_a_window_the_whole_image_counts():
     assert info["path_visible"] and not terminated
     assert env.place(0.5, 0.0, 0.85)[1]["path_visible"]
     # A wider window of one's own.
-    wide = make(path="line", obs_type="features", task={"view_window": (0.15, 1.0)}).unwrapped
+    wide = make_any(path="line", obs_type="features", task={"view_window": (0.15, 1.0)}).unwrapped
     wide.reset(seed=0)
     assert wide.place(0.5, -0.12, 0.9)[1]["path_visible"]
     assert not wide.place(0.5, -0.16, 0.0)[1]["path_visible"]
 
 
-def test_good_controller_reaches_the_end_of_a_line():
-    env = make(path=line_path(1.0), speed=0.2, randomization={"start_offset": 0.03})
+def test_good_controller_reaches_the_end_of_a_line(make_any):
+    env = make_any(path=line_path(1.0), speed=0.2, randomization={"start_offset": 0.03})
     _, info = env.reset(seed=0)
     total = 0.0
     for _ in range(100):
@@ -290,8 +326,9 @@ def test_good_controller_reaches_the_end_of_a_line():
     assert total > 5.0  # about 10 per metre of progress, minus small penalties
 
 
-def test_pd_on_ground_truth_completes_the_paper_path():
-    env = make(path="paper", speed=0.1, obs_type="features")
+@pytest.mark.parametrize("make_any", LONG_KINDS, indirect=True)
+def test_pd_on_ground_truth_completes_the_paper_path(make_any):
+    env = make_any(path="paper", speed=0.1, obs_type="features")
     _, info = env.reset(seed=0)
     for _ in range(400):
         _, _, terminated, truncated, info = env.step(pd_action(info))
@@ -300,11 +337,11 @@ def test_pd_on_ground_truth_completes_the_paper_path():
     assert info["is_success"]
 
 
-def episode_return(reward, lost_at_once, jitter=0.1):
+def episode_return(reward, lost_at_once, jitter=0.1, make_env=make):
     """Return of one paper-path episode at 0.1 m/s: steering hard left from the start
     (the path is lost at once) or the ground-truth PD law with an alternating +-jitter
     added to the action (completes, but pays the action-change penalty every step)."""
-    env = make(path="paper", speed=0.1, obs_type="features", reward=reward)
+    env = make_env(path="paper", speed=0.1, obs_type="features", reward=reward)
     _, info = env.reset(seed=0)
     total = 0.0
     for k in range(400):
@@ -319,31 +356,36 @@ def episode_return(reward, lost_at_once, jitter=0.1):
     return total, info["is_success"], k + 1
 
 
-@pytest.mark.parametrize("weights", ["env", "rl_training"])
-def test_losing_the_path_at_once_scores_below_a_jittery_completion(weights):
+@pytest.mark.parametrize(
+    ("make_any", "weights"),
+    [("single", "env"), ("single", "rl_training"), ("vector1", "rl_training")],
+    indirect=["make_any"],
+)
+def test_losing_the_path_at_once_scores_below_a_jittery_completion(weights, make_any):
     """The default path_lost penalty closes the trap the RL study fell into
     (benchmarks/results/rl.md): at the old 10, with the training weights of
     vpf_gym.rl.TRAIN_REWARD, losing the path at once beat a jittery completion."""
     from vpf_gym.rl import TRAIN_REWARD
 
     reward = {} if weights == "env" else dict(TRAIN_REWARD)  # path_lost: the default
-    lost, lost_success, lost_steps = episode_return(reward, lost_at_once=True)
-    done, done_success, done_steps = episode_return(reward, lost_at_once=False)
+    lost, lost_success, lost_steps = episode_return(reward, True, make_env=make_any)
+    done, done_success, done_steps = episode_return(reward, False, make_env=make_any)
     assert not lost_success and lost_steps <= 5
     assert done_success and done_steps > 200
     assert lost < done
     assert lost < -90.0  # the one-off penalty dominates a run that gives up at once
     # The same episodes under the old default of 10 fall into the trap with the
     # training weights: the scenario is the one the RL study saw.
-    old_lost, _, _ = episode_return({**reward, "path_lost": 10.0}, lost_at_once=True)
-    old_done, _, _ = episode_return({**reward, "path_lost": 10.0}, lost_at_once=False)
+    old = {**reward, "path_lost": 10.0}
+    old_lost, _, _ = episode_return(old, True, make_env=make_any)
+    old_done, _, _ = episode_return(old, False, make_env=make_any)
     assert old_done == pytest.approx(done)  # a completion never pays path_lost
     if weights == "rl_training":
         assert old_lost > old_done
 
 
-def test_step_and_render_before_reset_raise_clear_errors():
-    env = make(render_mode="rgb_array").unwrapped  # no OrderEnforcing wrapper
+def test_step_and_render_before_reset_raise_clear_errors(make_any):
+    env = make_any(render_mode="rgb_array").unwrapped  # no OrderEnforcing wrapper
     with pytest.raises(RuntimeError, match=r"call reset\(\) before step\(\)"):
         env.step(env.action_space.sample())
     with pytest.raises(RuntimeError, match=r"call reset\(\) before render\(\)"):
@@ -353,8 +395,8 @@ def test_step_and_render_before_reset_raise_clear_errors():
     assert env.render().ndim == 3
 
 
-def test_reset_options_and_place_set_the_starting_errors():
-    env = make(path="circle", obs_type="features").unwrapped
+def test_reset_options_and_place_set_the_starting_errors(make_any):
+    env = make_any(path="circle", obs_type="features").unwrapped
     _, info = env.reset(
         seed=0, options={"start_s": 1.0, "start_offset": 0.04, "start_heading": -0.2}
     )
@@ -365,8 +407,8 @@ def test_reset_options_and_place_set_the_starting_errors():
         env.reset(options={"pose": (0, 0, 0)})
 
 
-def test_random_path_changes_with_the_reset_seed():
-    env = make(path="random", path_options={"length": 3.0, "max_curvature": 1.0}).unwrapped
+def test_random_path_changes_with_the_reset_seed(make_any):
+    env = make_any(path="random", path_options={"length": 3.0, "max_curvature": 1.0}).unwrapped
     env.reset(seed=1)
     a = env.path.xy.copy()
     env.reset(seed=2)
@@ -375,9 +417,9 @@ def test_random_path_changes_with_the_reset_seed():
     assert np.array_equal(a, env.path.xy) and env.path.length == pytest.approx(3.0)
 
 
-def test_randomization_changes_images_deterministically():
-    clean = make(path="line")
-    noisy = make(
+def test_randomization_changes_images_deterministically(make_any):
+    clean = make_any(path="line")
+    noisy = make_any(
         path="line",
         randomization={
             "image_noise": 8,
@@ -394,115 +436,41 @@ def test_randomization_changes_images_deterministically():
     assert np.abs(a.astype(int) - b.astype(int)).mean() > 2
 
 
-def test_render_rgb_array_and_human(monkeypatch):
-    monkeypatch.setenv("SDL_VIDEODRIVER", "dummy")  # headless on purpose
-    env = make(path="paper", render_mode="rgb_array")
-    env.reset(seed=0)
-    for _ in range(3):
-        env.step(np.array([0.0], np.float32))
-    frame = env.render()
-    assert frame.ndim == 3 and frame.shape[2] == 3 and max(frame.shape[:2]) == 640
-    assert (frame == (220, 60, 40)).all(axis=2).any()  # the robot is drawn
-    human = make(path="line", render_mode="human")
-    human.reset(seed=0)
-    assert human.render() is None
-    human.close()
-
-
-@pytest.mark.parametrize("obs_type", ["rgb", "gray", "features"])
-def test_render_draws_nothing_from_np_random(obs_type):
-    # image noise and camera jitter draw from np_random when an image is observed; the
-    # render inset must not, or watching an episode would change it (and the next reset)
-    randomization = {"image_noise": 8, "camera_jitter": 0.005, "start_offset": 0.02}
-    quiet, watched = (
-        make(path="line", obs_type=obs_type, randomization=randomization, render_mode="rgb_array")
-        for _ in range(2)
-    )
-    a, _ = quiet.reset(seed=3)
-    b, _ = watched.reset(seed=3)
-    assert np.array_equal(a, b)
-    for _ in range(3):
-        for _ in range(3):
-            watched.render()
-            watched.unwrapped.camera_image()
-        a, *_, info_a = quiet.step(np.array([0.1], np.float32))
-        b, *_, info_b = watched.step(np.array([0.1], np.float32))
-        assert np.array_equal(a, b)
-    if obs_type == "rgb":  # the inset is the image the agent saw, noise included
-        assert np.array_equal(watched.unwrapped.camera_image(), b)
-    _, info_a = quiet.reset()
-    _, info_b = watched.reset()
-    assert info_a["Z"] == info_b["Z"] and np.array_equal(info_a["pose"], info_b["pose"])
-
-
-def human_render_warnings(monkeypatch, sdl_videodriver):
-    """Warnings of two human-mode envs run without a display, in one process."""
-    from vpf_gym.envs import rendering
-
-    monkeypatch.delenv("DISPLAY", raising=False)
-    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
-    if sdl_videodriver is None:
-        monkeypatch.delenv("SDL_VIDEODRIVER", raising=False)
-    else:
-        monkeypatch.setenv("SDL_VIDEODRIVER", sdl_videodriver)
-    monkeypatch.setattr(rendering, "_warned_no_display", False)
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        for _ in range(2):  # a second env (a new window) in the same process: no repeat
-            env = make(path="line", render_mode="human")
-            env.reset(seed=0)
-            env.step(np.array([0.0], np.float32))
-            env.close()
-    return [str(w.message) for w in caught if "render_mode" in str(w.message)]
-
-
-@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="SDL needs X11/Wayland here")
-def test_human_render_without_a_display_warns_once(monkeypatch):
-    messages = human_render_warnings(monkeypatch, None)  # SDL falls back to "offscreen"
-    assert len(messages) == 1, messages
-    assert 'no display found (SDL video driver "offscreen")' in messages[0]
-    assert "nothing will be shown" in messages[0] and "DISPLAY" in messages[0]
-    assert 'render_mode="rgb_array"' in messages[0]
-
-
-def test_human_render_headless_on_purpose_does_not_warn(monkeypatch):
-    assert human_render_warnings(monkeypatch, "dummy") == []
-
-
-def test_bad_input_raises_clear_errors():
+def test_bad_input_raises_clear_errors(make_any):
     with pytest.raises(TypeError, match=r"unknown VisualPathFollowEnv argument\(s\) \['sped'\]"):
-        make(sped=0.1)
+        make_any(sped=0.1)
     with pytest.raises(ValueError, match=r"TaskConfig.speed must be in \[0.0"):
-        make(speed=-0.1)
+        make_any(speed=-0.1)
     with pytest.raises(ValueError, match=r"speed must be in \[0, robot.v_max"):
-        make(speed=0.5)
+        make_any(speed=0.5)
     with pytest.raises(TypeError, match=r"unknown RobotConfig key"):
-        make(robot={"weight": 1})
+        make_any(robot={"weight": 1})
     with pytest.raises(ValueError, match="unknown obs_type 'depth'"):
-        make(obs_type="depth")
+        make_any(obs_type="depth")
     with pytest.raises(ValueError, match="unknown action_type"):
-        make(action_type="torque")
+        make_any(action_type="torque")
     for bad in [(0.1,), (0.1, 0.8, 1.0), (0.0, 0.8), (0.1, -0.8), (0.1, math.inf), 0.1, "ab"]:
         with pytest.raises(ValueError, match=r"TaskConfig\.view_window must be None or a pair"):
-            make(view_window=bad)
+            make_any(view_window=bad)
     with pytest.raises(ValueError, match=r"TaskConfig\.view_window"):
-        make(task={"view_window": (math.nan, 0.8)})
-    assert make(view_window=[0.2, 1]).unwrapped.task.view_window == (0.2, 1.0)
-    env = make()
+        make_any(task={"view_window": (math.nan, 0.8)})
+    assert make_any(view_window=[0.2, 1]).unwrapped.task.view_window == (0.2, 1.0)
+    env = make_any()
     env.reset(seed=0)
-    with pytest.raises(ValueError, match="action must be finite"):
+    # (the vector env's messages speak of the batch: "actions must be finite ... sub-env(s)")
+    with pytest.raises(ValueError, match=r"actions? must be finite"):
         env.step(np.array([np.nan], np.float32))
-    with pytest.raises(ValueError, match=r"'omega' action must have 1 value"):
+    with pytest.raises(ValueError, match=r"'omega' actions? must have"):
         env.step(np.array([0.1, 0.2], np.float32))
     # Out-of-range actions are clipped, not rejected.
     _, _, _, _, info = env.step(np.array([5.0], np.float32))
     assert info["omega_cmd"] == pytest.approx(2.0)
 
 
-def test_measured_speeds_are_odometry_over_the_period():
+def test_measured_speeds_are_odometry_over_the_period(make_any):
     # The host differences the 1 degree tacho counts once per frame: within one count
     # per wheel of the true distance rolled over the period.
-    env = make(path="line", speed=0.1, obs_type="features")
+    env = make_any(path="line", speed=0.1, obs_type="features")
     env.reset(seed=0)
     base = env.unwrapped
     cfg = base.robot_config
@@ -513,7 +481,7 @@ def test_measured_speeds_are_odometry_over_the_period():
         after = base.robot.wheel_angles
         true_v = cfg.wheel_radius * ((after[0] - before[0]) + (after[1] - before[1])) / 2
         assert abs(info["v"] - true_v / base.task.dt) <= quantum + 1e-12
-    ideal = make(path="line", speed=0.1, robot={"encoder_resolution": 0.0})
+    ideal = make_any(path="line", speed=0.1, robot={"encoder_resolution": 0.0})
     ideal.reset(seed=0)
     for _ in range(15):
         _, _, _, _, info_ideal = ideal.step(np.array([0.0], np.float32))

@@ -73,3 +73,18 @@ def test_adapter_trains_ppo_and_rejects_same_step_autoreset():
     )
     with pytest.raises(ValueError, match="NEXT_STEP"):
         GymnasiumVecEnv(sync)
+
+
+def test_adapter_passes_the_vector_envs_frames_to_sb3():
+    venv = GymnasiumVecEnv(
+        gym.make_vec("VisualPathFollow-v0", num_envs=2, obs_type="state", render_mode="rgb_array")
+    )
+    venv.reset()
+    frames = venv.get_images()
+    assert len(frames) == 2 and all(f.ndim == 3 and f.dtype == np.uint8 for f in frames)
+    tiled = venv.render()  # SB3 tiles the frames of all sub-envs into one picture
+    assert tiled.ndim == 3 and tiled.shape[1] >= frames[0].shape[1]
+    plain = GymnasiumVecEnv(gym.make_vec("VisualPathFollow-v0", num_envs=2, obs_type="state"))
+    assert plain.render_mode is None and plain.get_images() == [None, None]
+    venv.close()
+    plain.close()

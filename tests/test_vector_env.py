@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from vector_views import assert_same_frame, gap, policy, row_info
 
 from vpf_gym.config import PAPER_VIEW_WINDOW, CameraConfig, RobotConfig
 from vpf_gym.envs.batch_truth import HorizonBatch
@@ -79,39 +80,46 @@ def test_batched_ground_truth_matches_horizon_truth():
     assert 0 < visible < 8 * num  # both cases were exercised
 
 
-def _policy(info, k, num):
-    """Follow the path on the true errors for 60 steps, then turn hard (the path is
-    lost, so every sub-env autoresets), then follow again: long episodes and resets."""
-    if 60 <= k < 75:
-        return np.full((num, 1), 1.0, dtype=np.float32)
-    a = -8.0 * info["Z"] - 2.0 * info["theta_r"] + 0.05 * np.sin(0.3 * k + np.arange(num))
-    return np.clip(a, -1, 1).astype(np.float32)[:, None]
+EQUALITY_CASES = [
+    *(
+        (kwargs, tick)
+        for kwargs in (
+            {"obs_type": "state", "path": "random"},
+            {"obs_type": "gray", "path": "random", "path_steps": 30},
+            {"obs_type": "rgb", "path": "random"},
+            {"obs_type": "state", "action_type": "unicycle"},
+            {"obs_type": "rgb", "path": "random", "randomization": {"image_noise": 3.0}},
+            {"obs_type": "features"},
+            {"obs_type": "dict", "path": "random"},
+            # a compute delay beyond Ts = 0.2 s: 1 dropped frame per step
+            {"obs_type": "state", "path": "random", "compute_delay": 1.5 * 0.2},
+        )
+        for tick in ("batched", "scalar")
+    ),
+    # 2 dropped frames per step (an image case once: the ticks are tested above); the
+    # time limit counts env steps, not the periods run
+    ({"obs_type": "gray", "compute_delay": 2.3 * 0.2}, "batched"),
+    ({"obs_type": "state", "compute_delay": 2.3 * 0.2, "max_episode_steps": 45}, "scalar"),
+]
 
 
-def _gap(a, b):
-    if isinstance(a, dict):
-        return max(_gap(a[key], b[key]) for key in a)
-    return float(np.abs(np.asarray(a, float) - np.asarray(b, float)).max())
+def _case_id(case):
+    """e.g. ``gray-random-delay0.46-batched``: what the equality case varies."""
+    kwargs, tick = case
+    words = [str(v) for k, v in kwargs.items() if isinstance(v, str)]
+    words += [f"{k.split('_')[-1]}{v:g}" for k, v in kwargs.items() if isinstance(v, (int, float))]
+    words += [k for k, v in kwargs.items() if isinstance(v, dict)]
+    return "-".join([*words, tick])
 
 
-@pytest.mark.parametrize(
-    "kwargs",
-    [
-        {"obs_type": "state", "path": "random"},
-        {"obs_type": "gray", "path": "random", "path_steps": 30},
-        {"obs_type": "rgb", "path": "random"},
-        {"obs_type": "state", "action_type": "unicycle"},
-        {"obs_type": "rgb", "path": "random", "randomization": {"image_noise": 3.0}},
-        {"obs_type": "features"},
-        {"obs_type": "dict", "path": "random"},
-    ],
-)
-@pytest.mark.parametrize("tick", ["batched", "scalar"])
+@pytest.mark.parametrize(("kwargs", "tick"), EQUALITY_CASES, ids=map(_case_id, EQUALITY_CASES))
 def test_sub_env_i_equals_a_single_env_with_seed_plus_i(kwargs, tick, monkeypatch):
     """Sub-env i of the vector env and gym.make's single env reset with seed + i, given
-    the same actions, see the same observations, rewards and episode ends for 200
-    steps, random paths and autoresets (next-step mode) included; with the batched
-    tick (RobotBatch) and the per-robot scalar one (ScalarRobots, few sub-envs)."""
+    the same actions, see the same observations, rewards, episode ends and infos for
+    200 steps, random paths and autoresets (next-step mode) included; with the batched
+    tick (RobotBatch) and the per-robot scalar one (ScalarRobots, few sub-envs). With a
+    compute delay > Ts frames are dropped (``skipped_frames`` equal too) and some
+    episodes end among them (the sub-env stops there while the others run on)."""
     import gymnasium as gym
 
     import vpf_gym  # noqa: F401
@@ -120,38 +128,55 @@ def test_sub_env_i_equals_a_single_env_with_seed_plus_i(kwargs, tick, monkeypatc
     monkeypatch.setattr(vector, "SCALAR_TICK_MAX", 0 if tick == "batched" else 3)
 
     num, seed = 3, 11
+    delay = kwargs.get("compute_delay", 0.0)
+    dropped = int(delay / 0.2)  # per step, unless the episode ends among them
+    gains = (2.0, 0.5) if delay > 0.2 else (8.0, 2.0)
     vec = gym.make_vec("VisualPathFollow-v0", num_envs=num, **kwargs)
     singles = [gym.make("VisualPathFollow-v0", **kwargs) for _ in range(num)]
     obs, info = vec.reset(seed=seed)
     for i, env in enumerate(singles):
-        o, _ = env.reset(seed=seed + i)
-        assert _gap(o, {k: v[i] for k, v in obs.items()} if isinstance(obs, dict) else obs[i]) == 0
+        o, first = env.reset(seed=seed + i)
+        assert gap(o, {k: v[i] for k, v in obs.items()} if isinstance(obs, dict) else obs[i]) == 0
+        assert_same_frame(first, row_info(info, i), ("reset", i))
     done = np.zeros(num, dtype=bool)
     resets, longest, length = 0, 0, np.zeros(num, dtype=int)
+    ends = {"among dropped frames": 0, "there, others running on": 0, "truncated": 0}
     for k in range(200):
-        action = _policy(info, k, num)
+        action = policy(info, k, num, gains)
         if vec.unwrapped.action_type == "unicycle":
             action = np.hstack([np.full((num, 1), 0.3, np.float32), action])
         obs, reward, terminated, truncated, info = vec.step(action)
+        if dropped:
+            # (no "frames_dropped" when every sub-env was reset: none of them stepped)
+            early = terminated & (info.get("frames_dropped", np.zeros(num)) < dropped)
+            ran_on = ~done & ~terminated & ~truncated  # stepped to the step's end
+            ends["there, others running on"] += int(early.any() and ran_on.any())
         for i, env in enumerate(singles):
             if done[i]:
-                o, _ = env.reset()
+                o, single_info = env.reset()
                 r, term, trunc = 0.0, False, False
                 resets += 1
                 length[i] = 0
             else:
-                o, r, term, trunc, _ = env.step(action[i])
+                o, r, term, trunc, single_info = env.step(action[i])
                 length[i] += 1
                 longest = max(longest, length[i])
+                ends["among dropped frames"] += term and single_info["frames_dropped"] < dropped
+                ends["truncated"] += trunc
             o_vec = {key: v[i] for key, v in obs.items()} if isinstance(obs, dict) else obs[i]
             if isinstance(o, dict) or o.dtype == np.uint8:
-                assert _gap(o, o_vec) <= 1, (k, i)  # within one grey level
+                assert gap(o, o_vec) <= 1, (k, i)  # within one grey level
             else:
-                assert _gap(o, o_vec) <= 1e-6, (k, i)
+                assert gap(o, o_vec) <= 1e-6, (k, i)
             assert reward[i] == pytest.approx(r, abs=1e-9)
             assert (terminated[i], truncated[i]) == (term, trunc), (k, i)
+            assert_same_frame(single_info, row_info(info, i), (k, i))
             done[i] = term or trunc
-    assert resets >= num and longest >= 50  # long episodes and autoresets were tested
+    assert resets >= num and longest >= 45  # long episodes and autoresets were tested
+    if dropped:
+        assert ends["among dropped frames"] >= 2 and ends["there, others running on"] >= 1
+    if "max_episode_steps" in kwargs:
+        assert ends["truncated"] >= 1
     vec.close()
 
 
@@ -173,26 +198,51 @@ def test_make_vec_returns_the_native_env_with_gymnasium_conventions():
     assert np.array_equal(obs, again)  # seeded reset is deterministic
 
 
-def test_autoreset_and_truncation_match_gymnasiums_sync_vector_env():
-    """Same obs, rewards, terminated, truncated as SyncVectorEnv of the single env
-    (Gymnasium's reference for next-step autoreset), with a short time limit."""
+def _assert_same_infos(native, sync, where):
+    """The native env's infos have SyncVectorEnv's keys and ``_key`` masks (nested dicts
+    with their own), and the same values where the masks are set."""
+    assert set(native) == set(sync), (where, set(native) ^ set(sync))
+    for key, value in sync.items():
+        if key.startswith("_"):
+            assert np.array_equal(native[key], value), (where, key)
+        elif isinstance(value, dict):
+            _assert_same_infos(native[key], value, (*where, key))
+        else:
+            for i in np.nonzero(sync["_" + key])[0]:
+                if key == "skipped_frames":
+                    assert len(native[key][i]) == len(value[i]), (where, key, i)
+                    for a, b in zip(native[key][i], value[i], strict=True):
+                        assert_same_frame(b, a, (*where, key, i))
+                else:
+                    assert gap(native[key][i], value[i]) <= 1e-9, (where, key, i)
+
+
+@pytest.mark.parametrize("delay", [0.0, 0.3])
+def test_autoreset_truncation_and_infos_match_gymnasiums_sync_vector_env(delay):
+    """Same obs, rewards, terminated, truncated and infos (keys, masks, values) as
+    SyncVectorEnv of the single env (Gymnasium's reference for next-step autoreset and
+    for batching infos), with a short time limit, and with a compute delay that drops
+    a frame per step (the time limit counts env steps, ``info["time"]`` periods)."""
     import gymnasium as gym
 
     import vpf_gym  # noqa: F401
 
-    kwargs = {"obs_type": "state", "max_episode_steps": 25}
+    kwargs = {"obs_type": "state", "max_episode_steps": 25, "compute_delay": delay}
     native = gym.make_vec("VisualPathFollow-v0", num_envs=3, **kwargs)
     sync = gym.make_vec("VisualPathFollow-v0", num_envs=3, vectorization_mode="sync", **kwargs)
     a_obs, info = native.reset(seed=4)
-    b_obs, _ = sync.reset(seed=4)
+    b_obs, b_info = sync.reset(seed=4)
+    _assert_same_infos(info, b_info, ("reset",))
     truncations = 0
+    gains = (2.0, 0.5) if delay > 0.2 else (8.0, 2.0)
     for k in range(80):
-        action = _policy(info, k, 3)
+        action = policy(info, k, 3, gains)
         a_obs, a_r, a_te, a_tr, info = native.step(action)
-        b_obs, b_r, b_te, b_tr, _ = sync.step(action)
-        assert _gap(a_obs, b_obs) <= 1e-6
+        b_obs, b_r, b_te, b_tr, b_info = sync.step(action)
+        assert gap(a_obs, b_obs) <= 1e-6
         np.testing.assert_allclose(a_r, b_r, atol=1e-9)
         assert np.array_equal(a_te, b_te) and np.array_equal(a_tr, b_tr)
+        _assert_same_infos(info, b_info, (k,))
         truncations += int(a_tr.sum())
     assert truncations >= 3
 
@@ -219,8 +269,21 @@ def test_bad_arguments_and_actions_raise_errors_naming_them():
             VisualPathFollowVectorEnv(num_envs=bad, obs_type="state")
     with pytest.raises(TypeError, match="unknown VisualPathFollowEnv argument"):
         VisualPathFollowVectorEnv(num_envs=2, obs_typo="state")
-    with pytest.raises(ValueError, match="compute_delay"):
-        VisualPathFollowVectorEnv(num_envs=2, obs_type="state", compute_delay=0.4)
+    with pytest.raises(ValueError, match=r"TaskConfig.compute_delay must be in \[0.0, 10.0\] s"):
+        VisualPathFollowVectorEnv(num_envs=2, obs_type="state", compute_delay=-0.1)
+    vec = VisualPathFollowVectorEnv(num_envs=2, obs_type="state", compute_delay=0.4)
+    assert vec.compute_delay == 0.4  # beyond Ts: frames are dropped, as in the single env
+    vec.compute_delay = np.float32(0.5)
+    assert vec.compute_delay == 0.5 and type(vec.compute_delay) is float
+    for bad in (-0.1, float("nan"), float("inf"), 10.5):
+        with pytest.raises(
+            ValueError,
+            match=r"VisualPathFollowVectorEnv.compute_delay must be in \[0.0, 10.0\] s, got",
+        ):
+            vec.compute_delay = bad
+    with pytest.raises(TypeError, match="compute_delay must be a number"):
+        vec.compute_delay = "0.1"
+    assert vec.compute_delay == 0.5
     vec = VisualPathFollowVectorEnv(num_envs=2, obs_type="state")
     vec.reset(seed=0)
     with pytest.raises(ValueError, match=r"sub-env\(s\) \[1\]"):
@@ -286,3 +349,47 @@ def test_batched_warp_maps_equal_the_single_envs_bit_for_bit():
     batch = image_to_texel_batch(maps, env.camera, poses)
     for pose, m in zip(poses, batch, strict=True):
         assert np.array_equal(env.floor.image_to_texel(env.camera, tuple(pose)), m)
+
+
+def test_single_env_checkers_pass_on_every_sub_env(monkeypatch):
+    """Gymnasium 1.4 has no checker for vector envs (gymnasium.utils.env_checker and
+    SB3's env_checker take a single env): each sub-env of a 3-env vector env, seen as a
+    single env (tests/vector_views.py), passes both, with warnings as errors (every
+    observation and action type on sub-env 1: tests/test_env.py)."""
+    import warnings
+
+    from gymnasium.utils.env_checker import check_env
+    from stable_baselines3.common.env_checker import check_env as sb3_check_env
+    from vector_views import SubEnvView
+
+    from vpf_gym.envs import vector
+
+    monkeypatch.setattr(vector, "SCALAR_TICK_MAX", 0)  # the batched tick
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        for i in range(3):
+            view = SubEnvView(3, i, obs_type="state", render_mode="rgb_array")
+            check_env(view)
+            sb3_check_env(view, warn=True)
+            view.close()
+
+
+def test_vector_env_pickles_mid_episode_with_the_batched_tick(monkeypatch):
+    """The batched tick's C-side views are rebuilt after unpickling: a clone continues
+    bit for bit (tests/test_env.py pickles the scalar tick's, N <= SCALAR_TICK_MAX)."""
+    import pickle
+
+    import gymnasium as gym
+
+    import vpf_gym  # noqa: F401
+    from vpf_gym.envs import vector
+
+    monkeypatch.setattr(vector, "SCALAR_TICK_MAX", 0)
+    vec = gym.make_vec("VisualPathFollow-v0", num_envs=3, path="s_curve", compute_delay=0.25)
+    vec.reset(seed=3)
+    vec.step(np.full((3, 1), 0.3, np.float32))
+    clone = pickle.loads(pickle.dumps(vec))
+    for k in range(4):
+        action = np.linspace(-0.3, 0.3, 3, dtype=np.float32)[:, None] * (k - 1)
+        a, b = vec.step(action), clone.step(action)
+        assert np.array_equal(a[0], b[0]) and np.array_equal(a[4]["pose"], b[4]["pose"])

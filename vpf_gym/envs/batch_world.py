@@ -65,27 +65,8 @@ class RobotBatch:
         self.space.gravity = (0.0, 0.0)
         self.bodies = [pymunk.Body(cfg.mass, cfg.inertia) for _ in range(num)]
         self.space.add(*self.bodies)
-        # pymunk.batch reads and writes in the space's native body order: find it once.
-        ids = pb.Buffer()
-        pb.get_space_bodies(self.space, pb.BodyFields.BODY_ID, ids)
-        native = np.frombuffer(ids.int_buf(), dtype=np.uintp)
-        position = {body.id: i for i, body in enumerate(self.bodies)}
-        order = np.array([position[int(b)] for b in native])
-        self._order = None if np.array_equal(order, np.arange(num)) else order
-        self._inverse = None if self._order is None else np.argsort(order)
-        self._read = pb.Buffer()
-        self._forces = np.zeros((num, 3))  # [N, N, N m] (fx, fy, torque), native order
-        self._write = pb.Buffer()
-        self._write.set_float_buf(self._forces)
-        self._get_data = _batched_data(_READ, self._read)
-        self._set_data = _batched_data(_WRITE, self._write)
-        self._read_arr, self._write_arr = self._read._float_arr, self._write._float_arr
-        self._space_ptr = self.space._space
         self.space.step(0.0)  # pymunk's checks of the new bodies; tick() steps in C
-        # The read buffer is filled once to its size and then rewritten in place (it
-        # never grows), so one NumPy view of it serves every tick.
-        pb.get_space_bodies(self.space, _READ, self._read)
-        self._rec = np.frombuffer(self._read.float_buf(), dtype=np.float64).reshape(num, 4)
+        self._bind()
         self._tmp = np.zeros((2, num))  # scratch of tick()
         self._mask = np.zeros((2, num), dtype=bool)
         self._contact = np.zeros((2, num))  # [m/s] contact speeds v_long +- om l/2
@@ -106,6 +87,44 @@ class RobotBatch:
         self._count_history = np.zeros((window, 2, num), dtype=np.int64)  # ring buffers
         self._count_index = np.zeros(num, dtype=np.int64)  # slot of each oldest count
         self._columns = np.arange(num)
+
+    # The C-side views (pymunk.batch buffers, cffi structs, the space pointer) do not
+    # pickle: they are rebuilt from the unpickled space, whose bodies are self.bodies.
+    _UNBOUND: tuple[str, ...] = (
+        *("_order", "_inverse", "_read", "_forces", "_write", "_get_data", "_set_data"),
+        *("_read_arr", "_write_arr", "_space_ptr", "_rec"),
+    )
+
+    def _bind(self) -> None:
+        """Set up the bulk reads and writes of the bodies (at construction, after unpickling)."""
+        num = self.num
+        # pymunk.batch reads and writes in the space's native body order: find it once.
+        ids = pb.Buffer()
+        pb.get_space_bodies(self.space, pb.BodyFields.BODY_ID, ids)
+        native = np.frombuffer(ids.int_buf(), dtype=np.uintp)
+        position = {body.id: i for i, body in enumerate(self.bodies)}
+        order = np.array([position[int(b)] for b in native])
+        self._order = None if np.array_equal(order, np.arange(num)) else order
+        self._inverse = None if self._order is None else np.argsort(order)
+        self._read = pb.Buffer()
+        self._forces = np.zeros((num, 3))  # [N, N, N m] (fx, fy, torque), native order
+        self._write = pb.Buffer()
+        self._write.set_float_buf(self._forces)
+        self._get_data = _batched_data(_READ, self._read)
+        self._set_data = _batched_data(_WRITE, self._write)
+        self._read_arr, self._write_arr = self._read._float_arr, self._write._float_arr
+        self._space_ptr = self.space._space
+        # The read buffer is filled once to its size and then rewritten in place (it
+        # never grows), so one NumPy view of it serves every tick.
+        pb.get_space_bodies(self.space, _READ, self._read)
+        self._rec = np.frombuffer(self._read.float_buf(), dtype=np.float64).reshape(num, 4)
+
+    def __getstate__(self) -> dict[str, object]:
+        return {k: v for k, v in self.__dict__.items() if k not in self._UNBOUND}
+
+    def __setstate__(self, state: dict[str, object]) -> None:
+        self.__dict__.update(state)
+        self._bind()
 
     def reset(self, i: int, x: float, y: float, theta: float) -> None:
         """Place robot ``i`` at rest at (x, y) [m] heading ``theta`` [rad], as
@@ -310,3 +329,8 @@ class ScalarRobots:
     @property
     def wheel_speeds(self) -> np.ndarray:
         return np.array([robot.wheel_speeds for robot in self.robots]).T
+
+    @property
+    def wheel_angles(self) -> np.ndarray:
+        """(2, N) true wheel angles [rad] since each robot's reset, as RobotBatch's."""
+        return np.array([robot.wheel_angles for robot in self.robots]).T

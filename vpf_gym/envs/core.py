@@ -24,6 +24,17 @@ from vpf_gym.envs.task import TaskSpec, reward_terms
 from vpf_gym.vision.camera import Camera
 
 
+def checked_delay(owner: str, delay: float) -> float:
+    """``delay`` [s] as a float if it is a valid compute delay (``TaskConfig``'s range,
+    [0, 10] s, finite); else ``ValueError`` (``TypeError`` for a non-number) naming
+    ``owner``, the range and the value. NumPy scalars are accepted, bools are not."""
+    lo, hi, unit, *_ = TaskConfig._ranges["compute_delay"]
+    if isinstance(delay, numbers.Real) and not isinstance(delay, bool):
+        delay = float(delay)
+    check_range(owner, "compute_delay", delay, lo, hi, unit)
+    return float(delay)
+
+
 class FeatureEstimator:
     """The vision estimate of (Z, theta_r, c) from camera images, holding the last seen.
 
@@ -124,11 +135,7 @@ class TaskCore:
 
     @compute_delay.setter
     def compute_delay(self, delay: float) -> None:
-        lo, hi, unit, *_ = TaskConfig._ranges["compute_delay"]
-        if isinstance(delay, numbers.Real) and not isinstance(delay, bool):
-            delay = float(delay)
-        check_range(self.owner, "compute_delay", delay, lo, hi, unit)
-        self._compute_delay = float(delay)
+        self._compute_delay = checked_delay(self.owner, delay)
 
     def estimate(self, image: np.ndarray) -> Any:
         """Run the vision estimate on a new camera frame; returns its ``PathFeatures``."""

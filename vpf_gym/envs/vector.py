@@ -2,10 +2,11 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping, Sequence
 from typing import Any
 
-import cv2
+import gymnasium as gym
 import numpy as np
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
@@ -13,22 +14,30 @@ from gymnasium.vector.utils import batch_space
 from vpf_gym.config import CameraConfig, RandomizationConfig, RobotConfig, TaskConfig
 from vpf_gym.envs.batch_truth import HorizonBatch
 from vpf_gym.envs.batch_world import RobotBatch, ScalarRobots
-from vpf_gym.envs.ground import FLOOR_RGB, Floor
+from vpf_gym.envs.core import checked_delay
+from vpf_gym.envs.ground import Floor
 from vpf_gym.envs.task import reward_terms
 from vpf_gym.envs.vector_io import (
+    copy_info_rows,
     copy_rows,
+    frame_info,
     gymnasium_infos,
     info_columns,
     new_obs,
+    period_columns,
     put_info,
     put_obs,
+    put_step_info,
+    sub_env_seeds,
 )
+from vpf_gym.envs.vector_observe import observe_rows
+from vpf_gym.envs.vector_render import SubEnvPictures
 from vpf_gym.envs.visual_path_follow import VisualPathFollowEnv
-from vpf_gym.vision.raster import image_to_texel_batch
 
 # Up to this many sub-envs the robots run the scalar tick one by one (ScalarRobots):
 # below it NumPy's per-call cost makes the batched tick dearer (same trajectories).
 SCALAR_TICK_MAX = 12  # measured: scalar 1.5x faster at N = 8, equal at N = 16
+RENDER_MODES = ["rgb_array"]
 
 
 class VisualPathFollowVectorEnv(VectorEnv):
@@ -51,6 +60,13 @@ class VisualPathFollowVectorEnv(VectorEnv):
     random stream and episode (``tests/test_vector_env.py`` checks it step by step);
     with ``path="random", path_steps=k`` each sub-env keeps its path (and floor raster)
     until k of its env steps were spent on it, as the single env does.
+
+    The compute delay d = :attr:`compute_delay` [s] is the single env's, one value for
+    all sub-envs: each action takes effect d after its frame, and with d >= Ts every
+    sub-env misses floor(d / Ts) frames per step (whole periods on its previous command,
+    rewards summed, each frame in ``info["skipped_frames"]``), the same count for all.
+    A sub-env whose episode ends among them ends there (its observation, reward and
+    info are those of that period, as in the single env), while the others run on.
 
     ## Action Space
 
@@ -91,22 +107,29 @@ class VisualPathFollowVectorEnv(VectorEnv):
     ``gym.make_vec("VisualPathFollow-v0", num_envs=64, **kwargs)``, or
     ``VisualPathFollowVectorEnv(num_envs, max_episode_steps=None, **kwargs)`` with the
     single env's keyword arguments (``obs_type``, ``action_type``, ``path``, ``robot``,
-    ``camera``, ``randomization``, ``task``, any ``TaskConfig`` field). Not supported:
-    ``render_mode`` (use the single env to render) and ``compute_delay >= dt``
-    (dropped frames; delays below Ts work as in the single env).
+    ``camera``, ``randomization``, ``task``, any ``TaskConfig`` field, ``render_mode``).
+    ``render_mode="rgb_array"``: :meth:`render` returns a tuple of N frames, frame i
+    the single env's ``render()`` of sub-env i (as Gymnasium's ``SyncVectorEnv``);
+    ``"human"`` is refused (one window for N robots: watch a single env instead).
 
     ``info`` holds (N,) arrays (``pose`` (N, 3), ``wheel_speeds`` and ``wheel_refs``
     (N, 2)) of the single env's keys ``Z``, ``theta_r``, ``curvature``, ``s``,
     ``progress``, ``path_visible``, ``v``, ``omega``, ``is_success``, ``v_cmd``,
     ``omega_cmd``, ``time``, ``pose``, ``wheel_speeds``, ``wheel_refs`` and
-    ``reward_terms`` (a dict of arrays), each with its ``_key`` mask (all True).
+    ``reward_terms`` (a dict of arrays), each with its ``_key`` mask (all True). The
+    terms inside ``reward_terms`` and the single env's step-only keys ``compute_delay``
+    [s] (float), ``frames_dropped`` (int) and ``skipped_frames`` (an object array,
+    element i sub-env i's list of dicts) are masked to the sub-envs that stepped: one
+    reset by the autoreset reports the reset's info, which has none of them. Keys and
+    masks are those of Gymnasium's ``SyncVectorEnv`` of single envs (tested). ``time``
+    [s] counts the periods Ts run, dropped ones included; the time limit counts steps.
 
     ## Version History
 
     * v0: initial version.
     """
 
-    metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP, "render_modes": []}
+    metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP, "render_modes": RENDER_MODES}
 
     def __init__(
         self,
@@ -133,10 +156,11 @@ class VisualPathFollowVectorEnv(VectorEnv):
             raise ValueError(
                 f"max_episode_steps must be None or an integer >= 1, got {max_episode_steps!r}"
             )
-        if render_mode is not None:
+        if render_mode is not None and render_mode not in RENDER_MODES:
             raise ValueError(
-                f"VisualPathFollowVectorEnv does not render (render_mode must be None, got "
-                f"{render_mode!r}); render a single VisualPathFollowEnv instead"
+                f"VisualPathFollowVectorEnv: render_mode must be None or 'rgb_array' (render() "
+                f"returns one frame per sub-env), got {render_mode!r}; 'human' shows one "
+                "window, so watch a single VisualPathFollowEnv with render_mode='human'"
             )
         self.num_envs = n = int(num_envs)
         self.max_episode_steps = None if max_episode_steps is None else int(max_episode_steps)
@@ -151,12 +175,6 @@ class VisualPathFollowVectorEnv(VectorEnv):
         )
         first = VisualPathFollowEnv(**kwargs)  # validates every argument
         self.task, self.robot_config = first.task, first.robot_config
-        if self.task.compute_delay >= self.task.dt - 1e-9:
-            raise ValueError(
-                f"VisualPathFollowVectorEnv supports compute_delay in [0, dt = "
-                f"{self.task.dt}) s (no dropped frames), got {self.task.compute_delay}; "
-                "use the single env for longer delays"
-            )
         self.envs = [first] + [VisualPathFollowEnv(**kwargs) for _ in range(n - 1)]
         for env in self.envs[1:]:
             env.path = first.path  # a fixed path is one object (random ones are redrawn)
@@ -165,11 +183,14 @@ class VisualPathFollowVectorEnv(VectorEnv):
         self._core = first._core
         self._action = first._core.action
         self._obs = first._core.obs
+        self.compute_delay = self.task.compute_delay
         self.single_observation_space = first.observation_space
         self.single_action_space = first.action_space
         self.observation_space = batch_space(self.single_observation_space, n)
         self.action_space = batch_space(self.single_action_space, n)
-        self.render_mode = None
+        self.render_mode = render_mode
+        self.metadata = {**self.metadata, "render_fps": 1.0 / self.task.dt}
+        self._pictures = SubEnvPictures(n, self.camera, self.robot_config) if render_mode else None
 
         robots = ScalarRobots if n <= SCALAR_TICK_MAX else RobotBatch
         self.robots: RobotBatch | ScalarRobots = robots(n, self.robot_config)
@@ -177,11 +198,17 @@ class VisualPathFollowVectorEnv(VectorEnv):
         rnd = first.randomization
         self._floor_varies = first._random_path or rnd.floor_texture > 0 or rnd.line_width > 0
         self._shared_floor: Floor | None = None
-        self._steps = np.zeros(n, dtype=np.int64)
-        self._path_steps = np.zeros(n, dtype=np.int64)  # env steps on each random path
         self._texel_maps = np.zeros((n, 3, 3))  # each sub-env's floor: world -> texel
+        # Per sub-env, zeroed by its reset: periods Ts run (info["time"]) and env steps
+        # taken (the time limit) in the episode, which differ once frames are dropped.
+        self._steps = np.zeros(n, dtype=np.int64)
+        self._elapsed = np.zeros(n, dtype=np.int64)
+        self._path_steps = np.zeros(n, dtype=np.int64)  # env steps on each random path
         self._prev_s = np.zeros(n)  # [m]
         self._prev_action = np.zeros((n, self.single_action_space.shape[0]))
+        # The command driving each robot, for the info of dropped frames: v [m/s],
+        # omega [rad/s], wheel refs [rad/s] (2, N); zero (at rest) after a reset.
+        self._command = (np.zeros(n), np.zeros(n), np.zeros((2, n)))
         self._odometry = np.zeros((2, n))  # [rad] encoder angles at the last frame
         self._measured = np.zeros((2, n))  # [m/s, rad/s] (v, omega) over the last period
         self._autoreset = np.zeros(n, dtype=bool)
@@ -197,14 +224,7 @@ class VisualPathFollowVectorEnv(VectorEnv):
         options: dict[str, Any] | None = None,
     ) -> tuple[Any, dict[str, Any]]:
         n = self.num_envs
-        if seed is None:
-            seeds: list[int | None] = [None] * n
-        elif isinstance(seed, (int, np.integer)):
-            seeds = [int(seed) + i for i in range(n)]
-        else:
-            seeds = list(seed)
-            if len(seeds) != n:
-                raise ValueError(f"reset(seed=...) needs an int or {n} seeds, got {len(seeds)}")
+        seeds = sub_env_seeds(seed, n)
         options = dict(options or {})
         mask = np.asarray(options.pop("reset_mask", np.ones(n, dtype=bool)))
         if mask.shape != (n,) or mask.dtype != np.bool_:
@@ -220,13 +240,7 @@ class VisualPathFollowVectorEnv(VectorEnv):
         keep = ~mask
         if keep.any():
             copy_rows(obs, self._obs_buffer, keep)
-            for key, col in self._last_cols.items():
-                if key == "reward_terms":
-                    for name, values in col.items():
-                        cols[key][name][keep] = values[keep]
-                else:
-                    col_new = cols[key]
-                    col_new[keep] = col[keep]
+            copy_info_rows(cols, self._last_cols, keep)
         self._autoreset[mask] = False
         self._started = True
         return self._finish(obs, cols)
@@ -234,34 +248,193 @@ class VisualPathFollowVectorEnv(VectorEnv):
     def step(self, actions: Any) -> tuple[Any, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         if not self._started:
             raise RuntimeError("call reset() before step(): no episode has started")
+        n = self.num_envs
         a = self._action.validate_batch(actions)
-        if a.shape[0] != self.num_envs:
+        if a.shape[0] != n:
             raise ValueError(
                 f"actions must have shape {self.action_space.shape} (one row per sub-env), "
                 f"got {np.shape(actions)}"
             )
-        v_cmd, omega_cmd, refs = self._action.batch_command(a)
+        command = self._action.batch_command(a)
         resetting = self._autoreset.copy()
-        active = ~resetting
-        robots, dt = self.robots, self.task.dt
+        stepped = ~resetting
+        running = stepped.copy()  # the sub-envs whose step has not ended yet
+        self._elapsed += stepped
+        self._path_steps += stepped
+        # As the single env: the agent was busy for d = compute_delay, so the floor(d / Ts)
+        # frames captured meanwhile are dropped (whole periods on the previous command),
+        # then the new command takes effect d mod Ts into the next period. The count is
+        # the same for every sub-env; only where an episode ends differs.
+        robots, dt, delay = self.robots, self.task.dt, self._compute_delay
         total = robots.ticks_in(dt)
-        late = min(robots.ticks_in(max(self._core.compute_delay, 0.0)), total)
-        robots.advance_ticks(late)  # the previous command, for the compute delay
-        robots.set_wheel_refs(refs, mask=active)
-        robots.advance_ticks(total - late)
+        dropped = math.floor(delay / dt + 1e-9)  # the tolerance keeps 0.6 / 0.2 at 3
+        late = min(robots.ticks_in(max(delay - dropped * dt, 0.0)), total)
+        obs = self._new_obs()
+        reward = np.zeros(n)
+        terminated = np.zeros(n, dtype=bool)
+        skipped: list[list[dict[str, Any]]] = [[] for _ in range(n)] if dropped else []
+        ended_early: dict[str, Any] | None = None  # info columns of episodes ended there
+        for _ in range(dropped):
+            if not running.any():
+                break
+            robots.advance_ticks(total)
+            # The previous action again: no action change within dropped frames.
+            period, truth, r, ended = self._period(self._prev_action, running, self._command)
+            reward[running] += r[running]
+            ended &= running
+            if ended.any():  # these episodes ended before the new command took effect
+                if ended_early is None:
+                    ended_early = info_columns(n)
+                self._observe(obs, truth, period["pose"], ended)
+                copy_info_rows(ended_early, period, ended)
+                terminated |= ended
+                running &= ~ended
+            for i in np.nonzero(running)[0]:
+                skipped[i].append(frame_info(period, int(i)))
+        cols = ended_early
+        if running.any():
+            robots.advance_ticks(late)
+            robots.set_wheel_refs(command[2], mask=running)
+            robots.advance_ticks(total - late)
+            for mine, new in zip(self._command, command, strict=True):
+                mine[..., running] = new[..., running]
+            period, truth, r, ended = self._period(a, running, command)
+            reward[running] += r[running]
+            terminated |= ended & running
+            self._observe(obs, truth, period["pose"], running)
+            if cols is None:
+                cols = period  # every sub-env that stepped ended its step here
+            else:
+                copy_info_rows(cols, period, running)
+        if cols is None:  # every sub-env was reset, or ended among the dropped frames
+            cols = info_columns(n)
+        put_step_info(cols, stepped, delay, skipped)
+        truncated = np.zeros(n, dtype=bool)
+        if self.max_episode_steps is not None:
+            truncated = self._elapsed >= self.max_episode_steps
+        for i in np.nonzero(resetting)[0]:
+            o, info = self._reset_one(int(i), None, None)
+            put_obs(obs, int(i), o)
+            put_info(cols, int(i), info)
+        reward[resetting] = 0.0
+        terminated[resetting] = False
+        truncated[resetting] = False
+        self._autoreset = terminated | truncated
+        obs, infos = self._finish(obs, cols)
+        return obs, reward, terminated, truncated, infos
 
-        poses = robots.poses()
-        self._measure_velocity()
+    def render(self) -> tuple[np.ndarray, ...] | None:
+        """One frame per sub-env, as Gymnasium's ``SyncVectorEnv.render`` returns them.
+
+        With ``render_mode="rgb_array"`` a tuple of N RGB uint8 frames, frame i what the
+        single env's :meth:`~VisualPathFollowEnv.render` returns for sub-env i (a
+        top-down view of floor, path, trail and robot with the camera image inset) at
+        the end of its last step or reset. Draws nothing from any random stream, so it
+        never changes an episode. Without a ``render_mode`` it warns and returns None.
+        """
+        if self._pictures is None:
+            gym.logger.warn("render() called without a render_mode; pass render_mode='rgb_array'")
+            return None
+        if not self._started:
+            raise RuntimeError("call reset() before render(): there is no episode to draw")
+        return self._pictures.frames(self.envs, self._last_cols)
+
+    def camera_images(self) -> tuple[np.ndarray, ...]:
+        """Each sub-env's camera image, RGB uint8 (height, width, 3): the render insets,
+        as the single env's :meth:`~VisualPathFollowEnv.camera_image` (the last observed
+        image, a grey one as RGB, noise included; for ``state`` observations the
+        noise-free view at the robot's pose). Copies, drawn from no random stream. Needs
+        ``render_mode="rgb_array"``: only then does the env keep the observed images."""
+        if self._pictures is None:
+            raise RuntimeError(
+                "camera_images() needs render_mode='rgb_array': without it the vector env "
+                "does not keep the observed images"
+            )
+        if not self._started:
+            raise RuntimeError("call reset() first: there is no camera image yet")
+        poses = self._last_cols["pose"]
+        return tuple(
+            self._pictures.camera_image(i, env.floor, (poses[i, 0], poses[i, 1], poses[i, 2]))
+            for i, env in enumerate(self.envs)
+        )
+
+    @property
+    def compute_delay(self) -> float:
+        """[s] Delay d from a frame to its action taking effect, in [0, 10] s, one for
+        all sub-envs (initially ``task.compute_delay``; settable between steps).
+
+        As the single env: d < Ts runs the previous command for d (rounded to the
+        inner-loop tick), the new one for the rest of the period; d >= Ts also drops
+        floor(d / Ts) frames of every sub-env (listed in ``info["skipped_frames"]``).
+        """
+        return self._compute_delay
+
+    @compute_delay.setter
+    def compute_delay(self, delay: float) -> None:
+        self._compute_delay = checked_delay(type(self).__name__, delay)
+
+    def close_extras(self, **kwargs: Any) -> None:
+        if self._pictures is not None:
+            self._pictures.close()
+        for env in self.envs:
+            env.close()
+
+    # ------------------------------------------------------------------ internals
+    def _reset_one(
+        self, i: int, seed: int | None, options: dict[str, Any] | None
+    ) -> tuple[Any, dict[str, Any]]:
+        """Reset sub-env i (its own path, floor recipe, start) and load it into the batch."""
+        env = self.envs[i]
+        drawn = self._obs.image or self._pictures is not None
+        if drawn and not self._floor_varies and env._floor_recipe is None:
+            # One raster for every sub-env: draw it once, hand it to the others.
+            env._new_floor_recipe(None)
+            if self._shared_floor is None:
+                self._shared_floor = env.floor
+            env._floor = self._shared_floor
+        env._path_steps_used = int(self._path_steps[i])  # path_steps: steps on its path
+        obs, info = env.reset(seed=seed, options=options)
+        self._path_steps[i] = env._path_steps_used
+        if self._obs.image:
+            self._texel_maps[i] = env.floor.world_to_texel
+        if self._pictures is not None:
+            self._pictures.start(i, env)
+        self.robots.reset(i, *env.robot.pose)
+        self.truth.set_path(i, env.path)
+        self._steps[i] = 0
+        self._elapsed[i] = 0
+        self._prev_s[i] = env._last["s"]
+        self._prev_action[i] = 0.0
+        for part in self._command:
+            part[..., i] = 0.0
+        self._odometry[:, i] = 0.0
+        self._measured[:, i] = 0.0
+        return obs, info
+
+    def _period(
+        self, action: np.ndarray, rows: np.ndarray, command: tuple[np.ndarray, ...]
+    ) -> tuple[dict[str, Any], dict[str, np.ndarray], np.ndarray, np.ndarray]:
+        """Close one period Ts of the sub-envs in ``rows`` (N,) bool, driven by ``action``
+        (N, n) and ``command`` (v, omega, wheel refs): the single env's ``_end_period``.
+
+        Returns the period's info columns and ground truth (all rows; the caller keeps
+        those of ``rows``), the reward (N,) and whether each episode ended (N,) bool.
+        The state of the sub-envs outside ``rows`` (episodes ended or being reset) is left
+        as it was; their robots tick on in the batch, but are reset before they count.
+        """
+        dt = self.task.dt
+        poses = self.robots.poses()
+        self._measure_velocity(rows)
         truth = self.truth.compute(poses)
-        self._steps += 1
-        self._path_steps += active
+        self._steps[rows] += 1
         s, prev_s = truth["s"], self._prev_s
         lengths = self.truth._length
         success = (s >= lengths - self.task.end_tolerance) & (prev_s >= 0.5 * lengths)
         lost = ~truth["visible"]
+        # A jump of P_r between branches of a self-crossing path is not progress.
         max_ds = 2.0 * self.robot_config.wheel_speed_max * dt
         ds = np.clip(s - prev_s, -max_ds, max_ds)
-        change = np.abs(a - self._prev_action).sum(axis=1)
+        change = np.abs(action - self._prev_action).sum(axis=1)
         terms = reward_terms(
             self.task.reward,
             self.task_spec.reward_scale,
@@ -274,159 +447,44 @@ class VisualPathFollowVectorEnv(VectorEnv):
         reward = np.zeros(self.num_envs)
         for values in terms.values():
             reward = reward + values
-        terminated = success | lost
-        truncated = np.zeros(self.num_envs, dtype=bool)
-        if self.max_episode_steps is not None:
-            truncated = self._steps >= self.max_episode_steps
-        self._prev_s = s.copy()
-        self._prev_action = a
+        self._prev_s[rows] = s[rows]
+        self._prev_action[rows] = action[rows]
+        if self._pictures is not None:
+            self._pictures.moved(poses, rows)
+        cols = period_columns(
+            truth,
+            poses,
+            self.truth._length,
+            success,
+            self._measured,
+            self.robots.wheel_speeds,
+            command,
+            terms,
+            self._steps * dt,
+        )
+        return cols, truth, reward, success | lost
 
-        obs = self._observe(truth, poses, active)
-        cols = self._step_info(truth, poses, success, v_cmd, omega_cmd, refs, terms)
-        for i in np.nonzero(resetting)[0]:
-            o, info = self._reset_one(int(i), None, None)
-            put_obs(obs, int(i), o)
-            put_info(cols, int(i), info)
-        reward[resetting] = 0.0
-        terminated[resetting] = False
-        truncated[resetting] = False
-        self._autoreset = terminated | truncated
-        obs, infos = self._finish(obs, cols)
-        return obs, reward, terminated, truncated, infos
-
-    @property
-    def compute_delay(self) -> float:
-        """[s] Delay d in [0, dt) from a frame to its action taking effect (all sub-envs)."""
-        return self._core.compute_delay
-
-    @compute_delay.setter
-    def compute_delay(self, delay: float) -> None:
-        if not 0.0 <= float(delay) < self.task.dt - 1e-9:
-            raise ValueError(
-                f"compute_delay must be in [0, dt = {self.task.dt}) s for the vector env, "
-                f"got {delay}"
-            )
-        self._core.compute_delay = delay
-
-    def close_extras(self, **kwargs: Any) -> None:
-        for env in self.envs:
-            env.close()
-
-    # ------------------------------------------------------------------ internals
-    def _reset_one(
-        self, i: int, seed: int | None, options: dict[str, Any] | None
-    ) -> tuple[Any, dict[str, Any]]:
-        """Reset sub-env i (its own path, floor recipe, start) and load it into the batch."""
-        env = self.envs[i]
-        if self._obs.image and not self._floor_varies and env._floor_recipe is None:
-            # One raster for every sub-env: draw it once, hand it to the others.
-            env._new_floor_recipe(None)
-            if self._shared_floor is None:
-                self._shared_floor = env.floor
-            env._floor = self._shared_floor
-        env._path_steps_used = int(self._path_steps[i])  # path_steps: steps on its path
-        obs, info = env.reset(seed=seed, options=options)
-        self._path_steps[i] = env._path_steps_used
-        if self._obs.image:
-            self._texel_maps[i] = env.floor.world_to_texel
-        self.robots.reset(i, *env.robot.pose)
-        self.truth.set_path(i, env.path)
-        self._steps[i] = 0
-        self._prev_s[i] = env._last["s"]
-        self._prev_action[i] = 0.0
-        self._odometry[:, i] = 0.0
-        self._measured[:, i] = 0.0
-        return obs, info
-
-    def _measure_velocity(self) -> None:
-        """The host's odometry per sub-env, as the single env's ``_measure_velocity``."""
+    def _measure_velocity(self, rows: np.ndarray) -> None:
+        """The host's odometry of the sub-envs in ``rows``, as the single env's."""
         angles = self.robots.measured_angles
         rates = (angles - self._odometry) / self.task.dt
         cfg = self.robot_config
         v1, v2 = cfg.wheel_radius * rates[0], cfg.wheel_radius * rates[1]
-        self._measured = np.stack([0.5 * (v1 + v2), (v1 - v2) / cfg.track_width])
-        self._odometry = angles
+        measured = np.stack([0.5 * (v1 + v2), (v1 - v2) / cfg.track_width])
+        self._measured[:, rows] = measured[:, rows]
+        self._odometry[:, rows] = angles[:, rows]
 
-    def _observe(self, truth: dict[str, np.ndarray], poses: np.ndarray, active: np.ndarray) -> Any:
-        """The observations of the sub-envs in ``active`` (the others are filled by reset)."""
-        obs = self._new_obs()
-        measured = self._measured
-        if self._obs.name == "state":
-            vector = np.stack(
-                [truth["Z"], truth["theta_r"], truth["curvature"], measured[0], measured[1]],
-                axis=1,
-            ).astype(np.float32)
-            space = self.single_observation_space
-            obs[:] = np.clip(vector, space.low, space.high)  # type: ignore[attr-defined]
-            return obs
-        kind, estimate = self._obs.image, self._obs.estimate
-        rnd = self.envs[0].randomization
-        plain = not (rnd.camera_jitter or rnd.image_noise or rnd.blur or rnd.brightness)
-        if plain and not rnd.contrast and self._obs.name in ("rgb", "gray"):
-            # The single env's warp (Floor.camera_image), written straight into the batch.
-            gray, camera = kind == "gray", self.camera
-            size, flags = (camera.width, camera.height), cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP
-            maps = image_to_texel_batch(self._texel_maps, camera, poses)
-            for i in np.nonzero(active)[0]:
-                floor = self.envs[i].floor
-                raster, border = (floor.gray, floor.floor_gray) if gray else (floor.rgb, FLOOR_RGB)
-                dst = obs[i, :, :, 0] if gray else obs[i]
-                m = maps[i]
-                cv2.warpPerspective(
-                    raster,
-                    m,
-                    size,
-                    dst=dst,
-                    flags=flags,
-                    borderMode=cv2.BORDER_CONSTANT,
-                    borderValue=border,
-                )
-            return obs
-        for i in np.nonzero(active)[0]:
-            env = self.envs[i]
-            image = env._camera_image(kind == "gray", tuple(poses[i]))
-            if estimate:
-                env._core.estimate(image)
-            true = (truth["Z"][i], truth["theta_r"][i], truth["curvature"][i])
-            o = env._core.observe(image, (measured[0, i], measured[1, i]), true)
-            put_obs(obs, int(i), o)
-        return obs
+    def _observe(
+        self, obs: Any, truth: dict[str, np.ndarray], poses: np.ndarray, rows: np.ndarray
+    ) -> None:
+        """Write the observations of the sub-envs in ``rows`` (N,) bool into ``obs``."""
+        observe_rows(self, obs, truth, poses, rows)
 
     def _new_obs(self) -> Any:
         return new_obs(self.observation_space)  # every row is written before it is returned
 
-    def _step_info(
-        self,
-        truth: dict[str, np.ndarray],
-        poses: np.ndarray,
-        success: np.ndarray,
-        v_cmd: np.ndarray,
-        omega_cmd: np.ndarray,
-        refs: np.ndarray,
-        terms: dict[str, np.ndarray],
-    ) -> dict[str, Any]:
-        cols = {
-            "Z": truth["Z"],
-            "theta_r": truth["theta_r"],
-            "curvature": truth["curvature"],
-            "s": truth["s"],
-            "progress": truth["s"] / self.truth._length,
-            "path_visible": truth["visible"].copy(),
-            "v": self._measured[0].copy(),
-            "omega": self._measured[1].copy(),
-            "is_success": success.copy(),
-            "v_cmd": np.asarray(v_cmd, dtype=float).copy(),
-            "omega_cmd": np.asarray(omega_cmd, dtype=float).copy(),
-            "time": self._steps * self.task.dt,
-            "pose": poses.copy(),
-            "wheel_speeds": self.robots.wheel_speeds.T.copy(),
-            "wheel_refs": refs.T.copy(),
-            "reward_terms": {name: np.array(values, dtype=float) for name, values in terms.items()},
-        }
-        return cols
-
     def _finish(self, obs: Any, cols: dict[str, Any]) -> tuple[Any, dict[str, Any]]:
-        """Remember the batch (for masked resets); it and the infos.
+        """Remember the batch (for masked resets, render); it and the infos.
 
         Each call returns a new batch (no copy needed); the env reads its rows again only
         for a later ``reset(options={"reset_mask": ...})`` of the other sub-envs."""

@@ -41,7 +41,7 @@ class GymnasiumVecEnv(VecEnv):
                 f"GymnasiumVecEnv needs a VectorEnv in AutoresetMode.NEXT_STEP, got {mode}"
             )
         self.venv = venv
-        self.render_mode = None
+        self.render_mode = venv.render_mode  # rgb_array: get_images() is venv.render()
         super().__init__(venv.num_envs, venv.single_observation_space, venv.single_action_space)
         self._actions: np.ndarray | None = None
 
@@ -97,7 +97,12 @@ class GymnasiumVecEnv(VecEnv):
         return [False for _ in self._indices(indices)]
 
     def get_images(self) -> Sequence[np.ndarray | None]:
-        return [None for _ in range(self.num_envs)]
+        """Each sub-env's frame (Gymnasium's ``render()`` tuple) with ``render_mode=
+        "rgb_array"``; SB3's ``render()`` tiles them. Without it, None for each."""
+        frames = self.venv.render() if self.render_mode == "rgb_array" else None
+        if frames is None:
+            return [None for _ in range(self.num_envs)]
+        return [np.asarray(frame) for frame in frames]
 
     def _indices(self, indices: VecEnvIndices) -> list[int]:
         return list(self._get_indices(indices))
