@@ -374,9 +374,12 @@ class VisualPathFollowVectorEnv(VectorEnv):
         self._compute_delay = checked_delay(type(self).__name__, delay)
 
     def close_extras(self, **kwargs: Any) -> None:
-        if self._pictures is not None:
-            self._pictures.close()
-        for env in self.envs:
+        # (also reached from VectorEnv.__del__ after an __init__ that raised: Gymnasium
+        # 1.2 closes there, so nothing set in __init__ may be assumed)
+        pictures = getattr(self, "_pictures", None)
+        if pictures is not None:
+            pictures.close()
+        for env in getattr(self, "envs", ()):
             env.close()
 
     # ------------------------------------------------------------------ internals
