@@ -114,14 +114,18 @@ def _info_list(info: dict[str, Any], num: int) -> list[dict[str, Any]]:
     for key, value in info.items():
         if key.startswith("_"):
             continue
-        mask = info.get("_" + key, np.ones(num, dtype=bool))
+        mask = info.get("_" + key)
+        rows = range(num) if mask is None else np.flatnonzero(mask).tolist()
         if isinstance(value, dict):
-            for i, sub in enumerate(_info_list(value, num)):
-                if mask[i]:
-                    out[i][key] = sub
-            continue
-        for i in range(num):
-            if mask[i]:
+            subs = _info_list(value, num)
+            for i in rows:
+                out[i][key] = subs[i]
+        elif isinstance(value, np.ndarray) and value.ndim == 1 and value.dtype != object:
+            items = value.tolist()  # Python scalars, as .item() gives, in one call
+            for i in rows:
+                out[i][key] = items[i]
+        else:
+            for i in rows:
                 item = value[i]
                 out[i][key] = item.item() if isinstance(item, np.generic) else item
     return out
