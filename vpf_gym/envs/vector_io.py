@@ -15,7 +15,8 @@ from typing import Any
 import numpy as np
 from gymnasium import spaces
 
-# The single env's info keys the vector env reports, as (N,) or (N, k) arrays.
+# The single env's info keys the vector env reports, as (N,) or (N, k) arrays, in the
+# single env's key order (VisualPathFollowEnv._info; a skipped frame's dict is built in it).
 INFO_KEYS = (
     "Z",
     "theta_r",
@@ -25,37 +26,19 @@ INFO_KEYS = (
     "path_visible",
     "v",
     "omega",
+    "wheel_speeds",
     "is_success",
     "v_cmd",
     "omega_cmd",
-    "time",
-    "pose",
-    "wheel_speeds",
     "wheel_refs",
+    "pose",
+    "time",
 )
 REWARD_TERMS = ("progress", "lateral", "heading", "action_change", "path_lost")
 # The single env's step-only keys: in a step's info, not in a reset's. ``skipped_frames``
 # is an object array, element i sub-env i's list of dicts (as SyncVectorEnv batches it).
 STEP_KEYS = ("compute_delay", "frames_dropped", "skipped_frames")
 STEPPED = "_stepped"  # the columns' mask of the sub-envs with STEP_KEYS
-# A single env's info dict in its key order (VisualPathFollowEnv._info): a skipped frame.
-FRAME_KEYS = (
-    "Z",
-    "theta_r",
-    "curvature",
-    "s",
-    "progress",
-    "path_visible",
-    "v",
-    "omega",
-    "wheel_speeds",
-    "is_success",
-    "v_cmd",
-    "omega_cmd",
-    "wheel_refs",
-    "pose",
-    "time",
-)
 
 
 def sub_env_seeds(seed: int | Sequence[int | None] | None, n: int) -> list[int | None]:
@@ -207,7 +190,7 @@ def frame_info(cols: dict[str, Any], i: int) -> dict[str, Any]:
     """Row ``i`` of the columns as the single env's info dict of one period (Python
     scalars, arrays copied, no :data:`STEP_KEYS`): an entry of ``skipped_frames``."""
     info: dict[str, Any] = {}
-    for key in FRAME_KEYS:
+    for key in INFO_KEYS:
         value = cols[key][i]
         if isinstance(value, np.ndarray):
             info[key] = value.copy()
