@@ -1,12 +1,21 @@
 """Sweep speed-up: the paper experiment sequential (--workers 1) against Ray (--workers 2).
 
-Runs `vpf-gym bench paper --seeds N` in fresh processes, with --workers 1 (every cell
-in one process) and with --workers 2, alternately (a local Ray instance with 2 CPUs,
-started and shut down inside the run), times each from process start to exit (Ray's
-start-up included), and checks that the two runs wrote the same numbers: paper.json
-(the summary rows) byte for byte and paper_runs.csv (every run) in every column
-but the measured wall-clock compute time. The machine's load average is recorded
-before and after each run, since other work may share the cores. Writes benchmarks/results/sweep.md.
+Runs `vpf-gym bench paper --seeds N` in fresh processes, in three ways, alternately:
+
+* sequential: `--workers 1`, every cell in one process;
+* Ray: `--workers W`, one Ray task per cell on a local Ray instance with W CPUs,
+  started and shut down inside the run;
+* split (the machine's own ceiling): W independent `--workers 1` processes started
+  together, each on its own contiguous share of the seeds, no coordination at all.
+  It shows what W cores of this machine give for this workload with no sweep engine:
+  two busy cores of a virtual machine are often slower each than one (shared host).
+
+Each is timed from process start to exit (Ray's start-up included). The Ray run must
+write the same numbers as the sequential one: paper.json (the summary rows) byte for
+byte, and paper_runs.csv (every run) in every column but the measured wall-clock
+compute time; the split runs' rows together must equal the sequential rows. The
+machine's load average is recorded before and after each run. Writes
+benchmarks/results/sweep.md.
 
 Usage:
   python benchmarks/sweep_speedup.py [--seeds 20] [--workers 2] [--repeats 1]
@@ -14,8 +23,8 @@ Usage:
 
 Flags:
   --seeds    seeds per cell of the paper experiment (cells = 18 x seeds)
-  --workers  Ray workers of the parallel run
-  --repeats  runs of each, alternated (1, N, N, 1, ...); the medians are compared
+  --workers  Ray workers of the parallel run (and processes of the split run)
+  --repeats  rounds; each round runs the three ways, in a rotated order
   --out      Markdown file to write
 """
 
@@ -24,6 +33,7 @@ from __future__ import annotations
 import argparse
 import csv
 import difflib
+import itertools
 import os
 import platform
 import statistics
@@ -32,26 +42,58 @@ import sys
 import tempfile
 import time
 
-
-def timed_run(args: list[str]) -> tuple[float, tuple[float, float, float], tuple[float, ...]]:
-    """(wall time [s], load average before, after) of one `vpf-gym` run."""
-    before = os.getloadavg()
-    t0 = time.perf_counter()
-    subprocess.run([sys.executable, "-m", "vpf_gym.cli", *args], check=True)
-    return time.perf_counter() - t0, before, os.getloadavg()
-
-
 WALL_CLOCK = ("compute_median_ms", "compute_p99_ms")  # measured agent time: differs per run
+MODES = ("sequential", "ray", "split")
+
+
+def bench_command(seeds: int, first_seed: int, workers: int, out: str) -> list[str]:
+    return [
+        sys.executable,
+        "-m",
+        "vpf_gym.cli",
+        "bench",
+        "paper",
+        "--seeds",
+        str(seeds),
+        "--first-seed",
+        str(first_seed),
+        "--workers",
+        str(workers),
+        "--out",
+        out,
+    ]
+
+
+def seed_shares(seeds: int, parts: int) -> list[tuple[int, int]]:
+    """(first seed, count) of ``parts`` contiguous shares of ``range(seeds)``."""
+    bounds = [round(k * seeds / parts) for k in range(parts + 1)]
+    return [(a, b - a) for a, b in itertools.pairwise(bounds) if b > a]
+
+
+def timed_run(commands: list[list[str]]) -> tuple[float, float, float]:
+    """(wall time [s], load average before, after) of commands started together."""
+    before = os.getloadavg()[0]
+    t0 = time.perf_counter()
+    procs = [subprocess.Popen(c, stdout=subprocess.DEVNULL) for c in commands]
+    codes = [p.wait() for p in procs]
+    wall = time.perf_counter() - t0
+    if any(codes):
+        raise SystemExit(f"a benchmark run failed (exit codes {codes}): {commands}")
+    return wall, before, os.getloadavg()[0]
+
+
+def _rows(filename: str) -> list[dict[str, str]]:
+    with open(filename, encoding="utf-8", newline="") as f:
+        return [{k: v for k, v in r.items() if k not in WALL_CLOCK} for r in csv.DictReader(f)]
 
 
 def _lines(filename: str) -> list[str]:
-    """The file's lines; for a CSV without its wall-clock columns."""
-    with open(filename, encoding="utf-8", newline="") as f:
-        if not filename.endswith(".csv"):
+    """The file's lines; for a CSV, its rows without the wall-clock columns."""
+    if not filename.endswith(".csv"):
+        with open(filename, encoding="utf-8") as f:
             return f.readlines()
-        rows = list(csv.DictReader(f))
-    keep = [k for k in rows[0] if k not in WALL_CLOCK]
-    return [",".join(keep) + "\n"] + [",".join(r[k] for k in keep) + "\n" for r in rows]
+    rows = _rows(filename)
+    return [",".join(rows[0]) + "\n"] + [",".join(r.values()) + "\n" for r in rows]
 
 
 def same_file(a: str, b: str) -> tuple[bool, str]:
@@ -62,88 +104,113 @@ def same_file(a: str, b: str) -> tuple[bool, str]:
     return False, "".join(list(difflib.unified_diff(la, lb, a, b, n=0))[:20])
 
 
+def same_rows(whole: str, parts: list[str]) -> bool:
+    """Whether the rows of the ``parts`` runs files together equal those of ``whole``."""
+
+    def key(r: dict[str, str]) -> tuple[str, ...]:
+        return (r["agent"], r["speed"], r["reference"], r["seed"])
+
+    merged = [r for p in parts for r in _rows(p)]
+    return sorted(_rows(whole), key=key) == sorted(merged, key=key)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", type=int, default=20, help="seeds per cell")
     parser.add_argument("--workers", type=int, default=2, help="Ray workers of the parallel run")
-    parser.add_argument("--repeats", type=int, default=1, help="runs of each, alternated")
+    parser.add_argument("--repeats", type=int, default=1, help="rounds of the three runs")
     parser.add_argument("--out", default="benchmarks/results/sweep.md", help="Markdown file")
     args = parser.parse_args()
+    if args.seeds < args.workers or args.workers < 2 or args.repeats < 1:
+        parser.error("need --workers >= 2, --seeds >= --workers and --repeats >= 1")
 
     tmp = tempfile.mkdtemp(prefix="vpf_sweep_speedup_")
-    # Alternate the two (1, N, N, 1, ...) so a load that drifts hurts both alike.
-    order = [w for r in range(args.repeats) for w in ((1, args.workers), (args.workers, 1))[r % 2]]
-    runs: dict[int, list[tuple[float, tuple[float, ...], tuple[float, ...]]]] = {
-        1: [],
-        args.workers: [],
-    }
-    outs = {}
-    for k, workers in enumerate(order):
-        out = os.path.join(tmp, f"run{k}_workers{workers}")
-        cmd = ["bench", "paper", "--seeds", str(args.seeds), "--workers", str(workers)]
-        runs[workers].append(timed_run([*cmd, "--out", out]))
-        outs.setdefault(workers, out)
-        print(f"--workers {workers}: {runs[workers][-1][0]:.1f} s", flush=True)
-    out1, outn = outs[1], outs[args.workers]
+    shares = seed_shares(args.seeds, args.workers)
+    # Rotate the order each round so that a load that drifts hurts every way alike.
+    order = [MODES[(r + k) % 3] for r in range(args.repeats) for k in range(3)]
+    times: dict[str, list[float]] = {m: [] for m in MODES}
+    table = []
+    outs: dict[str, list[str]] = {}
+    for k, mode in enumerate(order):
+        base = os.path.join(tmp, f"run{k}_{mode}")
+        if mode == "sequential":
+            dirs = [base]
+            commands = [bench_command(args.seeds, 0, 1, base)]
+        elif mode == "ray":
+            dirs = [base]
+            commands = [bench_command(args.seeds, 0, args.workers, base)]
+        else:
+            dirs = [f"{base}_{first}" for first, _ in shares]
+            commands = [
+                bench_command(n, first, 1, d) for (first, n), d in zip(shares, dirs, strict=True)
+            ]
+        wall, before, after = timed_run(commands)
+        times[mode].append(wall)
+        outs.setdefault(mode, dirs)
+        table.append(f"| {k + 1} | {mode} | {wall:.1f} | {before:.2f} -> {after:.2f} |")
+        print(f"{mode}: {wall:.1f} s", flush=True)
+
+    seq, ray_dir = outs["sequential"][0], outs["ray"][0]
     checks = {
-        name: same_file(os.path.join(out1, name), os.path.join(outn, name))
+        f"Ray's `{name}`": same_file(os.path.join(seq, name), os.path.join(ray_dir, name))[0]
         for name in ("paper.json", "paper_runs.csv")
     }
-    t1 = statistics.median(t for t, _, _ in runs[1])
-    tn = statistics.median(t for t, _, _ in runs[args.workers])
-    ratio = t1 / tn
-    cells = 18 * args.seeds
-
-    def load(a: tuple[float, ...], b: tuple[float, ...]) -> str:
-        return f"{a[0]:.2f} -> {b[0]:.2f}"
-
-    table = []
-    for k, workers in enumerate(order):
-        t, before, after = runs[workers][sum(w == workers for w in order[:k])]
-        kind = "sequential" if workers == 1 else "Ray"
-        table.append(
-            f"| {k + 1} | `--workers {workers}` ({kind}) | {t:.1f} | {load(before, after)} |"
-        )
+    checks["the split runs' `paper_runs.csv` rows together"] = same_rows(
+        os.path.join(seq, "paper_runs.csv"),
+        [os.path.join(d, "paper_runs.csv") for d in outs["split"]],
+    )
+    med = {m: statistics.median(times[m]) for m in MODES}
+    goal = med["sequential"] / med["ray"]
+    ceiling = med["sequential"] / med["split"]
+    w = args.workers
     text = [
         "# Sweep speed-up: the paper experiment on Ray",
         "",
-        f"Command: `python benchmarks/sweep_speedup.py --seeds {args.seeds} --workers "
-        f"{args.workers} --repeats {args.repeats}`: `vpf-gym bench paper --seeds "
-        f"{args.seeds}` ({cells} cells: NC, "
-        "SC, FC x 3 speeds x 2 references x seeds) run in fresh processes, alternately, with "
-        f"`--workers 1` (sequential, in one process) and `--workers {args.workers}` (one "
-        f"Ray task per cell on a local Ray instance with {args.workers} CPUs, started and "
-        "shut down inside the run). Wall time from process start to exit: imports, Ray's "
-        "start-up, the cells, the tables and the figures.",
+        f"Command: `python benchmarks/sweep_speedup.py --seeds {args.seeds} --workers {w} "
+        f"--repeats {args.repeats}`. Each run is `vpf-gym bench paper` ({18 * args.seeds} "
+        "cells: NC, SC, FC x 3 speeds x 2 references x seeds) in fresh processes, timed "
+        "from process start to exit (imports, Ray's start and shutdown, the cells, the "
+        "tables and the figures):",
         "",
-        f"Machine: {os.cpu_count()} cores, {platform.platform()}, Python "
-        f"{platform.python_version()}. The machine was shared with other work during the "
-        "measurement; the 1-minute load average before -> after each run is in the table "
-        "(a load above the core count means the runs competed for the cores).",
+        f"* **sequential**: `--seeds {args.seeds} --workers 1`, every cell in one process;",
+        f"* **ray**: `--seeds {args.seeds} --workers {w}`, one Ray task per cell on a local "
+        f"Ray instance with {w} CPUs, started and shut down inside the run;",
+        f"* **split** (the machine's ceiling): {w} independent `--workers 1` processes "
+        "started together, on the seed shares "
+        + ", ".join(f"{first}-{first + n - 1}" for first, n in shares)
+        + ": no sweep engine and no coordination, each with the fixed costs of a "
+        "sequential run. It measures what this machine's cores give for this workload.",
+        "",
+        f"The order rotates each round. Machine: {os.cpu_count()} cores, "
+        f"{platform.platform()}, Python {platform.python_version()}; the 1-minute load "
+        "average before -> after each run is in the table.",
         "",
         "| # | run | wall time [s] | load average |",
         "|---|---|---|---|",
         *table,
         "",
-        f"Median wall time: `--workers 1` {t1:.1f} s, `--workers {args.workers}` {tn:.1f} s; "
-        f"speed-up **{ratio:.2f}x** (goal >= 1.8x).",
+        "| median wall time [s] | sequential | ray | split |",
+        "|---|---|---|---|",
+        f"| | {med['sequential']:.1f} | {med['ray']:.1f} | {med['split']:.1f} |",
+        "",
+        f"* Speed-up of Ray over sequential: **{goal:.2f}x** (goal >= 1.8x).",
+        f"* The machine's ceiling, split over sequential: {ceiling:.2f}x.",
+        f"* Ray against the ceiling: {med['split'] / med['ray']:.2f} "
+        f"({med['ray'] - med['split']:+.1f} s: Ray's own start, shutdown and dispatch).",
         "",
         "Same numbers: "
-        + "; ".join(
-            f"`{name}` {'identical' if ok else 'DIFFERENT'}" for name, (ok, _) in checks.items()
-        )
-        + f" (paper.json byte for byte; paper_runs.csv every column but the measured agent "
+        + "; ".join(f"{name} {'identical' if ok else 'DIFFERENT'}" for name, ok in checks.items())
+        + " (paper.json byte for byte; paper_runs.csv every column but the measured agent "
         f"compute time {', '.join(WALL_CLOCK)}, which is wall-clock and differs between any "
         "two runs).",
         "",
     ]
-    for name, (ok, diff) in checks.items():
-        if not ok:
-            text += [f"First lines of the diff of {name}:", "", "```", diff, "```", ""]
     os.makedirs(os.path.dirname(args.out) or ".", exist_ok=True)
     with open(args.out, "w", encoding="utf-8") as f:
         f.write("\n".join(text))
     print("\n".join(text))
+    if not all(checks.values()):
+        raise SystemExit("the runs wrote different numbers: see " + tmp)
 
 
 if __name__ == "__main__":

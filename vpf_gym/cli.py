@@ -265,8 +265,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         level=logging.DEBUG if args.verbose else logging.WARNING,
         format="%(levelname)s %(name)s: %(message)s",
     )
+    from vpf_gym.sweep.ray_backend import background_shutdown
+
     try:
-        return int(args.func(args) or 0)
+        # Ray's shutdown after a sweep overlaps the writing of the command's outputs.
+        with background_shutdown():
+            return int(args.func(args) or 0)
     except _user_errors() as exc:
         if args.debug:
             raise

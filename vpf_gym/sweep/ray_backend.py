@@ -6,6 +6,13 @@ sweep joins that cluster. A Ray session that is already initialised is used as i
 and left running. Ray's own output stays out of the terminal: no dashboard, worker
 logs not forwarded to the driver, Ray's loggers at ERROR.
 
+A local Ray instance takes about a second to stop: Ray waits for each of its processes
+to exit in turn. Inside :func:`background_shutdown` (``vpf-gym`` runs every command in
+it) the shutdown runs in a background thread instead, so the work after a sweep (the
+tables and figures) overlaps it; the next session, and the end of the context, wait for
+it. Outside it, as for any library call, Ray is shut down before ``run_cells`` returns:
+code after it may start Ray again at once.
+
 A task whose worker process died is rerun by Ray (``max_retries``), as is one that
 raised an exception of :data:`~vpf_gym.sweep.runner.TRANSIENT`; a cell still failing
 after that is returned as failed with Ray's error.
@@ -18,10 +25,33 @@ import logging
 import math
 import os
 import sys
+import threading
 from collections.abc import Callable, Iterator, Sequence
 from typing import Any
 
 from vpf_gym.sweep.runner import TRANSIENT, Outcome, call_cell
+
+_background = False  # inside background_shutdown()
+_shutdown: threading.Thread | None = None  # the background shutdown of the last local Ray
+
+
+def _wait_for_shutdown() -> None:
+    if _shutdown is not None:
+        _shutdown.join()
+
+
+@contextlib.contextmanager
+def background_shutdown() -> Iterator[None]:
+    """Within: a local Ray instance that a sweep started is shut down in a background
+    thread (about a second, in which the caller goes on). On exit: waits for it, so no
+    Ray session is left behind. For a program that owns its process, such as the CLI."""
+    global _background
+    _background = True
+    try:
+        yield
+    finally:
+        _background = False
+        _wait_for_shutdown()
 
 
 @contextlib.contextmanager
@@ -44,9 +74,11 @@ def _driver_path() -> Iterator[None]:
 def ray_session(workers: int, address: str | None = None) -> Iterator[Any]:
     """The ``ray`` module with a connected session: the current one if Ray is already
     initialised, else a new local instance (``num_cpus=workers``) or a connection to the
-    cluster at ``address``, shut down on exit."""
+    cluster at ``address``, shut down on exit (see :func:`background_shutdown`)."""
     import ray
 
+    global _shutdown
+    _wait_for_shutdown()
     if ray.is_initialized():
         yield ray
         return
@@ -59,7 +91,12 @@ def ray_session(workers: int, address: str | None = None) -> Iterator[Any]:
     try:
         yield ray
     finally:
-        ray.shutdown()
+        if _background and not address:
+            # Not a daemon: the interpreter waits for it at exit, so no Ray process outlives us.
+            _shutdown = threading.Thread(target=ray.shutdown, name="ray-shutdown")
+            _shutdown.start()
+        else:
+            ray.shutdown()
 
 
 def _one_cpu_cell(fn: Callable[..., Any], cell: Sequence[Any]) -> tuple[str, Any, float]:
