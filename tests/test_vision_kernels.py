@@ -8,6 +8,9 @@ front end against the NumPy version's stored outputs is ``test_vision_reference.
 from __future__ import annotations
 
 import math
+import os
+import subprocess
+import sys
 
 import cv2
 import numpy as np
@@ -165,3 +168,23 @@ def test_dark_runs_centres_are_the_coverage_centroids(env_frames, roll):
                 np.testing.assert_allclose([px, py], want, rtol=0, atol=1e-12)
                 checked += 1
     assert checked > 1000
+
+
+def _otsu_in_a_fresh_process(cache_dir):
+    """stderr of a process that runs one compiled kernel with numba's cache in cache_dir."""
+    code = (
+        "import numpy as np\n"
+        "from vpf_gym.vision.kernels import otsu_threshold\n"
+        "otsu_threshold(np.arange(256, dtype=np.float64))\n"
+    )
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(cache_dir)}
+    done = subprocess.run(
+        [sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True
+    )
+    return done.stderr
+
+
+def test_the_first_compilation_is_announced_once_and_a_cached_load_is_silent(tmp_path):
+    first = _otsu_in_a_fresh_process(tmp_path)
+    assert first.count("compiling the numba loops once") == 1, first
+    assert "compiling" not in _otsu_in_a_fresh_process(tmp_path)  # loaded from the cache
