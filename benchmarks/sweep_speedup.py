@@ -5,10 +5,10 @@ Runs `vpf-gym bench paper --seeds N` in fresh processes, in three ways, alternat
 * sequential: `--workers 1`, every cell in one process;
 * Ray: `--workers W`, one Ray task per cell on a local Ray instance with W CPUs,
   started and shut down inside the run;
-* split (the machine's own ceiling): W independent `--workers 1` processes started
-  together, each on its own contiguous share of the seeds, no coordination at all.
-  It shows what W cores of this machine give for this workload with no sweep engine:
-  two busy cores of a virtual machine are often slower each than one (shared host).
+* split: W independent `--workers 1` processes started together, each on its own
+  contiguous share of the seeds, no coordination at all: what W cores of this machine
+  give for this workload with no sweep engine (two busy cores of a virtual machine on a
+  shared host are often each slower than one busy core).
 
 Each is timed from process start to exit (Ray's start-up included). The Ray run must
 write the same numbers as the sequential one: paper.json (the summary rows) byte for
@@ -161,7 +161,13 @@ def main() -> None:
     )
     med = {m: statistics.median(times[m]) for m in MODES}
     goal = med["sequential"] / med["ray"]
-    ceiling = med["sequential"] / med["split"]
+    split_ratio = med["sequential"] / med["split"]
+
+    def per_round(mode: str) -> str:
+        """Each round's sequential time over its ``mode`` time."""
+        pairs = zip(times["sequential"], times[mode], strict=True)
+        return ", ".join(f"{a / b:.2f}" for a, b in pairs)
+
     w = args.workers
     text = [
         "# Sweep speed-up: the paper experiment on Ray",
@@ -175,8 +181,8 @@ def main() -> None:
         f"* **sequential**: `--seeds {args.seeds} --workers 1`, every cell in one process;",
         f"* **ray**: `--seeds {args.seeds} --workers {w}`, one Ray task per cell on a local "
         f"Ray instance with {w} CPUs, started and shut down inside the run;",
-        f"* **split** (the machine's ceiling): {w} independent `--workers 1` processes "
-        "started together, on the seed shares "
+        f"* **split**: {w} independent `--workers 1` processes started together, on the "
+        "seed shares "
         + ", ".join(f"{first}-{first + n - 1}" for first, n in shares)
         + ": no sweep engine and no coordination, each with the fixed costs of a "
         "sequential run. It measures what this machine's cores give for this workload.",
@@ -193,10 +199,13 @@ def main() -> None:
         "|---|---|---|---|",
         f"| | {med['sequential']:.1f} | {med['ray']:.1f} | {med['split']:.1f} |",
         "",
-        f"* Speed-up of Ray over sequential: **{goal:.2f}x** (goal >= 1.8x).",
-        f"* The machine's ceiling, split over sequential: {ceiling:.2f}x.",
-        f"* Ray against the ceiling: {med['split'] / med['ray']:.2f} "
-        f"({med['ray'] - med['split']:+.1f} s: Ray's own start, shutdown and dispatch).",
+        f"* Speed-up of Ray over sequential, ratio of the medians: **{goal:.2f}x** (goal >= "
+        f"1.8x); per round: {per_round('ray')}.",
+        f"* Split over sequential: {split_ratio:.2f}x (per round: {per_round('split')}): what "
+        f"{w} cores of this machine give for this workload without a sweep engine.",
+        f"* Ray against split: {med['split'] / med['ray']:.2f} "
+        f"({med['ray'] - med['split']:+.1f} s: Ray's start-up and dispatch, and the figures, "
+        "which the split runs draw in parallel).",
         "",
         "Same numbers: "
         + "; ".join(f"{name} {'identical' if ok else 'DIFFERENT'}" for name, ok in checks.items())
