@@ -30,7 +30,9 @@ class _FirstCompileNotice(event.Listener):
     announced = False
 
     def on_start(self, ev: event.Event) -> None:
-        if self.announced or not ev.data["dispatcher"].py_func.__module__.startswith("vpf_gym."):
+        # Every numba compile in the process comes here: read it defensively.
+        func = getattr((ev.data or {}).get("dispatcher"), "py_func", None)
+        if self.announced or not str(getattr(func, "__module__", "")).startswith("vpf_gym."):
             return
         self.announced = True
         log.warning(
