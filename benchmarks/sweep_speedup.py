@@ -32,7 +32,6 @@ from __future__ import annotations
 
 import argparse
 import csv
-import difflib
 import itertools
 import os
 import platform
@@ -87,21 +86,12 @@ def _rows(filename: str) -> list[dict[str, str]]:
         return [{k: v for k, v in r.items() if k not in WALL_CLOCK} for r in csv.DictReader(f)]
 
 
-def _lines(filename: str) -> list[str]:
-    """The file's lines; for a CSV, its rows without the wall-clock columns."""
-    if not filename.endswith(".csv"):
-        with open(filename, encoding="utf-8") as f:
-            return f.readlines()
-    rows = _rows(filename)
-    return [",".join(rows[0]) + "\n"] + [",".join(r.values()) + "\n" for r in rows]
-
-
-def same_file(a: str, b: str) -> tuple[bool, str]:
-    """Whether two files are identical, and the first lines of their diff if not."""
-    la, lb = _lines(a), _lines(b)
-    if la == lb:
-        return True, ""
-    return False, "".join(list(difflib.unified_diff(la, lb, a, b, n=0))[:20])
+def same_file(a: str, b: str) -> bool:
+    """Whether two output files hold the same numbers (a CSV: but its wall-clock columns)."""
+    if a.endswith(".csv"):
+        return _rows(a) == _rows(b)
+    with open(a, encoding="utf-8") as fa, open(b, encoding="utf-8") as fb:
+        return fa.read() == fb.read()
 
 
 def same_rows(whole: str, parts: list[str]) -> bool:
@@ -124,8 +114,9 @@ def main() -> None:
     if args.seeds < args.workers or args.workers < 2 or args.repeats < 1:
         parser.error("need --workers >= 2, --seeds >= --workers and --repeats >= 1")
 
+    w = args.workers
     tmp = tempfile.mkdtemp(prefix="vpf_sweep_speedup_")
-    shares = seed_shares(args.seeds, args.workers)
+    shares = seed_shares(args.seeds, w)
     # Rotate the order each round so that a load that drifts hurts every way alike.
     order = [MODES[(r + k) % 3] for r in range(args.repeats) for k in range(3)]
     times: dict[str, list[float]] = {m: [] for m in MODES}
@@ -133,12 +124,9 @@ def main() -> None:
     outs: dict[str, list[str]] = {}
     for k, mode in enumerate(order):
         base = os.path.join(tmp, f"run{k}_{mode}")
-        if mode == "sequential":
+        if mode != "split":
             dirs = [base]
-            commands = [bench_command(args.seeds, 0, 1, base)]
-        elif mode == "ray":
-            dirs = [base]
-            commands = [bench_command(args.seeds, 0, args.workers, base)]
+            commands = [bench_command(args.seeds, 0, 1 if mode == "sequential" else w, base)]
         else:
             dirs = [f"{base}_{first}" for first, _ in shares]
             commands = [
@@ -152,7 +140,7 @@ def main() -> None:
 
     seq, ray_dir = outs["sequential"][0], outs["ray"][0]
     checks = {
-        f"Ray's `{name}`": same_file(os.path.join(seq, name), os.path.join(ray_dir, name))[0]
+        f"Ray's `{name}`": same_file(os.path.join(seq, name), os.path.join(ray_dir, name))
         for name in ("paper.json", "paper_runs.csv")
     }
     checks["the split runs' `paper_runs.csv` rows together"] = same_rows(
@@ -168,7 +156,6 @@ def main() -> None:
         pairs = zip(times["sequential"], times[mode], strict=True)
         return ", ".join(f"{a / b:.2f}" for a, b in pairs)
 
-    w = args.workers
     text = [
         "# Sweep speed-up: the paper experiment on Ray",
         "",
