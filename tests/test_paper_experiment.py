@@ -1,5 +1,6 @@
 """The paper experiment over seeds: schema, determinism across workers, the setup's inputs."""
 
+import itertools
 import json
 import math
 
@@ -46,6 +47,29 @@ def test_run_paper_schema_and_same_numbers_on_one_or_two_workers(tmp_path):
         assert "time_to_loss_median" in r
     assert (tmp_path / "two" / "paper_v0.2.png").stat().st_size > 10_000
     assert "Table 3" in (tmp_path / "two" / "paper.md").read_text()
+
+
+def test_each_speeds_figure_is_written_once_its_cells_are_in(tmp_path, monkeypatch):
+    from vpf_gym import paper_experiment
+
+    drawn = []
+    monkeypatch.setattr(
+        paper_experiment,
+        "plot_speed",
+        lambda runs, v, ref, path, filename: drawn.append((v, ref, [r["i"] for r in runs])),
+    )
+    grid = itertools.product(("zero", "equilibrium"), (0.1, 0.2), ("NC", "FC"), (0, 1))
+    cells = [(agent, v, ref, seed, SETUP) for ref, v, agent, seed in grid]
+    figures = paper_experiment._FiguresAsReady(cells, "zero", None, str(tmp_path))
+    first_speed = [i for i, c in enumerate(cells) if c[1] == 0.1 and c[2] == "zero"]
+    for i in reversed(first_speed):
+        assert not drawn
+        figures.add(i, {"i": i})
+    assert drawn == [(0.1, "zero", first_speed)]  # in cell order, as soon as the last is in
+    for i in range(len(cells)):
+        if i not in first_speed:
+            figures.add(i, {"i": i})
+    assert [d[0] for d in drawn] == [0.1, 0.2]  # one figure per speed, none for "equilibrium"
 
 
 def test_seeds_spread_the_start_pose_within_a_few_mm_and_mrad():

@@ -114,6 +114,29 @@ def test_a_failing_cell_is_recorded_with_its_error(ray_local, tmp_path):
     assert sum(r["status"] == "ok" for r in _lines(results)) == 3
 
 
+@pytest.mark.parametrize("backend", ["serial", "process", "ray"])
+def test_on_result_gets_each_finished_cell_once_the_resumed_ones_first(backend, request, tmp_path):
+    if backend == "ray":
+        request.getfixturevalue("ray_local")
+    results = str(tmp_path / "cells.jsonl")
+    run_cells(sweep_cells.fail_on, [(0, 2), (1, 2)], 2, backend=backend, results_file=results)
+    seen = []
+    cells = [(x, 2) for x in range(5)]
+    out = run_cells(
+        sweep_cells.fail_on,
+        cells,
+        2,
+        backend=backend,
+        results_file=results,
+        resume=True,
+        on_error="record",
+        on_result=lambda i, r: seen.append((i, r)),
+    )
+    assert seen[:2] == [(0, 0), (1, 1)]  # resumed, before any cell runs
+    assert sorted(seen[2:]) == [(3, 9), (4, 16)]  # finished; the failed cell 2 is not passed
+    assert isinstance(out[2], CellFailure)
+
+
 def test_a_killed_worker_loses_no_finished_cell_and_the_sweep_completes(ray_local, tmp_path):
     results = str(tmp_path / "cells.jsonl")
     cells = [(x, str(tmp_path), results) for x in range(6)]

@@ -153,20 +153,45 @@ def run_paper(
         for variant in VARIANTS
         for seed in seeds
     ]
-    runs = run_cells(paper_cell, cells, workers, desc="paper", address=address)
-    summary = summarise(runs)
     os.makedirs(out_dir, exist_ok=True)
+    from vpf_gym.paths import paper_path
+
+    figures = _FiguresAsReady(cells, references[0], paper_path(setup.curvature_scale), out_dir)
+    runs = run_cells(
+        paper_cell, cells, workers, desc="paper", address=address, on_result=figures.add
+    )
+    summary = summarise(runs)
     with open(os.path.join(out_dir, "paper.json"), "w", encoding="utf-8") as f:
         json.dump({"setup": setup.as_dict(), "rows": summary}, f, indent=1, default=_json)
     write_runs_csv(runs, os.path.join(out_dir, "paper_runs.csv"))
     with open(os.path.join(out_dir, "paper.md"), "w", encoding="utf-8") as f:
         f.write(paper_markdown(summary, setup, seeds))
-    from vpf_gym.paths import paper_path
-
-    path = paper_path(setup.curvature_scale)
-    for v in speeds:
-        plot_speed(runs, float(v), references[0], path, os.path.join(out_dir, f"paper_v{v:g}.png"))
     return summary
+
+
+class _FiguresAsReady:
+    """Writes ``paper_v{speed}.png`` (the first reference's runs) as soon as that speed's
+    cells are all in: with workers, while the other cells still run, so the figures do
+    not wait for the whole sweep. An ``on_result`` callback of :func:`run_cells`."""
+
+    def __init__(self, cells: Sequence[tuple[Any, ...]], reference: str, path: Any, out_dir: str):
+        self.reference, self.path, self.out_dir = reference, path, out_dir
+        self.groups: dict[float, list[int]] = {}
+        for i, (_, speed, ref, _, _) in enumerate(cells):
+            if ref == reference:
+                self.groups.setdefault(speed, []).append(i)
+        self.missing = {v: set(indices) for v, indices in self.groups.items()}
+        self.results: dict[int, dict[str, Any]] = {}
+
+    def add(self, index: int, run: dict[str, Any]) -> None:
+        for v, missing in self.missing.items():
+            if index in missing:
+                self.results[index] = run
+                missing.discard(index)
+                if not missing:
+                    runs = [self.results[i] for i in self.groups[v]]
+                    filename = os.path.join(self.out_dir, f"paper_v{v:g}.png")
+                    plot_speed(runs, v, self.reference, self.path, filename)
 
 
 def _json(value: Any) -> Any:

@@ -253,6 +253,7 @@ def run_cells(
     results_file: str | None = None,
     resume: bool = False,
     on_error: str = "raise",
+    on_result: Callable[[int, Any], None] | None = None,
 ) -> list[Any]:
     """``[fn(*cell) for cell in cells]`` on ``workers`` workers, with a progress bar.
 
@@ -269,6 +270,11 @@ def run_cells(
     A cell that keeps failing is a :class:`CellFailure` in the returned list; with
     ``on_error="raise"`` (the default) every other cell still runs and is saved, then
     :class:`SweepError` is raised; ``on_error="record"`` returns the list.
+
+    ``on_result(index, result)`` is called in this process for each cell whose result is
+    in: the resumed ones first, then each finished one as it finishes (not in cell
+    order with workers), e.g. to write a figure once its cells are done while the others
+    still run. Failed cells are not passed to it.
     """
     workers = default_workers() if workers is None else int(workers)
     if workers < 1:
@@ -286,6 +292,8 @@ def run_cells(
     for i, key in enumerate(keys):
         if saved.get(key, {}).get("status") == "ok":
             results[i] = saved[key]["result"]
+            if on_result is not None:
+                on_result(i, results[i])
         else:
             todo.append((i, cells[i]))
     chosen = _choose(backend, workers, len(todo), address)
@@ -316,6 +324,8 @@ def run_cells(
                 record["error"] = value
             out.write(record)
             bar.update(1)
+            if on_result is not None and status == "ok":
+                on_result(i, value)
     finally:
         bar.close()
         out.close()
