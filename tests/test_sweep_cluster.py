@@ -5,12 +5,6 @@ from __future__ import annotations
 
 import json
 import os
-import shutil
-import signal
-import socket
-import subprocess
-import sys
-import tempfile
 
 import pytest
 import sweep_cells
@@ -22,50 +16,16 @@ from vpf_gym.sweep.grid import make_grid, sweep_cell
 WALL_CLOCK = ("compute_median_ms", "compute_p99_ms")
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 @pytest.fixture(scope="module")
 def cluster():
     """A one-node Ray cluster with 2 CPUs in its own process group; its address."""
     ray = pytest.importorskip("ray")
     assert not ray.is_initialized()
-    ray_cli = shutil.which("ray", path=os.path.dirname(sys.executable))
-    if ray_cli is None:
-        pytest.skip("the ray command is not installed beside this Python")
-    port = _free_port()
-    tmp = tempfile.mkdtemp(prefix="vpfray")  # short: Ray's socket paths are length-limited
-    env = dict(os.environ)
+    from vpf_gym.sweep.local_cluster import local_cluster
+
     # the nodes import the test's cell functions (tests/) like any user module
-    env["PYTHONPATH"] = os.pathsep.join(
-        filter(None, [os.path.dirname(__file__), env.get("PYTHONPATH")])
-    )
-    args = [ray_cli, "start", "--head", "--block", f"--port={port}", "--num-cpus=2"]
-    args += ["--include-dashboard=false", f"--temp-dir={tmp}", "--disable-usage-stats"]
-    head = subprocess.Popen(
-        args,
-        env=env,
-        stdout=subprocess.PIPE,
-        stderr=subprocess.STDOUT,
-        text=True,
-        start_new_session=True,
-    )
-    seen = []
-    for line in head.stdout:  # the head says when it is up (an event, not a sleep)
-        seen.append(line)
-        if "Ray runtime started" in line:
-            break
-    else:
-        pytest.fail("ray start --head ended without starting:\n" + "".join(seen))
-    try:
-        yield f"127.0.0.1:{port}"
-    finally:
-        os.killpg(head.pid, signal.SIGTERM)  # --block: the head stops what it started
-        head.wait(timeout=60)
-        shutil.rmtree(tmp, ignore_errors=True)
+    with local_cluster(2, pythonpath=[os.path.dirname(__file__)]) as address:
+        yield address
 
 
 def test_cells_run_on_the_clusters_workers(cluster):
@@ -90,3 +50,10 @@ def test_cli_sweep_on_the_cluster_gives_the_sequential_numbers(cluster, tmp_path
                 assert row[k] == v or (v != v and row[k] != row[k]), k
     assert f"--address {cluster}" in open(os.path.join(out, "sweep.md")).read()
     capsys.readouterr()
+
+
+def test_without_address_a_sweep_starts_ray_of_its_own_beside_a_cluster(cluster, monkeypatch):
+    # ray.init() alone would join the running cluster (RAY_ADDRESS) and refuse num_cpus
+    monkeypatch.setenv("RAY_ADDRESS", cluster)
+    out = run_cells(sweep_cells.where, [(0,), (1,), (2,)], 2, backend="ray")
+    assert [r["x"] for r in out] == [0, 1, 2]

@@ -165,7 +165,8 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument(
         "--address",
         default=None,
-        help="run the cells on this Ray cluster (auto, or ray://host:10001) instead",
+        help="run the cells on this Ray cluster (host:port, auto, or ray://host:10001) "
+        "instead of a local Ray instance of their own (RAY_ADDRESS is not read)",
     )
     bench.add_argument(
         "--on-failure",

@@ -153,7 +153,8 @@ def register_cli(subparsers: Any) -> None:
     p.add_argument(
         "--address",
         default=None,
-        help="join this Ray cluster (auto, or ray://host:10001) instead of starting one",
+        help="join this Ray cluster (host:port, auto, or ray://host:10001) instead of "
+        "starting one of its own (RAY_ADDRESS is not read)",
     )
     p.add_argument("--backend", default="auto", choices=BACKENDS, help="how the cells run")
     p.add_argument("--out", default=os.path.join("vpf_gym_out", "sweep"), help="output folder")

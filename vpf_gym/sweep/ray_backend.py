@@ -1,10 +1,11 @@
 """The Ray backend of :func:`vpf_gym.sweep.run_cells`: one Ray task per cell.
 
 Local by default: Ray is started in this process with ``num_cpus=workers`` (one CPU per
-task, so ``workers`` cells run at once) and shut down after; with ``address`` the
-sweep joins that cluster. A Ray session that is already initialised is used as it is
-and left running. Ray's own output stays out of the terminal: no dashboard, worker
-logs not forwarded to the driver, Ray's loggers at ERROR.
+task, so ``workers`` cells run at once) and shut down after, even if a cluster runs on
+this machine or ``RAY_ADDRESS`` is set; with ``address`` the sweep joins that cluster. A
+Ray session that is already initialised is used as it is and left running. Ray's own
+output stays out of the terminal: no dashboard, worker logs not forwarded to the driver,
+Ray's loggers at ERROR.
 
 A local Ray instance takes about a second to stop: Ray waits for each of its processes
 to exit in turn. Inside :func:`background_shutdown` (``vpf-gym`` runs every command in
@@ -87,7 +88,10 @@ def ray_session(workers: int, address: str | None = None) -> Iterator[Any]:
         ray.init(address=address, **quiet)
     else:
         with _driver_path():
-            ray.init(num_cpus=workers, include_dashboard=False, **quiet)
+            # "local": a new instance of our own even when a cluster started with `ray
+            # start` runs here or RAY_ADDRESS is set (ray.init() would join it instead,
+            # and refuse num_cpus); joining one is what `address` is for.
+            ray.init(address="local", num_cpus=workers, include_dashboard=False, **quiet)
     try:
         yield ray
     finally:
