@@ -33,20 +33,20 @@ JUMP = 1e-3  # [rad/s] a command difference that no rounding explains
 
 def record_inputs(agent_name: str, speed: float, seed: int) -> tuple[list[tuple], Any]:
     """The controller inputs (x0, c, v, H) of one closed-loop episode, and its config."""
-    inputs: list[tuple] = []
-    solve = NMPCController.solve
-
-    def recording(self: NMPCController, x0: Any, c: Any, v: float, H: float) -> Any:
-        inputs.append((np.array(x0, float), np.array(c, float), v, H))
-        return solve(self, x0, c, v, H)
-
     env = gym.make("VisualPathFollow-v0", speed=speed, path="paper", obs_type="rgb")
     agent = make_agent(agent_name, env)
-    NMPCController.solve = recording  # type: ignore[method-assign]
+    controller = agent.controller
+    solve = controller.solve
+    inputs: list[tuple] = []
+
+    def recording(x0: Any, c: Any, v: float, H: float) -> Any:
+        inputs.append((np.array(x0, float), np.array(c, float), v, H))
+        return solve(x0, c, v, H)
+
+    controller.solve = recording  # this agent's controller only
     try:
         run_episode(env, agent, seed=seed)
     finally:
-        NMPCController.solve = solve  # type: ignore[method-assign]
         env.close()
     return inputs, agent.controller.config
 
