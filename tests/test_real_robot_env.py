@@ -305,7 +305,9 @@ def test_sim_camera_dry_run_needs_no_hardware_nor_operator(
             obs, _, terminated, truncated, info = env.step(np.array([-0.1], np.float32))
             assert not (terminated or truncated) and info["frame_fresh"]
         assert 0.0 < info["Z"] < 0.025
-        assert obs[0] == pytest.approx(info["Z"])
+        # the observation is the vision estimate of the last frame, the info the dry
+        # run's truth at the end of the step: they agree to the frame's age
+        assert obs[0] == pytest.approx(info["Z"], abs=2e-3)
     assert env.link.drive.snapshot().ref1 == 0.0  # type: ignore[attr-defined]
 
 

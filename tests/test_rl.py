@@ -286,7 +286,7 @@ def test_native_training_env_keeps_paths_and_follows_sb3_seeding():
     )
     o, _ = single.reset(seed=6)
     np.testing.assert_allclose(obs[1], o, atol=1e-6)
-    assert native.envs[1].path.length == pytest.approx(2.0)
+    assert native.scenes[1].path.length == pytest.approx(2.0)
     episodes = 0
     for _ in range(60):
         _, _, dones, infos = venv.step(np.full((3, 1), 1.0, np.float32))

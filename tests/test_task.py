@@ -6,6 +6,7 @@ import pytest
 
 import vpf_gym  # noqa: F401
 from vpf_gym.config import RewardConfig
+from vpf_gym.envs.ground_truth import horizon_truth
 from vpf_gym.envs.task import pose_on_path, reward_terms
 
 
@@ -34,7 +35,7 @@ def test_pose_on_path_gives_the_asked_errors(z, theta_r):
     base = env.unwrapped
     s = 0.9
     base.robot.reset(*pose_on_path(base.path, s, base.camera.H, z, theta_r))
-    truth = base._ground_truth(None)
+    truth = horizon_truth(base.path, base.robot.pose, base.camera, base.task.view_window)
     assert truth["Z"] == pytest.approx(z, abs=1e-6)
     assert truth["theta_r"] == pytest.approx(theta_r, abs=1e-6)
     assert truth["s"] == pytest.approx(s, abs=2e-3)

@@ -254,7 +254,7 @@ def test_shared_floor_and_reset_mask():
 
     vec = gym.make_vec("VisualPathFollow-v0", num_envs=3, obs_type="gray")
     obs, _ = vec.reset(seed=0)
-    floors = {id(env.floor) for env in vec.unwrapped.envs}
+    floors = {id(scene.floor) for scene in vec.unwrapped.scenes}
     assert len(floors) == 1  # one raster for a fixed path
     stepped, *_ = vec.step(np.zeros((3, 1), np.float32))
     again, _ = vec.reset(options={"reset_mask": np.array([True, False, False])})
@@ -324,13 +324,13 @@ def test_path_steps_keeps_a_random_path_and_its_floor_for_that_many_env_steps():
         max_episode_steps=3,
     )
     vec.reset(seed=0)
-    paths = [e.path for e in vec.unwrapped.envs]
+    paths = [e.path for e in vec.unwrapped.scenes]
     for _ in range(4):  # 3 steps, truncation, then the autoreset step
         vec.step(np.zeros((2, 1), np.float32))
-    assert [e.path for e in vec.unwrapped.envs] == paths, "3 of 4 steps spent"
+    assert [e.path for e in vec.unwrapped.scenes] == paths, "3 of 4 steps spent"
     for _ in range(4):
         vec.step(np.zeros((2, 1), np.float32))
-    assert all(e.path is not p for e, p in zip(vec.unwrapped.envs, paths, strict=True))
+    assert all(e.path is not p for e, p in zip(vec.unwrapped.scenes, paths, strict=True))
 
 
 def test_batched_warp_maps_equal_the_single_envs_bit_for_bit():

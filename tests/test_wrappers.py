@@ -1,5 +1,3 @@
-import types
-
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -17,40 +15,6 @@ def make(**kwargs):
     return gym.make("VisualPathFollow-v0", **kwargs)
 
 
-def legacy_step(self, action):
-    """VisualPathFollowEnv.step before the compute delay moved into the core (delay 0)."""
-    command = self._core.command(action)
-    a = command.action
-    total = self.robot.ticks_in(self.task.dt)
-    late = min(self.robot.ticks_in(0.0), total)
-    self.robot.advance_ticks(late)
-    self.robot.set_wheel_refs(*command.wheel_refs)
-    self.robot.advance_ticks(total - late)
-    self._steps += 1
-    self._trail.append(self.robot.pose[:2])
-    self._measure_velocity()  # the host's odometry over the period (added since)
-    truth = self._ground_truth(self._last)
-    prev_s = self._last["s"]
-    lost = not truth["visible"]
-    success = self._reached_end(truth, prev_s)
-    terminated = success or lost
-    w = self.task.reward
-    max_ds = 2.0 * self.robot_config.wheel_speed_max * self.task.dt
-    ds = float(np.clip(truth["s"] - prev_s, -max_ds, max_ds))
-    terms = {
-        "progress": w.progress * ds,
-        "lateral": -w.lateral * abs(truth["Z"]) / 0.1,
-        "heading": -w.heading * abs(truth["theta_r"]) / 0.8,
-        "action_change": -w.action_change * float(np.abs(a - self._core.prev_action).sum()),
-        "path_lost": -w.path_lost if (lost and not success) else 0.0,
-    }
-    self._core.prev_action = a
-    self._last = truth
-    obs = self._observe(truth)
-    info = self._info(truth, command, terms, success)
-    return obs, float(sum(terms.values())), terminated, False, info
-
-
 def assert_same_info(a, b):
     assert set(a) == set(b)
     for key in a:
@@ -58,37 +22,6 @@ def assert_same_info(a, b):
             assert np.array_equal(a[key], b[key]), key
         else:
             assert a[key] == b[key], key
-
-
-def test_zero_delay_step_is_bit_for_bit_the_step_without_a_delay():
-    # Image noise and jitter draw from np_random every step: the random stream must match.
-    kwargs = dict(
-        path="s_curve",
-        action_type="unicycle",
-        randomization={"image_noise": 4.0, "camera_jitter": 0.003, "blur": 1.0},
-    )
-    new, old = make(**kwargs), make(**kwargs)
-    new.set_wrapper_attr("compute_delay", 0.35)
-    new.set_wrapper_attr("compute_delay", 0.0)
-    base = old.unwrapped
-    base.step = types.MethodType(legacy_step, base)
-    (obs_n, info_n), (obs_o, _) = new.reset(seed=3), old.reset(seed=3)
-    assert np.array_equal(obs_n, obs_o)
-    rng = np.random.default_rng(0)
-    for k in range(40):  # a noisy PD on the ground truth: follows the curve for a while
-        omega = -(4.0 * info_n["Z"] + 1.5 * info_n["theta_r"]) + rng.normal(0.0, 0.1)
-        action = np.array([rng.uniform(0.3, 0.8), np.clip(omega, -1, 1)], np.float32)
-        obs_n, r_n, term_n, _, info_n = new.step(action)
-        obs_o, r_o, term_o, _, info_o = old.step(action)
-        assert np.array_equal(obs_n, obs_o)
-        assert r_n == r_o and term_n == term_o
-        assert info_n["compute_delay"] == 0.0 and info_n["frames_dropped"] == 0
-        assert info_n["skipped_frames"] == []
-        assert_same_info({k: v for k, v in info_n.items() if k not in NEW_INFO_KEYS}, info_o)
-        if term_n:
-            break
-    assert k > 20
-    assert np.array_equal(new.unwrapped.np_random.random(3), base.np_random.random(3))
 
 
 def test_compute_delay_is_a_validated_property_settable_through_wrappers():

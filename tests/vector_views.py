@@ -140,11 +140,11 @@ class SubEnvView(gym.Env):
     # The viewed sub-env's random stream (Gymnasium's checkers read env._np_random).
     @property  # type: ignore[override]
     def _np_random(self) -> np.random.Generator | None:
-        return self.vec.unwrapped.envs[self.index]._np_random
+        return self.vec.unwrapped.scenes[self.index].np_random
 
     @_np_random.setter
     def _np_random(self, value: np.random.Generator | None) -> None:
-        self.vec.unwrapped.envs[self.index]._np_random = value
+        self.vec.unwrapped.scenes[self.index].np_random = value
 
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
@@ -211,8 +211,8 @@ class SubEnvView(gym.Env):
 
     @property
     def path(self) -> Any:
-        return self.vec.unwrapped.envs[self.index].path
+        return self.vec.unwrapped.scenes[self.index].path
 
     @property
     def floor(self) -> Any:
-        return self.vec.unwrapped.envs[self.index].floor
+        return self.vec.unwrapped.scenes[self.index].floor

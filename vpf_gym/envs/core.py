@@ -1,12 +1,18 @@
-"""The task core both envs are thin shells over: one validation, spaces, commands,
-observations, the vision estimate and the reward.
+"""The task core: the one step loop of every env, over a backend.
 
-:class:`TaskCore` is built by :class:`~vpf_gym.envs.visual_path_follow.VisualPathFollowEnv`
-(the simulated backend: pymunk robot, floor raster, ground truth) and by
-:class:`~vpf_gym.real.robot_env.RealRobotEnv` (the real backend: a link, a camera
-source). Each backend supplies per step the camera image, the measured (v, omega) and
-what it knows of the path; the core turns those into the observation and the reward
-terms the same way on both, so an agent cannot tell the backends apart by the API.
+:class:`TaskCore` owns the episode, after highway-env's template step: the action as a
+command; the compute delay and the frames it drops; the backend's advance and
+measurement; odometry; the vision estimate; progress, termination and truncation; the
+reward; and the report as :mod:`~vpf_gym.envs.step_info` columns. The envs are thin
+shells over it: :class:`~vpf_gym.envs.visual_path_follow.VisualPathFollowEnv` (one
+simulated robot), :class:`~vpf_gym.envs.vector.VisualPathFollowVectorEnv` (N of them in
+array state) and :class:`~vpf_gym.real.robot_env.RealRobotEnv` (a link and a camera),
+each with its :class:`~vpf_gym.envs.backend.Backend`. The core is written over N rows
+(N = 1 for the single env and the robot), so the vector env's sub-env i computes
+exactly what a single env computes.
+
+Where the robot must differ, because it has no ground truth, the backend says so once
+(``Backend.has_truth``) and :meth:`TaskCore._period` reads it in one place.
 """
 
 from __future__ import annotations
@@ -18,10 +24,21 @@ from typing import Any
 import numpy as np
 
 from vpf_gym.config import RobotConfig, TaskConfig, check_range
-from vpf_gym.envs.actions import WheelCommand, make_action_type
-from vpf_gym.envs.observations import Observation, make_observation_type
+from vpf_gym.envs.actions import make_action_type
+from vpf_gym.envs.backend import Backend, Measurement
+from vpf_gym.envs.observations import make_observation_type
+from vpf_gym.envs.step_info import (
+    copy_info_rows,
+    frame_info,
+    info_columns,
+    put_step_info,
+)
 from vpf_gym.envs.task import TaskSpec, reward_terms
 from vpf_gym.vision.camera import Camera
+from vpf_gym.vision.estimator import FeatureEstimator
+
+# floor(d / Ts) with this tolerance keeps 0.6 / 0.2 at 3 dropped frames
+DROP_TOLERANCE = 1e-9
 
 
 def checked_delay(owner: str, delay: float) -> float:
@@ -35,50 +52,14 @@ def checked_delay(owner: str, delay: float) -> float:
     return float(delay)
 
 
-class FeatureEstimator:
-    """The vision estimate of (Z, theta_r, c) from camera images, holding the last seen.
-
-    ``camera`` took the images; ``window`` [m, rad] is the calibrated (|Z|, |theta_r|)
-    view (:attr:`TaskConfig.view_window`). While the path is not visible the last
-    visible values are held (zeros before the first), as a controller on the robot
-    would; :attr:`visible` says whether the last image showed the path.
-    """
-
-    def __init__(self, camera: Camera, window: tuple[float, float] | None) -> None:
-        self.camera = camera
-        self.window = window
-        self.held = np.zeros(3)  # [m, rad, 1/m]
-        self.visible = False
-        self.last: Any = None  # the last PathFeatures
-
-    def reset(self) -> None:
-        self.held = np.zeros(3)
-        self.visible = False
-        self.last = None
-
-    def update(self, image: np.ndarray) -> Any:
-        """Run the vision module on ``image``; returns its ``PathFeatures``."""
-        from vpf_gym.vision.features import extract  # compiled front end, loaded on use
-
-        f = extract(image, self.camera, window=self.window)
-        self.last = f
-        self.visible = bool(f.visible and math.isfinite(f.Z) and math.isfinite(f.theta_r))
-        if self.visible:
-            c = f.curvature if math.isfinite(f.curvature) else self.held[2]
-            self.held = np.array([f.Z, f.theta_r, c])
-        return f
-
-
 class TaskCore:
-    """Validation, spaces, commands, observations and reward of one task.
+    """Spaces, commands, the step loop, observations and reward of one task over N rows.
 
     ``task`` and ``robot`` are the validated configurations, ``camera`` the camera
     model (simulated or calibrated), ``obs_type`` / ``action_type`` the names of
-    :mod:`vpf_gym.envs.observations` / :mod:`vpf_gym.envs.actions`. ``owner`` names the
-    env in error messages; ``has_truth`` False for a backend without ground truth
-    (it then refuses the ``state`` observation). ``compute_delay`` [s] is the delay from
-    a frame to its action taking effect (initially ``task.compute_delay``): how a
-    backend applies it is its own (the simulator in ticks, the robot by waiting).
+    :mod:`vpf_gym.envs.observations` / :mod:`vpf_gym.envs.actions`, ``backend`` the
+    world, ``owner`` names the env in error messages. ``compute_delay`` [s] is the
+    delay from a frame to its action taking effect (initially ``task.compute_delay``).
     """
 
     def __init__(
@@ -89,19 +70,20 @@ class TaskCore:
         obs_type: str,
         action_type: str,
         owner: str,
-        has_truth: bool = True,
+        backend: Backend,
     ) -> None:
         if task.speed > robot.v_max:
             raise ValueError(
                 f"{owner}: speed must be in [0, robot.v_max = {robot.v_max}] m/s, got {task.speed}"
             )
         self.task, self.robot, self.camera, self.owner = task, robot, camera, owner
-        if obs_type == "state" and not has_truth:
+        if obs_type == "state" and not backend.has_truth:
             raise ValueError(
                 f"{owner}: obs_type 'state' is the simulator's ground truth, which this "
                 "backend does not have; use 'features' (the vision estimate), 'rgb', "
                 "'gray' or 'dict'"
             )
+        self.backend = backend
         self.action = make_action_type(action_type, robot, task.speed)
         self.obs = make_observation_type(obs_type, (camera.height, camera.width), robot)
         self.spec = TaskSpec(
@@ -115,18 +97,25 @@ class TaskCore:
         )
         self.action_space = self.action.space()
         self.observation_space = self.obs.space()
-        self.estimator = FeatureEstimator(camera, task.view_window)
-        self.prev_action = np.zeros(self.action_space.shape)
         self.compute_delay = task.compute_delay
-
-    def start(self) -> None:
-        """A new episode: at rest, nothing seen yet."""
-        self.prev_action = np.zeros(self.action_space.shape)
-        self.estimator.reset()
-
-    def command(self, action: Any) -> WheelCommand:
-        """The action as wheel references; raises ``ValueError`` if not finite."""
-        return self.action.to_command(action)
+        n = self.num = backend.num
+        self.estimators = [FeatureEstimator(camera, task.view_window) for _ in range(n)]
+        # Per row, zeroed by begin(): periods Ts run, P_r's arc length [m] (true, or
+        # integrated from odometry), the last action, the command driving the wheels
+        # (v [m/s], omega [rad/s], wheel refs [rad/s] (2, N)), the encoder angles [rad]
+        # at the last frame, the odometry (v [m/s], omega [rad/s]) over the last period,
+        # and consecutive frames without the path.
+        self.steps = np.zeros(n, dtype=np.int64)
+        self.prev_s = np.zeros(n)
+        self.prev_action = np.zeros((n, self.action_space.shape[0]))
+        self.command = (np.zeros(n), np.zeros(n), np.zeros((2, n)))
+        self.odometry = np.zeros((2, n))
+        self.measured = np.zeros((2, n))
+        self.lost = np.zeros(n, dtype=np.int64)
+        self.path_length = np.full(n, np.nan)  # [m] from the truth; NaN: unknown
+        # The vision estimate runs on every fresh frame where the episode or the info
+        # needs it (the robot); the simulator runs it only for the observation.
+        self._sees = not (backend.has_truth and backend.reports_truth)
 
     @property
     def compute_delay(self) -> float:
@@ -137,39 +126,235 @@ class TaskCore:
     def compute_delay(self, delay: float) -> None:
         self._compute_delay = checked_delay(self.owner, delay)
 
-    def estimate(self, image: np.ndarray) -> Any:
-        """Run the vision estimate on a new camera frame; returns its ``PathFeatures``."""
-        return self.estimator.update(image)
+    def new_columns(self) -> dict[str, Any]:
+        """Zeroed info columns of the N rows, with the backend's extra keys."""
+        return info_columns(self.num, self.backend.extra_info)
 
-    def observe(
+    # ------------------------------------------------------------------ episodes
+    def begin(self, rows: np.ndarray, obs: Any, cols: dict[str, Any]) -> None:
+        """The backend has placed the robots of ``rows`` (N,) bool for a new episode:
+        zero their state and write their first observation into ``obs`` and their
+        reset info into ``cols`` (no STEP_KEYS, empty reward terms)."""
+        m = self.backend.measure(rows)
+        for i in np.nonzero(rows)[0]:
+            self.estimators[i].reset()
+        self.steps[rows] = 0
+        self.prev_action[rows] = 0.0
+        for part in self.command:
+            part[..., rows] = 0.0
+        self.odometry[:, rows] = m.angles[:, rows]
+        self.measured[:, rows] = 0.0
+        self.lost[rows] = 0
+        self.prev_s[rows] = m.truth["s"][rows] if m.truth is not None else 0.0
+        if m.truth is not None:
+            self.path_length[rows] = m.truth["length"][rows]
+        if self._sees:
+            self._estimate(rows & m.fresh)
+        period = self._columns(m, rows, self.prev_s, np.zeros(self.num, dtype=bool), None)
+        copy_info_rows(cols, period, rows)
+        self._observe(obs, m, rows)
+
+    def step(
+        self, actions: np.ndarray, rows: np.ndarray, obs: Any
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+        """Step the rows ``rows`` (N,) bool with the clipped actions (N, n).
+
+        The agent was busy for d = :attr:`compute_delay`: the floor(d / Ts) frames
+        captured meanwhile are dropped (whole periods on the previous command, rewards
+        summed, each frame's info in ``skipped_frames``; an episode that ends among
+        them ends there), then the new command takes effect d mod Ts into the next
+        period. Writes the rows' observations into ``obs``; returns (reward (N,),
+        terminated (N,), truncated (N,), info columns) with zeros outside ``rows``.
+        """
+        n, dt, delay = self.num, self.task.dt, self._compute_delay
+        command = self.action.batch_command(actions)
+        running = rows.copy()  # the rows whose step has not ended yet
+        dropped = math.floor(delay / dt + DROP_TOLERANCE)
+        switch = max(delay - dropped * dt, 0.0)
+        reward = np.zeros(n)
+        terminated = np.zeros(n, dtype=bool)
+        truncated = np.zeros(n, dtype=bool)
+        skipped: list[list[dict[str, Any]]] = [[] for _ in range(n)] if dropped else []
+        cols: dict[str, Any] | None = None  # the columns of rows that ended already
+        for _ in range(dropped):
+            if not running.any():
+                break
+            self.backend.advance(None, 0.0, running)
+            m = self.backend.measure(running)
+            # The previous action again: no action change within dropped frames.
+            period, r, ended, cut = self._period(m, self.prev_action, running, self.command)
+            reward[running] += r[running]
+            ended, cut = ended & running, cut & running
+            if (ended | cut).any():  # these episodes ended before the new command
+                if cols is None:
+                    cols = self.new_columns()
+                self._observe(obs, m, ended | cut)
+                copy_info_rows(cols, period, ended | cut)
+                terminated |= ended
+                truncated |= cut & ~ended
+                running &= ~(ended | cut)
+            for i in np.nonzero(running)[0]:
+                skipped[i].append(frame_info(period, int(i)))
+        if running.any():
+            self.backend.advance(command[2], switch, running)
+            for mine, new in zip(self.command, command, strict=True):
+                mine[..., running] = new[..., running]
+            m = self.backend.measure(running)
+            period, r, ended, cut = self._period(m, actions, running, command)
+            reward[running] += r[running]
+            terminated |= ended & running
+            truncated |= cut & ~ended & running
+            self._observe(obs, m, running)
+            if cols is None:
+                cols = period  # every row that stepped ended its step here
+            else:
+                copy_info_rows(cols, period, running)
+        if cols is None:  # every row ended among the dropped frames, or none stepped
+            cols = self.new_columns()
+        put_step_info(cols, rows, delay, skipped)
+        if (terminated | truncated).any():
+            self.backend.end_episode(terminated | truncated)
+        return reward, terminated, truncated, cols
+
+    # ------------------------------------------------------------------ one period
+    def _period(
         self,
-        image: np.ndarray | None,
-        measured: tuple[float, float],
-        truth: tuple[float, float, float] | None = None,
-    ) -> Observation:
-        """The observation of one frame.
+        m: Measurement,
+        action: np.ndarray,
+        rows: np.ndarray,
+        command: tuple[np.ndarray, ...],
+    ) -> tuple[dict[str, Any], np.ndarray, np.ndarray, np.ndarray]:
+        """Close one period Ts of ``rows`` (N,) bool driven by ``action`` (N, n) and
+        ``command``: odometry, vision (without truth), progress, the end, reward.
 
-        ``image`` as :attr:`ObservationType.image` asks for (None if it asks for none),
-        ``measured`` the odometry (v [m/s], omega [rad/s]), ``truth`` the true
-        (Z, theta_r, c) for a ``state`` observation. The ``features`` are the
-        estimator's (:meth:`estimate` the frame first).
+        Returns the period's info columns (all rows; the caller keeps those of
+        ``rows``), the reward (N,), whether each episode ended (terminated, N) and
+        whether it must be cut short (a backend fault, N). The state of the rows
+        outside ``rows`` is left as it was.
         """
-        features = np.array([*self.estimator.held, *measured]) if self.obs.estimate else None
-        state = np.array([*truth, *measured]) if truth is not None else None
-        return self.obs.observe(image, features, state)
+        n, dt, cfg = self.num, self.task.dt, self.robot
+        self.steps[rows] += 1
+        # Odometry: encoder angles differenced over the period, eqs 2-3.
+        with np.errstate(divide="ignore", invalid="ignore"):  # rows not measured
+            rates = (m.angles - self.odometry) / m.elapsed
+        v1, v2 = cfg.wheel_radius * rates[0], cfg.wheel_radius * rates[1]
+        measured = np.stack([0.5 * (v1 + v2), (v1 - v2) / cfg.track_width])
+        self.measured[:, rows] = measured[:, rows]
+        self.odometry[:, rows] = m.angles[:, rows]
 
-    def reward(
-        self, progress: float, Z: float, theta_r: float, action: np.ndarray, lost: bool
-    ) -> dict[str, float]:
-        """The step's reward terms (:func:`reward_terms`); remembers ``action``.
-
-        ``progress`` [m] P_r advanced, ``Z`` [m] and ``theta_r`` [rad] after the step,
-        ``lost`` the path left the view, ``action`` the clipped normalised action that
-        drove the period.
-        """
-        change = float(np.abs(action - self.prev_action).sum())
-        self.prev_action = action
+        prev_s = self.prev_s
+        seen = m.fresh & rows
+        if self._sees:
+            self._estimate(seen)
+        if m.truth is not None:
+            # The simulator (and a dry run) knows P_r: progress and the end from it.
+            truth = m.truth
+            s, visible = truth["s"], truth["visible"]
+            z, theta_r = truth["Z"], truth["theta_r"]
+            length = truth["length"]
+            success = (s >= length - self.task.end_tolerance) & (prev_s >= 0.5 * length)
+            # A jump of P_r between branches of a self-crossing path is not progress.
+            max_ds = 2.0 * cfg.wheel_speed_max * dt
+            ds = np.clip(s - prev_s, -max_ds, max_ds)
+            seen = np.ones(n, dtype=bool)  # the truth is known at every period
+        else:
+            # The robot has no map of the tape: P_r's progress is estimated from the
+            # speed along it, the path is lost by the vision estimate on fresh frames,
+            # and an episode never succeeds.
+            held = np.array([e.held for e in self.estimators]).T
+            z, theta_r = held[0], held[1]
+            visible = np.array([e.visible for e in self.estimators])
+            ds = self.measured[0] * np.cos(theta_r) * dt
+            s = prev_s + ds
+            success = np.zeros(n, dtype=bool)
+        self.lost = np.where(seen & rows, np.where(visible, 0, self.lost + 1), self.lost)
+        lost = self.lost >= self.backend.lost_frames
+        change = np.abs(action - self.prev_action).sum(axis=1)
         terms = reward_terms(
-            self.task.reward, self.spec.reward_scale, progress, Z, theta_r, change, lost
+            self.task.reward,
+            self.spec.reward_scale,
+            ds,
+            z,
+            theta_r,
+            change,
+            lost & ~success,
         )
-        return terms  # type: ignore[return-value]
+        reward = np.zeros(n)
+        for values in terms.values():
+            reward = reward + values
+        self.prev_s[rows] = s[rows]
+        self.prev_action[rows] = action[rows]
+        cols = self._columns(m, rows, s, success, command, terms)
+        cut = m.fault != ""
+        return cols, reward, success | lost, cut
+
+    def _columns(
+        self,
+        m: Measurement,
+        rows: np.ndarray,
+        s: np.ndarray,
+        success: np.ndarray,
+        command: tuple[np.ndarray, ...] | None,
+        terms: dict[str, np.ndarray] | None = None,
+    ) -> dict[str, Any]:
+        """The info columns of one period (or a reset, with ``command`` None)."""
+        cols = self.new_columns()
+        if m.truth is not None and self.backend.reports_truth:
+            truth = m.truth
+            for key in ("Z", "theta_r", "curvature"):
+                cols[key][:] = truth[key]
+            cols["path_visible"][:] = truth["visible"]
+        else:
+            held = np.array([e.held for e in self.estimators]).T
+            cols["Z"][:], cols["theta_r"][:], cols["curvature"][:] = held
+            cols["path_visible"][:] = m.fresh & np.array([e.visible for e in self.estimators])
+        cols["s"][:] = s
+        cols["progress"][:] = s / self.path_length
+        cols["v"][:], cols["omega"][:] = self.measured
+        cols["wheel_speeds"][:] = m.wheel_speeds.T
+        cols["is_success"][:] = success
+        if command is not None:
+            cols["v_cmd"][:], cols["omega_cmd"][:] = command[0], command[1]
+            cols["wheel_refs"][:] = command[2].T
+        cols["pose"][:] = m.pose
+        cols["time"][:] = self.steps * self.task.dt
+        if terms is not None:
+            for name, values in terms.items():
+                cols["reward_terms"][name][:] = values
+        for key, values in m.extra.items():
+            cols[key][:] = values
+        if "lost_count" in cols:  # a backend that reports it (the robot)
+            cols["lost_count"][:] = self.lost
+        return cols
+
+    # ------------------------------------------------------------------ observations
+    def _estimate(self, rows: np.ndarray) -> None:
+        """Run the vision estimate on the rows' current camera frames."""
+        if not rows.any():
+            return
+        images = self.backend.images(rows, gray=self.obs.image == "gray")
+        for i, image in images.items():
+            self.estimators[i].update(image)
+
+    def _observe(self, obs: Any, m: Measurement, rows: np.ndarray) -> None:
+        """Write the observations of ``rows`` (N,) bool at measurement ``m`` into ``obs``."""
+        spec = self.obs
+        if spec.name == "state":
+            assert m.truth is not None  # refused in __init__ without truth
+            truth = m.truth
+            vector = np.stack(
+                [truth["Z"], truth["theta_r"], truth["curvature"], *self.measured], axis=1
+            ).astype(np.float32)
+            obs[rows] = np.clip(vector[rows], spec.vector_space.low, spec.vector_space.high)
+            return
+        images = self.backend.images(rows, gray=spec.image == "gray")
+        for i, image in images.items():
+            if spec.estimate and not self._sees:
+                self.estimators[i].update(image)
+            features = np.array([*self.estimators[i].held, *self.measured[:, i]])
+            o = spec.observe(image, features, None)
+            if isinstance(obs, dict):
+                for key in obs:
+                    obs[key][i] = o[key]
+            else:
+                obs[i] = o

@@ -2,61 +2,53 @@
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping, Sequence
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
+from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from vpf_gym.config import CameraConfig, RandomizationConfig, RobotConfig, TaskConfig
-from vpf_gym.envs.batch_truth import HorizonBatch
-from vpf_gym.envs.batch_world import RobotBatch, ScalarRobots
-from vpf_gym.envs.core import checked_delay
-from vpf_gym.envs.ground import Floor
-from vpf_gym.envs.task import reward_terms
-from vpf_gym.envs.vector_io import (
+from vpf_gym.envs.core import TaskCore, checked_delay
+from vpf_gym.envs.scene import Scene
+from vpf_gym.envs.sim_backend import SCALAR_TICK_MAX, SimBackend
+from vpf_gym.envs.step_info import (
     copy_info_rows,
     copy_rows,
-    frame_info,
     gymnasium_infos,
-    info_columns,
     new_obs,
-    period_columns,
-    put_info,
-    put_obs,
-    put_step_info,
     sub_env_seeds,
 )
-from vpf_gym.envs.vector_observe import observe_rows
 from vpf_gym.envs.vector_render import SubEnvPictures
 from vpf_gym.envs.visual_path_follow import VisualPathFollowEnv
 
-# Up to this many sub-envs the robots run the scalar tick one by one (ScalarRobots):
-# below it NumPy's per-call cost makes the batched tick dearer (same trajectories).
-SCALAR_TICK_MAX = 12  # measured: scalar 1.5x faster at N = 8, equal at N = 16
 RENDER_MODES = ["rgb_array"]
+__all__ = ["SCALAR_TICK_MAX", "VisualPathFollowVectorEnv"]
 
 
 class VisualPathFollowVectorEnv(VectorEnv):
     """
     ## Description
 
-    ``num_envs`` copies of :class:`~vpf_gym.envs.visual_path_follow.VisualPathFollowEnv`
-    (read its docstring for the task, spaces, reward and episode end) stepped together:
-    the N robots are N bodies of one ``pymunk.Space`` (no shapes, so they never
-    collide) whose inner-loop tick (PID, motors, tyre forces, encoders) runs in NumPy
-    over all of them (:class:`~vpf_gym.envs.batch_world.RobotBatch`, bit-identical to
-    the single env's tick; up to ``SCALAR_TICK_MAX`` = 12 robots the scalar tick runs
-    per robot instead, which is faster there), and the ground truth at the horizon line
+    ``num_envs`` robots of :class:`~vpf_gym.envs.visual_path_follow.VisualPathFollowEnv`'s
+    task (read its docstring for the task, spaces, reward and episode end) stepped
+    together by the same task core (:class:`~vpf_gym.envs.core.TaskCore`, over N rows)
+    on the batched simulator (:class:`~vpf_gym.envs.sim_backend.SimBackend`): the N
+    robots are N bodies of one ``pymunk.Space`` (no shapes, so they never collide)
+    whose inner-loop tick (PID, motors, tyre forces, encoders) runs in NumPy over all
+    of them (:class:`~vpf_gym.envs.batch_world.RobotBatch`, bit-identical to the single
+    env's tick; up to ``SCALAR_TICK_MAX`` = 12 robots the scalar tick runs per robot
+    instead, which is faster there), and the ground truth at the horizon line
     (:class:`~vpf_gym.envs.batch_truth.HorizonBatch`), odometry, commands and reward
-    (:func:`~vpf_gym.envs.task.reward_terms`) are array operations too. Images are one
-    ``warpPerspective`` per sub-env through a floor raster shared by all sub-envs when
-    the floor does not vary (fixed path, no floor randomization); ``features`` also
-    runs the vision module per sub-env. Sub-env i behaves exactly like a single env
-    reset with seed ``seed + i``: its own path (``path="random"``), randomization,
+    are array operations too. Images are one ``warpPerspective`` per sub-env through a
+    floor raster shared by all sub-envs when the floor does not vary (fixed path, no
+    floor randomization); ``features`` also runs the vision module per sub-env. Each
+    sub-env's path, floor and random stream are its public
+    :class:`~vpf_gym.envs.scene.Scene`, ``env.scenes[i]``. Sub-env i behaves exactly
+    like a single env reset with seed ``seed + i``: its own path (``path="random"``), randomization,
     random stream and episode (``tests/test_vector_env.py`` checks it step by step);
     with ``path="random", path_steps=k`` each sub-env keeps its path (and floor raster)
     until k of its env steps were spent on it, as the single env does.
@@ -164,7 +156,8 @@ class VisualPathFollowVectorEnv(VectorEnv):
             )
         self.num_envs = n = int(num_envs)
         self.max_episode_steps = None if max_episode_steps is None else int(max_episode_steps)
-        kwargs = dict(
+        # The single env validates every argument (and names itself in the errors).
+        first = VisualPathFollowEnv(
             obs_type=obs_type,
             action_type=action_type,
             robot=robot,
@@ -173,44 +166,40 @@ class VisualPathFollowVectorEnv(VectorEnv):
             task=task,
             **task_fields,
         )
-        first = VisualPathFollowEnv(**kwargs)  # validates every argument
         self.task, self.robot_config = first.task, first.robot_config
-        self.envs = [first] + [VisualPathFollowEnv(**kwargs) for _ in range(n - 1)]
-        for env in self.envs[1:]:
-            env.path = first.path  # a fixed path is one object (random ones are redrawn)
-        self.camera, self.task_spec = first.camera, first.task_spec
+        self.randomization, self.camera = first.randomization, first.camera
         self.obs_type, self.action_type = obs_type, action_type
-        self._core = first._core
-        self._action = first._core.action
-        self._obs = first._core.obs
-        self.compute_delay = self.task.compute_delay
-        self.single_observation_space = first.observation_space
-        self.single_action_space = first.action_space
+        self.backend = SimBackend(
+            n,
+            self.task,
+            self.robot_config,
+            self.camera,
+            first.camera_config,
+            self.randomization,
+            batched=True,
+            pictures=render_mode is not None,
+        )
+        self._core = TaskCore(
+            self.task,
+            self.robot_config,
+            self.camera,
+            obs_type,
+            action_type,
+            type(self).__name__,
+            self.backend,
+        )
+        self.task_spec = self._core.spec
+        self.scenes: list[Scene] = self.backend.scenes
+        self.robots = self.backend.robots
+        self.single_observation_space = self._core.observation_space
+        self.single_action_space = self._core.action_space
         self.observation_space = batch_space(self.single_observation_space, n)
         self.action_space = batch_space(self.single_action_space, n)
         self.render_mode = render_mode
         self.metadata = {**self.metadata, "render_fps": 1.0 / self.task.dt}
-        self._pictures = SubEnvPictures(n, self.camera, self.robot_config) if render_mode else None
-
-        robots = ScalarRobots if n <= SCALAR_TICK_MAX else RobotBatch
-        self.robots: RobotBatch | ScalarRobots = robots(n, self.robot_config)
-        self.truth = HorizonBatch(n, self.camera, self.task.view_window)
-        rnd = first.randomization
-        self._floor_varies = first._random_path or rnd.floor_texture > 0 or rnd.line_width > 0
-        self._shared_floor: Floor | None = None
-        self._texel_maps = np.zeros((n, 3, 3))  # each sub-env's floor: world -> texel
-        # Per sub-env, zeroed by its reset: periods Ts run (info["time"]) and env steps
-        # taken (the time limit) in the episode, which differ once frames are dropped.
-        self._steps = np.zeros(n, dtype=np.int64)
-        self._elapsed = np.zeros(n, dtype=np.int64)
-        self._path_steps = np.zeros(n, dtype=np.int64)  # env steps on each random path
-        self._prev_s = np.zeros(n)  # [m]
-        self._prev_action = np.zeros((n, self.single_action_space.shape[0]))
-        # The command driving each robot, for the info of dropped frames: v [m/s],
-        # omega [rad/s], wheel refs [rad/s] (2, N); zero (at rest) after a reset.
-        self._command = (np.zeros(n), np.zeros(n), np.zeros((2, n)))
-        self._odometry = np.zeros((2, n))  # [rad] encoder angles at the last frame
-        self._measured = np.zeros((2, n))  # [m/s, rad/s] (v, omega) over the last period
+        self._pictures = SubEnvPictures(self.camera, self.robot_config) if render_mode else None
+        self._drawn = bool(self._core.obs.image) or self._pictures is not None
+        self._elapsed = np.zeros(n, dtype=np.int64)  # env steps per episode (time limit)
         self._autoreset = np.zeros(n, dtype=bool)
         self._obs_buffer: Any = None  # the last batch of observations
         self._last_cols: dict[str, Any] = {}  # the last info columns
@@ -231,12 +220,9 @@ class VisualPathFollowVectorEnv(VectorEnv):
             raise ValueError(f"reset_mask must be a bool array of shape ({n},), got {mask!r}")
         if not self._started and not mask.all():
             raise ValueError("the first reset() must reset every sub-env (no reset_mask)")
-        obs = self._new_obs()
-        cols = info_columns(self.num_envs)
-        for i in np.nonzero(mask)[0]:
-            o, info = self._reset_one(int(i), seeds[i], options or None)
-            put_obs(obs, int(i), o)
-            put_info(cols, int(i), info)
+        obs = new_obs(self.observation_space)
+        cols = self._core.new_columns()
+        self._reset_rows(mask, seeds, options or None, obs, cols)
         keep = ~mask
         if keep.any():
             copy_rows(obs, self._obs_buffer, keep)
@@ -249,73 +235,23 @@ class VisualPathFollowVectorEnv(VectorEnv):
         if not self._started:
             raise RuntimeError("call reset() before step(): no episode has started")
         n = self.num_envs
-        a = self._action.validate_batch(actions)
+        a = self._core.action.validate_batch(actions)
         if a.shape[0] != n:
             raise ValueError(
                 f"actions must have shape {self.action_space.shape} (one row per sub-env), "
                 f"got {np.shape(actions)}"
             )
-        command = self._action.batch_command(a)
         resetting = self._autoreset.copy()
         stepped = ~resetting
-        running = stepped.copy()  # the sub-envs whose step has not ended yet
         self._elapsed += stepped
-        self._path_steps += stepped
-        # As the single env: the agent was busy for d = compute_delay, so the floor(d / Ts)
-        # frames captured meanwhile are dropped (whole periods on the previous command),
-        # then the new command takes effect d mod Ts into the next period. The count is
-        # the same for every sub-env; only where an episode ends differs.
-        robots, dt, delay = self.robots, self.task.dt, self._compute_delay
-        total = robots.ticks_in(dt)
-        dropped = math.floor(delay / dt + 1e-9)  # the tolerance keeps 0.6 / 0.2 at 3
-        late = min(robots.ticks_in(max(delay - dropped * dt, 0.0)), total)
-        obs = self._new_obs()
-        reward = np.zeros(n)
-        terminated = np.zeros(n, dtype=bool)
-        skipped: list[list[dict[str, Any]]] = [[] for _ in range(n)] if dropped else []
-        ended_early: dict[str, Any] | None = None  # info columns of episodes ended there
-        for _ in range(dropped):
-            if not running.any():
-                break
-            robots.advance_ticks(total)
-            # The previous action again: no action change within dropped frames.
-            period, truth, r, ended = self._period(self._prev_action, running, self._command)
-            reward[running] += r[running]
-            ended &= running
-            if ended.any():  # these episodes ended before the new command took effect
-                if ended_early is None:
-                    ended_early = info_columns(n)
-                self._observe(obs, truth, period["pose"], ended)
-                copy_info_rows(ended_early, period, ended)
-                terminated |= ended
-                running &= ~ended
-            for i in np.nonzero(running)[0]:
-                skipped[i].append(frame_info(period, int(i)))
-        cols = ended_early
-        if running.any():
-            robots.advance_ticks(late)
-            robots.set_wheel_refs(command[2], mask=running)
-            robots.advance_ticks(total - late)
-            for mine, new in zip(self._command, command, strict=True):
-                mine[..., running] = new[..., running]
-            period, truth, r, ended = self._period(a, running, command)
-            reward[running] += r[running]
-            terminated |= ended & running
-            self._observe(obs, truth, period["pose"], running)
-            if cols is None:
-                cols = period  # every sub-env that stepped ended its step here
-            else:
-                copy_info_rows(cols, period, running)
-        if cols is None:  # every sub-env was reset, or ended among the dropped frames
-            cols = info_columns(n)
-        put_step_info(cols, stepped, delay, skipped)
+        self.backend.count_steps(stepped)
+        obs = new_obs(self.observation_space)
+        reward, terminated, _, cols = self._core.step(a, stepped, obs)
         truncated = np.zeros(n, dtype=bool)
         if self.max_episode_steps is not None:
             truncated = self._elapsed >= self.max_episode_steps
-        for i in np.nonzero(resetting)[0]:
-            o, info = self._reset_one(int(i), None, None)
-            put_obs(obs, int(i), o)
-            put_info(cols, int(i), info)
+        if resetting.any():
+            self._reset_rows(resetting, [None] * n, None, obs, cols)
         reward[resetting] = 0.0
         terminated[resetting] = False
         truncated[resetting] = False
@@ -337,7 +273,7 @@ class VisualPathFollowVectorEnv(VectorEnv):
             return None
         if not self._started:
             raise RuntimeError("call reset() before render(): there is no episode to draw")
-        return self._pictures.frames(self.envs, self._last_cols)
+        return self._pictures.frames(self.scenes, self._last_cols)
 
     def camera_images(self) -> tuple[np.ndarray, ...]:
         """Each sub-env's camera image, RGB uint8 (height, width, 3): the render insets,
@@ -354,8 +290,8 @@ class VisualPathFollowVectorEnv(VectorEnv):
             raise RuntimeError("call reset() first: there is no camera image yet")
         poses = self._last_cols["pose"]
         return tuple(
-            self._pictures.camera_image(i, env.floor, (poses[i, 0], poses[i, 1], poses[i, 2]))
-            for i, env in enumerate(self.envs)
+            scene.camera_image(self.camera, (poses[i, 0], poses[i, 1], poses[i, 2]))
+            for i, scene in enumerate(self.scenes)
         )
 
     @property
@@ -367,11 +303,11 @@ class VisualPathFollowVectorEnv(VectorEnv):
         inner-loop tick), the new one for the rest of the period; d >= Ts also drops
         floor(d / Ts) frames of every sub-env (listed in ``info["skipped_frames"]``).
         """
-        return self._compute_delay
+        return self._core.compute_delay
 
     @compute_delay.setter
     def compute_delay(self, delay: float) -> None:
-        self._compute_delay = checked_delay(type(self).__name__, delay)
+        self._core.compute_delay = checked_delay(type(self).__name__, delay)
 
     def close_extras(self, **kwargs: Any) -> None:
         # (also reached from VectorEnv.__del__ after an __init__ that raised: Gymnasium
@@ -379,112 +315,28 @@ class VisualPathFollowVectorEnv(VectorEnv):
         pictures = getattr(self, "_pictures", None)
         if pictures is not None:
             pictures.close()
-        for env in getattr(self, "envs", ()):
-            env.close()
 
     # ------------------------------------------------------------------ internals
-    def _reset_one(
-        self, i: int, seed: int | None, options: dict[str, Any] | None
-    ) -> tuple[Any, dict[str, Any]]:
-        """Reset sub-env i (its own path, floor recipe, start) and load it into the batch."""
-        env = self.envs[i]
-        drawn = self._obs.image or self._pictures is not None
-        if drawn and not self._floor_varies and env._floor_recipe is None:
-            # One raster for every sub-env: draw it once, hand it to the others.
-            env._new_floor_recipe(None)
-            if self._shared_floor is None:
-                self._shared_floor = env.floor
-            env._floor = self._shared_floor
-        env._path_steps_used = int(self._path_steps[i])  # path_steps: steps on its path
-        obs, info = env.reset(seed=seed, options=options)
-        self._path_steps[i] = env._path_steps_used
-        if self._obs.image:
-            self._texel_maps[i] = env.floor.world_to_texel
-        if self._pictures is not None:
-            self._pictures.start(i, env)
-        self.robots.reset(i, *env.robot.pose)
-        self.truth.set_path(i, env.path)
-        self._steps[i] = 0
-        self._elapsed[i] = 0
-        self._prev_s[i] = env._last["s"]
-        self._prev_action[i] = 0.0
-        for part in self._command:
-            part[..., i] = 0.0
-        self._odometry[:, i] = 0.0
-        self._measured[:, i] = 0.0
-        return obs, info
-
-    def _period(
-        self, action: np.ndarray, rows: np.ndarray, command: tuple[np.ndarray, ...]
-    ) -> tuple[dict[str, Any], dict[str, np.ndarray], np.ndarray, np.ndarray]:
-        """Close one period Ts of the sub-envs in ``rows`` (N,) bool, driven by ``action``
-        (N, n) and ``command`` (v, omega, wheel refs): the single env's ``_end_period``.
-
-        Returns the period's info columns and ground truth (all rows; the caller keeps
-        those of ``rows``), the reward (N,) and whether each episode ended (N,) bool.
-        The state of the sub-envs outside ``rows`` (episodes ended or being reset) is left
-        as it was; their robots tick on in the batch, but are reset before they count.
-        """
-        dt = self.task.dt
-        poses = self.robots.poses()
-        self._measure_velocity(rows)
-        truth = self.truth.compute(poses)
-        self._steps[rows] += 1
-        s, prev_s = truth["s"], self._prev_s
-        lengths = self.truth._length
-        success = (s >= lengths - self.task.end_tolerance) & (prev_s >= 0.5 * lengths)
-        lost = ~truth["visible"]
-        # A jump of P_r between branches of a self-crossing path is not progress.
-        max_ds = 2.0 * self.robot_config.wheel_speed_max * dt
-        ds = np.clip(s - prev_s, -max_ds, max_ds)
-        change = np.abs(action - self._prev_action).sum(axis=1)
-        terms = reward_terms(
-            self.task.reward,
-            self.task_spec.reward_scale,
-            ds,
-            truth["Z"],
-            truth["theta_r"],
-            change,
-            lost & ~success,
-        )
-        reward = np.zeros(self.num_envs)
-        for values in terms.values():
-            reward = reward + values
-        self._prev_s[rows] = s[rows]
-        self._prev_action[rows] = action[rows]
-        if self._pictures is not None:
-            self._pictures.moved(poses, rows)
-        cols = period_columns(
-            truth,
-            poses,
-            self.truth._length,
-            success,
-            self._measured,
-            self.robots.wheel_speeds,
-            command,
-            terms,
-            self._steps * dt,
-        )
-        return cols, truth, reward, success | lost
-
-    def _measure_velocity(self, rows: np.ndarray) -> None:
-        """The host's odometry of the sub-envs in ``rows``, as the single env's."""
-        angles = self.robots.measured_angles
-        rates = (angles - self._odometry) / self.task.dt
-        cfg = self.robot_config
-        v1, v2 = cfg.wheel_radius * rates[0], cfg.wheel_radius * rates[1]
-        measured = np.stack([0.5 * (v1 + v2), (v1 - v2) / cfg.track_width])
-        self._measured[:, rows] = measured[:, rows]
-        self._odometry[:, rows] = angles[:, rows]
-
-    def _observe(
-        self, obs: Any, truth: dict[str, np.ndarray], poses: np.ndarray, rows: np.ndarray
+    def _reset_rows(
+        self,
+        rows: np.ndarray,
+        seeds: list[int | None],
+        options: dict[str, Any] | None,
+        obs: Any,
+        cols: dict[str, Any],
     ) -> None:
-        """Write the observations of the sub-envs in ``rows`` (N,) bool into ``obs``."""
-        observe_rows(self, obs, truth, poses, rows)
-
-    def _new_obs(self) -> Any:
-        return new_obs(self.observation_space)  # every row is written before it is returned
+        """Start new episodes in ``rows``: each scene's own path, floor and start drawn
+        from its random stream (reseeded with ``seeds[i]`` where given), as the single
+        env's reset; then their first observations and infos into ``obs`` and ``cols``."""
+        for i in np.nonzero(rows)[0]:
+            scene, seed = self.scenes[i], seeds[i]
+            if seed is not None or scene.np_random is None:
+                scene.np_random, _ = seeding.np_random(seed)
+            if self._drawn:
+                self.backend.share_floor(int(i))  # one raster for every fixed floor
+            self.backend.reset(int(i), scene.rng, seed is not None, options)
+        self._elapsed[rows] = 0
+        self._core.begin(rows, obs, cols)
 
     def _finish(self, obs: Any, cols: dict[str, Any]) -> tuple[Any, dict[str, Any]]:
         """Remember the batch (for masked resets, render); it and the infos.

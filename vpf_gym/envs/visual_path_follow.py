@@ -2,31 +2,29 @@
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping
 from typing import TYPE_CHECKING, Any
 
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
+from gymnasium.vector.utils import batch_space
 
 from vpf_gym.config import CameraConfig, RandomizationConfig, RobotConfig, TaskConfig
-from vpf_gym.envs.actions import WheelCommand
 from vpf_gym.envs.core import TaskCore
-from vpf_gym.envs.ground import Floor, floor_recipe, perturb_image
-from vpf_gym.envs.ground_truth import horizon_truth, reached_end
-from vpf_gym.envs.observations import Observation
-from vpf_gym.envs.task import pose_on_path
+from vpf_gym.envs.ground import Floor
+from vpf_gym.envs.observations import DictObservation, Observation
+from vpf_gym.envs.scene import Scene
+from vpf_gym.envs.sim_backend import SimBackend
+from vpf_gym.envs.step_info import frame_info, new_obs, step_info
 from vpf_gym.envs.world import DiffDriveRobot
-from vpf_gym.kinematics import forward_kinematics
-from vpf_gym.paths import Path, make_path
+from vpf_gym.paths import Path
 from vpf_gym.vision.camera import Camera
 
 if TYPE_CHECKING:
     from vpf_gym.envs.rendering import TopDownRenderer
 
-FIXED_FLOOR_SEED = 0  # floor mottling of fixed paths: the same floor for every episode
-RESET_OPTIONS = ("start_s", "start_offset", "start_heading")  # reset(options=...) keys
+ONE = np.ones(1, dtype=bool)  # the single env is row 0 of the task core
 
 
 class VisualPathFollowEnv(gym.Env[Observation, np.ndarray]):
@@ -180,54 +178,52 @@ class VisualPathFollowEnv(gym.Env[Observation, np.ndarray]):
         self.metadata = {**self.metadata, "render_fps": 1.0 / self.task.dt}
 
         self.camera = Camera.from_config(self.camera_config)
+        self.backend = SimBackend(
+            1,
+            self.task,
+            self.robot_config,
+            self.camera,
+            self.camera_config,
+            self.randomization,
+            batched=False,
+            pictures=True,
+        )
         self._core = TaskCore(
-            self.task, self.robot_config, self.camera, obs_type, action_type, type(self).__name__
+            self.task,
+            self.robot_config,
+            self.camera,
+            obs_type,
+            action_type,
+            type(self).__name__,
+            self.backend,
         )
         self.action_type, self.obs_type = action_type, obs_type
         self.task_spec = self._core.spec  # what agents read: get_wrapper_attr("task_spec")
         self.action_space = self._core.action_space  # type: ignore[assignment]
         self.observation_space = self._core.observation_space
-
-        # A fixed path is built once; "random" draws a new one each reset.
-        self._random_path = isinstance(self.task.path, str) and self.task.path == "random"
-        self.path: Path = make_path(
-            self.task.path, np.random.default_rng(0), self.task.path_options
-        )
-        self.robot = DiffDriveRobot(self.robot_config)
-        self._floor: Floor | None = None
-        self._floor_recipe: tuple[float, float, int] | None = None  # width, texture, seed
+        self._batch_space = batch_space(self.observation_space, 1)
+        self.scene: Scene = self.backend.scenes[0]
+        self.robot: DiffDriveRobot = self.backend.robots.robots[0]  # type: ignore[union-attr]
         self._renderer: TopDownRenderer | None = None
-        self._last: dict[str, Any] = {}
-        self._observed_image: np.ndarray | None = None  # the last observed camera image
-        self._command: WheelCommand | None = None  # driving the wheels; None: at rest
-        self._path_steps_used = 0  # env steps on the current random path (path_steps)
+        self._last_info: dict[str, Any] | None = None  # of the last reset or step
+
+    @property
+    def path(self) -> Path:
+        """The path of the current episode (a new one per reset for ``path="random"``)."""
+        return self.scene.path
+
+    @property
+    def floor(self) -> Floor:
+        """The floor raster of the current path, drawn when an image first needs it."""
+        return self.scene.floor
 
     # ------------------------------------------------------------------ gym API
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[Observation, dict[str, Any]]:
         super().reset(seed=seed)
-        start = {k: getattr(self.task, k) for k in RESET_OPTIONS}
-        unknown = sorted(set(options or {}) - set(RESET_OPTIONS))
-        if unknown:
-            raise ValueError(
-                f"unknown reset option(s) {unknown}; allowed: {', '.join(RESET_OPTIONS)}"
-            )
-        start.update(options or {})
-        rng, rnd = self.np_random, self.randomization
-        # The floor is redrawn only when something about it is random. Its recipe is
-        # drawn now, so the random stream does not depend on whether images are used.
-        kept = self._floor_recipe is not None and self._path_steps_used < self.task.path_steps
-        new_path = self._random_path and (seed is not None or not kept)
-        varies = new_path or rnd.floor_texture > 0 or rnd.line_width > 0
-        if new_path:
-            self.path = make_path("random", rng, self.task.path_options)
-            self._path_steps_used = 0
-        if self._floor_recipe is None or varies:
-            self._new_floor_recipe(rng if varies else None)
-        z0 = start["start_offset"] + rng.uniform(-rnd.start_offset, rnd.start_offset)
-        th0 = start["start_heading"] + rng.uniform(-rnd.start_heading, rnd.start_heading)
-        return self.place(start["start_s"], z0, th0)
+        self.backend.reset(0, self.np_random, seed is not None, options)
+        return self._begin()
 
     def place(
         self, s: float, offset: float = 0.0, heading: float = 0.0
@@ -239,68 +235,40 @@ class VisualPathFollowEnv(gym.Env[Observation, np.ndarray]):
         current path and floor without redrawing them; returns ``(obs, info)`` like
         :meth:`reset`. Call :meth:`reset` once first.
         """
-        if self._floor_recipe is None:
+        if self._last_info is None:
             raise RuntimeError("call reset() before place()")
-        s0 = min(max(float(s), 0.0), self.path.length - self.task.end_tolerance)
-        self.robot.reset(*pose_on_path(self.path, s0, self.camera.H, offset, heading))
-        self._odometry_angles = self.robot.measured_angles
-        self._measured = (0.0, 0.0)  # [m/s, rad/s] at rest
-
-        self._core.start()
-        self._trail = [self.robot.pose[:2]]
-        self._steps = 0
-        truth = self._ground_truth(None)
-        self._last = truth
-        obs = self._observe(truth)
-        info = self._info(truth, None, {}, success=False)
-        if self.render_mode == "human":
-            self.render()
-        return obs, info
+        self.backend.place(0, s, offset, heading)
+        return self._begin()
 
     def step(self, action: np.ndarray) -> tuple[Observation, float, bool, bool, dict[str, Any]]:
-        if self._floor_recipe is None:
+        if self._last_info is None:
             raise RuntimeError("call reset() before step(): the episode has not started")
-        command = self._core.command(action)
-        self._path_steps_used += 1
-        if self._steps == 0:
-            self._command = None  # a new episode starts at rest
-        # The agent was busy for d = compute_delay: the floor(d / Ts) frames captured
-        # meanwhile are dropped (whole periods on the previous command), then the new
-        # command takes effect d mod Ts into the next period.
-        dt, delay = self.task.dt, self._core.compute_delay
-        total = self.robot.ticks_in(dt)
-        dropped = math.floor(delay / dt + 1e-9)  # the tolerance keeps 0.6 / 0.2 at 3
-        late = min(self.robot.ticks_in(max(delay - dropped * dt, 0.0)), total)
-        skipped: list[dict[str, Any]] = []
-        skipped_reward = 0.0
-        for _ in range(dropped):
-            self.robot.advance_ticks(total)
-            truth, terms, success, terminated = self._end_period(self._core.prev_action)
-            info = self._info(truth, self._command, terms, success)
-            if terminated:  # the episode ended before the new command took effect
-                obs = self._observe(truth)
-                self._add_delay_info(info, skipped)
-                if self.render_mode == "human":
-                    self.render()
-                return obs, skipped_reward + float(sum(terms.values())), True, False, info
-            skipped.append(info)
-            skipped_reward += float(sum(terms.values()))
-            if self.render_mode == "human":
-                self.render()
-        self.robot.advance_ticks(late)
-        self.robot.set_wheel_refs(*command.wheel_refs)
-        self.robot.advance_ticks(total - late)
-        self._command = command
-        truth, terms, success, terminated = self._end_period(command.action)
-        obs = self._observe(truth)
-        info = self._info(truth, command, terms, success)
-        self._add_delay_info(info, skipped)
+        actions = self._core.action.validate(action)[None, :]  # raises on NaN / inf
+        self.scene.np_random = self.np_random  # a user may have replaced the stream
+        self.backend.count_steps(ONE)
+        obs = new_obs(self._batch_space)
+        reward, terminated, _, cols = self._core.step(actions, ONE, obs)
+        info = self._last_info = step_info(cols, 0)
         if self.render_mode == "human":
             self.render()
-        reward = float(sum(terms.values()))
-        if skipped:
-            reward += skipped_reward
-        return obs, reward, terminated, False, info
+        return self._row(obs), float(reward[0]), bool(terminated[0]), False, info
+
+    def _begin(self) -> tuple[Observation, dict[str, Any]]:
+        """The first observation and info of an episode the backend has just placed."""
+        self.scene.np_random = self.np_random
+        obs, cols = new_obs(self._batch_space), self._core.new_columns()
+        self._core.begin(ONE, obs, cols)
+        info = self._last_info = frame_info(cols, 0)
+        info["reward_terms"] = {}
+        if self.render_mode == "human":
+            self.render()
+        return self._row(obs), info
+
+    @staticmethod
+    def _row(obs: Any) -> Observation:
+        if isinstance(obs, dict):  # in the observation type's order (image first)
+            return {key: obs[key][0] for key in DictObservation.keys}
+        return obs[0]
 
     @property
     def compute_delay(self) -> float:
@@ -317,43 +285,6 @@ class VisualPathFollowEnv(gym.Env[Observation, np.ndarray]):
     def compute_delay(self, delay: float) -> None:
         self._core.compute_delay = delay
 
-    def _end_period(
-        self, action: np.ndarray
-    ) -> tuple[dict[str, Any], dict[str, float], bool, bool]:
-        """Close one period Ts driven by ``action``: ground truth, reward terms, the end.
-
-        Returns ``(truth, reward_terms, success, terminated)``.
-        """
-        self._steps += 1
-        self._observed_image = None  # the robot moved: the last observation is stale
-        self._trail.append(self.robot.pose[:2])
-        self._measure_velocity()
-
-        truth = self._ground_truth(self._last)
-        prev_s = self._last["s"]
-        lost = not truth["visible"]
-        success = self._reached_end(truth, prev_s)
-
-        # A jump of P_r between branches of a self-crossing path is not progress.
-        max_ds = 2.0 * self.robot_config.wheel_speed_max * self.task.dt
-        ds = float(np.clip(truth["s"] - prev_s, -max_ds, max_ds))
-        terms = self._core.reward(ds, truth["Z"], truth["theta_r"], action, lost and not success)
-        self._last = truth
-        return truth, terms, success, success or lost
-
-    def _measure_velocity(self) -> None:
-        """The host's odometry: (v, omega) from the encoder counts over the last period."""
-        a1, a2 = self.robot.measured_angles
-        b1, b2 = self._odometry_angles
-        dt = self.task.dt
-        self._measured = forward_kinematics((a1 - b1) / dt, (a2 - b2) / dt, self.robot_config)
-        self._odometry_angles = (a1, a2)
-
-    def _add_delay_info(self, info: dict[str, Any], skipped: list[dict[str, Any]]) -> None:
-        info["compute_delay"] = self._core.compute_delay
-        info["frames_dropped"] = len(skipped)
-        info["skipped_frames"] = skipped
-
     def render(self) -> np.ndarray | None:
         """A top-down view of floor, path, trail and robot, with the camera image inset.
 
@@ -364,7 +295,8 @@ class VisualPathFollowEnv(gym.Env[Observation, np.ndarray]):
         if self.render_mode is None:
             gym.logger.warn("render() called without a render_mode; pass render_mode='rgb_array'")
             return None
-        if self._floor_recipe is None:
+        info = self._last_info
+        if info is None:
             raise RuntimeError("call reset() before render(): there is no episode to draw")
         from vpf_gym.envs.rendering import TopDownRenderer
 
@@ -374,9 +306,9 @@ class VisualPathFollowEnv(gym.Env[Observation, np.ndarray]):
             self._renderer = TopDownRenderer(
                 self.floor, self.path, self.robot_config, self.render_mode
             )
-        # camera_image() draws nothing from np_random: rendering never shifts the episode
+        truth = {"visible": info["path_visible"], "Z": info["Z"]}
         frame = self._renderer.draw(
-            self.robot.pose, self._trail, self.camera, self.camera_image(), self._last
+            self.robot.pose, self.scene.trail, self.camera, self.camera_image(), truth
         )
         return frame if self.render_mode == "rgb_array" else None
 
@@ -384,23 +316,6 @@ class VisualPathFollowEnv(gym.Env[Observation, np.ndarray]):
         if self._renderer is not None:
             self._renderer.close()
             self._renderer = None
-
-    # ------------------------------------------------------------------ internals
-    def _new_floor_recipe(self, rng: np.random.Generator | None) -> None:
-        """Draw tape width, floor texture and mottling seed; ``None``: the fixed floor."""
-        width = self.path.line_width or self.task.line_width
-        self._floor_recipe = floor_recipe(width, self.randomization, rng, FIXED_FLOOR_SEED)
-        self._floor = None
-
-    @property
-    def floor(self) -> Floor:
-        """The floor raster of the current path, drawn when an image first needs it."""
-        if self._floor is None:
-            if self._floor_recipe is None:
-                raise RuntimeError("call reset() first")
-            width, texture, seed = self._floor_recipe
-            self._floor = Floor(self.path, width, np.random.default_rng(seed), texture)
-        return self._floor
 
     def camera_image(self) -> np.ndarray:
         """The camera image at the current pose, RGB uint8 (height, width, 3); a copy.
@@ -413,77 +328,6 @@ class VisualPathFollowEnv(gym.Env[Observation, np.ndarray]):
         ``np_random``, so calling it (or :meth:`render`, whose inset it is) never changes
         the episode. Call :meth:`reset` first.
         """
-        image = self._observed_image
-        if image is None:
-            return self.floor.camera_image(self.camera, self.robot.pose)
-        if image.ndim == 2:  # a gray observation
-            return np.repeat(image[:, :, None], 3, axis=2)
-        return image.copy()
-
-    def _camera_image(
-        self, gray: bool, pose: tuple[float, float, float] | None = None
-    ) -> np.ndarray:
-        """The observed camera image at ``pose`` (default: the robot's), with the
-        configured camera jitter and photometric randomization drawn from np_random."""
-        rnd, rng = self.randomization, self.np_random
-        camera = self.camera
-        if rnd.camera_jitter > 0:
-            cfg = self.camera_config
-            camera = Camera.from_config(
-                cfg.replace(
-                    z=max(1e-3, cfg.z + rng.normal(0.0, rnd.camera_jitter)),
-                    tilt=float(np.clip(cfg.tilt + rng.normal(0.0, rnd.camera_jitter), 0.05, 1.5)),
-                )
-            )
-        if pose is None:
-            pose = self.robot.pose
-        image = self.floor.camera_image(camera, pose, gray=gray)
-        if rnd.image_noise or rnd.blur or rnd.brightness or rnd.contrast:
-            image = perturb_image(
-                image, rng, rnd.image_noise, rnd.blur, rnd.brightness, rnd.contrast
-            )
-        return image
-
-    def _observe(self, truth: dict[str, Any]) -> Observation:
-        kind = self._core.obs.image
-        image = self._camera_image(kind == "gray") if kind else None
-        if image is not None and self._core.obs.estimate:
-            self._core.estimate(image)
-        self._observed_image = image  # for camera_image() / render(), until the robot moves
-        true = (truth["Z"], truth["theta_r"], truth["curvature"])
-        return self._core.observe(image, self._measured, true)
-
-    def _ground_truth(self, previous: dict[str, Any] | None) -> dict[str, Any]:
-        """Z, theta_r, c and s at P_r (:func:`~vpf_gym.envs.ground_truth.horizon_truth`)."""
-        return horizon_truth(self.path, self.robot.pose, self.camera, self.task.view_window)
-
-    def _reached_end(self, truth: dict[str, Any], prev_s: float) -> bool:
-        return reached_end(self.path, truth["s"], prev_s, self.task.end_tolerance)
-
-    def _info(
-        self,
-        truth: dict[str, Any],
-        command: WheelCommand | None,
-        terms: Mapping[str, float],
-        success: bool,
-    ) -> dict[str, Any]:
-        v, omega = self._measured
-        x, y, theta = self.robot.pose
-        return {
-            "Z": truth["Z"],
-            "theta_r": truth["theta_r"],
-            "curvature": truth["curvature"],
-            "s": truth["s"],
-            "progress": truth["s"] / self.path.length,
-            "path_visible": truth["visible"],
-            "v": v,
-            "omega": omega,
-            "wheel_speeds": np.array(self.robot.wheel_speeds),
-            "is_success": bool(success),
-            "v_cmd": command.v if command else 0.0,
-            "omega_cmd": command.omega if command else 0.0,
-            "wheel_refs": np.array(command.wheel_refs if command else (0.0, 0.0)),
-            "pose": np.array([x, y, theta]),
-            "time": self._steps * self.task.dt,
-            "reward_terms": dict(terms),
-        }
+        if self._last_info is None:
+            raise RuntimeError("call reset() first")
+        return self.scene.camera_image(self.camera, self.robot.pose)

@@ -3,23 +3,23 @@
 from __future__ import annotations
 
 import logging
-import math
-import time
 import weakref
 from collections.abc import Mapping
 from typing import Any
 
-import cv2
 import gymnasium as gym
 import numpy as np
 from gymnasium.envs.registration import EnvSpec
+from gymnasium.vector.utils import batch_space
 
 from vpf_gym.config import RobotConfig, TaskConfig
 from vpf_gym.envs.core import TaskCore
-from vpf_gym.kinematics import forward_kinematics
+from vpf_gym.envs.observations import DictObservation
+from vpf_gym.envs.step_info import frame_info, new_obs, step_info
+from vpf_gym.real.backend import RobotBackend
 from vpf_gym.real.camera_choice import is_sim, load_camera, open_source
-from vpf_gym.real.camera_source import CameraError, Frame, FrameSource
-from vpf_gym.real.links import Link, SimLink, open_link
+from vpf_gym.real.camera_source import CameraError, FrameSource
+from vpf_gym.real.links import Link, open_link
 from vpf_gym.real.resets import ResetRoutine, SimReset, operator_reset, replay_reset
 from vpf_gym.real.safety import StopGuard
 from vpf_gym.recording import RecordingSource
@@ -65,10 +65,12 @@ class RealRobotEnv(gym.Env):
 
     ## Rewards
 
-    The simulated env's terms, with progress estimated from odometry
-    (``v cos(theta_r) dt``) since there is no ground truth: ``progress`` x that,
-    minus ``lateral`` x |Z| / 0.1 m, ``heading`` x |theta_r| / 0.8 rad,
-    ``action_change`` x |a_k - a_(k-1)|, and ``path_lost`` once on termination.
+    The simulated env's terms (the same task core computes them), with progress
+    estimated from odometry (``v cos(theta_r) Ts``) since there is no ground truth:
+    ``progress`` x that, minus ``lateral`` x |Z| / 0.1 m, ``heading`` x |theta_r| /
+    0.8 rad, ``action_change`` x |a_k - a_(k-1)|, and ``path_lost`` once on
+    termination. A dry run on the simulated link and camera knows its robot's pose on
+    the path, so there progress, the end of the path and success are the simulator's.
 
     ## Starting State
 
@@ -81,15 +83,21 @@ class RealRobotEnv(gym.Env):
 
     * terminated: the path was not found, or lay outside the calibrated window
       ``task.view_window`` (default the paper's |Z| <= 0.1 m, |theta_r| <= 0.8 rad), in
-      ``lost_frames`` consecutive fresh frames;
+      ``lost_frames`` consecutive fresh frames; in a dry run also when P_r reaches the
+      path's end (``is_success``), as in the simulator;
     * truncated: no valid wheel state for ``link_timeout`` [s] (``info["fault"] ==
       "link"``) or no fresh frame for ``camera_timeout`` [s] (``"camera"``); the robot
       is stopped. Use a ``TimeLimit`` wrapper for a step budget.
 
     ## Info
 
-    ``Z``, ``theta_r``, ``curvature``, ``path_visible``, ``v``, ``omega``,
-    ``wheel_speeds``, ``wheel_refs``, ``is_success`` (always False: no ground truth),
+    The simulator's keys (:data:`vpf_gym.envs.step_info.INFO_SCHEMA`): ``Z``,
+    ``theta_r``, ``curvature`` (the vision estimate), ``s`` (integrated from odometry),
+    ``progress`` (NaN: the path's length is unknown), ``path_visible``, ``v``, ``omega``
+    (odometry: encoder angles differenced over the link's time stamps), ``wheel_speeds``,
+    ``is_success`` (False: no ground truth), ``v_cmd``, ``omega_cmd``, ``wheel_refs``,
+    ``pose`` (NaN), ``time``, ``reward_terms``, the step's ``compute_delay``,
+    ``frames_dropped`` and ``skipped_frames``; then the robot's own:
     ``overrun`` [s] (how late the step's deadline was met), ``frame_age`` [s] (deadline
     minus capture time of the frame used), ``frame_fresh``, ``rtt`` [s], ``crc_errors``,
     ``link_timeouts``, ``io_errors``, ``reconnects``, ``dropped_frames`` (frames the
@@ -131,8 +139,7 @@ class RealRobotEnv(gym.Env):
     ``"paper"``; :class:`~vpf_gym.real.camera_source.SyntheticSource`) through the
     calibration, and the default reset routine puts the robot on the path at
     ``task.start_s`` with Z = ``task.start_offset`` (:class:`SimReset`) instead of
-    asking an operator. The dry run's path is ``env.sim_path``; its ``info`` also has the
-    simulated robot's ``pose`` (x, y, psi).
+    asking an operator. The dry run's path is ``env.sim_path``.
 
     ## Version History
 
@@ -188,19 +195,13 @@ class RealRobotEnv(gym.Env):
             if is_sim(camera) and calibration is None
             else load_camera(calibration)
         )
+        if obs_type == "state":
+            raise ValueError(
+                "RealRobotEnv: obs_type 'state' is the simulator's ground truth, which this "
+                "backend does not have; use 'features' (the vision estimate), 'rgb', "
+                "'gray' or 'dict'"
+            )
         self.action_type, self.obs_type = action_type, obs_type
-        self._core = TaskCore(
-            self.task,
-            self.robot_config,
-            self.camera,
-            obs_type,
-            action_type,
-            type(self).__name__,
-            has_truth=False,
-        )
-        self.action_space = self._core.action_space
-        self.observation_space = self._core.observation_space
-        self.task_spec = self._core.spec  # what agents read, as on the simulator
         self.lost_frames = lost_frames
         self.link_timeout = link_timeout
         self.camera_timeout = camera_timeout
@@ -217,6 +218,30 @@ class RealRobotEnv(gym.Env):
         except BaseException:
             self.link.close()
             raise
+        self.backend = RobotBackend(
+            self.link,
+            self.source,
+            self.camera,
+            self.task,
+            lost_frames,
+            link_timeout,
+            camera_timeout,
+            self.frame_timeout,
+            self.sim_path,
+        )
+        self._core = TaskCore(
+            self.task,
+            self.robot_config,
+            self.camera,
+            obs_type,
+            action_type,
+            type(self).__name__,
+            self.backend,
+        )
+        self.action_space = self._core.action_space
+        self.observation_space = self._core.observation_space
+        self._batch_space = batch_space(self.observation_space, 1)
+        self.task_spec = self._core.spec  # what agents read, as on the simulator
         if reset_routine is None and self.sim_path is not None:
             reset_routine = SimReset.on_path(
                 self.link.drive,  # type: ignore[attr-defined]
@@ -234,12 +259,7 @@ class RealRobotEnv(gym.Env):
         # not keep an abandoned env (and its link) alive
         ref = weakref.ref(self)
         self._guard = StopGuard(lambda: _stop_if_open(ref), signals=handle_sigint)
-        self._frame: Frame | None = None
-        self._lost = 0
-        self._deadline = time.monotonic()
-        self._last_fresh = time.monotonic()
-        self._steps = 0
-        self._frame_timeouts = 0
+        self._started = False
 
     @property
     def compute_delay(self) -> float:
@@ -247,9 +267,9 @@ class RealRobotEnv(gym.Env):
 
         On the robot the agent's own computing time is real already; a non-zero value
         (``task.compute_delay``, or ``env.set_wrapper_attr("compute_delay", d)``) holds
-        each command back by d more, to test an agent's margin. With d >= Ts steps
-        overrun and the camera's newest frame is used, so frames are dropped as on a
-        slow computer.
+        each command back by d more, to test an agent's margin. With d >= Ts the frames
+        captured meanwhile are dropped, floor(d / Ts) whole periods on the previous
+        command, as in the simulator.
         """
         return self._core.compute_delay
 
@@ -257,95 +277,55 @@ class RealRobotEnv(gym.Env):
     def compute_delay(self, delay: float) -> None:
         self._core.compute_delay = delay
 
-    # ------------------------------------------------------------------ construction
     # ------------------------------------------------------------------ gym API
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
         self.link.stop()
-        self._core.start()
+        self._started = False
         self.reset_routine(self)
-        deadline = time.monotonic() + self.reset_timeout
-        features = None
-        while time.monotonic() < deadline:
-            frame = self.source.read(timeout=min(0.5, max(0.0, deadline - time.monotonic())))
-            if frame is None:
-                continue
-            self._frame = frame
-            features = self._extract(frame.image)
-            if features.visible:
-                break
-        if self._frame is None:
+        estimator = self._core.estimators[0]
+        estimator.reset()
+        features = self.backend.wait_for_path(self.reset_timeout, estimator)
+        if self.backend.frame is None:
             raise ResetError(f"no camera frame within reset_timeout = {self.reset_timeout} s")
-        if features is None or not features.visible:
+        if features is None or not estimator.visible:
             reason = getattr(features, "reason", "")
             raise ResetError(
                 f"the path is not visible after the reset routine ({reason}); "
                 "place the robot so that the tape crosses the image centre row"
             )
-        self._lost = 0
-        self._steps = 0
-        now = time.monotonic()
-        self._deadline = now
-        self._last_fresh = now
-        self.link.latest_state()
-        info = self._info(features, None, now, fresh=True, overrun=0.0, fault="", terms={})
-        return self._observe(), info
+        obs, cols = new_obs(self._batch_space), self._core.new_columns()
+        self._core.begin(ONE, obs, cols)
+        self._started = True
+        info = frame_info(cols, 0)
+        info["reward_terms"] = {}
+        return _row(obs), info
 
     def step(self, action):
-        command = self._core.command(action)  # raises ValueError on NaN / inf
-        if self._core.compute_delay > 0:
-            time.sleep(self._core.compute_delay)  # the modelled compute time (property)
-        self.link.send_wheel_refs(*command.wheel_refs)
-        # Fixed-rate schedule on the monotonic clock; an overrun re-anchors the schedule
-        # instead of trying to catch up with a burst of short steps.
-        self._deadline += self.task.dt
-        now = time.monotonic()
-        overrun = max(0.0, now - self._deadline)
-        if overrun > 0:
-            self._deadline = now
-        else:
-            time.sleep(self._deadline - now)
-        frame = self.source.read(timeout=self.frame_timeout)
-        now = time.monotonic()
-        fresh = frame is not None
-        if fresh:
-            self._frame = frame
-            self._last_fresh = now
-        else:
-            self._frame_timeouts += 1
-        features = self._extract(self._frame.image) if fresh else None  # type: ignore[union-attr]
-        if features is not None:
-            self._lost = 0 if self._core.estimator.visible else self._lost + 1
-        self._steps += 1
-
-        state = self.link.latest_state()
-        fault = ""
-        if state is None or now - state.t > self.link_timeout:
-            fault = "link"
-        elif now - self._last_fresh > self.camera_timeout:
-            fault = "camera"
-        terminated = self._lost >= self.lost_frames
-        truncated = bool(fault)
-        if terminated or truncated:
-            self.link.stop()
-
-        v, _ = self._velocities()
-        z, theta_r, _ = self._core.estimator.held
-        # No map of the path here: P_r's progress is estimated from the speed along it.
-        progress = v * math.cos(theta_r) * self.task.dt
-        terms = self._core.reward(progress, z, theta_r, command.action, terminated)
-        info = self._info(features, command, now, fresh, overrun, fault, terms)
-        return self._observe(), float(sum(terms.values())), terminated, truncated, info
+        if not self._started:
+            raise RuntimeError(
+                "call reset() before step(): the robot has not been placed on the path"
+            )
+        actions = self._core.action.validate(action)[None, :]  # raises on NaN / inf
+        obs = new_obs(self._batch_space)
+        reward, terminated, truncated, cols = self._core.step(actions, ONE, obs)
+        return (
+            _row(obs),
+            float(reward[0]),
+            bool(terminated[0]),
+            bool(truncated[0]),
+            step_info(cols, 0),
+        )
 
     def camera_image(self) -> np.ndarray:
         """The last camera frame, RGB uint8 (height, width, 3) at the calibration's size."""
-        if self._frame is None:
+        if self.backend.frame is None:
             raise RuntimeError("call reset() first: no camera frame yet")
-        return self._image(gray=False).copy()
+        return self.backend.images(ONE, gray=False)[0].copy()
 
     def render(self):
-        if self.render_mode == "rgb_array" and self._frame is not None:
-            return self._image(gray=False)
+        if self.render_mode == "rgb_array" and self.backend.frame is not None:
+            return self.backend.images(ONE, gray=False)[0]
         return None
 
     def close(self) -> None:
@@ -359,79 +339,14 @@ class RealRobotEnv(gym.Env):
             self.source.close()
             self._guard.release()
 
-    # ------------------------------------------------------------------ helpers
-    def _image(self, gray: bool) -> np.ndarray:
-        assert self._frame is not None
-        image = self._frame.image
-        if image.shape[:2] != (self.camera.height, self.camera.width):
-            image = cv2.resize(
-                image, (self.camera.width, self.camera.height), interpolation=cv2.INTER_AREA
-            )
-        if gray:
-            return cv2.cvtColor(image, cv2.COLOR_RGB2GRAY)
-        return image
 
-    def _extract(self, image: np.ndarray):
-        if image.shape[:2] != (self.camera.height, self.camera.width):
-            image = cv2.resize(
-                image, (self.camera.width, self.camera.height), interpolation=cv2.INTER_AREA
-            )
-        return self._core.estimate(image)
+ONE = np.ones(1, dtype=bool)  # the robot is row 0 of the task core
 
-    def _velocities(self) -> tuple[float, float]:
-        state = self.link.latest_state()
-        if state is None:
-            return 0.0, 0.0
-        return forward_kinematics(state.speed1, state.speed2, self.robot_config)
 
-    def _observe(self):
-        kind = self._core.obs.image
-        image = self._image(kind == "gray") if kind else None
-        return self._core.observe(image, self._velocities())
-
-    def _info(
-        self,
-        features: Any,
-        command: Any,
-        now: float,
-        fresh: bool,
-        overrun: float,
-        fault: str,
-        terms: dict[str, float],
-    ) -> dict[str, Any]:
-        state = self.link.latest_state()
-        v, omega = self._velocities()
-        st = self.link.stats
-        z, theta_r, curvature = (float(x) for x in self._core.estimator.held)
-        info = {
-            "Z": z,
-            "theta_r": theta_r,
-            "curvature": curvature,
-            "path_visible": bool(features is not None and self._core.estimator.visible),
-            "v": v,
-            "omega": omega,
-            "wheel_speeds": np.array([state.speed1, state.speed2]) if state else np.zeros(2),
-            "wheel_refs": np.array(command.wheel_refs if command else (0.0, 0.0)),
-            "is_success": False,
-            "overrun": overrun,
-            "frame_age": now - self._frame.t if self._frame is not None else math.inf,
-            "frame_fresh": fresh,
-            "rtt": st.last_rtt,
-            "crc_errors": st.crc_errors + st.device_crc_errors,
-            "link_timeouts": st.timeouts,
-            "io_errors": st.io_errors,
-            "reconnects": st.reconnects,
-            "dropped_frames": self.source.dropped,
-            "frame_timeouts": self._frame_timeouts,
-            "lost_count": self._lost,
-            "fault": fault,
-            "time": self._steps * self.task.dt,
-            "reward_terms": dict(terms),
-        }
-        if isinstance(self.link, SimLink):  # a dry run knows where its robot is
-            snap = self.link.drive.snapshot()
-            info["pose"] = np.array([snap.x, snap.y, snap.psi])
-        return info
+def _row(obs: Any) -> Any:
+    if isinstance(obs, dict):  # in the observation type's order (image first)
+        return {key: obs[key][0] for key in DictObservation.keys}
+    return obs[0]
 
 
 def _stop_if_open(ref: weakref.ReferenceType[RealRobotEnv]) -> None:

@@ -1,9 +1,14 @@
-"""The vector env's batches: observation buffers and Gymnasium's dict-of-arrays infos.
+"""The one schema of what a step reports: ``StepInfo`` columns, ``info`` and batches.
 
-Info columns (:func:`info_columns`) hold one row per sub-env: the single env's keys as
-(N,) or (N, k) arrays, ``reward_terms`` a dict of (N,) arrays, and the step-only keys
-(:data:`STEP_KEYS`, which a single env's reset info lacks) with the mask ``_stepped`` of
-the sub-envs that have them; :func:`gymnasium_infos` turns them into Gymnasium's infos.
+Every env's ``info``, the vector env's dict-of-arrays infos, the trace columns of
+:mod:`vpf_gym.metrics` and the recordings come from here. A step's report is held as
+*columns*, one row per sub-env (the single env and the robot have one row):
+:data:`INFO_SCHEMA`'s keys as (N,) or (N, k) arrays, ``reward_terms`` a dict of (N,)
+arrays, a backend's extra keys (the robot's link and camera health) as further (N,)
+columns, and the step-only keys (:data:`STEP_KEYS`, which a reset's info lacks) with
+the mask ``_stepped`` of the sub-envs that have them. :func:`frame_info` turns a row
+into a single env's ``info`` dict, :func:`gymnasium_infos` the columns into
+Gymnasium's vector infos.
 """
 
 from __future__ import annotations
@@ -15,28 +20,28 @@ from typing import Any
 import numpy as np
 from gymnasium import spaces
 
-# The single env's info keys the vector env reports, as (N,) or (N, k) arrays, in the
-# single env's key order (VisualPathFollowEnv._info; a skipped frame's dict is built in it).
-INFO_KEYS = (
-    "Z",
-    "theta_r",
-    "curvature",
-    "s",
-    "progress",
-    "path_visible",
-    "v",
-    "omega",
-    "wheel_speeds",
-    "is_success",
-    "v_cmd",
-    "omega_cmd",
-    "wheel_refs",
-    "pose",
-    "time",
-)
+# Every env's info keys, in order: (shape of one row, dtype, meaning with its unit).
+INFO_SCHEMA: dict[str, tuple[tuple[int, ...], type, str]] = {
+    "Z": ((), float, "[m] lateral error at P_r (true; the robot: the vision estimate)"),
+    "theta_r": ((), float, "[rad] heading error at P_r"),
+    "curvature": ((), float, "[1/m] path curvature at P_r"),
+    "s": ((), float, "[m] arc length of P_r (the robot: integrated from odometry)"),
+    "progress": ((), float, "[-] s / path length (NaN where the length is unknown)"),
+    "path_visible": ((), bool, "the path crosses the horizon inside the view window"),
+    "v": ((), float, "[m/s] forward speed measured by odometry over the last period"),
+    "omega": ((), float, "[rad/s] yaw rate measured by odometry over the last period"),
+    "wheel_speeds": ((2,), float, "[rad/s] (right, left) wheel speeds"),
+    "is_success": ((), bool, "P_r reached the path's end"),
+    "v_cmd": ((), float, "[m/s] commanded forward speed"),
+    "omega_cmd": ((), float, "[rad/s] commanded yaw rate, after eq 41"),
+    "wheel_refs": ((2,), float, "[rad/s] (right, left) wheel references, eq 42"),
+    "pose": ((3,), float, "[m, m, rad] robot pose (x, y, theta); NaN where unknown"),
+    "time": ((), float, "[s] periods Ts run in the episode, dropped ones included"),
+}
+INFO_KEYS = tuple(INFO_SCHEMA)
 REWARD_TERMS = ("progress", "lateral", "heading", "action_change", "path_lost")
-# The single env's step-only keys: in a step's info, not in a reset's. ``skipped_frames``
-# is an object array, element i sub-env i's list of dicts (as SyncVectorEnv batches it).
+# The step-only keys: in a step's info, not in a reset's. ``skipped_frames`` is an
+# object array, element i sub-env i's list of dicts (as SyncVectorEnv batches it).
 STEP_KEYS = ("compute_delay", "frames_dropped", "skipped_frames")
 STEPPED = "_stepped"  # the columns' mask of the sub-envs with STEP_KEYS
 
@@ -80,15 +85,17 @@ def copy_rows(dst: Any, src: Any, rows: np.ndarray) -> None:
         dst[rows] = src[rows]
 
 
-def info_columns(n: int) -> dict[str, Any]:
-    """Zeroed info columns of ``n`` sub-envs (``reward_terms``: a dict of columns)."""
-    cols: dict[str, Any] = {key: np.zeros(n) for key in INFO_KEYS}
-    cols["path_visible"] = np.zeros(n, dtype=bool)
-    cols["is_success"] = np.zeros(n, dtype=bool)
-    cols["pose"] = np.zeros((n, 3))
-    cols["wheel_speeds"] = np.zeros((n, 2))
-    cols["wheel_refs"] = np.zeros((n, 2))
+def info_columns(n: int, extra: Mapping[str, Any] | None = None) -> dict[str, Any]:
+    """Zeroed info columns of ``n`` sub-envs (``reward_terms``: a dict of columns;
+    ``pose`` NaN: unknown until a backend reports it). ``extra``: a backend's further
+    keys with the dtype of each (their columns zeroed, strings empty)."""
+    cols: dict[str, Any] = {
+        key: np.zeros((n, *shape), dtype=dtype) for key, (shape, dtype, _) in INFO_SCHEMA.items()
+    }
+    cols["pose"][:] = np.nan
     cols["reward_terms"] = {name: np.zeros(n) for name in REWARD_TERMS}
+    for key, dtype in (extra or {}).items():
+        cols[key] = np.zeros(n, dtype=dtype)
     add_step_columns(cols, n)
     return cols
 
@@ -99,62 +106,6 @@ def add_step_columns(cols: dict[str, Any], n: int) -> None:
     cols["frames_dropped"] = np.zeros(n, dtype=np.int64)
     cols["skipped_frames"] = np.full(n, None, dtype=object)
     cols[STEPPED] = np.zeros(n, dtype=bool)
-
-
-def period_columns(
-    truth: Mapping[str, np.ndarray],
-    poses: np.ndarray,
-    lengths: np.ndarray,
-    success: np.ndarray,
-    measured: np.ndarray,
-    wheel_speeds: np.ndarray,
-    command: tuple[np.ndarray, ...],
-    terms: Mapping[str, np.ndarray],
-    time: np.ndarray,
-) -> dict[str, Any]:
-    """The info columns of one period Ts of every sub-env (no sub-env in ``_stepped``).
-
-    ``truth``: the ground truth (``Z`` [m], ``theta_r`` [rad], ``curvature`` [1/m],
-    ``s`` [m], ``visible``) (N,); ``poses`` (N, 3) [m, m, rad]; ``lengths`` [m] of the
-    paths (N,); ``success`` (N,) bool; ``measured`` (2, N) odometry (v [m/s], omega
-    [rad/s]); ``wheel_speeds`` (2, N) [rad/s]; ``command`` the commanded (v [m/s] (N,),
-    omega [rad/s] (N,), wheel refs [rad/s] (2, N)); ``terms`` the reward terms (N,);
-    ``time`` [s] (N,) of each episode. Every array is copied.
-    """
-    v_cmd, omega_cmd, refs = command
-    cols = {
-        "Z": np.array(truth["Z"], dtype=float),
-        "theta_r": np.array(truth["theta_r"], dtype=float),
-        "curvature": np.array(truth["curvature"], dtype=float),
-        "s": np.array(truth["s"], dtype=float),
-        "progress": truth["s"] / lengths,
-        "path_visible": np.array(truth["visible"], dtype=bool),
-        "v": measured[0].copy(),
-        "omega": measured[1].copy(),
-        "is_success": success.copy(),
-        "v_cmd": np.array(v_cmd, dtype=float),
-        "omega_cmd": np.array(omega_cmd, dtype=float),
-        "time": np.array(time, dtype=float),
-        "pose": poses.copy(),
-        "wheel_speeds": wheel_speeds.T.copy(),
-        "wheel_refs": refs.T.copy(),
-        "reward_terms": {name: np.array(values, dtype=float) for name, values in terms.items()},
-    }
-    add_step_columns(cols, len(poses))
-    return cols
-
-
-def put_info(cols: dict[str, Any], i: int, info: Mapping[str, Any]) -> None:
-    """Write a single env's ``info`` into row ``i`` of the columns (a reset's info has no
-    :data:`STEP_KEYS`: row ``i`` is then masked out of them)."""
-    for key in INFO_KEYS:
-        cols[key][i] = info[key]
-    for name, col in cols["reward_terms"].items():
-        col[i] = info["reward_terms"].get(name, 0.0)
-    stepped = all(key in info for key in STEP_KEYS)
-    cols[STEPPED][i] = stepped
-    for key in STEP_KEYS:
-        cols[key][i] = info[key] if stepped else (None if key == "skipped_frames" else 0)
 
 
 def put_step_info(
@@ -187,19 +138,37 @@ def copy_info_rows(dst: dict[str, Any], src: dict[str, Any], rows: np.ndarray) -
 
 
 def frame_info(cols: dict[str, Any], i: int) -> dict[str, Any]:
-    """Row ``i`` of the columns as the single env's info dict of one period (Python
-    scalars, arrays copied, no :data:`STEP_KEYS`): an entry of ``skipped_frames``."""
+    """Row ``i`` of the columns as a single env's info dict of one period (Python
+    scalars, arrays copied, no :data:`STEP_KEYS`): a reset's info, the base of a step's,
+    and an entry of ``skipped_frames``."""
     info: dict[str, Any] = {}
-    for key in INFO_KEYS:
-        value = cols[key][i]
-        if isinstance(value, np.ndarray):
-            info[key] = value.copy()
-        elif isinstance(value, np.bool_):
-            info[key] = bool(value)
-        else:
-            info[key] = float(value)
-    info["reward_terms"] = {name: float(values[i]) for name, values in cols["reward_terms"].items()}
+    for key, col in cols.items():
+        if key == "reward_terms":
+            info[key] = {name: float(values[i]) for name, values in col.items()}
+        elif key not in STEP_KEYS and key != STEPPED:
+            info[key] = _scalar(col[i])
     return info
+
+
+def step_info(cols: dict[str, Any], i: int) -> dict[str, Any]:
+    """Row ``i`` as a single env's step info: :func:`frame_info` with the STEP_KEYS."""
+    info = frame_info(cols, i)
+    info["compute_delay"] = float(cols["compute_delay"][i])
+    info["frames_dropped"] = int(cols["frames_dropped"][i])
+    info["skipped_frames"] = cols["skipped_frames"][i]
+    return info
+
+
+def _scalar(value: Any) -> Any:
+    if isinstance(value, np.ndarray):
+        return value.copy()
+    if isinstance(value, np.bool_):
+        return bool(value)
+    if isinstance(value, np.integer):
+        return int(value)
+    if isinstance(value, np.str_):
+        return str(value)
+    return float(value)
 
 
 def gymnasium_infos(cols: dict[str, Any], n: int) -> dict[str, Any]:

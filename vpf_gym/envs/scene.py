@@ -1,0 +1,158 @@
+"""One simulated robot's world: its path, its floor, its start and its random stream.
+
+A :class:`Scene` is what a sub-env of the simulator has of its own (the single env has
+one, the vector env one per sub-env): the path on the floor (a new one per reset for
+``path="random"``), the floor's recipe (tape width, texture, mottling seed) and the
+raster drawn from it on first use, the seeded random stream every draw of the episode
+comes from (start noise, camera jitter, image noise), the trail of the robot's
+positions and the last image observed (for ``render``). It is public: a user or a test
+reads ``scene.path``, ``scene.floor`` and ``scene.np_random`` instead of an env's
+internals.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from vpf_gym.config import CameraConfig, RandomizationConfig, TaskConfig
+from vpf_gym.envs.ground import Floor, floor_recipe, perturb_image
+from vpf_gym.paths import Path, make_path
+from vpf_gym.vision.camera import Camera
+
+FIXED_FLOOR_SEED = 0  # floor mottling of fixed paths: the same floor for every episode
+RESET_OPTIONS = ("start_s", "start_offset", "start_heading")  # reset(options=...) keys
+
+
+class Scene:
+    """Path, floor, random stream, trail and last image of one simulated robot.
+
+    ``path`` is the task's fixed path (shared between scenes) or, for
+    ``task.path == "random"``, replaced at :meth:`reset`. ``np_random`` is the
+    episode's random stream: set by the env before :meth:`reset` (a seeded reset gives
+    a new one, as ``gymnasium.Env.reset(seed=...)`` does).
+    """
+
+    def __init__(
+        self,
+        task: TaskConfig,
+        randomization: RandomizationConfig,
+        camera_config: CameraConfig,
+        path: Path,
+    ) -> None:
+        self.task, self.randomization, self.camera_config = task, randomization, camera_config
+        self.random_path = isinstance(task.path, str) and task.path == "random"
+        self.path = path
+        self.np_random: np.random.Generator | None = None
+        self.recipe: tuple[float, float, int] | None = None  # tape width, texture, seed
+        self._floor: Floor | None = None
+        self.path_steps_used = 0  # env steps on the current random path (path_steps)
+        self.trail: list[tuple[float, float]] = []  # [m] robot positions this episode
+        self.observed_image: np.ndarray | None = None  # the last observed camera image
+
+    @property
+    def floor_varies(self) -> bool:
+        """Whether resets draw new floors (random paths, tape width or texture)."""
+        rnd = self.randomization
+        return self.random_path or rnd.floor_texture > 0 or rnd.line_width > 0
+
+    def reset(self, seeded: bool, options: dict[str, Any] | None) -> tuple[float, float, float]:
+        """A new episode's path and floor as the task asks; returns the start (s [m],
+        Z [m], theta_r [rad]) with its noise, drawn from :attr:`np_random`.
+
+        ``seeded``: the reset was given a seed (a random path is then always new).
+        ``options``: :data:`RESET_OPTIONS` overriding the task's start.
+        """
+        start = {k: getattr(self.task, k) for k in RESET_OPTIONS}
+        unknown = sorted(set(options or {}) - set(RESET_OPTIONS))
+        if unknown:
+            raise ValueError(
+                f"unknown reset option(s) {unknown}; allowed: {', '.join(RESET_OPTIONS)}"
+            )
+        start.update(options or {})
+        rng, rnd = self.rng, self.randomization
+        # The floor is redrawn only when something about it is random. Its recipe is
+        # drawn now, so the random stream does not depend on whether images are used.
+        kept = self.recipe is not None and self.path_steps_used < self.task.path_steps
+        new_path = self.random_path and (seeded or not kept)
+        varies = new_path or rnd.floor_texture > 0 or rnd.line_width > 0
+        if new_path:
+            self.path = make_path("random", rng, self.task.path_options)
+            self.path_steps_used = 0
+        if self.recipe is None or varies:
+            self.new_floor_recipe(rng if varies else None)
+        z0 = start["start_offset"] + rng.uniform(-rnd.start_offset, rnd.start_offset)
+        th0 = start["start_heading"] + rng.uniform(-rnd.start_heading, rnd.start_heading)
+        return float(start["start_s"]), z0, th0
+
+    @property
+    def rng(self) -> np.random.Generator:
+        if self.np_random is None:
+            raise RuntimeError("the scene has no random stream: reset the env first")
+        return self.np_random
+
+    def new_floor_recipe(self, rng: np.random.Generator | None) -> None:
+        """Draw tape width, floor texture and mottling seed; ``None``: the fixed floor."""
+        width = self.path.line_width or self.task.line_width
+        self.recipe = floor_recipe(width, self.randomization, rng, FIXED_FLOOR_SEED)
+        self._floor = None
+
+    def share_floor(self, other: Scene) -> None:
+        """Use ``other``'s floor raster (same path and fixed recipe): one raster for all."""
+        if other.recipe is None:
+            other.new_floor_recipe(None)
+        self.recipe = other.recipe
+        self._floor = other.floor
+
+    @property
+    def floor(self) -> Floor:
+        """The floor raster of the current path, drawn when an image first needs it."""
+        if self._floor is None:
+            if self.recipe is None:
+                raise RuntimeError("call reset() first")
+            width, texture, seed = self.recipe
+            self._floor = Floor(self.path, width, np.random.default_rng(seed), texture)
+        return self._floor
+
+    def start_episode(self, position: tuple[float, float]) -> None:
+        """The robot was placed at ``position`` [m]: a new trail, nothing observed."""
+        self.trail = [position]
+        self.observed_image = None
+
+    def moved(self, position: tuple[float, float]) -> None:
+        """One period ended with the robot at ``position`` [m]: the last image is stale."""
+        self.trail.append(position)
+        self.observed_image = None
+
+    def observe(self, camera: Camera, pose: tuple[float, float, float], gray: bool) -> np.ndarray:
+        """The observed camera image at ``pose``, with the configured camera jitter and
+        photometric randomization drawn from :attr:`np_random`; kept for
+        :meth:`camera_image` until the robot moves."""
+        rnd = self.randomization
+        if rnd.camera_jitter > 0:
+            rng, cfg = self.rng, self.camera_config
+            camera = Camera.from_config(
+                cfg.replace(
+                    z=max(1e-3, cfg.z + rng.normal(0.0, rnd.camera_jitter)),
+                    tilt=float(np.clip(cfg.tilt + rng.normal(0.0, rnd.camera_jitter), 0.05, 1.5)),
+                )
+            )
+        image = self.floor.camera_image(camera, pose, gray=gray)
+        if rnd.image_noise or rnd.blur or rnd.brightness or rnd.contrast:
+            image = perturb_image(
+                image, self.rng, rnd.image_noise, rnd.blur, rnd.brightness, rnd.contrast
+            )
+        self.observed_image = image
+        return image
+
+    def camera_image(self, camera: Camera, pose: tuple[float, float, float]) -> np.ndarray:
+        """RGB uint8 (h, w, 3), a copy: the last observed image (a grey one as RGB) if
+        the robot has not moved since, else the noise-free view at ``pose`` through
+        ``camera``. Draws nothing from :attr:`np_random`."""
+        image = self.observed_image
+        if image is None:
+            return self.floor.camera_image(camera, pose)
+        if image.ndim == 2:
+            return np.repeat(image[:, :, None], 3, axis=2)
+        return image.copy()

@@ -1,0 +1,204 @@
+"""The simulator as a backend of the task core: N pymunk robots, their scenes, the truth.
+
+:class:`SimBackend` holds N :class:`~vpf_gym.envs.scene.Scene` s (path, floor, random
+stream) and the robots in array state: for the single env one
+:class:`~vpf_gym.envs.world.DiffDriveRobot` and the scalar ground truth
+(:func:`~vpf_gym.envs.ground_truth.horizon_truth`), the model's reference; for the
+vector env (``batched=True``) the inner-loop tick in NumPy over all robots
+(:class:`~vpf_gym.envs.batch_world.RobotBatch`, bit-identical to the scalar tick; up to
+``SCALAR_TICK_MAX`` robots the scalar tick per robot, which is faster there) and
+:class:`~vpf_gym.envs.batch_truth.HorizonBatch`. Every sub-env draws from its own
+scene's random stream in the single env's order, so sub-env i equals a single env.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import cv2
+import numpy as np
+
+from vpf_gym.config import CameraConfig, RandomizationConfig, RobotConfig, TaskConfig
+from vpf_gym.envs.backend import Measurement
+from vpf_gym.envs.batch_truth import HorizonBatch
+from vpf_gym.envs.batch_world import RobotBatch, ScalarRobots
+from vpf_gym.envs.ground import FLOOR_RGB
+from vpf_gym.envs.ground_truth import horizon_truth
+from vpf_gym.envs.scene import Scene
+from vpf_gym.envs.task import pose_on_path
+from vpf_gym.paths import Path, make_path
+from vpf_gym.vision.camera import Camera
+from vpf_gym.vision.raster import image_to_texel_batch
+
+# Up to this many sub-envs the robots run the scalar tick one by one (ScalarRobots):
+# below it NumPy's per-call cost makes the batched tick dearer (same trajectories).
+SCALAR_TICK_MAX = 12  # measured: scalar 1.5x faster at N = 8, equal at N = 16
+TRUTH_KEYS = ("Z", "theta_r", "curvature", "s", "visible")
+
+
+class ScalarTruth:
+    """:class:`HorizonBatch`'s interface over :func:`horizon_truth`, one robot at a time
+    (the single env's reference values, bit for bit)."""
+
+    def __init__(self, num: int, camera: Camera, window: tuple[float, float] | None) -> None:
+        self.camera, self.window = camera, window
+        self.paths: list[Path | None] = [None] * num
+
+    def set_path(self, i: int, path: Path) -> None:
+        self.paths[i] = path
+
+    def compute(self, poses: np.ndarray) -> dict[str, np.ndarray]:
+        n = len(poses)
+        out = {key: np.zeros(n, dtype=bool if key == "visible" else float) for key in TRUTH_KEYS}
+        for i, path in enumerate(self.paths):
+            assert path is not None, "set_path() for every slot before compute()"
+            x, y, theta = (float(v) for v in poses[i])
+            truth = horizon_truth(path, (x, y, theta), self.camera, self.window)
+            for key in TRUTH_KEYS:
+                out[key][i] = truth[key]
+        return out
+
+
+class SimBackend:
+    """N simulated robots with their scenes (:class:`~vpf_gym.envs.backend.Backend`).
+
+    ``pictures``: keep each scene's trail and last observed image (for ``render`` and
+    ``camera_image``). ``batched``: the vector env's array tick and truth (else the
+    scalar reference, for the single env).
+    """
+
+    has_truth = True
+    reports_truth = True
+    lost_frames = 1  # the simulator's view window ends an episode at its first miss
+    extra_info: dict[str, Any] = {}
+
+    def __init__(
+        self,
+        num: int,
+        task: TaskConfig,
+        robot: RobotConfig,
+        camera: Camera,
+        camera_config: CameraConfig,
+        randomization: RandomizationConfig,
+        batched: bool,
+        pictures: bool,
+    ) -> None:
+        self.num, self.task, self.camera = num, task, camera
+        self.randomization, self.pictures = randomization, pictures
+        # A fixed path is built once and shared; "random" draws a new one each reset.
+        path = make_path(task.path, np.random.default_rng(0), task.path_options)
+        self.scenes = [Scene(task, randomization, camera_config, path) for _ in range(num)]
+        scalar = not batched or num <= SCALAR_TICK_MAX
+        self.robots: RobotBatch | ScalarRobots = (ScalarRobots if scalar else RobotBatch)(
+            num, robot
+        )
+        self.truth: HorizonBatch | ScalarTruth = (HorizonBatch if batched else ScalarTruth)(
+            num, camera, task.view_window
+        )
+        self.path_steps = np.zeros(num, dtype=np.int64)  # env steps on each random path
+        self._ticks = self.robots.ticks_in(task.dt)
+        self._poses = np.zeros((num, 3))  # [m, m, rad] at the last measurement
+        self._lengths = np.ones(num)  # [m] each scene's path length
+        rnd = randomization
+        self._plain = not (
+            rnd.camera_jitter or rnd.image_noise or rnd.blur or rnd.brightness or rnd.contrast
+        )
+
+    # ------------------------------------------------------------------ episodes
+    def reset(
+        self, i: int, rng: np.random.Generator, seeded: bool, options: dict[str, Any] | None
+    ) -> None:
+        """Scene ``i``'s new episode drawn from ``rng``: its path and floor, the robot at
+        its start (``options``: the reset options overriding the task's start)."""
+        scene = self.scenes[i]
+        scene.np_random = rng
+        scene.path_steps_used = int(self.path_steps[i])
+        s, z, theta_r = scene.reset(seeded, options)
+        self.path_steps[i] = scene.path_steps_used
+        self.place(i, s, z, theta_r)
+
+    def share_floor(self, i: int) -> None:
+        """Scene ``i`` uses scene 0's raster (a fixed floor is drawn once for all)."""
+        if i > 0 and not self.scenes[i].floor_varies and self.scenes[i].recipe is None:
+            self.scenes[i].share_floor(self.scenes[0])
+
+    def place(self, i: int, s: float, offset: float, heading: float) -> None:
+        """Robot ``i`` at rest where the horizon crosses its path at arc length ``s`` [m]
+        with Z = ``offset`` [m] and theta_r = ``heading`` [rad] (eq 4 solved for P)."""
+        scene = self.scenes[i]
+        path = scene.path
+        s0 = min(max(float(s), 0.0), path.length - self.task.end_tolerance)
+        x, y, theta = pose_on_path(path, s0, self.camera.H, offset, heading)
+        self.robots.reset(i, x, y, theta)
+        self.truth.set_path(i, path)
+        self._lengths[i] = path.length
+        if self.pictures:
+            scene.start_episode((x, y))
+
+    def count_steps(self, rows: np.ndarray) -> None:
+        """An env step of ``rows`` (for ``path_steps``)."""
+        self.path_steps += rows
+
+    # ------------------------------------------------------------------ the protocol
+    def advance(self, refs: np.ndarray | None, switch: float, rows: np.ndarray) -> None:
+        robots, total = self.robots, self._ticks
+        if refs is None:
+            robots.advance_ticks(total)
+        else:
+            late = min(robots.ticks_in(switch), total)
+            robots.advance_ticks(late)
+            robots.set_wheel_refs(refs, mask=rows)
+            robots.advance_ticks(total - late)
+        if self.pictures:
+            poses = self.robots.poses()
+            for i in np.nonzero(rows)[0]:
+                self.scenes[i].moved((poses[i, 0], poses[i, 1]))
+
+    def measure(self, rows: np.ndarray) -> Measurement:
+        n = self.num
+        poses = self._poses = self.robots.poses()
+        truth = self.truth.compute(poses)
+        truth["length"] = self._lengths
+        return Measurement(
+            angles=self.robots.measured_angles,
+            elapsed=np.full(n, self.task.dt),
+            wheel_speeds=self.robots.wheel_speeds,
+            pose=poses,
+            truth=truth,
+            fresh=np.ones(n, dtype=bool),
+            fault=np.full(n, ""),
+        )
+
+    def images(self, rows: np.ndarray, gray: bool) -> dict[int, np.ndarray]:
+        indices = np.nonzero(rows)[0]
+        poses, camera = self._poses, self.camera
+        if not self._plain:  # jitter and photometric noise from each scene's stream
+            return {
+                int(i): self.scenes[i].observe(
+                    camera, (poses[i, 0], poses[i, 1], poses[i, 2]), gray
+                )
+                for i in indices
+            }
+        # The single env's warp (Floor.camera_image) with the maps of all rows at once.
+        floors = [self.scenes[i].floor for i in indices]
+        texel_maps = np.array([floor.world_to_texel for floor in floors]).reshape(-1, 3, 3)
+        maps = image_to_texel_batch(texel_maps, camera, poses[indices])
+        size, flags = (camera.width, camera.height), cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP
+        images = {}
+        for k, (i, floor) in enumerate(zip(indices, floors, strict=True)):
+            raster, border = (floor.gray, floor.floor_gray) if gray else (floor.rgb, FLOOR_RGB)
+            image = cv2.warpPerspective(
+                raster,
+                maps[k],
+                size,
+                flags=flags,
+                borderMode=cv2.BORDER_CONSTANT,
+                borderValue=border,
+            )
+            if self.pictures:
+                self.scenes[i].observed_image = image
+            images[int(i)] = image
+        return images
+
+    def end_episode(self, rows: np.ndarray) -> None:
+        """Nothing to stop: a finished robot ticks on until its reset."""

@@ -1,0 +1,201 @@
+"""The robot as a backend of the task core: a link, an image source, the wall clock.
+
+:class:`RobotBackend` runs one period on the monotonic clock (the command is sent, the
+step's deadline waited for, the newest camera frame taken) and reports the wheels'
+encoder angles with the time they were stamped, the frame, and the link's and the
+camera's health. Over a real link it has no ground truth: the task core then estimates
+progress from odometry, ends an episode after ``lost_frames`` fresh frames without the
+path, and never reports success. A dry run (``link="sim"`` with the synthetic camera on
+a known path) knows where its simulated robot is, so it reports the truth and ends at
+the path's end as the simulator does.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from typing import Any
+
+import cv2
+import numpy as np
+
+from vpf_gym.config import TaskConfig
+from vpf_gym.envs.backend import Measurement
+from vpf_gym.envs.ground_truth import horizon_truth
+from vpf_gym.paths import Path
+from vpf_gym.real.camera_source import Frame, FrameSource
+from vpf_gym.real.links import Link, SimLink
+from vpf_gym.vision.camera import Camera
+from vpf_gym.vision.estimator import FeatureEstimator
+
+EXTRA_INFO: dict[str, Any] = {
+    "overrun": float,  # [s] how late the step's deadline was met
+    "frame_age": float,  # [s] deadline minus capture time of the frame used
+    "frame_fresh": bool,  # a new frame arrived this step
+    "rtt": float,  # [s] the link's last round trip
+    "crc_errors": np.int64,
+    "link_timeouts": np.int64,
+    "io_errors": np.int64,
+    "reconnects": np.int64,
+    "dropped_frames": np.int64,  # frames the grabber replaced unread (normal at 30 fps)
+    "frame_timeouts": np.int64,  # steps without a fresh frame
+    "lost_count": np.int64,  # consecutive fresh frames without the path
+    "fault": "<U8",  # "" or "link" / "camera": the episode was cut short
+}
+
+
+class RobotBackend:
+    """One robot over ``link`` seen by ``source`` through the ``camera`` model.
+
+    ``task`` gives Ts; ``lost_frames`` consecutive fresh frames without the path end an
+    episode; ``link_timeout`` [s] without a valid wheel state or ``camera_timeout`` [s]
+    without a fresh frame cut it short (``fault``); ``frame_timeout`` [s] is the wait
+    for a fresh frame after each deadline. ``sim_path``: the dry run's path (its truth).
+    """
+
+    num = 1
+    extra_info = EXTRA_INFO
+    reports_truth = False  # info holds what the robot sees, in a dry run too
+
+    def __init__(
+        self,
+        link: Link,
+        source: FrameSource,
+        camera: Camera,
+        task: TaskConfig,
+        lost_frames: int,
+        link_timeout: float,
+        camera_timeout: float,
+        frame_timeout: float,
+        sim_path: Path | None,
+    ) -> None:
+        self.link, self.source, self.camera, self.task = link, source, camera, task
+        self.lost_frames = lost_frames
+        self.link_timeout, self.camera_timeout = link_timeout, camera_timeout
+        self.frame_timeout = frame_timeout
+        self.sim_path = sim_path if isinstance(link, SimLink) else None
+        self.has_truth = self.sim_path is not None
+        self.frame: Frame | None = None
+        self._fresh = False
+        self._overrun = 0.0
+        self._deadline = time.monotonic()
+        self._last_fresh = time.monotonic()
+        self._frame_timeouts = 0
+        self._angles = np.zeros((2, 1))  # [rad] at the last measurement
+        self._stamp = math.nan  # [s] the link's time of the last wheel state used
+
+    # ------------------------------------------------------------------ episodes
+    def wait_for_path(self, timeout: float, estimator: FeatureEstimator) -> Any:
+        """After the reset routine: read frames until one shows the path or ``timeout``
+        [s] passes; restart the step schedule. Returns the last ``PathFeatures`` (None
+        without any frame)."""
+        deadline = time.monotonic() + timeout
+        features = None
+        while time.monotonic() < deadline:
+            frame = self.source.read(timeout=min(0.5, max(0.0, deadline - time.monotonic())))
+            if frame is None:
+                continue
+            self.frame = frame
+            features = estimator.update(self._resized(frame.image))
+            if estimator.visible:
+                break
+        now = time.monotonic()
+        self._deadline = self._last_fresh = now
+        self._fresh, self._overrun = self.frame is not None, 0.0
+        return features
+
+    # ------------------------------------------------------------------ the protocol
+    def advance(self, refs: np.ndarray | None, switch: float, rows: np.ndarray) -> None:
+        if refs is not None:
+            if switch > 0:
+                time.sleep(switch)  # the modelled compute time: hold the command back
+            self.link.send_wheel_refs(float(refs[0, 0]), float(refs[1, 0]))
+        # Fixed-rate schedule on the monotonic clock; an overrun re-anchors the schedule
+        # instead of trying to catch up with a burst of short steps.
+        self._deadline += self.task.dt
+        now = time.monotonic()
+        self._overrun = max(0.0, now - self._deadline)
+        if self._overrun > 0:
+            self._deadline = now
+        else:
+            time.sleep(self._deadline - now)
+        frame = self.source.read(timeout=self.frame_timeout)
+        self._fresh = frame is not None
+        if frame is not None:
+            self.frame = frame
+            self._last_fresh = time.monotonic()
+        else:
+            self._frame_timeouts += 1
+
+    def measure(self, rows: np.ndarray) -> Measurement:
+        now = time.monotonic()
+        state = self.link.latest_state()
+        fault = ""
+        if state is None or now - state.t > self.link_timeout:
+            fault = "link"
+        elif now - self._last_fresh > self.camera_timeout:
+            fault = "camera"
+        elapsed = self.task.dt
+        speeds = np.zeros((2, 1))
+        if state is not None:
+            if math.isfinite(self._stamp) and state.t > self._stamp:
+                elapsed = state.t - self._stamp
+            self._stamp = state.t
+            self._angles = np.array([[state.tacho1], [state.tacho2]])
+            speeds = np.array([[state.speed1], [state.speed2]])
+        pose = np.full((1, 3), np.nan)
+        truth = None
+        if isinstance(self.link, SimLink):  # a dry run knows where its robot is
+            snap = self.link.drive.snapshot()
+            pose[0] = snap.x, snap.y, snap.psi
+            if self.sim_path is not None:
+                truth = self._truth(self.sim_path, (snap.x, snap.y, snap.psi))
+        st = self.link.stats
+        frame_age = now - self.frame.t if self.frame is not None else math.inf
+        extra = {
+            "overrun": np.array([self._overrun]),
+            "frame_age": np.array([frame_age]),
+            "frame_fresh": np.array([self._fresh]),
+            "rtt": np.array([st.last_rtt]),
+            "crc_errors": np.array([st.crc_errors + st.device_crc_errors]),
+            "link_timeouts": np.array([st.timeouts]),
+            "io_errors": np.array([st.io_errors]),
+            "reconnects": np.array([st.reconnects]),
+            "dropped_frames": np.array([self.source.dropped]),
+            "frame_timeouts": np.array([self._frame_timeouts]),
+            "fault": np.array([fault]),
+        }
+        return Measurement(
+            angles=self._angles.copy(),
+            elapsed=np.array([elapsed]),
+            wheel_speeds=speeds,
+            pose=pose,
+            truth=truth,
+            fresh=np.array([self._fresh]),
+            fault=np.array([fault]),
+            extra=extra,
+        )
+
+    def _truth(self, path: Path, pose: tuple[float, float, float]) -> dict[str, np.ndarray]:
+        truth = horizon_truth(path, pose, self.camera, self.task.view_window)
+        out = {key: np.array([truth[key]]) for key in ("Z", "theta_r", "curvature", "s")}
+        out["visible"] = np.array([truth["visible"]])
+        out["length"] = np.array([path.length])
+        return out
+
+    def images(self, rows: np.ndarray, gray: bool) -> dict[int, np.ndarray]:
+        if self.frame is None:
+            raise RuntimeError("no camera frame yet: call reset() first")
+        image = self._resized(self.frame.image)
+        return {0: cv2.cvtColor(image, cv2.COLOR_RGB2GRAY) if gray else image}
+
+    def end_episode(self, rows: np.ndarray) -> None:
+        self.link.stop()
+
+    def _resized(self, image: np.ndarray) -> np.ndarray:
+        """``image`` at the calibration's size (a webcam may deliver another mode)."""
+        if image.shape[:2] != (self.camera.height, self.camera.width):
+            image = cv2.resize(
+                image, (self.camera.width, self.camera.height), interpolation=cv2.INTER_AREA
+            )
+        return image
