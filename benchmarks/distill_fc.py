@@ -1,7 +1,7 @@
 """Distil the paper's FC NMPC into a small MLP (behaviour cloning + DAgger), and evaluate it.
 
 Training (the default): iteration 0 rolls out FC itself and records, for every frame in
-which the path is visible, the policy's inputs (:mod:`vpf_gym.distilled`: Z, theta_r,
+which the path is visible, the policy's inputs (:mod:`vpf_gym.agents.distilled`: Z, theta_r,
 c from the vision module, the speed v) and FC's command omega on that frame (behaviour
 cloning). Each later iteration rolls out the current student, mixed with FC: at each
 step FC's command is applied with probability beta = ``--beta`` ** iteration, the
@@ -11,7 +11,7 @@ trajectory), and its decision labels that frame. The frames of all iterations ar
 aggregated and the MLP retrained (warm started) after each one (DAgger, Ross et al.
 2011). The episodes of an iteration are
 
-* the ``paper`` path (:class:`vpf_gym.paper_setup.PaperSetup`: its curvature scale,
+* the ``paper`` path (:class:`vpf_gym.experiments.paper_setup.PaperSetup`: its curvature scale,
   wheel-speed window, the paper's three-point curvature estimate) at 0.05, 0.1 and
   0.2 m/s, reset seeds ``--seed`` * 1000 + 100 + k;
 * random paths (``path="random"``, length 4 m, max curvature 1.8 1/m, the RL training
@@ -27,7 +27,7 @@ JSON sidecar (same name, ``.json``: data, iterations, seeds, command).
 
 Evaluation (``--evaluate``): FC and distilled_fc on the same seeded episodes, written
 to ``--results``. The paper path at 0.05, 0.1 and 0.2 m/s as in the paper experiment
-(:class:`~vpf_gym.paper_setup.PaperSetup`, start pose noise +-3 mm / +-5 mrad, the
+(:class:`~vpf_gym.experiments.paper_setup.PaperSetup`, start pose noise +-3 mm / +-5 mrad, the
 ``paper_pc`` platform in the loop) over reset seeds 0 .. ``--eval-seeds`` - 1; the 10
 held-out random paths (reset seeds 10000-10009, never used in training) at the same
 speeds as the leaderboard runs them (default env, lsq vision, no platform). Per setting:
@@ -48,7 +48,7 @@ Flags:
   --start-offset   [m] start Z drawn uniformly in +- this (training episodes)
   --start-heading  [rad] start theta_r drawn uniformly in +- this (training episodes)
   --hidden         widths of the hidden tanh layers, comma separated
-  --inputs         the policy's inputs, comma separated (see vpf_gym.distilled.INPUTS)
+  --inputs         the policy's inputs, comma separated (see vpf_gym.agents.distilled.INPUTS)
   --epochs         Adam epochs over the aggregated data after each iteration
   --lr             Adam learning rate
   --batch          minibatch size
@@ -74,13 +74,15 @@ import gymnasium as gym
 import numpy as np
 
 import vpf_gym  # noqa: F401  (registers the env)
-from vpf_gym.distilled import INPUTS, DistilledFC, MLPPolicy
-from vpf_gym.distilled.training import columns, fit, init_policy
-from vpf_gym.evaluation import make_agent, run_episode
+from vpf_gym.agents.distilled import INPUTS, DistilledFC, MLPPolicy
+from vpf_gym.agents.distilled.dagger import mixture_rollout
+from vpf_gym.agents.distilled.training import columns, fit, init_policy
+from vpf_gym.agents.registry import make_agent
+from vpf_gym.experiments.evaluation import run_episode
+from vpf_gym.experiments.paper_setup import SPEEDS, PaperSetup
+from vpf_gym.experiments.platform import make_platform
 from vpf_gym.metrics import episode_metrics
 from vpf_gym.mpc_agents.agent import FeasibleNMPC
-from vpf_gym.paper_setup import SPEEDS, PaperSetup
-from vpf_gym.platform import make_platform
 from vpf_gym.stats import wilson_interval
 
 RANDOM_OPTIONS = {"length": 4.0, "max_curvature": 1.8}  # the RL training distribution
@@ -116,31 +118,11 @@ def rollout(
     beta: float,
     rng: np.random.Generator,
 ) -> tuple[np.ndarray, np.ndarray, bool]:
-    """One episode driven by the student/FC mixture; (inputs, FC labels, completed).
-
-    Every frame is read by FC (in shadow) and by the student; a frame in which the path
-    is visible gives one row: all of :data:`INPUTS` (raw) and FC's command.
-    """
+    """One DAgger episode (:func:`vpf_gym.agents.distilled.dagger.mixture_rollout`) with FC
+    as the teacher and, given weights, the distilled student."""
     fc = FeasibleNMPC.from_env(env, vision_method=vision)
-    agent = DistilledFC.from_env(env, vision_method=vision, weights=student) if student else fc
-    obs, info = env.reset(seed=seed)
-    fc.reset()
-    agent.reset()
-    xs, ys = [], []
-    done = False
-    while not done:
-        prev = agent._last_omega  # the command sent on the previous frame
-        om_fc = fc.omega(obs)
-        o = fc.last_observation
-        om_st = om_fc if agent is fc else agent.omega(obs)
-        if o is not None and o.visible:
-            xs.append([o.Z, o.theta_r, o.curvature, fc.speed, prev])
-            ys.append(om_fc)
-        om = om_fc if rng.random() < beta else om_st
-        agent._last_omega = om  # the student holds (and next sees) what was sent
-        obs, _, term, trunc, info = env.step(agent.act(om))
-        done = term or trunc
-    return np.array(xs).reshape(-1, len(INPUTS)), np.array(ys), bool(info.get("is_success"))
+    agent = DistilledFC.from_env(env, vision_method=vision, weights=student) if student else None
+    return mixture_rollout(env, fc, agent, seed, beta, rng)
 
 
 # ---------------------------------------------------------------------- training

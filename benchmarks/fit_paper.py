@@ -14,7 +14,7 @@ so that the 0.1 and 0.2 m/s results (Tables 2-4) are predictions:
   in the measured v and omega (the paper's v_TV of about 1.1-1.3 m/s at a constant
   command). Windows of 10 ticks or more delay the PID's feedback enough to make the
   wheels oscillate (v_TV 30 times the paper's), so the grid stops at 5.
-* ``per_iteration`` [s] of the ``paper_pc`` platform compute model (vpf_gym.platform):
+* ``per_iteration`` [s] of the ``paper_pc`` platform compute model (vpf_gym.experiments.platform):
   the time of one SQP iteration on the paper's PC; a failed solve is charged the
   solver's iteration limit (NMPCConfig.max_iter), nothing else is charged.
 
@@ -33,7 +33,7 @@ value whose J is within ``--min-gain`` of the smallest is kept: where Table 1 ca
 tell values apart, the simplest one is chosen (that is reported, not hidden).
 
 Writes benchmarks/results/fit.md and fit.json (every candidate and its J) and the
-fitted values to vpf_gym/paper_fit.json, which vpf_gym.paper_setup.PaperSetup.fitted()
+fitted values to vpf_gym/paper_fit.json, which vpf_gym.experiments.paper_setup.PaperSetup.fitted()
 and the ``paper`` path read.
 
 Usage:
@@ -57,9 +57,9 @@ import os
 import time
 from typing import Any
 
-from vpf_gym.paper_experiment import PAPER_TABLES, paper_cell, summarise
-from vpf_gym.paper_setup import VARIANTS, PaperSetup
-from vpf_gym.sweep import run_cells
+from vpf_gym.experiments.paper import PAPER_TABLES, paper_cell, summarise
+from vpf_gym.experiments.paper_setup import VARIANTS, PaperSetup
+from vpf_gym.experiments.sweep import run_cells
 
 GRIDS: dict[str, list[Any]] = {
     "curvature_scale": [0.2, 0.25, 0.3, 0.35, 0.4, 0.45, 0.5, 0.55],

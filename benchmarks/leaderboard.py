@@ -6,7 +6,7 @@ distribution the RL policies were trained on, with seeds they never saw). Each a
 sees what it was built for: the NMPC and classical agents the camera image (rgb,
 through the vision module), each RL policy the observation type recorded next to it
 in models/<name>.json. Every (agent, path, seed) is one cell of
-vpf_gym.sweep.run_cells (Ray tasks on --workers CPUs when Ray is installed). Per agent:
+vpf_gym.experiments.sweep.run_cells (Ray tasks on --workers CPUs when Ray is installed). Per agent:
 the paper-path run's metrics and the command that reproduces it; over the held-out
 paths the completion rate with its Wilson 95 % interval and the mean of Z_IAE and
 omega_TV over the paths the agent completed, with a 95 % bootstrap interval of the
@@ -36,11 +36,11 @@ import shlex
 
 import numpy as np
 
-from vpf_gym.plotting import format_table
+from vpf_gym.experiments.plotting import format_table
+from vpf_gym.experiments.sweep import CellFailure, run_cells
+from vpf_gym.experiments.sweep.grid import format_seeds, make_grid, sweep_cell
 from vpf_gym.rl import read_policy_meta
 from vpf_gym.stats import wilson_interval
-from vpf_gym.sweep import CellFailure, run_cells
-from vpf_gym.sweep.grid import format_seeds, make_grid, sweep_cell
 
 CLASSICAL = ["nc", "sc", "fc", "nc_eq", "sc_eq", "fc_eq", "pid", "pure_pursuit", "distilled_fc"]
 RANDOM_OPTIONS = {"length": 4.0, "max_curvature": 1.8}

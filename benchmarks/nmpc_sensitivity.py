@@ -24,7 +24,8 @@ import gymnasium as gym
 import numpy as np
 
 import vpf_gym  # noqa: F401  (registers the env)
-from vpf_gym.evaluation import make_agent, run_episode
+from vpf_gym.agents.registry import make_agent
+from vpf_gym.experiments.evaluation import run_episode
 from vpf_gym.mpc_agents.nmpc import NMPCController
 
 REL = 1e-15  # relative perturbation of the measured state

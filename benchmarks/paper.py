@@ -4,7 +4,7 @@ Produces benchmarks/results/paper.md (Tables 1-4 beside the paper's numbers: com
 rates with Wilson 95 % intervals, medians and interquartile ranges of the metrics, for
 both stage-cost references), paper.json (the summary rows), paper_runs.csv (every run)
 and the figures paper_v{0.05,0.1,0.2}.png (median run and 25-75 % band per agent).
-The inputs are vpf_gym.paper_setup.PaperSetup.fitted() (benchmarks/fit_paper.py).
+The inputs are vpf_gym.experiments.paper_setup.PaperSetup.fitted() (benchmarks/fit_paper.py).
 
 Usage:
   python benchmarks/paper.py [--seeds 20] [--workers N] [--obs rgb|features]

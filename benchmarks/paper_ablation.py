@@ -1,6 +1,6 @@
 """What each input of the paper experiment does: change one at a time, run NC, SC, FC.
 
-Starts from the fitted setup (vpf_gym.paper_setup.PaperSetup.fitted()) and changes a
+Starts from the fitted setup (vpf_gym.experiments.paper_setup.PaperSetup.fitted()) and changes a
 single input per variant: no computer in the loop, the safe NMPC fallback instead of
 the paper's saturated input, no view window, more vision noise, the slowest computer
 that Table 1 still admits (from fit.json), every action 0.19 s late, the sharp path.
@@ -30,9 +30,9 @@ import math
 import os
 from typing import Any
 
-from vpf_gym.paper_experiment import format_rate, paper_cell, summarise
-from vpf_gym.paper_setup import VARIANTS, PaperSetup
-from vpf_gym.sweep import run_cells
+from vpf_gym.experiments.paper import format_rate, paper_cell, summarise
+from vpf_gym.experiments.paper_setup import VARIANTS, PaperSetup
+from vpf_gym.experiments.sweep import run_cells
 
 
 def slowest_admitted(fit: dict[str, Any]) -> float:

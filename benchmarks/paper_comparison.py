@@ -19,7 +19,7 @@ import math
 import os
 from typing import Any
 
-from vpf_gym.paper_experiment import (
+from vpf_gym.experiments.paper import (
     PAPER_LOSS,
     PAPER_TABLE4,
     PAPER_TABLES,

@@ -22,7 +22,8 @@ import time
 from typing import Any
 
 import vpf_gym  # noqa: F401  (registers the env)
-from vpf_gym.evaluation import make_agent, run_episode
+from vpf_gym.agents.registry import make_agent
+from vpf_gym.experiments.evaluation import run_episode
 from vpf_gym.metrics import episode_metrics
 from vpf_gym.rl import EnvSpec, TrainConfig, make_vec_env
 from vpf_gym.rl.callbacks import Clock

@@ -3,7 +3,7 @@
 Trains every configuration of ``vpf_gym.rl.seeds.CONFIGS`` (PPO and SAC on the ``state``
 and ``features`` vectors and on 64 x 48 grey images; SAC on images with the SB3
 arguments of ``vpf_gym.rl.seeds.HYPERPARAMS``) for each seed, as cells of
-``vpf_gym.sweep.run_cells`` (Ray tasks when Ray is installed; ``--resume`` skips runs
+``vpf_gym.experiments.sweep.run_cells`` (Ray tasks when Ray is installed; ``--resume`` skips runs
 already finished), then evaluates every policy and the reference agents (FC, PID,
 distilled_fc, from camera images) on the paper path at 0.05, 0.1 and 0.2 m/s, at
 0.1 m/s under the paper PC's latency, and on 10 held-out random paths. Writes the
@@ -41,7 +41,9 @@ import shutil
 import time
 from typing import Any
 
-from vpf_gym.plotting import format_table
+from vpf_gym.experiments.plotting import format_table
+from vpf_gym.experiments.sweep import run_cells
+from vpf_gym.experiments.sweep.grid import sweep_cell
 from vpf_gym.rl import read_policy_meta
 from vpf_gym.rl.seeds import (
     CONFIGS,
@@ -60,8 +62,6 @@ from vpf_gym.rl.seeds import (
     training_entry,
     training_row,
 )
-from vpf_gym.sweep import run_cells
-from vpf_gym.sweep.grid import sweep_cell
 
 REFERENCES = (("fc", "rgb"), ("pid", "rgb"), ("distilled_fc", "rgb"))
 RESULTS = "benchmarks/results"

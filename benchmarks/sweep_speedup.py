@@ -45,7 +45,7 @@ import sys
 import tempfile
 import time
 
-from vpf_gym.sweep.local_cluster import local_cluster
+from vpf_gym.experiments.sweep.local_cluster import local_cluster
 
 WALL_CLOCK = ("compute_median_ms", "compute_p99_ms")  # measured agent time: differs per run
 MODES = ("sequential", "ray", "standing", "split")

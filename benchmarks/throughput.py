@@ -121,7 +121,7 @@ def warp_rate(frames: int, seed: int) -> float:
 
 def vision_times(frames: int, seed: int) -> dict[str, float]:
     """[s] Median per frame of ``extract`` and of FC's ``predict`` (image to action)."""
-    from vpf_gym.evaluation import make_agent
+    from vpf_gym.agents.registry import make_agent
     from vpf_gym.vision.features import extract
 
     env = gym.make(ENV_ID)  # rgb frames of the paper path

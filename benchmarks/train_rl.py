@@ -70,7 +70,8 @@ from typing import Any
 
 import numpy as np
 
-from vpf_gym.evaluation import make_agent, run_episode
+from vpf_gym.agents.registry import make_agent
+from vpf_gym.experiments.evaluation import run_episode
 from vpf_gym.metrics import episode_metrics
 from vpf_gym.rl import (
     ALGOS,

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import importlib.util
 import math
 
@@ -10,11 +11,14 @@ import numpy as np
 import pytest
 
 import vpf_gym  # noqa: F401 - registers the env
-from vpf_gym.baselines import PIDController, PurePursuit, arc_point, arc_target
+from vpf_gym.agents.baselines import PIDController, PurePursuit, arc_point, arc_target
 from vpf_gym.config import RobotConfig
+from vpf_gym.envs.task import TaskSpec
 from vpf_gym.mpc_agents.agent import FeasibleNMPC, NominalNMPC, StableNMPC
 
 HAS_VISION = importlib.util.find_spec("vpf_gym.vision.features") is not None
+
+SPEC = TaskSpec.create(speed=0.1)  # the default task at 0.1 m/s, as a spec
 
 
 def make_env(obs_type: str = "features", speed: float = 0.1, **kw):
@@ -47,7 +51,7 @@ def test_from_env_reads_camera_robot_task() -> None:
 
 
 def test_predict_maps_eq40_omega_to_the_action() -> None:
-    agent = FeasibleNMPC(0.25, 0.1)
+    agent = FeasibleNMPC(SPEC)
     obs = np.array([0.03, 0.1, 0.8, 0.1, 0.0], dtype=np.float32)
     action, state = agent.predict(obs)
     assert state is None
@@ -64,20 +68,20 @@ def test_predict_maps_eq40_omega_to_the_action() -> None:
 def test_unicycle_and_wheels_actions() -> None:
     robot = RobotConfig()
     obs = np.array([0.0, 0.0, 1.0, 0.1, 0.0])
-    a_om, _ = FeasibleNMPC(0.25, 0.1, robot).predict(obs)
-    a_uni, _ = FeasibleNMPC(0.25, 0.1, robot, action_type="unicycle").predict(obs)
-    a_whl, _ = FeasibleNMPC(0.25, 0.1, robot, action_type="wheels").predict(obs)
+    a_om, _ = FeasibleNMPC(TaskSpec.create(0.1, robot=robot)).predict(obs)
+    a_uni, _ = FeasibleNMPC(TaskSpec.create(0.1, "unicycle", robot=robot)).predict(obs)
+    a_whl, _ = FeasibleNMPC(TaskSpec.create(0.1, "wheels", robot=robot)).predict(obs)
     om = a_om[0] * robot.omega_max
     assert a_uni == pytest.approx([0.1 / robot.v_max, a_om[0]], rel=1e-5)
     right = (0.1 + robot.track_width / 2 * om) / robot.wheel_radius
     left = (0.1 - robot.track_width / 2 * om) / robot.wheel_radius
     assert a_whl == pytest.approx(np.array([right, left]) / robot.wheel_speed_limit, rel=1e-4)
     with pytest.raises(ValueError, match="action_type"):
-        FeasibleNMPC(0.25, 0.1, action_type="torque")
+        FeasibleNMPC(TaskSpec.create(0.1, "torque"))
 
 
 def test_invisible_path_holds_the_last_command() -> None:
-    for agent in (FeasibleNMPC(0.25, 0.1), PIDController(0.25, 0.1), PurePursuit(0.25, 0.1)):
+    for agent in (FeasibleNMPC(SPEC), PIDController(SPEC), PurePursuit(SPEC)):
         a1, _ = agent.predict(np.array([0.04, 0.2, 0.5, 0.1, 0.0]))
         a2, _ = agent.predict(np.array([np.nan, np.nan, np.nan, 0.1, 0.0]))
         assert a2 == pytest.approx(a1)
@@ -85,7 +89,7 @@ def test_invisible_path_holds_the_last_command() -> None:
 
 
 def test_batch_of_one_and_episode_start() -> None:
-    agent = FeasibleNMPC(0.25, 0.1)
+    agent = FeasibleNMPC(SPEC)
     obs = np.array([[0.02, 0.05, 0.3, 0.1, 0.0]], dtype=np.float32)
     a, _ = agent.predict(obs, episode_start=np.array([True]))
     assert a.shape == (1, 1)
@@ -97,10 +101,16 @@ def test_batch_of_one_and_episode_start() -> None:
     assert agent.controller.counters.solves == 3
 
 
-def test_image_without_camera_is_a_clear_error() -> None:
-    agent = FeasibleNMPC(0.25, 0.1)
-    with pytest.raises(ValueError, match="camera"):
-        agent.predict(np.zeros((96, 128, 3), dtype=np.uint8))
+def test_an_agent_is_built_from_a_task_spec() -> None:
+    with pytest.raises(TypeError, match=r"built from a vpf_gym.envs.task.TaskSpec.*from_env"):
+        FeasibleNMPC(0.25, 0.1)  # type: ignore[arg-type]
+    env = gym.make("VisualPathFollow-v0", speed=0.2, action_type="unicycle")
+    spec = env.unwrapped.task_spec
+    made = TaskSpec.create(0.2, "unicycle")  # the env's spec, without the env
+    assert np.array_equal(made.camera.homography, spec.camera.homography)
+    assert dataclasses.replace(made, camera=spec.camera) == spec
+    agent = PIDController(spec)
+    assert (agent.H, agent.speed, agent.dt) == (spec.camera.H, 0.2, spec.dt)
 
 
 def test_arc_target_geometry() -> None:
@@ -165,13 +175,15 @@ def test_the_classical_baselines_do_not_load_casadi():
     import subprocess
     import sys
 
-    code = "import sys, vpf_gym.baselines; assert 'casadi' not in sys.modules, 'casadi loaded'"
+    code = (
+        "import sys, vpf_gym.agents.baselines; assert 'casadi' not in sys.modules, 'casadi loaded'"
+    )
     subprocess.run([sys.executable, "-c", code], check=True)
 
 
 def test_nmpc_and_classical_agents_share_the_generic_frame_agent():
     from vpf_gym.agents import FrameAgent
-    from vpf_gym.baselines import PIDController, PurePursuit
+    from vpf_gym.agents.baselines import PIDController, PurePursuit
 
     for cls in (NominalNMPC, StableNMPC, FeasibleNMPC, PIDController, PurePursuit):
         assert issubclass(cls, FrameAgent)

@@ -15,7 +15,8 @@ import sys
 import numpy as np
 import pytest
 
-from vpf_gym import cli, cli_run
+from vpf_gym import cli
+from vpf_gym.cli import run as cli_run
 from vpf_gym.metrics import Trace
 
 MODELS = os.path.join(os.path.dirname(os.path.dirname(__file__)), "models")
@@ -179,7 +180,7 @@ def test_policy_flags_that_contradict_the_sidecar_are_named(tmp_path):
 
 
 def test_missing_sidecar_and_model_are_named(tmp_path):
-    from vpf_gym.evaluation import policy_spec
+    from vpf_gym.agents.registry import policy_spec
 
     with pytest.raises(FileNotFoundError, match=r"no Stable-Baselines3 model .*nothere\.zip$"):
         policy_spec(f"ppo:{tmp_path / 'nothere.zip'}")
@@ -196,7 +197,7 @@ def test_make_agent_checks_the_env_against_the_sidecar():
     import gymnasium as gym
 
     import vpf_gym  # noqa: F401
-    from vpf_gym.evaluation import make_agent
+    from vpf_gym.agents.registry import make_agent
 
     env = gym.make("VisualPathFollow-v0", path="line")  # rgb
     with pytest.raises(ValueError, match=r"trained on obs_type 'state'.*has obs_type 'rgb'"):
@@ -214,7 +215,7 @@ def test_without_the_rl_extra_the_error_says_what_to_install(monkeypatch, capsys
     import gymnasium as gym
 
     import vpf_gym  # noqa: F401
-    from vpf_gym.evaluation import make_agent
+    from vpf_gym.agents.registry import make_agent
 
     monkeypatch.setitem(sys.modules, "stable_baselines3", None)  # import fails
     env = gym.make("VisualPathFollow-v0", obs_type="state", path="line")
@@ -427,16 +428,16 @@ def test_steps_to_train():
 
 # --------------------------------------------------------------------------- the robot
 def test_run_on_the_robot_stack_records_and_replays(tmp_path):
-    """``--link sim --camera sim`` is a dry run of the robot stack; ``--record`` saves
-    it and ``--camera FILE.npz`` replays it with the same agent."""
+    """``--link sim --source sim`` is a dry run of the robot stack; ``--record`` saves
+    it and ``--source FILE.npz`` replays it with the same agent."""
     file = str(tmp_path / "dry.npz")
     common = ["--agent", "pid", "--link", "sim", "--max-steps", "4", "--out", str(tmp_path)]
-    result = run_cli("run", *common, "--camera", "sim", "--record", file)
+    result = run_cli("run", *common, "--source", "sim", "--record", file)
     assert result.returncode == 1, result.stderr  # 4 steps do not complete a path
     assert "robot link sim" in result.stdout.splitlines()[0]
     assert f"wrote {file} (5 frames)" in result.stdout
     assert os.path.exists(tmp_path / "pid_paper_v0.1.png")
-    replay = run_cli("run", *common, "--camera", file)
+    replay = run_cli("run", *common, "--source", file)
     assert replay.returncode == 1, replay.stderr
     rows = list(csv.DictReader(open(tmp_path / "pid_paper_v0.1.csv", encoding="utf-8")))
     recorded = np.load(file)["Z"]
@@ -446,11 +447,11 @@ def test_run_on_the_robot_stack_records_and_replays(tmp_path):
 @pytest.mark.parametrize(
     ("args", "phrases"),
     [
-        (["--camera", "0"], ["--camera and --calibration", "need --link"]),
+        (["--source", "0"], ["--source and --calibration", "need --link"]),
         (["--link", "sim", "--video", "x.mp4"], ["--video", "--record"]),
         (["--link", "sim", "--record", "x.txt"], [".npz file", "x.txt"]),
         (["--link", "sim", "--obs", "state"], ["'state'", "ground truth", "features"]),
-        (["--link", "sim", "--camera", "nofile.npz"], ["cannot read the recording"]),
+        (["--link", "sim", "--source", "nofile.npz"], ["cannot read the recording"]),
         (["--link", "nosuch:port"], ["link"]),
     ],
 )

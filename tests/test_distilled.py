@@ -14,9 +14,10 @@ import pytest
 
 import vpf_gym  # noqa: F401 - registers the env
 from vpf_gym.agents import Observation
-from vpf_gym.distilled import DEFAULT_WEIGHTS, DistilledFC, MLPPolicy, WeightsError
-from vpf_gym.evaluation import make_agent
-from vpf_gym.platform import Work, agent_work
+from vpf_gym.agents.distilled import DEFAULT_WEIGHTS, DistilledFC, MLPPolicy, WeightsError
+from vpf_gym.agents.registry import make_agent
+from vpf_gym.envs.task import TaskSpec
+from vpf_gym.experiments.platform import Work, agent_work
 
 
 def random_policy(seed: int = 0, hidden: tuple[int, ...] = (32, 32)) -> MLPPolicy:
@@ -32,7 +33,7 @@ def random_policy(seed: int = 0, hidden: tuple[int, ...] = (32, 32)) -> MLPPolic
 
 def test_numpy_forward_matches_torch_forward_on_random_inputs() -> None:
     torch = pytest.importorskip("torch")
-    from vpf_gym.distilled.training import from_torch, to_torch
+    from vpf_gym.agents.distilled.training import from_torch, to_torch
 
     policy = random_policy()
     rng = np.random.default_rng(1)
@@ -58,8 +59,8 @@ def test_save_load_round_trip(tmp_path) -> None:
 
 def test_the_agent_feeds_the_policy_what_it_sees() -> None:
     policy = random_policy(4)
-    agent = DistilledFC(0.25, 0.1, weights=policy)
-    agent._last_omega = 0.3
+    agent = DistilledFC(TaskSpec.create(0.1), weights=policy)
+    agent.hold_command(0.3)
     o = Observation(0.02, -0.1, 1.5, True)
     assert agent.features(o) == [0.02, -0.1, 1.5, 0.1, 0.3]
     assert agent.decide(o) == pytest.approx(
@@ -79,7 +80,7 @@ def test_frame_and_speed_policy_sees_the_same_inputs() -> None:
         full.x_high[:4],
         full.out_scale,
     )
-    agent = DistilledFC(0.25, 0.2, weights=four)
+    agent = DistilledFC(TaskSpec.create(0.2), weights=four)
     o = Observation(-0.03, 0.2, -0.7, True)
     assert agent.decide(o) == pytest.approx(four.forward(np.array([[-0.03, 0.2, -0.7, 0.2]]))[0])
 
@@ -87,7 +88,7 @@ def test_frame_and_speed_policy_sees_the_same_inputs() -> None:
 def test_missing_weights_name_the_file(tmp_path) -> None:
     missing = tmp_path / "nothing_here.npz"
     with pytest.raises(WeightsError, match=re.escape(str(missing))):
-        DistilledFC(0.25, 0.1, weights=str(missing))
+        DistilledFC(TaskSpec.create(0.1), weights=str(missing))
 
 
 @pytest.mark.parametrize(
@@ -116,7 +117,7 @@ def test_committed_weights_have_their_sidecar() -> None:
 
 def test_make_agent_follows_the_paper_path_from_images() -> None:
     """The committed weights, the paper path at 0.1 m/s, rgb observations: completed."""
-    from vpf_gym.evaluation import run_episode
+    from vpf_gym.experiments.evaluation import run_episode
 
     env = gym.make("VisualPathFollow-v0", obs_type="rgb", speed=0.1, path="paper")
     agent = make_agent("distilled_fc", env)
@@ -126,3 +127,33 @@ def test_make_agent_follows_the_paper_path_from_images() -> None:
     assert np.max(np.abs(trace["Z"])) < 0.06  # [m] FC's own run stays within 0.041 m
     assert agent.counters["not_visible"] == 0
     assert agent_work(agent) == Work(evaluations=1)  # one policy evaluation, no SQP
+
+
+def test_dagger_rows_are_the_teachers_commands_on_the_frames_it_saw() -> None:
+    """beta = 1: the teacher drives, and its commands are the labels, frame by frame, as
+    its own episode gives them; beta = 0: the student drives (another trajectory)."""
+    import gymnasium as gym
+
+    from vpf_gym.agents.baselines import PIDController, PurePursuit
+    from vpf_gym.agents.distilled.dagger import mixture_rollout
+    from vpf_gym.agents.rollout import run_episode
+
+    def env():
+        return gym.make("VisualPathFollow-v0", path="s_curve", speed=0.2, obs_type="features")
+
+    e = env()
+    x, y, completed = mixture_rollout(
+        e, PIDController.from_env(e), None, 3, 1.0, np.random.default_rng(0)
+    )
+    trace = run_episode(env(), PIDController.from_env(e), seed=3)
+    visible = trace["path_visible"][:-1] > 0  # the frames decided on, before each step
+    assert x.shape == (int(visible.sum()), 5) and completed == trace.success
+    # the env commands the float32 action: equal to its rounding
+    np.testing.assert_allclose(y, trace["omega_cmd"][1:][visible], rtol=0, atol=1e-6)
+    np.testing.assert_array_equal(x[1:, 4], y[:-1])  # the previous command sent
+    with pytest.raises(ValueError, match="beta"):
+        mixture_rollout(e, PIDController.from_env(e), None, 3, 1.5, np.random.default_rng(0))
+    x0, y0, _ = mixture_rollout(
+        e, PIDController.from_env(e), PurePursuit.from_env(e), 3, 0.0, np.random.default_rng(0)
+    )
+    assert x0.shape[0] > 0 and not np.array_equal(x0[:, :3], x[: len(x0), :3])

@@ -47,7 +47,7 @@ def test_readme_has_the_env_agent_dry_run_and_hardware_snippets() -> None:
     skipped = [b for b in blocks if needs_hardware(b)]
     assert any('gym.make("VisualPathFollow-v0"' in b for b in run)
     assert any("FeasibleNMPC.from_env(env)" in b and "RealRobotEnv" not in b for b in run)
-    assert any('"vpf_gym/RealRobot-v0", link="sim", camera="sim"' in b for b in run)
+    assert any('"vpf_gym/RealRobot-v0", link="sim", source="sim"' in b for b in run)
     assert len(skipped) == 1 and 'link="ev3:/dev/rfcomm0"' in skipped[0]
 
 
@@ -64,7 +64,7 @@ def test_python_snippets_run_as_written(
         code = compile(block, f"{doc} python block {i + 1}", "exec")
         if needs_hardware(block):
             # skipping must not hide a dry run: hardware blocks open a serial port
-            assert 'link="sim"' not in block and "camera=0" in block, block
+            assert 'link="sim"' not in block and "source=0" in block, block
             continue
         exec(code, namespace)
     if doc == "README.md":  # the snippets did what they say

@@ -13,21 +13,11 @@ from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 import vpf_gym
 from vpf_gym.envs.observations import FEATURE_NAMES
+from vpf_gym.envs.step_info import INFO_SCHEMA
 from vpf_gym.kinematics import forward_kinematics
 from vpf_gym.paths import circle_path, line_path
 
-INFO_KEYS = {
-    "Z",
-    "theta_r",
-    "curvature",
-    "s",
-    "progress",
-    "path_visible",
-    "v",
-    "omega",
-    "wheel_speeds",
-    "is_success",
-}
+INFO_KEYS = set(INFO_SCHEMA)  # every env reports the one schema
 
 
 def make(**kwargs):

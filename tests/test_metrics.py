@@ -5,7 +5,8 @@ import numpy as np
 import pytest
 
 import vpf_gym  # noqa: F401
-from vpf_gym.evaluation import make_agent, run_episode
+from vpf_gym.agents.registry import make_agent
+from vpf_gym.experiments.evaluation import run_episode
 from vpf_gym.metrics import Trace, episode_metrics, iae, total_variation
 
 

@@ -8,13 +8,14 @@ import gymnasium as gym
 import pytest
 
 import vpf_gym  # noqa: F401
-from vpf_gym.evaluation import make_agent, run_episode
-from vpf_gym.latency_experiment import latency_cell
-from vpf_gym.latency_experiment import summarise as summarise_latency
+from vpf_gym.agents.registry import make_agent
+from vpf_gym.experiments.evaluation import run_episode
+from vpf_gym.experiments.latency import latency_cell
+from vpf_gym.experiments.latency import summarise as summarise_latency
+from vpf_gym.experiments.paper import median_run, paper_cell, run_paper
+from vpf_gym.experiments.paper_setup import PaperSetup
+from vpf_gym.experiments.platform import make_platform
 from vpf_gym.metrics import episode_metrics
-from vpf_gym.paper_experiment import median_run, paper_cell, run_paper
-from vpf_gym.paper_setup import PaperSetup
-from vpf_gym.platform import make_platform
 
 SETUP = PaperSetup.fitted()
 
@@ -50,7 +51,7 @@ def test_run_paper_schema_and_same_numbers_on_one_or_two_workers(tmp_path):
 
 
 def test_each_speeds_figure_is_written_once_its_cells_are_in(tmp_path, monkeypatch):
-    from vpf_gym import paper_experiment
+    from vpf_gym.experiments import paper as paper_experiment
 
     drawn = []
     monkeypatch.setattr(

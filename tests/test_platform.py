@@ -7,9 +7,10 @@ import numpy as np
 import pytest
 
 import vpf_gym  # noqa: F401
-from vpf_gym.evaluation import make_agent, run_episode
+from vpf_gym.agents.registry import make_agent
+from vpf_gym.experiments.evaluation import run_episode
+from vpf_gym.experiments.platform import NO_DELAY, PlatformModel, Work, agent_work, make_platform
 from vpf_gym.metrics import episode_metrics
-from vpf_gym.platform import NO_DELAY, PlatformModel, Work, agent_work, make_platform
 
 MODEL = PlatformModel(
     name="test_pc",

@@ -9,8 +9,9 @@ import numpy as np
 import pytest
 
 import vpf_gym  # noqa: F401  (registers the env)
-from vpf_gym.evaluation import make_agent, run_episode
-from vpf_gym.plotting import episode_figure, format_table, plot_episode
+from vpf_gym.agents.registry import make_agent
+from vpf_gym.experiments.evaluation import run_episode
+from vpf_gym.experiments.plotting import episode_figure, format_table, plot_episode
 
 
 @pytest.fixture(scope="module")
@@ -41,7 +42,7 @@ def test_the_look_ahead_point_reaches_the_end_while_the_robot_is_h_behind(comple
     assert np.linalg.norm(robot[-1] - end) == pytest.approx(H, abs=0.05)
     np.testing.assert_allclose(
         ahead - robot,
-        H * np.column_stack([np.cos(trace["heading"]), np.sin(trace["heading"])]),
+        H * np.column_stack([np.cos(trace["theta"]), np.sin(trace["theta"])]),
         atol=1e-12,
     )
     labels = [t.get_text() for t in ax.get_legend().get_texts()]

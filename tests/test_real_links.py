@@ -120,7 +120,7 @@ def test_wheel_one_is_the_right_wheel(backend: str, transport: str) -> None:
                 assert snap.ref2 == pytest.approx(2.0, rel=0.06)
                 assert dev.wait_ticks(5)  # 50 ms of motion under this command
             # right faster than left: a left (counter-clockwise) turn, psi grows
-            assert dev.drive.snapshot().psi > 0.0
+            assert dev.drive.snapshot().theta > 0.0
             assert moving.speed1 > moving.speed2 > 0.0
             assert 0.0 < moving.rtt < link.reply_timeout
             # brake, and let the wheels come to rest: then the odometry the link reports
@@ -179,9 +179,9 @@ def test_sim_link_drives_the_simulators_robot() -> None:
         robot.advance(0.1)
     st = link.latest_state()
     snap = link.drive.snapshot()
-    assert (snap.x, snap.y, snap.psi) == robot.pose  # one robot model, tick for tick
+    assert (snap.x, snap.y, snap.theta) == robot.pose  # one robot model, tick for tick
     assert (st.tacho1, st.tacho2) == robot.measured_angles
-    assert snap.psi > 0.0  # right wheel faster: a left turn
+    assert snap.theta > 0.0  # right wheel faster: a left turn
     assert st.speed1 == pytest.approx(4.0, abs=1.0) and st.speed2 == pytest.approx(2.0, abs=1.0)
     assert st.tacho1 > st.tacho2 > 0.0
 

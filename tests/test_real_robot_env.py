@@ -44,7 +44,7 @@ def rig(
         try:
             env = RealRobotEnv(
                 link=f"{backend}:{dev.url}",
-                camera=src,
+                source=src,
                 calibration=CAMERA,
                 **kwargs,  # type: ignore[arg-type]
             )
@@ -207,7 +207,7 @@ from vpf_gym.real.robot_env import RealRobotEnv
 
 signum = int(sys.argv[1])
 signal.signal(signum, signal.SIG_DFL)
-env = RealRobotEnv(link="sim", camera="sim", path="line", obs_type="features")
+env = RealRobotEnv(link="sim", source="sim", path="line", obs_type="features")
 env.reset()
 stop = env.link.stop
 
@@ -256,8 +256,8 @@ def test_documented_errors() -> None:
     with pytest.raises(ValueError, match="lost_frames"):
         with rig(lost_frames=0):
             pass
-    with pytest.raises(TypeError, match="camera must be"):
-        RealRobotEnv(link="sim", camera=1.5, calibration=CAMERA)  # type: ignore[arg-type]
+    with pytest.raises(TypeError, match="source must be"):
+        RealRobotEnv(link="sim", source=1.5, calibration=CAMERA)  # type: ignore[arg-type]
 
 
 def test_reset_fails_when_the_path_is_not_in_view() -> None:
@@ -267,7 +267,7 @@ def test_reset_fails_when_the_path_is_not_in_view() -> None:
         away = SimReset(drive, (1.0, 1.0, 0.0))  # 1 m beside the tape
         with RealRobotEnv(
             link=f"bridge:{dev.url}",
-            camera=src,
+            source=src,
             calibration=CAMERA,
             reset_routine=away,
             reset_timeout=0.3,
@@ -287,7 +287,7 @@ def test_sim_camera_dry_run_needs_no_hardware_nor_operator(
     with caplog.at_level("WARNING", logger="vpf_gym.real.robot_env"):
         env = RealRobotEnv(
             link="sim",
-            camera="sim",
+            source="sim",
             path="line",
             start_offset=0.03,
             obs_type="features",
@@ -314,14 +314,14 @@ def test_sim_camera_dry_run_needs_no_hardware_nor_operator(
 def test_sim_camera_needs_the_sim_link() -> None:
     drive = SimDrive(t0=time.monotonic())
     with SimBridgeFirmware(drive=drive) as dev:
-        with pytest.raises(ValueError, match=r'camera="sim" renders the simulated robot'):
-            RealRobotEnv(link=f"bridge:{dev.url}", camera="sim", handle_sigint=False)
+        with pytest.raises(ValueError, match=r'source="sim" renders the simulated robot'):
+            RealRobotEnv(link=f"bridge:{dev.url}", source="sim", handle_sigint=False)
 
 
 def test_serial_link_without_pyserial_names_the_extra(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setitem(sys.modules, "serial", None)  # `import serial` now fails
     with pytest.raises(ModuleNotFoundError, match=r'pip install "vpf_gym\[real\]"'):
-        RealRobotEnv(link="ev3:loop://", camera="sim", handle_sigint=False)
+        RealRobotEnv(link="ev3:loop://", source="sim", handle_sigint=False)
 
 
 def test_public_import_is_lazy_and_the_registered_id_matches_the_spec() -> None:
@@ -349,8 +349,8 @@ def test_public_import_is_lazy_and_the_registered_id_matches_the_spec() -> None:
 
 @contextmanager
 def made(**kwargs: object) -> Iterator[gym.Env]:
-    """``gym.make("vpf_gym/RealRobot-v0", link="sim", camera="sim")``, closed after."""
-    env = gym.make("vpf_gym/RealRobot-v0", link="sim", camera="sim", **kwargs)
+    """``gym.make("vpf_gym/RealRobot-v0", link="sim", source="sim")``, closed after."""
+    env = gym.make("vpf_gym/RealRobot-v0", link="sim", source="sim", **kwargs)
     try:
         yield env
     finally:
@@ -414,6 +414,6 @@ def test_webcam_mode_other_than_the_calibration_fails_at_construction(
     with SimBridgeFirmware() as dev:
         with pytest.raises(CameraError, match=r"1280x720.*128x96"):
             RealRobotEnv(
-                link=f"bridge:{dev.url}", camera=0, calibration=CAMERA, handle_sigint=False
+                link=f"bridge:{dev.url}", source=0, calibration=CAMERA, handle_sigint=False
             )
         assert dev.drive.snapshot().ref1 == 0.0

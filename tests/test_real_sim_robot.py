@@ -24,7 +24,7 @@ def test_it_is_the_simulators_robot() -> None:
     drive.advance_to(5.0 + 50 * TICK)
     robot.advance_ticks(50)
     snap = drive.snapshot()
-    assert (snap.x, snap.y, snap.psi) == robot.pose
+    assert (snap.x, snap.y, snap.theta) == robot.pose
     assert (snap.w1, snap.w2) == robot.wheel_speeds
     assert (snap.tacho1, snap.tacho2) == robot.measured_angles  # what the encoders count
     assert snap.t == pytest.approx(5.0 + 50 * TICK)
@@ -84,10 +84,10 @@ def test_stop_brakes_to_rest_and_holds(refs: tuple[float, float], run: float) ->
         assert abs(after - before) <= abs(speed) * 0.3 + 2 * COUNT
     drive.advance_to(run + 3.0)  # and stays there: no creep, no dither
     held = drive.snapshot()
-    assert (held.x, held.y, held.psi, held.tacho1, held.tacho2) == (
+    assert (held.x, held.y, held.theta, held.tacho1, held.tacho2) == (
         rest.x,
         rest.y,
-        rest.psi,
+        rest.theta,
         rest.tacho1,
         rest.tacho2,
     )
@@ -117,7 +117,7 @@ def test_the_encoders_count_on_across_stops_and_teleports() -> None:
     assert stopped.tacho1 > 2.0  # ~2.4 rad turned, not reset by the stop
     drive.set_pose(1.0, 2.0, -0.5)  # the operator puts the robot elsewhere
     moved = drive.snapshot()
-    assert (moved.x, moved.y, moved.psi) == (1.0, 2.0, -0.5)
+    assert (moved.x, moved.y, moved.theta) == (1.0, 2.0, -0.5)
     assert (moved.tacho1, moved.tacho2) == (stopped.tacho1, stopped.tacho2)
     drive.set_refs(5.0, 5.0)
     drive.advance_to(1.5)

@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 
 import vpf_gym  # noqa: F401  (registers the ids)
-from vpf_gym.baselines import PIDController
+from vpf_gym.agents.baselines import PIDController
 from vpf_gym.real.camera_source import CameraError
-from vpf_gym.recording import Recorder, Recording, RecordingSource
+from vpf_gym.real.recording import Recorder, Recording
 
 
 def test_recorder_keeps_every_frame_state_and_action(tmp_path):
@@ -42,16 +42,16 @@ def test_bad_recording_files_are_clear_errors(tmp_path):
         Recorder(gym.make("VisualPathFollow-v0"), tmp_path / "no" / "run.npz")
     np.savez(tmp_path / "other.npz", x=np.zeros(3))
     with pytest.raises(CameraError, match="not a vpf_gym recording"):
-        RecordingSource(tmp_path / "other.npz")
+        Recording(tmp_path / "other.npz")
     with pytest.raises(CameraError, match="cannot read"):
-        RecordingSource(tmp_path / "missing.npz")
+        Recording(tmp_path / "missing.npz")
 
 
 def test_a_robot_run_replays_frame_for_frame(tmp_path):
     """Record a dry run of the robot stack, replay its frames as the camera: the vision
     estimates and an agent's actions on the replay are those of the run."""
     file = tmp_path / "robot.npz"
-    env = Recorder(gym.make("vpf_gym/RealRobot-v0", link="sim", camera="sim", obs_type="rgb"), file)
+    env = Recorder(gym.make("vpf_gym/RealRobot-v0", link="sim", source="sim", obs_type="rgb"), file)
     agent = PIDController.from_env(env)
     obs, info = env.reset(seed=0)
     for _ in range(8):
@@ -60,7 +60,7 @@ def test_a_robot_run_replays_frame_for_frame(tmp_path):
     env.close()
     rec = Recording(file)
 
-    replay = gym.make("vpf_gym/RealRobot-v0", link="sim", camera=str(file), obs_type="rgb")
+    replay = gym.make("vpf_gym/RealRobot-v0", link="sim", source=str(file), obs_type="rgb")
     agent = PIDController.from_env(replay)
     obs, info = replay.reset(seed=0)
     z, theta, actions = [info["Z"]], [info["theta_r"]], []
@@ -71,7 +71,7 @@ def test_a_robot_run_replays_frame_for_frame(tmp_path):
         obs, _, _, _, info = replay.step(action)
         z.append(info["Z"])
         theta.append(info["theta_r"])
-    assert replay.get_wrapper_attr("source").finished
+    assert replay.get_wrapper_attr("backend").finished
     replay.close()
     assert np.array_equal(z, rec.columns["Z"]) and np.array_equal(theta, rec.columns["theta_r"])
     assert np.array_equal(np.array(actions), rec.action[1:])

@@ -17,7 +17,9 @@ pytest.importorskip("stable_baselines3")
 
 import vpf_gym
 import vpf_gym.rl
-from vpf_gym.evaluation import make_agent, run_episode
+from vpf_gym.agents.registry import make_agent
+from vpf_gym.cli.train import register_cli
+from vpf_gym.experiments.evaluation import run_episode
 from vpf_gym.rl import (
     ALGOS,
     EnvSpec,
@@ -28,7 +30,6 @@ from vpf_gym.rl import (
     load_policy,
     policy_class,
     read_policy_meta,
-    register_cli,
     train,
 )
 

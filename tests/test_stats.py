@@ -5,8 +5,8 @@ import math
 import numpy as np
 import pytest
 
+from vpf_gym.experiments.sweep import run_cells
 from vpf_gym.stats import median_iqr, wilson_interval
-from vpf_gym.sweep import run_cells
 
 
 def test_wilson_interval_known_values():

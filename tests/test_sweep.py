@@ -13,9 +13,9 @@ import pytest
 import sweep_cells
 
 from vpf_gym import cli
-from vpf_gym.cli_types import int_ranges
-from vpf_gym.sweep import CellFailure, SweepError, cell_key, read_results, run_cells
-from vpf_gym.sweep.grid import make_grid, summarise, sweep_cell
+from vpf_gym.cli.arguments import int_ranges
+from vpf_gym.experiments.sweep import CellFailure, SweepError, cell_key, read_results, run_cells
+from vpf_gym.experiments.sweep.grid import make_grid, summarise, sweep_cell
 
 WALL_CLOCK = ("compute_median_ms", "compute_p99_ms")  # measured time, differs per run
 
@@ -24,7 +24,7 @@ WALL_CLOCK = ("compute_median_ms", "compute_p99_ms")  # measured time, differs p
 def ray_local():
     """One local Ray instance with 2 CPUs for the whole module (start-up is seconds)."""
     pytest.importorskip("ray")
-    from vpf_gym.sweep.ray_backend import ray_session
+    from vpf_gym.experiments.sweep.ray_backend import ray_session
 
     with ray_session(2) as ray:
         yield ray
@@ -49,7 +49,9 @@ def test_int_ranges_and_cell_keys():
     cell = ("fc", "paper", 0.1, 3, "none", "rgb", {"camera": {"width": 64, "height": 48}})
     assert cell_key(sweep_cell, cell) == cell_key(sweep_cell, tuple(cell))
     assert cell_key(sweep_cell, cell) != cell_key(sweep_cell, (*cell[:3], 4, *cell[4:]))
-    assert json.loads(cell_key(sweep_cell, cell))["fn"] == "vpf_gym.sweep.grid.sweep_cell"
+    assert (
+        json.loads(cell_key(sweep_cell, cell))["fn"] == "vpf_gym.experiments.sweep.grid.sweep_cell"
+    )
 
 
 def test_env_ids_are_registered_on_the_workers(ray_local):
@@ -61,7 +63,7 @@ def test_env_ids_are_registered_on_the_workers(ray_local):
 
 
 def test_same_numbers_as_the_sequential_harness(ray_local):
-    from vpf_gym.experiments import episode
+    from vpf_gym.experiments.evaluation import run_cell
     from vpf_gym.metrics import episode_metrics
 
     cells = make_grid(["fc", "pid"], ["paper"], [0.2], [0, 1], obs=["features"])
@@ -69,8 +71,7 @@ def test_same_numbers_as_the_sequential_harness(ray_local):
     serial = run_cells(sweep_cell, cells, 1, backend="serial")
     for cell, a, b in zip(cells, on_ray, serial, strict=True):
         agent, path, speed, seed, _, obs, _ = cell
-        trace, _, env = episode(agent, speed, seed, obs, path=path)
-        env.close()
+        trace, _ = run_cell(agent, {"speed": speed, "path": path, "obs_type": obs}, seed)
         harness = episode_metrics(trace)
         for k, v in harness.items():
             if k not in WALL_CLOCK:
@@ -209,10 +210,10 @@ def test_cli_sweep_bad_seed_range_is_an_argparse_error(capsys):
 def test_without_ray_a_process_pool_runs_the_cells_with_a_one_line_note(monkeypatch, caplog):
     from gymnasium.error import DependencyNotInstalled
 
-    from vpf_gym.sweep import runner
+    from vpf_gym.experiments.sweep import runner
 
     monkeypatch.setattr(runner, "ray_available", lambda: False)
-    with caplog.at_level("WARNING", logger="vpf_gym.sweep.runner"):
+    with caplog.at_level("WARNING", logger="vpf_gym.experiments.sweep.runner"):
         assert run_cells(sweep_cells.square, [(x,) for x in range(4)], 2) == [0, 1, 4, 9]
     (note,) = [r.getMessage() for r in caplog.records]
     assert "Ray is not installed" in note and "[dist]" in note and "\n" not in note

@@ -10,8 +10,8 @@ import pytest
 import sweep_cells
 
 from vpf_gym import cli
-from vpf_gym.sweep import run_cells
-from vpf_gym.sweep.grid import make_grid, sweep_cell
+from vpf_gym.experiments.sweep import run_cells
+from vpf_gym.experiments.sweep.grid import make_grid, sweep_cell
 
 WALL_CLOCK = ("compute_median_ms", "compute_p99_ms")
 
@@ -21,7 +21,7 @@ def cluster():
     """A one-node Ray cluster with 2 CPUs in its own process group; its address."""
     ray = pytest.importorskip("ray")
     assert not ray.is_initialized()
-    from vpf_gym.sweep.local_cluster import local_cluster
+    from vpf_gym.experiments.sweep.local_cluster import local_cluster
 
     # the nodes import the test's cell functions (tests/) like any user module
     with local_cluster(2, pythonpath=[os.path.dirname(__file__)]) as address:

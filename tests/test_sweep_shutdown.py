@@ -7,7 +7,7 @@ from __future__ import annotations
 import pytest
 import sweep_cells
 
-from vpf_gym.sweep import ray_backend, run_cells
+from vpf_gym.experiments.sweep import ray_backend, run_cells
 
 
 @pytest.fixture

@@ -53,7 +53,7 @@ def test_both_envs_describe_the_task_alike_through_wrappers():
         (0.09, 0.7),
     )
     assert spec.camera.H == pytest.approx(0.25, abs=0.01)
-    with RealRobotEnv(link="sim", camera="sim", speed=0.08) as real:
+    with RealRobotEnv(link="sim", source="sim", speed=0.08) as real:
         other = real.task_spec
         assert (other.speed, other.dt, other.action_type) == (0.08, 0.2, "omega")
         assert other.camera.H == pytest.approx(spec.camera.H)
@@ -61,12 +61,12 @@ def test_both_envs_describe_the_task_alike_through_wrappers():
 
 
 def test_the_dry_run_camera_sees_the_simulators_floor():
-    """``camera="sim"`` renders the simulator's floor: the same first frame."""
+    """``source="sim"`` renders the simulator's floor: the same first frame."""
     from vpf_gym.real.robot_env import RealRobotEnv
 
     sim = gym.make("VisualPathFollow-v0", path="paper", start_offset=0.02)
     sim_obs, _ = sim.reset(seed=0)
-    with RealRobotEnv(link="sim", camera="sim", path="paper", start_offset=0.02) as real:
+    with RealRobotEnv(link="sim", source="sim", path="paper", start_offset=0.02) as real:
         real_obs, info = real.reset(seed=0)
     assert np.array_equal(real_obs, sim_obs)
     assert info["Z"] == pytest.approx(0.02, abs=0.003)  # the vision estimate
@@ -74,7 +74,7 @@ def test_the_dry_run_camera_sees_the_simulators_floor():
 
 @pytest.mark.parametrize(
     ("env_id", "kwargs"),
-    [("VisualPathFollow-v0", {}), ("vpf_gym/RealRobot-v0", {"link": "sim", "camera": "sim"})],
+    [("VisualPathFollow-v0", {}), ("vpf_gym/RealRobot-v0", {"link": "sim", "source": "sim"})],
 )
 def test_an_fc_agent_from_env_runs_unchanged_on_both_backends(env_id, kwargs):
     from vpf_gym.mpc_agents import FeasibleNMPC
@@ -99,6 +99,6 @@ def test_one_validation_for_both_envs():
     with pytest.raises(ValueError, match=r"VisualPathFollowEnv: speed .*v_max = 0\.3"):
         gym.make("VisualPathFollow-v0", speed=0.5)
     with pytest.raises(ValueError, match=r"RealRobotEnv: speed .*v_max = 0\.3"):
-        RealRobotEnv(link="sim", camera="sim", speed=0.5)
+        RealRobotEnv(link="sim", source="sim", speed=0.5)
     with pytest.raises(ValueError, match=r"'state' is the simulator's ground truth"):
-        RealRobotEnv(link="sim", camera="sim", obs_type="state")
+        RealRobotEnv(link="sim", source="sim", obs_type="state")

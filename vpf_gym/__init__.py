@@ -2,7 +2,7 @@
 
 ``import vpf_gym`` registers ``VisualPathFollow-v0`` (the simulator) and
 ``vpf_gym/RealRobot-v0`` (the real robot, :class:`vpf_gym.real.RealRobotEnv`; a dry run
-without hardware: ``gym.make("vpf_gym/RealRobot-v0", link="sim", camera="sim")``) with
+without hardware: ``gym.make("vpf_gym/RealRobot-v0", link="sim", source="sim")``) with
 Gymnasium, lazily, by string entry point, so importing the package stays cheap.
 ``gym.make_vec("VisualPathFollow-v0", num_envs=N, **kwargs)`` returns the native vector
 env :class:`vpf_gym.envs.vector.VisualPathFollowVectorEnv` (its ``vector_entry_point``;

@@ -18,7 +18,7 @@ import numbers
 from collections.abc import Mapping
 from typing import Any, TypeVar
 
-C = TypeVar("C", bound="_Config")
+C = TypeVar("C", bound="Config")
 
 
 def check_range(
@@ -46,7 +46,7 @@ def check_range(
         )
 
 
-class _Config:
+class Config:
     """Mixin: construction from a mapping with unknown-key detection, and range checks."""
 
     # field name -> (lo, hi, unit, lo_open, hi_open)
@@ -99,7 +99,9 @@ class _Config:
         return dataclasses.replace(self, **changes)  # type: ignore[type-var]
 
 
-def _r(lo: float, hi: float, unit: str = "", lo_open: bool = False, hi_open: bool = False):
+def field_range(lo: float, hi: float, unit: str = "", lo_open: bool = False, hi_open: bool = False):
+    """A :attr:`Config._ranges` entry: the field must lie in [lo, hi] (``unit`` for the
+    messages; ``lo_open`` / ``hi_open`` exclude the ends)."""
     return (lo, hi, unit, lo_open, hi_open)
 
 
@@ -134,7 +136,7 @@ def check_view_window(owner: str, name: str, value: Any) -> tuple[float, float] 
 
 
 @dataclasses.dataclass(frozen=True)
-class RobotConfig(_Config):
+class RobotConfig(Config):
     """The differential-drive robot, modelled on the paper's LEGO EV3 platform.
 
     The drive axle passes through the centre of mass P (the paper's kinematic point).
@@ -161,22 +163,22 @@ class RobotConfig(_Config):
     speed_window: int = 1  # [ticks] count-difference window of the speed estimate
 
     _ranges = {
-        "wheel_radius": _r(0.0, 0.5, "m", lo_open=True),
-        "track_width": _r(0.0, 2.0, "m", lo_open=True),
-        "mass": _r(0.0, 100.0, "kg", lo_open=True),
-        "inertia": _r(0.0, 100.0, "kg m^2", lo_open=True),
-        "motor_no_load_speed": _r(0.0, 1000.0, "rad/s", lo_open=True),
-        "motor_stall_torque": _r(0.0, 100.0, "N m", lo_open=True),
-        "motor_time_constant": _r(0.0, 10.0, "s", lo_open=True),
-        "wheel_speed_limit": _r(0.0, 1000.0, "rad/s", lo_open=True),
-        "v_max": _r(0.0, 10.0, "m/s", lo_open=True),
-        "omega_max": _r(0.0, 100.0, "rad/s", lo_open=True),
-        "friction": _r(0.0, 5.0, "", lo_open=True),
-        "control_rate": _r(100.0, 10000.0, "Hz"),
-        "pid_kp": _r(0.0, INF, "PWM/(rad/s)"),
-        "pid_ki": _r(0.0, INF, "PWM/rad"),
-        "pid_kd": _r(0.0, INF, "PWM s/rad"),
-        "encoder_resolution": _r(0.0, 0.5, "rad"),
+        "wheel_radius": field_range(0.0, 0.5, "m", lo_open=True),
+        "track_width": field_range(0.0, 2.0, "m", lo_open=True),
+        "mass": field_range(0.0, 100.0, "kg", lo_open=True),
+        "inertia": field_range(0.0, 100.0, "kg m^2", lo_open=True),
+        "motor_no_load_speed": field_range(0.0, 1000.0, "rad/s", lo_open=True),
+        "motor_stall_torque": field_range(0.0, 100.0, "N m", lo_open=True),
+        "motor_time_constant": field_range(0.0, 10.0, "s", lo_open=True),
+        "wheel_speed_limit": field_range(0.0, 1000.0, "rad/s", lo_open=True),
+        "v_max": field_range(0.0, 10.0, "m/s", lo_open=True),
+        "omega_max": field_range(0.0, 100.0, "rad/s", lo_open=True),
+        "friction": field_range(0.0, 5.0, "", lo_open=True),
+        "control_rate": field_range(100.0, 10000.0, "Hz"),
+        "pid_kp": field_range(0.0, INF, "PWM/(rad/s)"),
+        "pid_ki": field_range(0.0, INF, "PWM/rad"),
+        "pid_kd": field_range(0.0, INF, "PWM s/rad"),
+        "encoder_resolution": field_range(0.0, 0.5, "rad"),
     }
 
     def _validate(self) -> None:
@@ -203,7 +205,7 @@ class RobotConfig(_Config):
 
 
 @dataclasses.dataclass(frozen=True)
-class CameraConfig(_Config):
+class CameraConfig(Config):
     """Pinhole camera intrinsics and its pose in the robot frame {R}.
 
     {R}: x forward, y left, z up, origin at P on the floor. The camera looks forward and
@@ -221,11 +223,11 @@ class CameraConfig(_Config):
     tilt: float = math.pi / 4  # [rad] downward pitch of the optical axis (theta_c)
 
     _ranges = {
-        "hfov": _r(0.0, math.radians(170.0), "rad", lo_open=True),
-        "x": _r(-1.0, 1.0, "m"),
-        "y": _r(-1.0, 1.0, "m"),
-        "z": _r(0.0, 5.0, "m", lo_open=True),
-        "tilt": _r(0.0, math.pi / 2, "rad", lo_open=True),
+        "hfov": field_range(0.0, math.radians(170.0), "rad", lo_open=True),
+        "x": field_range(-1.0, 1.0, "m"),
+        "y": field_range(-1.0, 1.0, "m"),
+        "z": field_range(0.0, 5.0, "m", lo_open=True),
+        "tilt": field_range(0.0, math.pi / 2, "rad", lo_open=True),
     }
 
     def _validate(self) -> None:
@@ -245,7 +247,7 @@ class CameraConfig(_Config):
 
 
 @dataclasses.dataclass(frozen=True)
-class RewardConfig(_Config):
+class RewardConfig(Config):
     """Weights of the reward terms; each term is reported in ``info["reward_terms"]``.
 
     ``path_lost`` is 100, not the 10 of earlier versions: at 10, with heavier
@@ -262,13 +264,13 @@ class RewardConfig(_Config):
     path_lost: float = 100.0  # [-] one-off penalty when the path leaves the view
 
     _ranges = {
-        name: _r(0.0, INF)
+        name: field_range(0.0, INF)
         for name in ("progress", "lateral", "heading", "action_change", "path_lost")
     }
 
 
 @dataclasses.dataclass(frozen=True)
-class TaskConfig(_Config):
+class TaskConfig(Config):
     """What the robot is asked to do: the path, the speed, the control period."""
 
     speed: float = 0.1  # [m/s] forward speed v for action_type="omega"
@@ -293,14 +295,14 @@ class TaskConfig(_Config):
     compute_delay: float = 0.0
 
     _ranges = {
-        "speed": _r(0.0, 10.0, "m/s"),
-        "dt": _r(0.0, 10.0, "s", lo_open=True),
-        "line_width": _r(0.002, 0.2, "m"),
-        "start_s": _r(0.0, INF, "m"),
-        "start_offset": _r(-1.0, 1.0, "m"),
-        "start_heading": _r(-math.pi / 2, math.pi / 2, "rad", lo_open=True, hi_open=True),
-        "end_tolerance": _r(0.0, 1.0, "m", lo_open=True),
-        "compute_delay": _r(0.0, 10.0, "s"),
+        "speed": field_range(0.0, 10.0, "m/s"),
+        "dt": field_range(0.0, 10.0, "s", lo_open=True),
+        "line_width": field_range(0.002, 0.2, "m"),
+        "start_s": field_range(0.0, INF, "m"),
+        "start_offset": field_range(-1.0, 1.0, "m"),
+        "start_heading": field_range(-math.pi / 2, math.pi / 2, "rad", lo_open=True, hi_open=True),
+        "end_tolerance": field_range(0.0, 1.0, "m", lo_open=True),
+        "compute_delay": field_range(0.0, 10.0, "s"),
     }
 
     def _validate(self) -> None:
@@ -316,7 +318,7 @@ class TaskConfig(_Config):
 
 
 @dataclasses.dataclass(frozen=True)
-class RandomizationConfig(_Config):
+class RandomizationConfig(Config):
     """Seeded domain randomization; everything is off (zero) by default.
 
     Image terms are drawn every step from the env's ``np_random``; floor, line width
@@ -334,15 +336,15 @@ class RandomizationConfig(_Config):
     start_heading: float = 0.0  # [rad] initial theta_r drawn uniformly in +- this
 
     _ranges = {
-        "image_noise": _r(0.0, 128.0, "grey levels"),
-        "blur": _r(0.0, 10.0, "px"),
-        "brightness": _r(0.0, 0.9, ""),
-        "contrast": _r(0.0, 0.9, ""),
-        "floor_texture": _r(0.0, 64.0, "grey levels"),
-        "line_width": _r(0.0, 0.9, ""),
-        "camera_jitter": _r(0.0, 0.05, "m / rad"),
-        "start_offset": _r(0.0, 0.2, "m"),
-        "start_heading": _r(0.0, 1.0, "rad"),
+        "image_noise": field_range(0.0, 128.0, "grey levels"),
+        "blur": field_range(0.0, 10.0, "px"),
+        "brightness": field_range(0.0, 0.9, ""),
+        "contrast": field_range(0.0, 0.9, ""),
+        "floor_texture": field_range(0.0, 64.0, "grey levels"),
+        "line_width": field_range(0.0, 0.9, ""),
+        "camera_jitter": field_range(0.0, 0.05, "m / rad"),
+        "start_offset": field_range(0.0, 0.2, "m"),
+        "start_heading": field_range(0.0, 1.0, "rad"),
     }
 
     @property

@@ -73,7 +73,7 @@ class Trace:
         "omega_cmd",
         "x",
         "y",
-        "heading",
+        "theta",
         "path_visible",
         "compute_delay",
         "frames_dropped",
@@ -89,7 +89,7 @@ class Trace:
         row = {k: float(info[k]) for k in self.KEYS if k in info}  # type: ignore[arg-type]
         if "pose" in info:
             pose = cast("Iterable[float]", info["pose"])
-            row["x"], row["y"], row["heading"] = (float(a) for a in pose)
+            row["x"], row["y"], row["theta"] = (float(a) for a in pose)
         return row
 
     def _append(self, row: Mapping[str, float]) -> None:

@@ -1,8 +1,8 @@
 """The values fitted to the paper's Table 1, stored as package data in ``paper_fit.json``.
 
 ``benchmarks/fit_paper.py`` writes the file; the ``paper`` path (its curvature scale),
-:class:`vpf_gym.paper_setup.PaperSetup` (vision noise, encoder window) and the
-``paper_pc`` platform model (:mod:`vpf_gym.platform`) read it through
+:class:`vpf_gym.experiments.paper_setup.PaperSetup` (vision noise, encoder window) and the
+``paper_pc`` platform model (:mod:`vpf_gym.experiments.platform`) read it through
 :func:`fitted_paper_values`, so nothing fitted is typed into the code by hand.
 """
 

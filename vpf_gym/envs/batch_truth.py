@@ -23,7 +23,7 @@ import numpy as np
 
 from vpf_gym.envs.ground_truth import horizon_truth
 from vpf_gym.paths import Path
-from vpf_gym.paths.geometry import _BLOCK
+from vpf_gym.paths.geometry import BLOCK
 from vpf_gym.vision.camera import Camera
 
 
@@ -48,7 +48,7 @@ class HorizonBatch:
         self._y_range = (y_min, y_max)  # [m] the horizon line inside the image
         self._reach = max(abs(y_min), abs(y_max))  # [m]
         self._blocks = 0
-        self._xy = np.zeros((num, 0, _BLOCK + 2, 2))  # [m] samples by block
+        self._xy = np.zeros((num, 0, BLOCK + 2, 2))  # [m] samples by block
         self._centres = np.zeros((num, 0, 2))  # [m] block centres
         self._alloc(1)
         self._n = np.full(num, 2, dtype=np.int64)  # samples per slot
@@ -61,7 +61,7 @@ class HorizonBatch:
     def _alloc(self, blocks: int) -> None:
         """Grow the block tables to ``blocks`` blocks per slot, keeping their contents."""
         n, old = self.num, self._blocks
-        xy = np.zeros((n, blocks, _BLOCK + 2, 2))
+        xy = np.zeros((n, blocks, BLOCK + 2, 2))
         centres = np.full((n, blocks, 2), np.inf)  # never near: unused block slots
         if old:
             xy[:, :old], centres[:, :old] = self._xy, self._centres
@@ -77,13 +77,13 @@ class HorizonBatch:
                 "from from_curvature / from_waypoints / make_path is)"
             )
         n = len(path.s)
-        blocks = -(-n // _BLOCK)
+        blocks = -(-n // BLOCK)
         if blocks > self._blocks:
             self._alloc(blocks)
-        index = np.clip(np.arange(blocks)[:, None] * _BLOCK + np.arange(-1, _BLOCK + 1), 0, n - 1)
+        index = np.clip(np.arange(blocks)[:, None] * BLOCK + np.arange(-1, BLOCK + 1), 0, n - 1)
         self._xy[i] = 0.0
         self._xy[i, :blocks] = path.xy[index]
-        centres = path.xy[_BLOCK // 2 :: _BLOCK]
+        centres = path.xy[BLOCK // 2 :: BLOCK]
         self._centres[i] = np.inf
         self._centres[i, : len(centres)] = centres
         self.paths[i] = path
@@ -94,9 +94,9 @@ class HorizonBatch:
         self._tables[:, i] = 0.0
         self._tables[:, i, :n] = (path.s, path.psi, path.kappa)
         self._n[i], self._length[i], self._spacing[i] = n, path.length, path.spacing
-        reach = self._reach + 0.5 * _BLOCK * path.spacing
+        reach = self._reach + 0.5 * BLOCK * path.spacing
         self._block_reach2[i] = reach * reach
-        self._block_radius[i] = (_BLOCK // 2 + 1) * path.spacing * (1.0 + 1e-9) + 1e-12
+        self._block_radius[i] = (BLOCK // 2 + 1) * path.spacing * (1.0 + 1e-9) + 1e-12
 
     def compute(self, poses: np.ndarray) -> dict[str, np.ndarray]:
         """Truth of every slot for ``poses`` (N, 3) [m, m, rad]: arrays ``Z`` [m],
@@ -140,7 +140,7 @@ class HorizonBatch:
         z = np.zeros(num)
         s = np.zeros(num)
         z[e[first]] = -t[first]
-        k = block[m[first]] * _BLOCK - 1 + j[first]  # the segment's first sample
+        k = block[m[first]] * BLOCK - 1 + j[first]  # the segment's first sample
         s_tab, robots = self._tables[0], e[first]
         s_k = s_tab[robots, k]
         s[robots] = s_k + alpha[first] * (s_tab[robots, k + 1] - s_k)

@@ -60,7 +60,7 @@ class RobotBatch:
         self.config = cfg = config or RobotConfig()
         self.num = num
         self.constants = tick_constants(cfg)
-        self.tick_length = self.constants.dt  # [s]
+        self.tick_length = self.constants.tick  # [s]
         self.space = pymunk.Space()
         self.space.gravity = (0.0, 0.0)
         self.bodies = [pymunk.Body(cfg.mass, cfg.inertia) for _ in range(num)]
@@ -175,7 +175,7 @@ class RobotBatch:
         clips as maximum/minimum (the same values as ``min(max(x, lo), hi)``).
         """
         k, t = self.constants, self._tmp
-        dt, r, jw = k.dt, k.r, k.jw
+        dt, r, jw = k.tick, k.r, k.jw
         self._read_arr.num = 0
         _each_body(self._space_ptr, _GET_FN, self._get_data)
         rec = self._rec if self._inverse is None else self._rec[self._inverse]

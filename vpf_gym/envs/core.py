@@ -76,6 +76,13 @@ class TaskCore:
             raise ValueError(
                 f"{owner}: speed must be in [0, robot.v_max = {robot.v_max}] m/s, got {task.speed}"
             )
+        ticks = task.dt * robot.control_rate
+        if abs(ticks - round(ticks)) > 1e-9 * max(1.0, ticks):
+            raise ValueError(
+                f"{owner}: dt = Ts = {task.dt} s must be a whole number of inner-loop ticks "
+                f"(tick = 1 / robot.control_rate = {1.0 / robot.control_rate:g} s), got "
+                f"{ticks:g} ticks"
+            )
         self.task, self.robot, self.camera, self.owner = task, robot, camera, owner
         if obs_type == "state" and not backend.has_truth:
             raise ValueError(
@@ -243,9 +250,9 @@ class TaskCore:
         self.odometry[:, rows] = m.angles[:, rows]
 
         prev_s = self.prev_s
-        seen = m.fresh & rows
+        fresh = m.fresh & rows
         if self._sees:
-            self._estimate(seen)
+            self._estimate(fresh)
         if m.truth is not None:
             # The simulator (and a dry run) knows P_r: progress and the end from it.
             truth = m.truth
@@ -256,7 +263,7 @@ class TaskCore:
             # A jump of P_r between branches of a self-crossing path is not progress.
             max_ds = 2.0 * cfg.wheel_speed_max * dt
             ds = np.clip(s - prev_s, -max_ds, max_ds)
-            seen = np.ones(n, dtype=bool)  # the truth is known at every period
+            counted = rows  # the truth is known at every period
         else:
             # The robot has no map of the tape: P_r's progress is estimated from the
             # speed along it, the path is lost by the vision estimate on fresh frames,
@@ -267,7 +274,8 @@ class TaskCore:
             ds = self.measured[0] * np.cos(theta_r) * dt
             s = prev_s + ds
             success = np.zeros(n, dtype=bool)
-        self.lost = np.where(seen & rows, np.where(visible, 0, self.lost + 1), self.lost)
+            counted = fresh  # what the camera showed, and only when it showed something
+        self.lost = np.where(counted, np.where(visible, 0, self.lost + 1), self.lost)
         lost = self.lost >= self.backend.lost_frames
         change = np.abs(action - self.prev_action).sum(axis=1)
         terms = reward_terms(

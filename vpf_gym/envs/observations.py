@@ -7,7 +7,7 @@ CnnPolicy expects. The two vector types share one layout, float32
 space's bounds, and differ in where (Z, theta_r, c) come from:
 
 * ``features``: what the vision module estimates from the camera image
-  (:class:`vpf_gym.envs.core.FeatureEstimator`), on the simulator as on the robot;
+  (:class:`vpf_gym.vision.estimator.FeatureEstimator`), on the simulator as on the robot;
 * ``state``: the simulator's ground truth at the horizon line (privileged information,
   for privileged training; the real robot has none).
 

@@ -13,11 +13,19 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
 
-from vpf_gym.config import PAPER_BOUNDS, PAPER_VIEW_WINDOW, RewardConfig, RobotConfig
+from vpf_gym.config import (
+    PAPER_BOUNDS,
+    PAPER_VIEW_WINDOW,
+    CameraConfig,
+    RewardConfig,
+    RobotConfig,
+    TaskConfig,
+)
 from vpf_gym.vision.camera import Camera
 
 
@@ -25,8 +33,12 @@ from vpf_gym.vision.camera import Camera
 class TaskSpec:
     """The public description of a visual path-following task (both backends).
 
-    ``camera`` the camera model (H, homography, field of view), ``robot`` the robot's
-    configuration, ``speed`` [m/s] forward speed v, ``dt`` [s] the control period Ts,
+    It carries the parameters of the error model the NMPC agents predict with (eqs
+    9-15: H from the camera, v = ``speed``, Ts = ``dt``, the state ``bounds`` and the
+    field of view ``view_window`` of eq 39, the robot's omega_max of eq 41), so every
+    agent is built from a spec alone. ``camera`` the camera model (H, homography, field
+    of view), ``robot`` the robot's configuration, ``speed`` [m/s] forward speed v,
+    ``dt`` [s] the control period Ts,
     ``action_type`` and ``obs_type`` the env's, ``view_window`` [m, rad] the (|Z|,
     |theta_r|) limits of the calibrated view (None: the whole image), ``bounds`` [m, rad]
     the paper's nominal state bounds.
@@ -40,6 +52,38 @@ class TaskSpec:
     obs_type: str
     view_window: tuple[float, float] | None = PAPER_VIEW_WINDOW
     bounds: tuple[float, float] = PAPER_BOUNDS
+
+    @classmethod
+    def create(
+        cls,
+        speed: float = 0.1,
+        action_type: str = "omega",
+        obs_type: str = "rgb",
+        task: TaskConfig | Mapping[str, Any] | None = None,
+        robot: RobotConfig | Mapping[str, Any] | None = None,
+        camera: CameraConfig | Mapping[str, Any] | None = None,
+    ) -> TaskSpec:
+        """The spec of the simulator's task with these settings, without an env: what
+        ``VisualPathFollow-v0`` with the same arguments exposes as ``task_spec``.
+
+        ``speed`` [m/s] overrides ``task``'s; the configurations are validated as the
+        env validates them.
+        """
+        cfg = TaskConfig.coerce(task).replace(speed=speed)
+        return cls(
+            camera=Camera.from_config(CameraConfig.coerce(camera)),
+            robot=RobotConfig.coerce(robot),
+            speed=cfg.speed,
+            dt=cfg.dt,
+            action_type=action_type,
+            obs_type=obs_type,
+            view_window=cfg.view_window,
+        )
+
+    @property
+    def H(self) -> float:
+        """[m] Horizon distance of the error model (eqs 9-15): the camera's."""
+        return self.camera.H
 
     @property
     def reward_scale(self) -> tuple[float, float]:

@@ -73,7 +73,7 @@ class TickConstants(NamedTuple):
     repeats its equations in the same order, so the two agree bit for bit.
     """
 
-    dt: float  # [s] tick length, 1 / control_rate
+    tick: float  # [s] tick length, 1 / control_rate
     r: float  # [m] wheel radius
     jw: float  # [kg m^2] rotor + gear inertia at the wheel
     kp: float  # [PWM per rad/s] PID proportional gain
@@ -109,7 +109,7 @@ def tick_constants(cfg: RobotConfig) -> TickConstants:
     k_off = dt * b
     res, k = cfg.encoder_resolution, cfg.speed_window
     return TickConstants(
-        dt=dt,
+        tick=dt,
         r=r,
         jw=jw,
         kp=cfg.pid_kp,
@@ -157,7 +157,7 @@ class DiffDriveRobot:
         # One definition of the tick's constants, shared with the batched tick
         # (vpf_gym.envs.batch_world.RobotBatch): same parameters, same derived values.
         k = self.constants = tick_constants(cfg)
-        self.tick = k.dt  # [s]
+        self.tick = k.tick  # [s]
         self._half = k.half
         self._k_diag, self._k_off, self._det = k.k_diag, k.k_off, k.det
         self._f_max, self._f_lat_max = k.f_max, k.f_lat_max

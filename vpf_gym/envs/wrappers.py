@@ -34,7 +34,7 @@ class ComputeLatency(gym.Wrapper):
     ``compute_delay``, ``frames_dropped`` and ``skipped_frames`` from the core.
 
     For a reproducible compute time that does not depend on this machine, use a
-    platform model instead (:mod:`vpf_gym.platform`,
+    platform model instead (:mod:`vpf_gym.experiments.platform`,
     ``run_episode(..., platform="paper_pc")``).
     """
 

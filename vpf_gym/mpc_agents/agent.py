@@ -14,7 +14,8 @@ from __future__ import annotations
 from typing import Any, ClassVar
 
 from vpf_gym.agents import FrameAgent, Observation
-from vpf_gym.config import PAPER_VIEW_WINDOW, RobotConfig
+from vpf_gym.agents.base import check_spec
+from vpf_gym.envs.task import TaskSpec
 from vpf_gym.mpc_agents.nmpc import NMPCController
 from vpf_gym.mpc_agents.nmpc_config import NMPCConfig
 from vpf_gym.mpc_agents.reporting import SolveReport
@@ -23,9 +24,10 @@ from vpf_gym.mpc_agents.reporting import SolveReport
 class NMPCAgent(FrameAgent):
     """Base of the three NMPC agents; ``variant`` is fixed by each subclass.
 
-    The arguments of :class:`vpf_gym.agents.FrameAgent`, plus ``preview`` (True: use the
-    vision's curvature look-ahead along the horizon instead of holding c constant as
-    the paper does) and any :class:`NMPCConfig` field as a keyword
+    Built from the task's ``spec`` (:class:`vpf_gym.agents.FrameAgent`), plus
+    ``preview`` (True: use the vision's curvature look-ahead along the horizon instead
+    of holding c constant as the paper does) and any :class:`NMPCConfig` field as a
+    keyword
     (``reference="equilibrium"``, ``on_failure="saturate"``, ``compile=False``, ...).
     FC's field-of-view bounds (eq 39) follow ``view_window``.
     """
@@ -34,40 +36,29 @@ class NMPCAgent(FrameAgent):
 
     def __init__(
         self,
-        H: float,
-        speed: float,
-        robot: RobotConfig | None = None,
-        camera: Any = None,
-        dt: float = 0.2,
-        action_type: str = "omega",
+        spec: TaskSpec,
         source: str = "auto",
         preview: bool = False,
-        view_window: tuple[float, float] | None = PAPER_VIEW_WINDOW,
         vision_method: str = "lsq",
         **config: Any,
     ) -> None:
-        robot = robot or RobotConfig()
-        # FC relaxes its state bounds up to the field of view (eq 39): the vision's window.
-        if view_window is not None:
-            config.setdefault("fov", tuple(view_window))
+        check_spec(type(self).__name__, spec)
+        # The error model's parameters are the task's: Ts, the robot's omega_max (eq 41)
+        # and, for FC's relaxed state bounds (eq 39), the vision's field of view.
+        if spec.view_window is not None:
+            config.setdefault("fov", tuple(spec.view_window))
         cfg = NMPCConfig(
             variant=self.variant,  # type: ignore[arg-type]
-            dt=dt,
-            omega_max=robot.omega_max,
+            dt=spec.dt,
+            omega_max=spec.robot.omega_max,
             **config,
         )
         super().__init__(
-            H,
-            speed,
-            robot,
-            camera,
-            dt,
-            action_type,
+            spec,
             source,
-            view_window,
             vision_method,
             preview=cfg.horizon - 1 if preview else 0,
-            preview_step=max(0.005, min(0.5, float(speed) * cfg.dt)),
+            preview_step=max(0.005, min(0.5, float(spec.speed) * cfg.dt)),
         )
         self.controller = NMPCController(cfg)
         self.last_report: SolveReport | None = None

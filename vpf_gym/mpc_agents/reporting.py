@@ -15,7 +15,7 @@ trouble, or an exception) ``on_failure`` decides what is applied:
 
 Each event is counted in :attr:`~vpf_gym.mpc_agents.nmpc.NMPCController.counters`
 (a :class:`Counters`); :attr:`SolveReport.stages` and :attr:`SolveReport.iterations` say
-how much solver work a call took (the platform compute model of :mod:`vpf_gym.platform`
+how much solver work a call took (the platform compute model of :mod:`vpf_gym.experiments.platform`
 charges for it).
 
 :func:`failed_report` is the report of a call whose solve raised, and

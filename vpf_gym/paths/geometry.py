@@ -27,7 +27,7 @@ import numpy as np
 from scipy.interpolate import CubicSpline
 
 DEFAULT_SPACING = 0.002  # [m] arc length between stored samples
-_BLOCK = 32  # samples per block of the coarse pre-filter of line_crossings
+BLOCK = 32  # samples per block of the coarse pre-filter of line_crossings
 
 
 @dataclass(frozen=True)
@@ -271,7 +271,7 @@ class Path:
         spacings of its centre, so a centre farther from the line has all of them on
         one side (dropping such a block loses no crossing).
         """
-        block = _BLOCK
+        block = BLOCK
         centres = self.xy[block // 2 :: block]
         reach = radius + 0.5 * block * self.spacing
         near = np.nonzero(np.sum((centres - origin) ** 2, axis=1) <= reach * reach)[0]

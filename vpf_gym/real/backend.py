@@ -37,9 +37,13 @@ EXTRA_INFO: dict[str, Any] = {
     "link_timeouts": np.int64,
     "io_errors": np.int64,
     "reconnects": np.int64,
-    "dropped_frames": np.int64,  # frames the grabber replaced unread (normal at 30 fps)
+    "frames_unread": np.int64,  # frames the grabber replaced unread (normal at 30 fps)
     "frame_timeouts": np.int64,  # steps without a fresh frame
     "lost_count": np.int64,  # consecutive fresh frames without the path
+    # the odometry behind v and omega, so that a recording replays it exactly:
+    "tacho1": float,  # [rad] right wheel angle of the wheel state used
+    "tacho2": float,  # [rad] left wheel angle
+    "odometry_dt": float,  # [s] the time the angles were differenced over
     "fault": "<U8",  # "" or "link" / "camera": the episode was cut short
 }
 
@@ -147,9 +151,9 @@ class RobotBackend:
         truth = None
         if isinstance(self.link, SimLink):  # a dry run knows where its robot is
             snap = self.link.drive.snapshot()
-            pose[0] = snap.x, snap.y, snap.psi
+            pose[0] = snap.x, snap.y, snap.theta
             if self.sim_path is not None:
-                truth = self._truth(self.sim_path, (snap.x, snap.y, snap.psi))
+                truth = self._truth(self.sim_path, (snap.x, snap.y, snap.theta))
         st = self.link.stats
         frame_age = now - self.frame.t if self.frame is not None else math.inf
         extra = {
@@ -161,9 +165,12 @@ class RobotBackend:
             "link_timeouts": np.array([st.timeouts]),
             "io_errors": np.array([st.io_errors]),
             "reconnects": np.array([st.reconnects]),
-            "dropped_frames": np.array([self.source.dropped]),
+            "frames_unread": np.array([self.source.dropped]),
             "frame_timeouts": np.array([self._frame_timeouts]),
             "fault": np.array([fault]),
+            "tacho1": self._angles[0].copy(),
+            "tacho2": self._angles[1].copy(),
+            "odometry_dt": np.array([elapsed]),
         }
         return Measurement(
             angles=self._angles.copy(),
@@ -182,6 +189,10 @@ class RobotBackend:
         out["visible"] = np.array([truth["visible"]])
         out["length"] = np.array([path.length])
         return out
+
+    def stop(self) -> None:
+        """Stop the motors (before a reset routine)."""
+        self.link.stop()
 
     def images(self, rows: np.ndarray, gray: bool) -> dict[int, np.ndarray]:
         if self.frame is None:

@@ -1,9 +1,9 @@
-"""What ``RealRobotEnv(camera=..., calibration=...)`` opens: the camera model and source.
+"""What ``RealRobotEnv(source=..., calibration=...)`` opens: the camera model and source.
 
 * :func:`load_camera`: a ``vpf-gym calibrate`` file, a :class:`Camera`, or (None) the
   ideal camera of ``CameraConfig()`` for dry runs;
 * :func:`open_source`: a webcam index or ``/dev/video*``, a video file, a recording
-  ``FILE.npz`` (:mod:`vpf_gym.recording`, replayed frame by frame), ``"sim"`` (the
+  ``FILE.npz`` (:mod:`vpf_gym.real.recording`, replayed frame by frame), ``"sim"`` (the
   simulated robot's view of the simulator's floor) or a ready :class:`FrameSource`.
 """
 
@@ -22,9 +22,14 @@ from vpf_gym.vision.camera import Camera
 logger = logging.getLogger(__name__)
 
 
-def is_sim(camera: object) -> bool:
-    """``camera`` names the synthetic camera (``"sim"``)."""
-    return isinstance(camera, str) and camera.strip().lower() == "sim"
+def is_sim(source: object) -> bool:
+    """``source`` names the synthetic camera (``"sim"``)."""
+    return isinstance(source, str) and source.strip().lower() == "sim"
+
+
+def is_recording(source: object) -> bool:
+    """``source`` names a recording to replay (a ``.npz`` file)."""
+    return isinstance(source, str) and source.endswith(".npz")
 
 
 def load_camera(calibration: str | Camera | None) -> Camera:
@@ -41,41 +46,37 @@ def load_camera(calibration: str | Camera | None) -> Camera:
 
 
 def open_source(
-    camera: int | str | FrameSource, model: Camera, link: Link, task: TaskConfig
+    source: int | str | FrameSource, model: Camera, link: Link, task: TaskConfig
 ) -> tuple[FrameSource, Path | None]:
-    """The frame source ``camera`` names, and the path of a dry run (else None).
+    """The frame source ``source`` names, and the path of a dry run (else None).
 
     ``model`` is the camera model (its size is the webcam's requested mode), ``link``
     the env's link (``"sim"`` needs a :class:`SimLink` to look at), ``task`` gives the
     dry run's path.
     """
-    if isinstance(camera, FrameSource):
-        return camera, None
-    if isinstance(camera, bool) or not isinstance(camera, (int, str)):
+    if isinstance(source, FrameSource):
+        return source, None
+    if isinstance(source, bool) or not isinstance(source, (int, str)):
         raise TypeError(
-            "camera must be a webcam index, a video file path, a recording FILE.npz, 'sim' "
-            f"or a FrameSource, got {camera!r}"
+            "source must be a webcam index, a video file path, a recording FILE.npz, 'sim' "
+            f"or a FrameSource, got {source!r}"
         )
-    if is_sim(camera):
+    if is_sim(source):
         return _synthetic(model, link, task)
-    if isinstance(camera, str) and camera.endswith(".npz"):
-        from vpf_gym.recording import RecordingSource
-
-        return RecordingSource(camera), None
-    if isinstance(camera, str) and not camera.startswith("/dev/"):
-        return VideoFileSource(camera), None
+    if isinstance(source, str) and not source.startswith("/dev/"):
+        return VideoFileSource(source), None
     from vpf_gym.real.camera_source import WebcamSource
 
     # the driver may pick another mode: one of another aspect ratio than the
     # calibration is a CameraError (naming both sizes), never a silent resize
-    source = WebcamSource(
-        camera, width=model.width, height=model.height, fps=30, size_source="calibration's"
+    webcam = WebcamSource(
+        source, width=model.width, height=model.height, fps=30, size_source="calibration's"
     )
-    return source, None
+    return webcam, None
 
 
 def _synthetic(model: Camera, link: Link, task: TaskConfig) -> tuple[FrameSource, Path]:
-    """``camera="sim"``: the SimLink robot's view of the simulator's floor of ``task.path``
+    """``source="sim"``: the SimLink robot's view of the simulator's floor of ``task.path``
     (the same raster, mottling seed and tape width as ``VisualPathFollow-v0``)."""
     from vpf_gym.envs.ground import Floor
     from vpf_gym.paths import make_path
@@ -83,7 +84,7 @@ def _synthetic(model: Camera, link: Link, task: TaskConfig) -> tuple[FrameSource
 
     if not isinstance(link, SimLink):
         raise ValueError(
-            'camera="sim" renders the simulated robot of link="sim" (a SimLink); '
+            'source="sim" renders the simulated robot of link="sim" (a SimLink); '
             f"with link {link!r} pass a webcam index, a video file or a FrameSource"
         )
     path = make_path(task.path, np.random.default_rng(0), task.path_options)

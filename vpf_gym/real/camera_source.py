@@ -333,7 +333,7 @@ class SyntheticSource(FrameSource):
         t = self.clock()
         self.drive.advance_to(t)
         s = self.drive.snapshot()
-        image = self.floor.camera_image(self.camera, (s.x, s.y, s.psi))  # type: ignore[attr-defined]
+        image = self.floor.camera_image(self.camera, (s.x, s.y, s.theta))  # type: ignore[attr-defined]
         if self.latency > 0 and self._stop.wait(self.latency):
             return None
         return np.ascontiguousarray(image), t

@@ -6,7 +6,7 @@ A routine is a callable ``routine(env)``, run by ``reset()`` after the robot sto
 
 * :func:`operator_reset` (the default on hardware): the operator places the robot and
   presses Enter;
-* :class:`SimReset` (the default of a ``link="sim", camera="sim"`` dry run): the
+* :class:`SimReset` (the default of a ``link="sim", source="sim"`` dry run): the
   simulated robot is put at a pose on the path;
 * :func:`replay_reset` (the default when the camera replays a recording): nothing to
   place, the recording starts where it started.
@@ -15,15 +15,15 @@ A routine is a callable ``routine(env)``, run by ``reset()`` after the robot sto
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 from vpf_gym.envs.task import pose_on_path
 from vpf_gym.vision.camera import Camera
 
-if TYPE_CHECKING:
-    from vpf_gym.real.robot_env import RealRobotEnv
-
-ResetRoutine = Callable[["RealRobotEnv"], None]
+# A routine gets the RealRobotEnv (its ``link`` and ``source``); typed loosely, since
+# the env is built on this module, not the other way round.
+RealRobotEnv = Any
+ResetRoutine = Callable[[RealRobotEnv], None]
 
 
 def operator_reset(prompt: Callable[[str], str] = input) -> ResetRoutine:
@@ -43,7 +43,7 @@ class SimReset:
     """Put the simulated robot at a pose on the path (dry runs).
 
     ``drive`` is the :class:`~vpf_gym.real.sim_robot.SimDrive` of the ``SimLink``;
-    ``pose`` is (x, y, psi) in the world frame; :meth:`on_path` computes the pose whose
+    ``pose`` is (x, y, theta) in the world frame; :meth:`on_path` computes the pose whose
     horizon line crosses ``path`` at arc length ``s`` with Z = ``offset`` [m] (eq 4).
     Waits for a frame taken after the move.
     """

@@ -16,13 +16,15 @@ from vpf_gym.config import RobotConfig, TaskConfig
 from vpf_gym.envs.core import TaskCore
 from vpf_gym.envs.observations import DictObservation
 from vpf_gym.envs.step_info import frame_info, new_obs, step_info
+from vpf_gym.paths import Path
 from vpf_gym.real.backend import RobotBackend
-from vpf_gym.real.camera_choice import is_sim, load_camera, open_source
+from vpf_gym.real.camera_choice import is_recording, is_sim, load_camera, open_source
 from vpf_gym.real.camera_source import CameraError, FrameSource
-from vpf_gym.real.links import Link, open_link
+from vpf_gym.real.links import Link, SimLink, open_link
+from vpf_gym.real.recording import Recording
+from vpf_gym.real.replay import ReplayBackend
 from vpf_gym.real.resets import ResetRoutine, SimReset, operator_reset, replay_reset
 from vpf_gym.real.safety import StopGuard
-from vpf_gym.recording import RecordingSource
 from vpf_gym.vision.camera import Camera
 
 logger = logging.getLogger(__name__)
@@ -100,7 +102,7 @@ class RealRobotEnv(gym.Env):
     ``frames_dropped`` and ``skipped_frames``; then the robot's own:
     ``overrun`` [s] (how late the step's deadline was met), ``frame_age`` [s] (deadline
     minus capture time of the frame used), ``frame_fresh``, ``rtt`` [s], ``crc_errors``,
-    ``link_timeouts``, ``io_errors``, ``reconnects``, ``dropped_frames`` (frames the
+    ``link_timeouts``, ``io_errors``, ``reconnects``, ``frames_unread`` (frames the
     grabber replaced unread -- normal at 30 fps), ``frame_timeouts`` (steps without a
     fresh frame), ``lost_count``, ``fault`` ("" or "link"/"camera"), ``time`` [s].
 
@@ -122,9 +124,10 @@ class RealRobotEnv(gym.Env):
     ## Arguments
 
     ``link`` (spec string ``"ev3:/dev/rfcomm0"``, ``"bridge:socket://host:5000"``,
-    ``"sim"`` or a :class:`Link`), ``camera`` (webcam index, video file path, a
-    recording ``FILE.npz`` of :class:`vpf_gym.recording.Recorder`, replayed one frame
-    per step, ``"sim"`` or a :class:`FrameSource`), ``calibration`` (path of a ``vpf-gym
+    ``"sim"`` or a :class:`Link`), ``source`` (the image source: webcam index, video file
+    path, a recording ``FILE.npz`` of :class:`vpf_gym.real.recording.Recorder`, replayed
+    one frame per step, ``"sim"`` or a :class:`FrameSource`; default ``"sim"`` on the
+    simulated link, webcam 0 otherwise), ``calibration`` (path of a ``vpf-gym
     calibrate`` file or a :class:`Camera`; default: the ideal camera of
     ``CameraConfig()``, for dry runs), ``obs_type``, ``action_type``, ``robot``,
     ``task`` and TaskConfig fields (``speed``, ``dt``, ``path``), ``lost_frames`` (3),
@@ -133,7 +136,7 @@ class RealRobotEnv(gym.Env):
     (5 s), ``link_options`` (forwarded to the link constructor), ``handle_sigint``
     (True).
 
-    A dry run without any hardware: ``RealRobotEnv(link="sim", camera="sim")``. The
+    A dry run without any hardware: ``RealRobotEnv(link="sim", source="sim")``. The
     link drives a simulated robot in real time (:class:`~vpf_gym.real.links.SimLink`),
     the camera renders that robot's view of a tape laid along ``task.path`` (default
     ``"paper"``; :class:`~vpf_gym.real.camera_source.SyntheticSource`) through the
@@ -151,7 +154,7 @@ class RealRobotEnv(gym.Env):
     def __init__(
         self,
         link: str | Link = "sim",
-        camera: int | str | FrameSource = 0,
+        source: int | str | FrameSource | None = None,
         calibration: str | Camera | None = None,
         obs_type: str = "rgb",
         action_type: str = "omega",
@@ -168,6 +171,12 @@ class RealRobotEnv(gym.Env):
         render_mode: str | None = None,
         **task_fields: Any,
     ) -> None:
+        if "camera" in task_fields:
+            raise TypeError(
+                "RealRobotEnv: camera= is now source= (the image source: a webcam index, a "
+                "video file, a recording FILE.npz or 'sim'); the camera model comes from "
+                "calibration="
+            )
         self.task = TaskConfig.coerce(task).replace(**task_fields)
         self.robot_config = RobotConfig.coerce(robot)
         if not isinstance(lost_frames, int) or lost_frames < 1:
@@ -189,12 +198,8 @@ class RealRobotEnv(gym.Env):
             "vpf_gym/RealRobot-v0", "vpf_gym.real.robot_env:RealRobotEnv", nondeterministic=True
         )
 
-        # the synthetic camera *is* the ideal camera: no calibration needed or warned about
-        self.camera = (
-            Camera.from_config()
-            if is_sim(camera) and calibration is None
-            else load_camera(calibration)
-        )
+        if source is None:  # a dry run's link gets the synthetic camera, a robot webcam 0
+            source = "sim" if isinstance(link, SimLink) or is_sim(link) else 0
         if obs_type == "state":
             raise ValueError(
                 "RealRobotEnv: obs_type 'state' is the simulator's ground truth, which this "
@@ -207,28 +212,22 @@ class RealRobotEnv(gym.Env):
         self.camera_timeout = camera_timeout
         self.frame_timeout = self.task.dt / 2 if frame_timeout is None else frame_timeout
         self.reset_timeout = reset_timeout
-
-        options = dict(link_options or {})
-        if isinstance(link, str) and link.strip().lower() != "sim":
-            options.setdefault("lease", self.task.dt + 0.1)
-        self.link = open_link(link, **options)
-        try:
-            # sim_path: the dry run's path (camera="sim"), else None
-            self.source, self.sim_path = open_source(camera, self.camera, self.link, self.task)
-        except BaseException:
-            self.link.close()
-            raise
-        self.backend = RobotBackend(
-            self.link,
-            self.source,
-            self.camera,
-            self.task,
-            lost_frames,
-            link_timeout,
-            camera_timeout,
-            self.frame_timeout,
-            self.sim_path,
-        )
+        self.link: Link | None = None
+        self.source: FrameSource | None = None
+        self.sim_path: Path | None = None  # the dry run's path (source="sim")
+        self.backend: RobotBackend | ReplayBackend
+        if is_recording(source):
+            self.backend = self._replay(str(source), link, calibration)
+            self.camera = self.backend.camera
+            reset_routine = reset_routine or replay_reset  # it starts where it started
+        else:
+            # the synthetic camera *is* the ideal camera: no calibration needed or warned
+            self.camera = (
+                Camera.from_config()
+                if is_sim(source) and calibration is None
+                else load_camera(calibration)
+            )
+            self.backend = self._robot(link, source, link_options)
         self._core = TaskCore(
             self.task,
             self.robot_config,
@@ -244,14 +243,12 @@ class RealRobotEnv(gym.Env):
         self.task_spec = self._core.spec  # what agents read, as on the simulator
         if reset_routine is None and self.sim_path is not None:
             reset_routine = SimReset.on_path(
-                self.link.drive,  # type: ignore[attr-defined]
+                self.link.drive,  # type: ignore[union-attr]
                 self.sim_path,
                 self.camera,
                 self.task.start_s,
                 self.task.start_offset,
             )
-        if reset_routine is None and isinstance(self.source, RecordingSource):
-            reset_routine = replay_reset  # the recording starts where it started
         self.reset_routine = reset_routine or operator_reset()
 
         self._closed = False
@@ -260,6 +257,45 @@ class RealRobotEnv(gym.Env):
         ref = weakref.ref(self)
         self._guard = StopGuard(lambda: _stop_if_open(ref), signals=handle_sigint)
         self._started = False
+
+    def _robot(
+        self, link: str | Link, source: int | str | FrameSource, options: Any
+    ) -> RobotBackend:
+        """The robot's backend: the link opened, then the image source."""
+        options = dict(options or {})
+        if isinstance(link, str) and link.strip().lower() != "sim":
+            options.setdefault("lease", self.task.dt + 0.1)
+        self.link = open_link(link, **options)
+        try:
+            self.source, self.sim_path = open_source(source, self.camera, self.link, self.task)
+        except BaseException:
+            self.link.close()
+            raise
+        return RobotBackend(
+            self.link,
+            self.source,
+            self.camera,
+            self.task,
+            self.lost_frames,
+            self.link_timeout,
+            self.camera_timeout,
+            self.frame_timeout,
+            self.sim_path,
+        )
+
+    def _replay(self, file: str, link: str | Link, calibration: Any) -> ReplayBackend:
+        """A recording's backend: its frames, odometry and calibration; no link."""
+        if not (isinstance(link, str) and is_sim(link)):
+            raise ValueError(
+                f"source={file!r} replays a recording, which drives no robot: use "
+                f"link='sim' (got link={link!r})"
+            )
+        if calibration is not None:
+            raise ValueError(
+                f"source={file!r} replays a recording with its own calibration; "
+                "leave calibration out"
+            )
+        return ReplayBackend(Recording(file), self.lost_frames)
 
     @property
     def compute_delay(self) -> float:
@@ -280,13 +316,13 @@ class RealRobotEnv(gym.Env):
     # ------------------------------------------------------------------ gym API
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
-        self.link.stop()
+        self.backend.stop()
         self._started = False
         self.reset_routine(self)
         estimator = self._core.estimators[0]
         estimator.reset()
         features = self.backend.wait_for_path(self.reset_timeout, estimator)
-        if self.backend.frame is None:
+        if features is None:
             raise ResetError(f"no camera frame within reset_timeout = {self.reset_timeout} s")
         if features is None or not estimator.visible:
             reason = getattr(features, "reason", "")
@@ -319,12 +355,12 @@ class RealRobotEnv(gym.Env):
 
     def camera_image(self) -> np.ndarray:
         """The last camera frame, RGB uint8 (height, width, 3) at the calibration's size."""
-        if self.backend.frame is None:
+        if not self._started:
             raise RuntimeError("call reset() first: no camera frame yet")
         return self.backend.images(ONE, gray=False)[0].copy()
 
     def render(self):
-        if self.render_mode == "rgb_array" and self.backend.frame is not None:
+        if self.render_mode == "rgb_array" and self._started:
             return self.backend.images(ONE, gray=False)[0]
         return None
 
@@ -334,9 +370,11 @@ class RealRobotEnv(gym.Env):
             return
         self._closed = True
         try:
-            self.link.close()
+            if self.link is not None:
+                self.link.close()
         finally:
-            self.source.close()
+            if self.source is not None:
+                self.source.close()
             self._guard.release()
 
 
@@ -352,7 +390,7 @@ def _row(obs: Any) -> Any:
 def _stop_if_open(ref: weakref.ReferenceType[RealRobotEnv]) -> None:
     env = ref()
     if env is not None and not env._closed:
-        env.link.stop()
+        env.backend.stop()
 
 
 __all__ = [

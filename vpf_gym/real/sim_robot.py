@@ -6,7 +6,7 @@ robot of ``VisualPathFollow-v0``, with its motors, PID inner loop, tyre friction
 command the wheels while a camera thread reads the pose. :class:`SimLink` (``link="sim"``),
 the simulated EV3 brick and bridge firmware, and the synthetic camera all drive it.
 
-Conventions: world frame x, y [m], heading psi [rad] counter-clockwise from x. Wheel 1
+Conventions: world frame x, y [m], heading theta [rad] counter-clockwise from x. Wheel 1
 is the right wheel and wheel 2 the left one (eqs 2-3, 42 of the paper).
 
 What a device adds to the bare robot:
@@ -45,7 +45,7 @@ class DriveSnapshot:
     t: float  # [s] simulation clock
     x: float  # [m]
     y: float  # [m]
-    psi: float  # [rad]
+    theta: float  # [rad]
     w1: float  # [rad/s] right wheel speed (true)
     w2: float  # [rad/s] left wheel speed (true)
     tacho1: float  # [rad] right wheel angle as its encoder reports it (counts x resolution)
@@ -94,14 +94,14 @@ class SimDrive:
                 self._stopped = [False, False]
                 self._check_stopped()
 
-    def set_pose(self, x: float, y: float, psi: float) -> None:
+    def set_pose(self, x: float, y: float, theta: float) -> None:
         """Teleport (the operator lifts the robot and puts it down at rest).
 
         The references stay as they were; the encoders count on.
         """
         with self._lock:
             refs = self._sim.wheel_refs
-            self._reset_at(float(x), float(y), float(psi))
+            self._reset_at(float(x), float(y), float(theta))
             self._sim.set_wheel_refs(*refs)
             self._at_rest = refs == (0.0, 0.0)
             self._braking = None
@@ -132,17 +132,17 @@ class SimDrive:
             self._reset_at(*self._sim.pose)
             self._braking, self._at_rest = None, True
 
-    def _reset_at(self, x: float, y: float, psi: float) -> None:
+    def _reset_at(self, x: float, y: float, theta: float) -> None:
         """Put the robot at rest at a pose; the encoders keep their counts."""
         (a1, a2), (o1, o2) = self._sim.measured_angles, self._tacho_offset
         self._tacho_offset = (o1 + a1, o2 + a2)
-        self._sim.reset(x, y, psi)
+        self._sim.reset(x, y, theta)
 
     def snapshot(self) -> DriveSnapshot:
         with self._lock:
             sim = self._sim
-            x, y, psi = sim.pose
+            x, y, theta = sim.pose
             (w1, w2), (r1, r2) = sim.wheel_speeds, sim.wheel_refs
             (a1, a2), (o1, o2) = sim.measured_angles, self._tacho_offset
             t = self._t0 + self._ticks * sim.tick
-            return DriveSnapshot(t, x, y, psi, w1, w2, o1 + a1, o2 + a2, r1, r2)
+            return DriveSnapshot(t, x, y, theta, w1, w2, o1 + a1, o2 + a2, r1, r2)

@@ -15,7 +15,8 @@ A trained policy is two files with the same stem: ``<name>.zip`` from SB3's
 ``model.save`` and ``<name>.json``, the :class:`EnvSpec` it was trained with (observation
 type, camera size, speed) plus training statistics. :func:`load_policy` reads both, so
 an evaluation builds exactly the env the policy expects. The loaded SB3 model has the
-SB3 ``predict`` that :func:`vpf_gym.evaluation.run_episode` calls, like every other agent.
+SB3 ``predict`` that :func:`vpf_gym.agents.rollout.run_episode` calls, like every other
+agent.
 
 Training (:func:`train`) runs on ``path="random"`` (a new seeded random path per reset,
 :data:`TRAIN_PATH_OPTIONS`), records one row per finished episode (return, length,
@@ -31,14 +32,13 @@ Modules: :mod:`~vpf_gym.rl.config` (observation types, :class:`EnvSpec`,
 :class:`TrainConfig`, hyper-parameters), :mod:`~vpf_gym.rl.random_path_env` (the
 training envs), :mod:`~vpf_gym.rl.callbacks` (episode log, paper-path evaluations,
 progress bar), :mod:`~vpf_gym.rl.training` (:func:`train`),
-:mod:`~vpf_gym.rl.policy_io` (the sidecar and the one loader), :mod:`~vpf_gym.rl.cli`
+:mod:`~vpf_gym.rl.policy_io` (the sidecar and the one loader), :mod:`~vpf_gym.cli.train`
 (``vpf-gym train``).
 """
 
 from __future__ import annotations
 
 from vpf_gym.rl.callbacks import first_reach
-from vpf_gym.rl.cli import register_cli
 from vpf_gym.rl.config import (
     ALGOS,
     DEFAULT_OBS_TYPE,
@@ -82,7 +82,6 @@ __all__ = [
     "make_vec_env",
     "policy_class",
     "read_policy_meta",
-    "register_cli",
     "require_sb3",
     "steps_to_train",
     "train",

@@ -80,7 +80,7 @@ class PaperEval:
         self.rows: list[dict[str, float]] = []
 
     def evaluate(self, model: Any) -> None:
-        from vpf_gym.evaluation import run_episode
+        from vpf_gym.agents.rollout import run_episode
         from vpf_gym.metrics import episode_metrics
 
         t0 = time.perf_counter()

@@ -5,7 +5,7 @@ A trained policy is two files with the same stem: ``<name>.zip`` from SB3's
 trained with (observation type, camera size, speed) plus training statistics, written by
 :func:`vpf_gym.rl.train`. :func:`read_policy_meta` reads the sidecar without torch;
 :func:`load_policy` also loads the model. Every caller that loads a saved policy (the
-CLI, :func:`vpf_gym.evaluation.make_agent`, the benchmarks) goes through them.
+CLI, :func:`vpf_gym.agents.registry.make_agent`, the benchmarks) goes through them.
 """
 
 from __future__ import annotations
@@ -87,7 +87,7 @@ def load_policy(
     """Load ``<name>.zip`` and its ``<name>.json``: (SB3 model, EnvSpec, metadata).
 
     The one loader of saved policies (``vpf-gym run --agent ppo:<name>.zip``,
-    :func:`vpf_gym.evaluation.make_agent`, the benchmarks): the algorithm and the env
+    :func:`vpf_gym.agents.registry.make_agent`, the benchmarks): the algorithm and the env
     settings come from the sidecar (:func:`read_policy_meta`, which also checks an
     ``algo`` given by the caller). The model is loaded on the CPU (``load_kwargs`` go to
     SB3's ``load``); its ``predict`` is what ``run_episode`` calls. Without the ``rl``

@@ -2,7 +2,7 @@
 
 :func:`train_cell` trains one seeded SB3 run (:func:`vpf_gym.rl.train`) and
 :func:`evaluation_cells` lists the evaluation episodes of every trained policy and of
-the reference agents; both run through :func:`vpf_gym.sweep.run_cells` (Ray tasks when
+the reference agents; both run through :func:`vpf_gym.experiments.sweep.run_cells` (Ray tasks when
 Ray is installed), so a crash or Ctrl-C loses no finished run and ``resume`` picks up.
 :func:`summarise_seeds` reports, per configuration and setting, the interquartile mean
 over seeds with a 95 % percentile-bootstrap interval (:mod:`vpf_gym.stats`) and the
@@ -117,7 +117,7 @@ def train_cell(
 def evaluation_cells(
     agents: Sequence[tuple[str, str, Mapping[str, Any]]],
 ) -> list[tuple[Any, ...]]:
-    """:func:`vpf_gym.sweep.grid.sweep_cell` arguments for every agent and setting.
+    """:func:`vpf_gym.experiments.sweep.grid.sweep_cell` arguments for every agent and setting.
 
     ``agents``: (agent spec, obs type, env kwargs). Settings: the paper path at each of
     :data:`SPEEDS`; at 0.1 m/s with the paper's platform latency (``paper_pc``); the

@@ -117,7 +117,7 @@ def run_fault(
         raise ValueError(
             "the 'replug' fault needs transport='socket' (a pty path cannot come back)"
         )
-    from vpf_gym.baselines import PIDController
+    from vpf_gym.agents.baselines import PIDController
     from vpf_gym.envs.ground import Floor
     from vpf_gym.paths import make_path
 
@@ -133,7 +133,7 @@ def run_fault(
     try:
         env = RealRobotEnv(
             link=f"{backend}:{device.url}",
-            camera=source,
+            source=source,
             calibration=camera,
             obs_type="features",
             dt=dt,

@@ -1,8 +1,8 @@
 """Agent evaluation: named agents on paths, speeds and seeds, and one-episode runs.
 
-The paper's experiments live in :mod:`vpf_gym.paper_experiment` and the latency sweep
-in :mod:`vpf_gym.latency_experiment`. :func:`run_evaluation` runs seeded episodes
-through :func:`vpf_gym.evaluation.run_episode`, computes
+The paper's experiments live in :mod:`vpf_gym.experiments.paper` and the latency sweep
+in :mod:`vpf_gym.experiments.latency`. :func:`run_evaluation` runs seeded episodes
+through :func:`vpf_gym.experiments.evaluation.run_episode`, computes
 :func:`vpf_gym.metrics.episode_metrics` and writes Markdown, CSV and JSON to an output
 folder; ``benchmarks/evaluate.py`` and ``vpf-gym evaluate`` are its front ends.
 """
@@ -15,13 +15,12 @@ import os
 from collections.abc import Iterable, Sequence
 from typing import Any
 
-import gymnasium as gym
 import numpy as np
 
 import vpf_gym  # noqa: F401  (registers the env)
-from vpf_gym.evaluation import make_agent, run_episode
-from vpf_gym.metrics import Trace, episode_metrics
-from vpf_gym.plotting import format_table
+from vpf_gym.experiments.evaluation import run_cell
+from vpf_gym.experiments.plotting import format_table
+from vpf_gym.metrics import episode_metrics
 
 
 def _progress(items: Sequence[Any], desc: str) -> Iterable[Any]:
@@ -43,27 +42,6 @@ def _write_rows(rows: list[dict[str, Any]], stem: str) -> None:
         json.dump(rows, f, indent=1, default=float)
 
 
-def episode(
-    agent_name: str,
-    speed: float,
-    seed: int = 0,
-    obs: str = "rgb",
-    path: Any = "paper",
-    latency: float | None = None,
-    max_steps: int | None = None,
-    agent_kwargs: dict[str, Any] | None = None,
-    env_kwargs: dict[str, Any] | None = None,
-) -> tuple[Trace, Any, gym.Env]:
-    """One seeded episode of a named agent; ``latency`` [s] sets the env's compute delay."""
-    env_kwargs = dict(env_kwargs or {})
-    if latency:
-        env_kwargs["compute_delay"] = latency
-    env = gym.make("VisualPathFollow-v0", speed=speed, path=path, obs_type=obs, **env_kwargs)
-    agent = make_agent(agent_name, env, **(agent_kwargs or {}))
-    trace = run_episode(env, agent, seed=seed, max_steps=max_steps)
-    return trace, agent, env
-
-
 # ---------------------------------------------------------------------------- evaluate
 def run_evaluation(
     agents: Sequence[str],
@@ -76,7 +54,7 @@ def run_evaluation(
 ) -> list[dict[str, Any]]:
     """Every agent on every (path, speed, seed); one row each, plus per-agent means.
 
-    Agents are names for :func:`vpf_gym.evaluation.make_agent` (``fc``, ``pid``, ...,
+    Agents are names for :func:`vpf_gym.agents.registry.make_agent` (``fc``, ``pid``, ...,
     or ``ppo:models/x.zip`` for a Stable-Baselines3 model). Writes
     ``{stem}.md/.csv/.json`` into ``out_dir``.
     """
@@ -84,7 +62,7 @@ def run_evaluation(
     rows = []
     jobs = [(a, p, v, s) for a in agents for p in paths for v in speeds for s in seeds]
     for name, path, v, seed in _progress(jobs, "evaluate"):
-        trace, _, _ = episode(name, v, seed, obs, path=path)
+        trace, _ = run_cell(name, {"speed": v, "path": path, "obs_type": obs}, seed)
         rows.append(
             {
                 "agent": name,

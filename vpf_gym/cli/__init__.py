@@ -14,11 +14,17 @@ import os
 import sys
 from collections.abc import Sequence
 
-from vpf_gym.cli_run import add_run_parser
-from vpf_gym.cli_types import comma_list, non_negative_float, positive_float, positive_int
+from vpf_gym.cli.arguments import (
+    HelpFormatter,
+    comma_list,
+    non_negative_float,
+    positive_float,
+    positive_int,
+)
+from vpf_gym.cli.run import add_run_parser
 
 # Modules that add subcommands; each has register_cli(subparsers).
-PLUGINS = ("vpf_gym.rl", "vpf_gym.real.calibration", "vpf_gym.sweep.cli")
+PLUGINS = ("vpf_gym.cli.train", "vpf_gym.real.calibration", "vpf_gym.cli.sweep")
 
 
 EXIT_CODES = """exit codes:
@@ -30,17 +36,8 @@ EXIT_CODES = """exit codes:
 DEBUG_HELP = "show the traceback of an error instead of one line"
 
 
-class _HelpFormatter(argparse.ArgumentDefaultsHelpFormatter, argparse.RawDescriptionHelpFormatter):
-    """Defaults in the help (but no "default: None"), the exit-code epilog as written."""
-
-    def _get_help_string(self, action: argparse.Action) -> str | None:
-        if action.default is None:
-            return action.help
-        return super()._get_help_string(action)
-
-
 def _bench(args: argparse.Namespace) -> int:
-    from vpf_gym.paper_setup import PaperSetup
+    from vpf_gym.experiments.paper_setup import PaperSetup
 
     overrides = {"obs": args.obs} if args.obs else {}
     if args.on_failure:
@@ -48,7 +45,7 @@ def _bench(args: argparse.Namespace) -> int:
     setup = PaperSetup.fitted(**overrides)
     seeds = list(range(args.first_seed, args.first_seed + args.seeds))
     if args.which == "paper":
-        from vpf_gym.paper_experiment import run_paper
+        from vpf_gym.experiments.paper import run_paper
 
         run_paper(
             args.out,
@@ -60,7 +57,7 @@ def _bench(args: argparse.Namespace) -> int:
         )
         print(f"wrote {os.path.join(args.out, 'paper.md')} and paper.json, paper_runs.csv, figures")
     else:
-        from vpf_gym.latency_experiment import run_latency
+        from vpf_gym.experiments.latency import run_latency
 
         run_latency(
             args.out,
@@ -79,7 +76,7 @@ def _bench(args: argparse.Namespace) -> int:
 def _evaluation_obs(agents: Sequence[str], obs: str | None) -> str:
     """The one observation type of an evaluation: ``--obs``, or the policies' (from
     their JSON sidecars; rgb without policies); a contradiction is an error."""
-    from vpf_gym.evaluation import policy_spec
+    from vpf_gym.agents.registry import policy_spec
 
     trained = {a: spec.obs_type for a in agents if (spec := policy_spec(a)) is not None}
     if obs is None:
@@ -99,10 +96,10 @@ def _evaluation_obs(agents: Sequence[str], obs: str | None) -> str:
 
 
 def _evaluate(args: argparse.Namespace) -> int:
-    from vpf_gym import experiments
+    from vpf_gym.experiments.runs import run_evaluation
 
     obs = _evaluation_obs(args.agents, args.obs)
-    experiments.run_evaluation(
+    run_evaluation(
         args.agents,
         args.out,
         speeds=args.speeds,
@@ -130,12 +127,12 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--debug", action="store_true", help=DEBUG_HELP)
     sub = parser.add_subparsers(dest="command", required=True)
 
-    add_run_parser(sub, _HelpFormatter, EXIT_CODES, DEBUG_HELP)
+    add_run_parser(sub, HelpFormatter, EXIT_CODES, DEBUG_HELP)
 
     bench = sub.add_parser(
         "bench",
         help="rerun the paper's experiments or the latency sweep",
-        formatter_class=_HelpFormatter,
+        formatter_class=HelpFormatter,
     )
     bench.add_argument(
         "which",
@@ -148,7 +145,7 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         choices=["rgb", "features"],
         help="what the agents see (default: the paper setup's, rgb: camera images through "
-        "the vision module); features: ground truth",
+        "the vision module); features: the vision estimate as a vector",
     )
     bench.add_argument(
         "--seeds", type=positive_int, default=20, help="number of seeds per cell (0, 1, ...)"
@@ -203,7 +200,7 @@ def build_parser() -> argparse.ArgumentParser:
     ev = sub.add_parser(
         "evaluate",
         help="evaluate agents on paths, speeds and seeds",
-        formatter_class=_HelpFormatter,
+        formatter_class=HelpFormatter,
     )
     ev.add_argument(
         "--agents",
@@ -266,7 +263,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         level=logging.DEBUG if args.verbose else logging.WARNING,
         format="%(levelname)s %(name)s: %(message)s",
     )
-    from vpf_gym.sweep.ray_backend import background_shutdown
+    from vpf_gym.experiments.sweep.ray_backend import background_shutdown
 
     try:
         # Ray's shutdown after a sweep overlaps the writing of the command's outputs.

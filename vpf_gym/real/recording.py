@@ -11,10 +11,11 @@ and, on :meth:`~Recorder.close`, writes one compressed ``.npz`` file:
 * ``homography`` (3, 3) and ``image_size`` (width, height): the camera model;
 * ``meta``: JSON of the env id and its task (speed, Ts, action and observation types).
 
-:class:`RecordingSource` replays a recording as a camera (``RealRobotEnv(camera=
-"run.npz")``, ``vpf-gym run --link sim --camera run.npz``): one recorded frame per
-read, in order, so a run on the robot can be re-evaluated offline, frame for frame, by
-any agent and compared with the simulator on the same images.
+:class:`~vpf_gym.real.replay.ReplayBackend` replays a recording (``RealRobotEnv(source=
+"run.npz")``, ``vpf-gym run --link sim --source run.npz``): one recorded row per step,
+with its frame, odometry and calibration, so a run on the robot can be re-evaluated
+offline, frame for frame, by any agent and compared with the simulator on the same
+images.
 """
 
 from __future__ import annotations
@@ -27,7 +28,7 @@ from typing import Any, SupportsFloat
 import gymnasium as gym
 import numpy as np
 
-from vpf_gym.real.camera_source import CameraError, Frame, FrameSource
+from vpf_gym.real.camera_source import CameraError
 from vpf_gym.vision.camera import Camera
 
 
@@ -136,29 +137,3 @@ class Recording:
 
     def __len__(self) -> int:
         return len(self.images)
-
-
-class RecordingSource(FrameSource):
-    """A camera that plays a recording's frames back, one per :meth:`read`, in order.
-
-    There is no grabber thread and no clock: replays are exact whatever the load. After
-    the last frame :meth:`read` returns None (the env then reports a camera fault).
-    """
-
-    def __init__(self, path: str | os.PathLike[str]) -> None:
-        super().__init__(f"recording-{os.fspath(path)}")
-        self.recording = Recording(path)
-        self._next = 0
-
-    def read(self, timeout: float = 0.5) -> Frame | None:
-        if self._next >= len(self.recording):
-            return None
-        image = self.recording.images[self._next]
-        self._next += 1
-        self.captured = self.delivered = self._next
-        return Frame(image, self.clock(), self._next)
-
-    @property
-    def finished(self) -> bool:
-        """All frames were played."""
-        return self._next >= len(self.recording)

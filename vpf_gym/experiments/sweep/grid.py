@@ -2,9 +2,9 @@
 
 Each cell is one seeded episode (:func:`sweep_cell`) run exactly as the sequential
 harness runs it (:func:`vpf_gym.experiments.episode`: ``gym.make`` with the speed,
-path and observation type, :func:`~vpf_gym.evaluation.make_agent`,
-:func:`~vpf_gym.evaluation.run_episode`). :func:`run_sweep` runs the cells through
-:func:`vpf_gym.sweep.run_cells` (Ray tasks by default), appends each one to
+path and observation type, :func:`~vpf_gym.agents.registry.make_agent`,
+:func:`~vpf_gym.experiments.evaluation.run_episode`). :func:`run_sweep` runs the cells through
+:func:`vpf_gym.experiments.sweep.run_cells` (Ray tasks by default), appends each one to
 ``sweep.jsonl`` as it finishes and writes ``sweep.md``: per (agent, path, speed,
 platform, obs) the completion rate over seeds with its Wilson 95 % interval and the
 median (interquartile range) of Z_IAE, theta_IAE, v_TV and omega_TV.
@@ -17,8 +17,8 @@ import os
 from collections.abc import Mapping, Sequence
 from typing import Any
 
+from vpf_gym.experiments.sweep.runner import CellFailure, run_cells
 from vpf_gym.stats import median_iqr, wilson_interval
-from vpf_gym.sweep.runner import CellFailure, run_cells
 
 OBS_TYPES = ("rgb", "gray", "features", "state", "dict")
 METRICS = ("Z_IAE", "theta_IAE", "v_TV", "omega_TV")
@@ -37,19 +37,11 @@ def sweep_cell(
     """One seeded episode of agent ``agent``; the cell's arguments and its metrics
     (:func:`vpf_gym.metrics.episode_metrics`). ``platform`` ``"none"`` leaves the env's
     compute delay alone, another name prices each decision on that platform."""
-    import gymnasium as gym
-
-    from vpf_gym.evaluation import make_agent, run_episode
+    from vpf_gym.experiments.evaluation import run_cell
     from vpf_gym.metrics import episode_metrics
 
-    env = gym.make(
-        "VisualPathFollow-v0", speed=speed, path=path, obs_type=obs, **dict(env_kwargs or {})
-    )
-    try:
-        bot = make_agent(agent, env)
-        trace = run_episode(env, bot, seed=seed, platform=None if platform == "none" else platform)
-    finally:
-        env.close()
+    env = {"speed": speed, "path": path, "obs_type": obs, **dict(env_kwargs or {})}
+    trace, _ = run_cell(agent, env, seed, platform=None if platform == "none" else platform)
     cell = {"agent": agent, "path": path, "speed": float(speed), "platform": platform}
     return {**cell, "obs": obs, "seed": int(seed), **episode_metrics(trace)}
 
@@ -61,7 +53,7 @@ def agent_obs(agent: str, obs: Sequence[str] | None) -> tuple[list[str], dict[st
     sidecar (``obs`` must be that one, else ``ValueError``) and its camera size.
     Unknown agents raise ``ValueError``, missing policy files ``FileNotFoundError``.
     """
-    from vpf_gym.evaluation import AGENTS, policy_spec
+    from vpf_gym.agents.registry import AGENTS, policy_spec
 
     spec = policy_spec(agent)
     if spec is None:
@@ -90,8 +82,8 @@ def make_grid(
 ) -> list[tuple[Any, ...]]:
     """The cells of :func:`sweep_cell`, seeds innermost; bad names raise ``ValueError``
     naming the allowed ones. ``env_kwargs`` go to every env (after a policy's camera)."""
+    from vpf_gym.experiments.platform import PLATFORMS
     from vpf_gym.paths import GENERATORS
-    from vpf_gym.platform import PLATFORMS
 
     for name, given, allowed in (
         ("path", paths, tuple(GENERATORS)),
@@ -211,7 +203,7 @@ def run_sweep(
     """Run the cells of :func:`make_grid`; ``out_dir/sweep.jsonl`` gets each cell as it
     finishes (``resume`` keeps the finished ones), ``out_dir/sweep.md`` the summary.
     Returns (summary rows, per-cell results; a failed cell is a
-    :class:`~vpf_gym.sweep.CellFailure`)."""
+    :class:`~vpf_gym.experiments.sweep.CellFailure`)."""
     os.makedirs(out_dir, exist_ok=True)
     results = run_cells(
         sweep_cell,

@@ -9,8 +9,14 @@ import shlex
 import sys
 from typing import Any
 
-from vpf_gym.cli_types import comma_list, int_ranges, positive_float, positive_int
-from vpf_gym.sweep.runner import BACKENDS, CellFailure
+from vpf_gym.cli.arguments import (
+    HelpFormatter,
+    comma_list,
+    int_ranges,
+    positive_float,
+    positive_int,
+)
+from vpf_gym.experiments.sweep.runner import BACKENDS, CellFailure
 
 EXAMPLE = (
     "example: vpf-gym sweep --agents fc,pid --paths paper --speeds 0.1 --seeds 0-19 "
@@ -28,7 +34,7 @@ def non_negative_int(text: str) -> int:
 
 def command_line(args: argparse.Namespace) -> str:
     """The ``vpf-gym sweep`` command that reruns this grid (written to sweep.md)."""
-    from vpf_gym.sweep.grid import format_seeds
+    from vpf_gym.experiments.sweep.grid import format_seeds
 
     parts = ["vpf-gym", "sweep", "--agents", ",".join(args.agents), "--paths", ",".join(args.paths)]
     parts += [
@@ -61,7 +67,7 @@ def json_object(text: str) -> dict[str, Any]:
 
 
 def _sweep(args: argparse.Namespace) -> int:
-    from vpf_gym.sweep.grid import make_grid, run_sweep
+    from vpf_gym.experiments.sweep.grid import make_grid, run_sweep
 
     env_kwargs = {"path_options": args.path_options} if args.path_options else None
     cells = make_grid(
@@ -92,8 +98,7 @@ def _sweep(args: argparse.Namespace) -> int:
 
 
 def register_cli(subparsers: Any) -> None:
-    """Add ``vpf-gym sweep`` (see :mod:`vpf_gym.sweep.grid`)."""
-    from vpf_gym.cli import _HelpFormatter  # defaults in the help, but no "default: None"
+    """Add ``vpf-gym sweep`` (see :mod:`vpf_gym.experiments.sweep.grid`)."""
 
     p = subparsers.add_parser(
         "sweep",
@@ -105,7 +110,7 @@ def register_cli(subparsers: Any) -> None:
         "completion rate with Wilson 95 %% interval and median (IQR) of the metrics over "
         "seeds. Exit code 1 when cells failed (recorded with their errors).",
         epilog=EXAMPLE,
-        formatter_class=_HelpFormatter,
+        formatter_class=HelpFormatter,
     )
     p.add_argument(
         "--agents",

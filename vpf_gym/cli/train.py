@@ -10,7 +10,7 @@ import argparse
 import dataclasses
 from typing import Any
 
-from vpf_gym.cli_types import positive_int
+from vpf_gym.cli.arguments import positive_int
 from vpf_gym.rl.config import (
     ALGOS,
     DEFAULT_OBS_TYPE,

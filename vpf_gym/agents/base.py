@@ -1,7 +1,7 @@
 """The generic agent: one camera frame -> features -> omega -> the env's action.
 
 Every agent of the project that acts on the path's features (the paper's NMPC agents in
-:mod:`vpf_gym.mpc_agents.agent`, the classical controllers in :mod:`vpf_gym.baselines`)
+:mod:`vpf_gym.mpc_agents.agent`, the classical controllers in :mod:`vpf_gym.agents.baselines`)
 is a :class:`FrameAgent`: it reads an observation with :class:`FeatureReader`, decides a
 rotational speed omega [rad/s] (:meth:`FrameAgent.decide`, the one method a subclass
 writes), saturates it to ``robot.omega_max`` (eq 41) and maps it to the env's
@@ -38,6 +38,7 @@ import numpy as np
 from vpf_gym.config import PAPER_VIEW_WINDOW, RobotConfig, check_view_window
 from vpf_gym.envs.actions import ACTION_TYPES as _ACTION_CLASSES
 from vpf_gym.envs.actions import make_action_type
+from vpf_gym.envs.task import TaskSpec
 
 LOG = logging.getLogger(__name__)
 
@@ -56,24 +57,6 @@ class Observation:
     visible: bool
     preview: np.ndarray | None = None  # [1/m] curvature at the next samples, if known
     points: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))  # [m] ground pts
-
-
-def env_settings(env: Any) -> dict[str, Any]:
-    """Camera, robot, speed, period, action type and view window of a task's env.
-
-    Read from the env's public task description (:class:`vpf_gym.envs.task.TaskSpec`,
-    ``env.get_wrapper_attr("task_spec")``), which the simulated and the real robot
-    env expose alike.
-    """
-    spec = env.get_wrapper_attr("task_spec")
-    return {
-        "camera": spec.camera,
-        "robot": spec.robot,
-        "speed": float(spec.speed),
-        "dt": float(spec.dt),
-        "action_type": spec.action_type,
-        "view_window": spec.view_window,
-    }
 
 
 class ActionMapper:
@@ -178,63 +161,56 @@ class FeatureReader:
         return Observation(f.Z, f.theta_r, f.curvature, ok, prev, np.asarray(f.points))
 
 
+def check_spec(owner: str, spec: Any) -> None:
+    """``TypeError`` naming ``owner`` unless ``spec`` is a :class:`TaskSpec`."""
+    if not isinstance(spec, TaskSpec):
+        raise TypeError(
+            f"{owner} is built from a vpf_gym.envs.task.TaskSpec (the env's task_spec, or "
+            f"TaskSpec.create(...)), got {type(spec).__name__}; use {owner}.from_env(env) "
+            "for an env"
+        )
+
+
 class FrameAgent:
     """Base of the frame-by-frame agents: reading, holding, saturation, ``predict``.
 
-    ``H`` [m] horizon distance, ``speed`` [m/s] forward speed v, ``robot`` the robot
-    (``omega_max`` for eq 41), ``camera`` for image observations, ``dt`` [s] Ts,
-    ``action_type`` of the env, ``source`` ("auto", "image", "features"),
-    ``view_window`` [m, rad] the vision's (|Z|, |theta_r|) window for image observations
-    (default the paper's, None: the whole image; ``from_env`` takes the env's
-    ``task.view_window``), ``vision_method`` the curvature estimate (``"lsq"`` or the
+    Built from the task's :class:`~vpf_gym.envs.task.TaskSpec` alone (``spec``: camera
+    and its H, robot, speed, Ts, action type, view window, as the env exposes it in
+    ``task_spec``; :meth:`from_env` only fetches it), with no speed or Ts of its own.
+    ``source`` ("auto", "image", "features") which part of an observation to read,
+    ``vision_method`` the curvature estimate for image observations (``"lsq"`` or the
     paper's ``"three_point"``), ``preview`` [samples] of curvature look-ahead to read
     and ``preview_step`` [m] between them. Subclasses write :meth:`decide`.
     """
 
     def __init__(
         self,
-        H: float,
-        speed: float,
-        robot: RobotConfig | None = None,
-        camera: Any = None,
-        dt: float = 0.2,
-        action_type: str = "omega",
+        spec: TaskSpec,
         source: str = "auto",
-        view_window: tuple[float, float] | None = PAPER_VIEW_WINDOW,
         vision_method: str = "lsq",
         preview: int = 0,
         preview_step: float = 0.02,
     ) -> None:
-        if not (isinstance(H, (int, float)) and 0 < H < 5):
-            raise ValueError(f"H must be a horizon distance in (0, 5) m, got {H!r}")
-        if not (isinstance(speed, (int, float)) and 0 <= speed < 10):
-            raise ValueError(f"speed must be in [0, 10) m/s, got {speed!r}")
-        if not (isinstance(dt, (int, float)) and dt > 0):
-            raise ValueError(f"dt must be > 0 s, got {dt!r}")
-        self.H = float(H)
-        self.speed = float(speed)
-        self.dt = float(dt)
-        self.robot = robot or RobotConfig()
-        self.view_window = view_window
+        check_spec(type(self).__name__, spec)
+        self.spec = spec
+        self.H = float(spec.camera.H)  # [m]
+        self.speed = float(spec.speed)  # [m/s]
+        self.dt = float(spec.dt)  # [s]
+        self.robot = spec.robot
+        self.view_window = spec.view_window
         self.reader = FeatureReader(
-            camera, source, preview, preview_step, view_window, vision_method
+            spec.camera, source, preview, preview_step, spec.view_window, vision_method
         )
-        self.act = ActionMapper(action_type, self.robot, self.speed)
+        self.act = ActionMapper(spec.action_type, self.robot, self.speed)
         self.last_observation: Observation | None = None
         self._last_omega = 0.0
         self.counters: dict[str, int] = {"steps": 0, "not_visible": 0}
 
     @classmethod
     def from_env(cls, env: Any, **kwargs: Any) -> Any:
-        """Build from an env: camera H, robot, speed, Ts, action type and view window.
-
-        The settings come from the env's ``task_spec`` (:func:`env_settings`); keywords
-        override them or set others.
-        """
-        s = env_settings(env)
-        kwargs.setdefault("action_type", s["action_type"])
-        kwargs.setdefault("view_window", s["view_window"])
-        return cls(s["camera"].H, s["speed"], s["robot"], s["camera"], s["dt"], **kwargs)
+        """Build from an env's ``task_spec`` (through wrappers); keywords are the agent's
+        own options."""
+        return cls(env.get_wrapper_attr("task_spec"), **kwargs)
 
     def decide(self, o: Observation) -> float:
         """The rotational speed [rad/s] for a visible frame (before saturation)."""
@@ -246,6 +222,16 @@ class FrameAgent:
     def reset(self) -> None:
         """Start a new episode: forget the held command."""
         self._last_omega = 0.0
+
+    @property
+    def last_omega(self) -> float:
+        """[rad/s] The command held: the last one sent (0 after a reset)."""
+        return self._last_omega
+
+    def hold_command(self, omega: float) -> None:
+        """Another controller sent ``omega`` [rad/s] on this frame (DAgger's mixture):
+        hold it, as if this agent had sent it, on frames where the path is not seen."""
+        self._last_omega = float(omega)
 
     def omega(self, obs: Any) -> float:
         """The saturated rotational speed command [rad/s] for one observation."""

@@ -1,7 +1,7 @@
 """The paper's experiments (section 4, Tables 1-4) as rates over seeds.
 
 Each *cell* is one agent (NC, SC, FC) at one speed with one stage-cost reference and
-one seed, run with the inputs of :class:`vpf_gym.paper_setup.PaperSetup`. Per
+one seed, run with the inputs of :class:`vpf_gym.experiments.paper_setup.PaperSetup`. Per
 (agent, speed, reference) the summary reports the completion rate with its Wilson 95 %
 interval, the median time to loss, and the median and interquartile range of the
 paper's metrics (Z_IAE, theta_IAE, v_TV, omega_TV), whole-run and over the first 60
@@ -18,9 +18,9 @@ from typing import Any
 
 import numpy as np
 
-from vpf_gym.paper_setup import REFERENCES, SPEEDS, VARIANTS, PaperSetup
+from vpf_gym.experiments.paper_setup import REFERENCES, SPEEDS, VARIANTS, PaperSetup
+from vpf_gym.experiments.sweep import run_cells, write_runs_csv
 from vpf_gym.stats import median_iqr, wilson_interval
-from vpf_gym.sweep import run_cells, write_runs_csv
 
 # The paper's Tables 1-3: (Z_IAE [m s], theta_IAE [rad s], v_TV [m/s], omega_TV [rad/s]).
 # Table 1: v = 0.05 m/s, 550 samples; Table 2: 0.1 m/s, 275 samples; Table 3: 0.2 m/s,
@@ -64,17 +64,17 @@ def paper_cell(
     variant: str, speed: float, reference: str, seed: int, setup: PaperSetup
 ) -> dict[str, Any]:
     """Run one cell; returns its metrics, solver counts and a compact trace."""
-    import gymnasium as gym
-
-    import vpf_gym  # noqa: F401  (registers the env in worker processes)
-    from vpf_gym.evaluation import make_agent, run_episode
+    from vpf_gym.experiments.evaluation import run_cell
+    from vpf_gym.experiments.platform import make_platform
     from vpf_gym.metrics import episode_metrics
-    from vpf_gym.platform import make_platform
 
-    env = gym.make("VisualPathFollow-v0", **setup.env_kwargs(speed))
-    agent = make_agent(variant.lower(), env, **setup.agent_kwargs(variant, reference))
-    trace = run_episode(env, agent, seed=seed, platform=make_platform(setup.platform))
-    env.close()
+    trace, agent = run_cell(
+        variant.lower(),
+        setup.env_kwargs(speed),
+        seed,
+        setup.agent_kwargs(variant, reference),
+        make_platform(setup.platform),
+    )
     m = episode_metrics(trace)
     cut = {f"cut60_{k}": v for k, v in episode_metrics(trace, 60).items() if k in METRICS}
     solver = {f"solver_{k}": v for k, v in agent.controller.counters.as_dict().items()}
@@ -142,7 +142,7 @@ def run_paper(
     Writes into ``out_dir``: ``paper.json`` (the summary rows), ``paper_runs.csv`` (one
     row per run), ``paper.md`` (Tables 1-4 beside the paper's) and ``paper_v{speed}.png``
     (median run and interquartile band per agent). Returns the summary rows. The
-    cells run through :func:`vpf_gym.sweep.run_cells` (Ray tasks on ``workers`` CPUs
+    cells run through :func:`vpf_gym.experiments.sweep.run_cells` (Ray tasks on ``workers`` CPUs
     when Ray is installed, or on the Ray cluster at ``address``).
     """
     setup = setup or PaperSetup.fitted()
@@ -224,7 +224,8 @@ def paper_markdown(
         "# The paper's experiments (section 4) in simulation, over seeds",
         "",
         f"Command: `vpf-gym bench paper --seeds {len(seeds)}` (seeds {seed_text}). "
-        "Inputs (`vpf_gym/paper_setup.py`, fitted values from `vpf_gym/paper_fit.json`): "
+        "Inputs (`vpf_gym/experiments/paper_setup.py`, fitted values from "
+        "`vpf_gym/paper_fit.json`): "
         f"`{json.dumps(setup.as_dict(), default=_json)}`.",
         "",
         "Each cell: completion rate over the seeds with its Wilson 95 % interval, the "

@@ -70,9 +70,9 @@ def episode_figure(
     else:
         ax.plot(trace["x"], trace["y"], "-", color="tab:red", lw=1.2, label="robot P")
         ax.plot(trace["x"][-1], trace["y"][-1], "o", color="tab:red", ms=4)
-    if horizon is not None and "heading" in trace:
-        ahead_x = trace["x"] + horizon * np.cos(trace["heading"])
-        ahead_y = trace["y"] + horizon * np.sin(trace["heading"])
+    if horizon is not None and "theta" in trace:
+        ahead_x = trace["x"] + horizon * np.cos(trace["theta"])
+        ahead_y = trace["y"] + horizon * np.sin(trace["theta"])
         ax.plot(
             ahead_x,
             ahead_y,

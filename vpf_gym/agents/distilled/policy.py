@@ -5,8 +5,8 @@
 ``h_0 = (clip(x, x_low, x_high) - x_mean) / x_std``; :meth:`MLPPolicy.save` / :meth:`MLPPolicy.load`
 write and read it as an ``.npz`` file of plain arrays (no pickles). A missing or
 malformed file raises :class:`WeightsError` naming it. Its inputs are named (one of
-:data:`INPUTS` each), so the agent (:mod:`vpf_gym.distilled.agent`) builds them by name.
-Nothing here imports torch (training does: :mod:`vpf_gym.distilled.training`).
+:data:`INPUTS` each), so the agent (:mod:`vpf_gym.agents.distilled.agent`) builds them by name.
+Nothing here imports torch (training does: :mod:`vpf_gym.agents.distilled.training`).
 """
 
 from __future__ import annotations
@@ -21,10 +21,10 @@ import numpy as np
 from vpf_gym.compiled import compiled
 
 # The repository's models/distilled_fc.npz (written by benchmarks/distill_fc.py).
-DEFAULT_WEIGHTS = os.path.join(
-    os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))),
-    "models",
-    "distilled_fc.npz",
+DEFAULT_WEIGHTS = os.path.normpath(
+    os.path.join(
+        os.path.dirname(os.path.abspath(__file__)), *[os.pardir] * 3, "models", "distilled_fc.npz"
+    )
 )
 # What the policy may read: the frame's features [m, rad, 1/m], the agent's speed v
 # [m/s] and its previous command [rad/s].

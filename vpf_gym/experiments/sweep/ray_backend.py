@@ -1,4 +1,4 @@
-"""The Ray backend of :func:`vpf_gym.sweep.run_cells`: one Ray task per cell.
+"""The Ray backend of :func:`vpf_gym.experiments.sweep.run_cells`: one Ray task per cell.
 
 Local by default: Ray is started in this process with ``num_cpus=workers`` (one CPU per
 task, so ``workers`` cells run at once) and shut down after, even if a cluster runs on
@@ -15,7 +15,7 @@ it. Outside it, as for any library call, Ray is shut down before ``run_cells`` r
 code after it may start Ray again at once.
 
 A task whose worker process died is rerun by Ray (``max_retries``), as is one that
-raised an exception of :data:`~vpf_gym.sweep.runner.TRANSIENT`; a cell still failing
+raised an exception of :data:`~vpf_gym.experiments.sweep.runner.TRANSIENT`; a cell still failing
 after that is returned as failed with Ray's error.
 """
 
@@ -30,7 +30,7 @@ import threading
 from collections.abc import Callable, Iterator, Sequence
 from typing import Any
 
-from vpf_gym.sweep.runner import TRANSIENT, Outcome, call_cell
+from vpf_gym.experiments.sweep.cell import TRANSIENT, Outcome, call_cell
 
 _background = False  # inside background_shutdown()
 _shutdown: threading.Thread | None = None  # the background shutdown of the last local Ray

@@ -2,10 +2,10 @@
 
 The main job of the command: one episode of one agent from ``reset(seed)``, the paper's
 metrics printed, a figure and a CSV of every frame written. ``--link`` (and
-``--camera``, ``--calibration``) runs the same agent on ``vpf_gym/RealRobot-v0`` (with
-``--link sim --camera sim`` a dry run of the whole robot stack); ``--record FILE.npz``
-saves every frame with the state, the action and the timings (:mod:`vpf_gym.recording`)
-and ``--camera FILE.npz`` replays such a file.
+``--source``, ``--calibration``) runs the same agent on ``vpf_gym/RealRobot-v0`` (with
+``--link sim --source sim`` a dry run of the whole robot stack); ``--record FILE.npz``
+saves every frame with the state, the action and the timings (:mod:`vpf_gym.real.recording`)
+and ``--source FILE.npz`` replays such a file.
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ from typing import Any
 
 import gymnasium as gym
 
-from vpf_gym.cli_types import positive_float, positive_int
+from vpf_gym.cli.arguments import positive_float, positive_int
 
 # What the columns of the run CSV hold: header with unit, factor from the trace's SI value.
 TRACE_UNITS: dict[str, tuple[str, float]] = {
@@ -35,7 +35,7 @@ TRACE_UNITS: dict[str, tuple[str, float]] = {
     "omega_cmd": ("omega_cmd [rad/s]", 1.0),
     "x": ("x [m]", 1.0),
     "y": ("y [m]", 1.0),
-    "heading": ("heading [rad]", 1.0),
+    "theta": ("theta [rad]", 1.0),
     "path_visible": ("path_visible [0/1]", 1.0),
     "compute_delay": ("compute_delay [ms]", 1e3),
     "frames_dropped": ("frames_dropped [frames]", 1.0),
@@ -75,7 +75,7 @@ def write_trace_csv(trace: Any, filename: str) -> None:
 
 def agent_label(name: str) -> str:
     """A readable name of an agent spec: ``FC (feasible NMPC)``, ``PPO policy ppo_features``."""
-    from vpf_gym.evaluation import parse_policy_name
+    from vpf_gym.agents.registry import parse_policy_name
 
     parsed = parse_policy_name(name)
     if parsed is None:
@@ -93,7 +93,7 @@ def _policy_settings(
 ) -> tuple[str, tuple[int, int] | None]:
     """(obs type, camera size) for ``run``: a policy's come from its JSON sidecar; flags
     that contradict it are an error naming both."""
-    from vpf_gym.evaluation import policy_spec
+    from vpf_gym.agents.registry import policy_spec
 
     spec = policy_spec(agent)
     size = tuple(camera_size) if camera_size else None
@@ -120,8 +120,8 @@ def _policy_settings(
     return obs, size  # type: ignore[return-value]
 
 
-def _camera_argument(text: str | None, link: str) -> int | str:
-    """``--camera``: a webcam index (digits), a file, ``sim``; default per link."""
+def _source_argument(text: str | None, link: str) -> int | str:
+    """``--source``: a webcam index (digits), a file, ``sim``; default per link."""
     if text is None:
         return "sim" if link == "sim" else 0
     return int(text) if text.isdigit() else text
@@ -132,9 +132,9 @@ def make_run_env(args: argparse.Namespace, obs: str, size: tuple[int, int] | Non
     import vpf_gym  # noqa: F401  (registers the ids)
 
     if args.link is None:
-        if args.camera is not None or args.calibration is not None:
+        if args.source is not None or args.calibration is not None:
             raise ValueError(
-                "--camera and --calibration choose the robot's camera and need --link "
+                "--source and --calibration choose the robot's camera and need --link "
                 "(ev3:PORT, bridge:PORT or sim); the simulator renders its own camera"
             )
         camera = {"width": size[0], "height": size[1]} if size else None
@@ -155,7 +155,7 @@ def make_run_env(args: argparse.Namespace, obs: str, size: tuple[int, int] | Non
         env = gym.make(
             "vpf_gym/RealRobot-v0",
             link=args.link,
-            camera=_camera_argument(args.camera, args.link),
+            source=_source_argument(args.source, args.link),
             calibration=args.calibration,
             speed=args.speed,
             path=args.path,
@@ -169,11 +169,11 @@ def make_run_env(args: argparse.Namespace, obs: str, size: tuple[int, int] | Non
                 f"(calibration) gives {spec.camera.width} x {spec.camera.height}"
             )
     if args.video:
-        from vpf_gym.video import VideoRecorder
+        from vpf_gym.cli.video import VideoRecorder
 
         env = VideoRecorder(env, args.video)
     if args.record:
-        from vpf_gym.recording import Recorder
+        from vpf_gym.real.recording import Recorder
 
         try:
             env = Recorder(env, args.record)
@@ -211,9 +211,10 @@ def _outcome(trace: Any) -> str:
 
 def run_command(args: argparse.Namespace) -> int:
     """``vpf-gym run``: one episode of one agent; exit code 0 when it completed."""
-    from vpf_gym.evaluation import make_agent, run_episode
+    from vpf_gym.agents.registry import make_agent
+    from vpf_gym.experiments.evaluation import run_episode
+    from vpf_gym.experiments.plotting import format_table, plot_episode
     from vpf_gym.metrics import episode_metrics
-    from vpf_gym.plotting import format_table, plot_episode
 
     obs, size = _policy_settings(args.agent, args.obs, args.camera_size)
     env = make_run_env(args, obs, size)
@@ -226,7 +227,7 @@ def run_command(args: argparse.Namespace) -> int:
     metrics = episode_metrics(trace, samples=args.samples)
     label = f"{agent_label(args.agent)} on '{args.path}' at v = {args.speed:g} m/s, {obs} obs"
     if args.link is not None:
-        label += f", robot link {args.link}, camera {args.camera or 'default'}"
+        label += f", robot link {args.link}, source {args.source or 'default'}"
     elif args.path == "random" or env.get_wrapper_attr("randomization").enabled:
         label += f", seed {args.seed}"  # a fixed path without randomization ignores it
     if platform is not None:
@@ -341,14 +342,14 @@ def add_run_parser(
         default=None,
         help="stop after N decisions (agent steps)",
     )
-    from vpf_gym.platform import PLATFORMS
+    from vpf_gym.experiments.platform import PLATFORMS
 
     run.add_argument(
         "--platform",
         default="none",
         choices=list(PLATFORMS),
         help="the computer in the loop: each decision's solver work is priced on it "
-        "(vpf_gym.platform) and delays its action; compute time beyond Ts drops camera "
+        "(vpf_gym.experiments.platform) and delays its action; compute time beyond Ts drops camera "
         "frames. none: no delay; paper_pc: the paper's PC (fitted, vpf_gym/paper_fit.json)",
     )
     run.add_argument("--out", default="vpf_gym_out", help="folder for the figure and the CSV")
@@ -365,14 +366,16 @@ def add_run_parser(
         metavar="SPEC",
         help="run on the robot (vpf_gym/RealRobot-v0) over this link: ev3:PORT (EV3 "
         "direct commands, e.g. ev3:/dev/rfcomm0), bridge:PORT (the Arduino bridge) or sim "
-        "(a simulated robot; with --camera sim a dry run of the whole robot stack)",
+        "(a simulated robot; with --source sim a dry run of the whole robot stack)",
     )
     run.add_argument(
-        "--camera",
+        "--source",
+        "--camera",  # its former name, still accepted
+        dest="source",
         default=None,
         metavar="SRC",
-        help="with --link: a webcam index (0), a video file, a recording FILE.npz "
-        "(replayed frame by frame) or sim (default: sim for --link sim, else 0)",
+        help="with --link: the image source: a webcam index (0), a video file, a recording "
+        "FILE.npz (replayed frame by frame) or sim (default: sim for --link sim, else 0)",
     )
     run.add_argument(
         "--calibration",
@@ -386,6 +389,6 @@ def add_run_parser(
         default=None,
         metavar="FILE.npz",
         help="save every camera frame with the state, the action and the timings "
-        "(replay it with --link sim --camera FILE.npz)",
+        "(replay it with --link sim --source FILE.npz)",
     )
     run.set_defaults(func=run_command)

@@ -27,24 +27,18 @@ import json
 import logging
 import math
 import os
-import time
-import traceback
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import Future, ProcessPoolExecutor, as_completed
 from typing import Any, TypeVar
 
 import numpy as np
 
+from vpf_gym.experiments.sweep.cell import TRANSIENT, Outcome, call_cell
+
 T = TypeVar("T")
 log = logging.getLogger(__name__)
 
 BACKENDS = ("auto", "ray", "process", "serial")
-# Retried (Ray's retry_exceptions, the same count on the other backends): failures of
-# the machine, not of the cell. Any other exception of a seeded cell would recur on a
-# retry, so it is recorded at once.
-TRANSIENT: tuple[type[BaseException], ...] = (MemoryError, ConnectionError, TimeoutError)
-# What one finished cell gives the driver: (index, "ok" | "failed", result | error, s).
-Outcome = tuple[int, str, Any, float]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -134,26 +128,6 @@ def read_results(filename: str) -> dict[str, dict[str, Any]]:
                 continue
             records[record["key"]] = record
     return records
-
-
-def call_cell(fn: Callable[..., Any], cell: Sequence[Any]) -> tuple[str, Any, float]:
-    """Run one cell in a worker: ``("ok", result, s)`` or ``("failed", error, s)``.
-
-    Imports ``vpf_gym`` first, so the env ids are registered in every worker process
-    (an id registered only in the driver is missing on Ray workers). Exceptions in
-    :data:`TRANSIENT` propagate, for the backend to retry.
-    """
-    import vpf_gym  # noqa: F401  (registers the env ids in this worker process)
-
-    t0 = time.perf_counter()
-    try:
-        result = fn(*cell)
-    except TRANSIENT:
-        raise
-    except Exception as exc:
-        text = "".join(traceback.format_exception(type(exc), exc, exc.__traceback__))
-        return "failed", f"{type(exc).__name__}: {exc}\n{text}", time.perf_counter() - t0
-    return "ok", result, time.perf_counter() - t0
 
 
 def _error_text(exc: BaseException) -> str:
@@ -307,7 +281,7 @@ def run_cells(
         if not todo:
             outcomes: Iterator[Outcome] = iter(())
         elif chosen == "ray":
-            from vpf_gym.sweep.ray_backend import run_on_ray
+            from vpf_gym.experiments.sweep.ray_backend import run_on_ray
 
             outcomes = run_on_ray(fn, todo, workers, address, max_retries)
         elif chosen == "process":

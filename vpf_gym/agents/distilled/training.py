@@ -1,7 +1,7 @@
 """Training the distilled policy: its torch twin and a supervised fit on FC's labels.
 
 :func:`to_torch` builds the torch module that computes exactly what
-:class:`~vpf_gym.distilled.policy.MLPPolicy` computes (clip, standardise, ``tanh``
+:class:`~vpf_gym.agents.distilled.policy.MLPPolicy` computes (clip, standardise, ``tanh``
 layers, linear output, scale), :func:`from_torch` reads its weights back, and :func:`fit`
 regresses FC's omega on the recorded inputs with Adam (mean squared error, on the CPU,
 one thread). ``benchmarks/distill_fc.py`` collects the data (behaviour cloning and
@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from vpf_gym.distilled.policy import INPUTS, MLPPolicy
+from vpf_gym.agents.distilled.policy import INPUTS, MLPPolicy
 
 
 def _torch() -> Any:

@@ -24,12 +24,11 @@ is (or heads) to the robot's right, so both call for omega < 0 (turn right).
 from __future__ import annotations
 
 import math
-from typing import Any
 
 import numpy as np
 
 from vpf_gym.agents import FrameAgent, Observation
-from vpf_gym.config import PAPER_VIEW_WINDOW, RobotConfig
+from vpf_gym.envs.task import TaskSpec
 
 
 class PIDController(FrameAgent):
@@ -41,12 +40,7 @@ class PIDController(FrameAgent):
 
     def __init__(
         self,
-        H: float,
-        speed: float,
-        robot: RobotConfig | None = None,
-        camera: Any = None,
-        dt: float = 0.2,
-        action_type: str = "omega",
+        spec: TaskSpec,
         source: str = "auto",
         kp_z: float = 6.0,
         ki_z: float = 1.0,
@@ -55,9 +49,8 @@ class PIDController(FrameAgent):
         kd_theta: float = 0.0,
         integral_limit: float = 0.2,
         feedforward: bool = False,
-        view_window: tuple[float, float] | None = PAPER_VIEW_WINDOW,
     ) -> None:
-        super().__init__(H, speed, robot, camera, dt, action_type, source, view_window)
+        super().__init__(spec, source)
         for name, val in (
             ("kp_z", kp_z),
             ("ki_z", ki_z),
@@ -105,18 +98,12 @@ class PurePursuit(FrameAgent):
 
     def __init__(
         self,
-        H: float,
-        speed: float,
-        robot: RobotConfig | None = None,
-        camera: Any = None,
-        dt: float = 0.2,
-        action_type: str = "omega",
+        spec: TaskSpec,
         source: str = "auto",
         lookahead: float = 0.3,
         min_points: int = 5,
-        view_window: tuple[float, float] | None = PAPER_VIEW_WINDOW,
     ) -> None:
-        super().__init__(H, speed, robot, camera, dt, action_type, source, view_window)
+        super().__init__(spec, source)
         if not (isinstance(lookahead, (int, float)) and 0 < lookahead < 5):
             raise ValueError(f"PurePursuit.lookahead must be in (0, 5) m, got {lookahead!r}")
         self.lookahead = float(lookahead)

@@ -66,3 +66,12 @@ def int_ranges(text: str) -> list[int]:
     if not out:
         raise argparse.ArgumentTypeError(f"no integers in {text!r}")
     return out
+
+
+class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter, argparse.RawDescriptionHelpFormatter):
+    """Defaults in the help (but no "default: None"), the exit-code epilog as written."""
+
+    def _get_help_string(self, action: argparse.Action) -> str | None:
+        if action.default is None:
+            return action.help
+        return super()._get_help_string(action)

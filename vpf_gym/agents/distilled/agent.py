@@ -5,7 +5,7 @@ the frame with the same :class:`~vpf_gym.agents.FeatureReader` (the vision modul
 images, or a ``features`` vector), holds its last command when the path is not visible,
 saturates to ``omega_max`` and maps omega to the env's action. Only :meth:`decide`
 differs: instead of an SQP solve it evaluates one
-:class:`~vpf_gym.distilled.policy.MLPPolicy`, a few small matrix products and ``tanh``
+:class:`~vpf_gym.agents.distilled.policy.MLPPolicy`, a few small matrix products and ``tanh``
 in one compiled loop (torch is needed to train it, not to run it).
 
 The policy's inputs are named in its weights file, each something the agent sees:
@@ -21,17 +21,15 @@ Weights: ``models/distilled_fc.npz`` at the repository's top (written by
 ``benchmarks/distill_fc.py``; its JSON sidecar ``models/distilled_fc.json`` says how it
 was trained).
 
-To the platform model (:func:`vpf_gym.platform.agent_work`) a decision is one policy
+To the platform model (:func:`vpf_gym.experiments.platform.agent_work`) a decision is one policy
 evaluation (``Work(evaluations=1)``): the agent has no solver report.
 """
 
 from __future__ import annotations
 
-from typing import Any
-
 from vpf_gym.agents import FrameAgent, Observation
-from vpf_gym.config import PAPER_VIEW_WINDOW, RobotConfig
-from vpf_gym.distilled.policy import DEFAULT_WEIGHTS, INPUTS, MLPPolicy
+from vpf_gym.agents.distilled.policy import DEFAULT_WEIGHTS, INPUTS, MLPPolicy
+from vpf_gym.envs.task import TaskSpec
 
 
 class DistilledFC(FrameAgent):
@@ -43,20 +41,12 @@ class DistilledFC(FrameAgent):
 
     def __init__(
         self,
-        H: float,
-        speed: float,
-        robot: RobotConfig | None = None,
-        camera: Any = None,
-        dt: float = 0.2,
-        action_type: str = "omega",
+        spec: TaskSpec,
         source: str = "auto",
-        view_window: tuple[float, float] | None = PAPER_VIEW_WINDOW,
         vision_method: str = "lsq",
         weights: str | MLPPolicy = DEFAULT_WEIGHTS,
     ) -> None:
-        super().__init__(
-            H, speed, robot, camera, dt, action_type, source, view_window, vision_method
-        )
+        super().__init__(spec, source, vision_method)
         self.policy = weights if isinstance(weights, MLPPolicy) else MLPPolicy.load(weights)
         self._pick = tuple(INPUTS.index(n) for n in self.policy.inputs)
         self._frame_and_speed = self.policy.inputs == ("Z", "theta_r", "curvature", "speed")

@@ -25,7 +25,7 @@ becomes infeasible. Every input rests on a sentence of the paper:
 * **The computer in the loop**: "the approach that provides guarantees for this
   characteristic suffers from too high a computational cost, not allowing the
   calculation of control actions by only Ts, not capturing new reference images"
-  (section 4.4): the ``paper_pc`` platform compute model of :mod:`vpf_gym.platform`,
+  (section 4.4): the ``paper_pc`` platform compute model of :mod:`vpf_gym.experiments.platform`,
   its per-unit costs fitted.
 * **NC and SC when infeasible**: "the feasibility will be lost holding the control
   actions to the limits specified in U causing instability" (section 3.2):
@@ -60,7 +60,7 @@ class PaperSetup:
     curvature_scale: float  # [-] of the ``paper`` path's shape (fitted)
     image_noise: float  # [grey levels] std of the camera's pixel noise (fitted)
     speed_window: int  # [ticks] encoder count-difference window of the wheel speeds (fitted)
-    platform: Mapping[str, Any] | str | None  # compute model spec for vpf_gym.platform
+    platform: Mapping[str, Any] | str | None  # compute model spec for vpf_gym.experiments.platform
     obs: str = "rgb"  # what the agents see: the camera image, through the vision module
     on_failure: str = "saturate"  # NC/SC when infeasible: the paper's, or "fallback"
     start_offset: float = 0.003  # [m] start Z drawn uniformly in +- this per seed

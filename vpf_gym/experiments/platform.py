@@ -7,7 +7,7 @@ takes longest. Timing our own solver on whatever machine runs the test would mak
 result depend on the machine, so a :class:`PlatformModel` turns the *work* a decision
 took (:class:`Work`: SQP iterations, NLP solves, failure, policy evaluations; read from
 the agent by :func:`agent_work`) into seconds with fixed per-unit costs, never from the
-wall clock. :func:`vpf_gym.evaluation.run_episode` sets the result as the env's
+wall clock. :func:`vpf_gym.experiments.evaluation.run_episode` sets the result as the env's
 ``compute_delay`` before each step.
 
 Named platforms (:func:`make_platform`): ``"none"`` (no delay) and ``"paper_pc"``, whose
@@ -21,7 +21,7 @@ import dataclasses
 from collections.abc import Mapping
 from typing import Any
 
-from vpf_gym.config import INF, _Config, _r
+from vpf_gym.config import INF, Config, field_range
 from vpf_gym.paper_fit import FIT_FILE, fitted_paper_values
 
 PLATFORMS = ("none", "paper_pc")
@@ -79,7 +79,7 @@ def agent_work(agent: Any) -> Work:
 
 
 @dataclasses.dataclass(frozen=True)
-class PlatformModel(_Config):
+class PlatformModel(Config):
     """Fixed costs of a computer in the loop; :meth:`compute_time` prices a :class:`Work`.
 
     compute_time = per_frame + per_stage x stages + per_iteration x iterations
@@ -96,11 +96,11 @@ class PlatformModel(_Config):
     per_evaluation: float = 0.0  # [s] per policy evaluation
 
     _ranges = {
-        "per_frame": _r(0.0, INF, "s", hi_open=True),
-        "per_iteration": _r(0.0, INF, "s", hi_open=True),
-        "per_stage": _r(0.0, INF, "s", hi_open=True),
-        "failed_iterations": _r(0.0, INF, "", hi_open=True),
-        "per_evaluation": _r(0.0, INF, "s", hi_open=True),
+        "per_frame": field_range(0.0, INF, "s", hi_open=True),
+        "per_iteration": field_range(0.0, INF, "s", hi_open=True),
+        "per_stage": field_range(0.0, INF, "s", hi_open=True),
+        "failed_iterations": field_range(0.0, INF, "", hi_open=True),
+        "per_evaluation": field_range(0.0, INF, "s", hi_open=True),
     }
 
     def _validate(self) -> None:

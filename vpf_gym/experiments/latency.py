@@ -1,6 +1,6 @@
 """How late may the action be? Completion rate against a fixed compute delay, over seeds.
 
-Every agent runs the paper experiment's inputs (:class:`vpf_gym.paper_setup.PaperSetup`:
+Every agent runs the paper experiment's inputs (:class:`vpf_gym.experiments.paper_setup.PaperSetup`:
 path, vision noise, start spread, NC/SC failure mode) with the env's ``compute_delay``
 fixed instead of the platform model: each action takes effect ``delay`` seconds after
 its frame, and delays >= Ts drop floor(delay / Ts) frames. The outcome can flip with
@@ -18,9 +18,9 @@ from typing import Any
 
 import numpy as np
 
-from vpf_gym.paper_setup import SPEEDS, PaperSetup
+from vpf_gym.experiments.paper_setup import SPEEDS, PaperSetup
+from vpf_gym.experiments.sweep import run_cells, write_runs_csv
 from vpf_gym.stats import median_iqr, wilson_interval
-from vpf_gym.sweep import run_cells, write_runs_csv
 
 AGENTS = ("nc", "sc", "fc", "pid", "pure_pursuit")
 DELAYS = (0.0, 0.1, 0.2, 0.3, 0.4, 0.6)  # [s]
@@ -31,17 +31,12 @@ def latency_cell(
     name: str, speed: float, delay: float, seed: int, setup: PaperSetup
 ) -> dict[str, Any]:
     """One seeded episode of agent ``name`` with a fixed compute delay [s]."""
-    import gymnasium as gym
-
-    import vpf_gym  # noqa: F401  (registers the env in worker processes)
-    from vpf_gym.evaluation import make_agent, run_episode
+    from vpf_gym.experiments.evaluation import run_cell
     from vpf_gym.metrics import episode_metrics
 
-    env = gym.make("VisualPathFollow-v0", compute_delay=delay, **setup.env_kwargs(speed))
+    env = {"compute_delay": delay, **setup.env_kwargs(speed)}
     kwargs = setup.agent_kwargs(NMPC[name], "zero") if name in NMPC else {}
-    agent = make_agent(name, env, **kwargs)
-    trace = run_episode(env, agent, seed=seed)
-    env.close()
+    trace, _ = run_cell(name, env, seed, kwargs)
     m = episode_metrics(trace)
     return {"agent": name, "speed": float(speed), "delay": float(delay), "seed": int(seed), **m}
 
@@ -85,8 +80,8 @@ def run_latency(
     address: str | None = None,
 ) -> list[dict[str, Any]]:
     """Every (agent, speed, delay, seed); writes ``latency.md/.json``, runs CSV and a figure."""
-    from vpf_gym.evaluation import AGENTS as KNOWN
-    from vpf_gym.evaluation import parse_policy_name
+    from vpf_gym.agents.registry import AGENTS as KNOWN
+    from vpf_gym.agents.registry import parse_policy_name
 
     unknown = [a for a in agents if a not in KNOWN and parse_policy_name(a) is None]
     if unknown:  # before any cell runs (a cell's error would be recorded, not raised)
@@ -128,7 +123,8 @@ def latency_markdown(
         f"Command: `vpf-gym bench latency --seeds {n}`. Each action takes effect `delay` "
         "seconds after its frame (the env's `compute_delay`); delays >= Ts = 0.2 s drop "
         "floor(delay / Ts) camera frames. Paper experiment inputs "
-        "(`vpf_gym/paper_setup.py`); NC, SC, FC with the paper's stage cost. Each cell: "
+        "(`vpf_gym/experiments/paper_setup.py`); NC, SC, FC with the paper's stage cost. "
+        "Each cell: "
         f"runs that completed the path, of {n} seeds, and the Wilson 95 % interval of the "
         "rate.",
         "",

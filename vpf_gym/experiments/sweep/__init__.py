@@ -1,12 +1,13 @@
 """Sweeps: benchmark cells as Ray tasks (or local processes), saved as they finish.
 
 :func:`run_cells` runs any module-level cell function over a list of cells
-(:mod:`vpf_gym.sweep.runner`, Ray backend in :mod:`vpf_gym.sweep.ray_backend`);
-:mod:`vpf_gym.sweep.grid` is the grid of agents, paths, speeds, seeds, platforms and
+(:mod:`vpf_gym.experiments.sweep.runner`, Ray backend in
+:mod:`vpf_gym.experiments.sweep.ray_backend`);
+:mod:`vpf_gym.experiments.sweep.grid` is the grid of agents, paths, speeds, seeds, platforms and
 observation types behind ``vpf-gym sweep``.
 """
 
-from vpf_gym.sweep.runner import (
+from vpf_gym.experiments.sweep.runner import (
     BACKENDS,
     CellFailure,
     SweepError,
