@@ -460,3 +460,15 @@ def test_robot_run_bad_input_is_one_line_and_exit_2(tmp_path, args, phrases):
         run_cli("run", "--agent", "pid", "--max-steps", "2", "--out", str(tmp_path), *args),
         *phrases,
     )
+
+
+def test_a_dry_run_of_the_robot_stack_completes_the_path_like_the_simulator(tmp_path):
+    """The dry run knows its simulated robot's pose on the path, so it ends at the
+    tape's end with the simulator's rule: completed, exit 0 (not "path lost")."""
+    result = run_cli(
+        "run",
+        *("--agent", "pid", "--link", "sim", "--source", "sim"),
+        *("--path", "s_curve", "--speed", "0.2", "--out", str(tmp_path)),
+    )
+    assert result.returncode == 0, result.stdout + result.stderr
+    assert "completed the path" in result.stdout
