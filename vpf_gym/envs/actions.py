@@ -86,12 +86,12 @@ class ActionType:
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Eq 41 then eq 42 (:func:`inverse_kinematics`) on arrays."""
         robot = self.robot
-        omega = np.clip(omega, -robot.omega_max, robot.omega_max)
+        omega = np.minimum(np.maximum(omega, -robot.omega_max), robot.omega_max)  # np.clip
         half = robot.track_width / 2.0
-        refs = np.stack(
-            [(v + half * omega) / robot.wheel_radius, (v - half * omega) / robot.wheel_radius]
-        )
-        peak = np.abs(refs).max(axis=0)
+        refs = np.empty((2, len(v)))
+        refs[0] = (v + half * omega) / robot.wheel_radius
+        refs[1] = (v - half * omega) / robot.wheel_radius
+        peak = np.maximum(np.abs(refs[0]), np.abs(refs[1]))
         over = peak > robot.wheel_speed_limit
         if over.any():
             refs[:, over] = refs[:, over] * (robot.wheel_speed_limit / peak[over])

@@ -29,7 +29,8 @@ class Measurement:
     at the horizon line (``Z``, ``theta_r``, ``curvature``, ``s``, ``visible``, ``length``
     arrays (N,)) or None for a backend without it, ``fresh`` (N,) bool: a new camera
     frame arrived this period (always, on the simulator), ``fault`` (N,) str: "" or why
-    the episode must be truncated (the robot's "link" / "camera"), ``extra`` further
+    the episode must be truncated (the robot's "link" / "camera"; None for a backend
+    that has no faults, the simulator), ``extra`` further
     (N,) info columns of the backend (the robot's link and camera health).
     """
 
@@ -39,7 +40,7 @@ class Measurement:
     pose: np.ndarray
     truth: dict[str, np.ndarray] | None
     fresh: np.ndarray
-    fault: np.ndarray
+    fault: np.ndarray | None
     extra: dict[str, np.ndarray] = field(default_factory=dict)
 
 

@@ -28,6 +28,7 @@ from vpf_gym.envs.actions import make_action_type
 from vpf_gym.envs.backend import Backend, Measurement
 from vpf_gym.envs.observations import make_observation_type
 from vpf_gym.envs.step_info import (
+    REWARD_TERMS,
     copy_info_rows,
     frame_info,
     info_columns,
@@ -240,14 +241,14 @@ class TaskCore:
         outside ``rows`` is left as it was.
         """
         n, dt, cfg = self.num, self.task.dt, self.robot
-        self.steps[rows] += 1
+        self.steps += rows
         # Odometry: encoder angles differenced over the period, eqs 2-3.
         with np.errstate(divide="ignore", invalid="ignore"):  # rows not measured
             rates = (m.angles - self.odometry) / m.elapsed
         v1, v2 = cfg.wheel_radius * rates[0], cfg.wheel_radius * rates[1]
-        measured = np.stack([0.5 * (v1 + v2), (v1 - v2) / cfg.track_width])
-        self.measured[:, rows] = measured[:, rows]
-        self.odometry[:, rows] = m.angles[:, rows]
+        np.copyto(self.measured[0], 0.5 * (v1 + v2), where=rows)
+        np.copyto(self.measured[1], (v1 - v2) / cfg.track_width, where=rows)
+        np.copyto(self.odometry, m.angles, where=rows)
 
         prev_s = self.prev_s
         fresh = m.fresh & rows
@@ -262,7 +263,7 @@ class TaskCore:
             success = (s >= length - self.task.end_tolerance) & (prev_s >= 0.5 * length)
             # A jump of P_r between branches of a self-crossing path is not progress.
             max_ds = 2.0 * cfg.wheel_speed_max * dt
-            ds = np.clip(s - prev_s, -max_ds, max_ds)
+            ds = np.minimum(np.maximum(s - prev_s, -max_ds), max_ds)  # np.clip, faster
             counted = rows  # the truth is known at every period
         else:
             # The robot has no map of the tape: P_r's progress is estimated from the
@@ -275,7 +276,7 @@ class TaskCore:
             s = prev_s + ds
             success = np.zeros(n, dtype=bool)
             counted = fresh  # what the camera showed, and only when it showed something
-        self.lost = np.where(counted, np.where(visible, 0, self.lost + 1), self.lost)
+        np.copyto(self.lost, np.where(visible, 0, self.lost + 1), where=counted)
         lost = self.lost >= self.backend.lost_frames
         change = np.abs(action - self.prev_action).sum(axis=1)
         terms = reward_terms(
@@ -290,10 +291,10 @@ class TaskCore:
         reward = np.zeros(n)
         for values in terms.values():
             reward = reward + values
-        self.prev_s[rows] = s[rows]
-        self.prev_action[rows] = action[rows]
+        np.copyto(self.prev_s, s, where=rows)
+        np.copyto(self.prev_action, action, where=rows[:, None])
         cols = self._columns(m, rows, s, success, command, terms)
-        cut = m.fault != ""
+        cut = np.zeros(n, dtype=bool) if m.fault is None else m.fault != ""
         return cols, reward, success | lost, cut
 
     def _columns(
@@ -305,34 +306,43 @@ class TaskCore:
         command: tuple[np.ndarray, ...] | None,
         terms: dict[str, np.ndarray] | None = None,
     ) -> dict[str, Any]:
-        """The info columns of one period (or a reset, with ``command`` None)."""
-        cols = self.new_columns()
+        """The info columns of one period (or a reset, with ``command`` None), in the
+        order of :data:`~vpf_gym.envs.step_info.INFO_SCHEMA`, without the step keys."""
+        n = self.num
         if m.truth is not None and self.backend.reports_truth:
             truth = m.truth
-            for key in ("Z", "theta_r", "curvature"):
-                cols[key][:] = truth[key]
-            cols["path_visible"][:] = truth["visible"]
+            z, theta_r, curvature = truth["Z"], truth["theta_r"], truth["curvature"]
+            visible = truth["visible"]
         else:
-            held = np.array([e.held for e in self.estimators]).T
-            cols["Z"][:], cols["theta_r"][:], cols["curvature"][:] = held
-            cols["path_visible"][:] = m.fresh & np.array([e.visible for e in self.estimators])
-        cols["s"][:] = s
-        cols["progress"][:] = s / self.path_length
-        cols["v"][:], cols["omega"][:] = self.measured
-        cols["wheel_speeds"][:] = m.wheel_speeds.T
-        cols["is_success"][:] = success
-        if command is not None:
-            cols["v_cmd"][:], cols["omega_cmd"][:] = command[0], command[1]
-            cols["wheel_refs"][:] = command[2].T
-        cols["pose"][:] = m.pose
-        cols["time"][:] = self.steps * self.task.dt
-        if terms is not None:
-            for name, values in terms.items():
-                cols["reward_terms"][name][:] = values
+            z, theta_r, curvature = np.array([e.held for e in self.estimators]).T
+            visible = m.fresh & np.array([e.visible for e in self.estimators])
+        if command is None:
+            command = (np.zeros(n), np.zeros(n), np.zeros((2, n)))
+        cols: dict[str, Any] = {
+            "Z": np.array(z, dtype=float),
+            "theta_r": np.array(theta_r, dtype=float),
+            "curvature": np.array(curvature, dtype=float),
+            "s": np.array(s, dtype=float),
+            "progress": s / self.path_length,
+            "path_visible": np.array(visible, dtype=bool),
+            "v": self.measured[0].copy(),
+            "omega": self.measured[1].copy(),
+            "wheel_speeds": m.wheel_speeds.T.copy(),
+            "is_success": np.array(success, dtype=bool),
+            "v_cmd": np.array(command[0], dtype=float),
+            "omega_cmd": np.array(command[1], dtype=float),
+            "wheel_refs": command[2].T.copy(),
+            "pose": np.array(m.pose, dtype=float),
+            "time": self.steps * self.task.dt,
+            "reward_terms": {
+                name: (np.array(terms[name], dtype=float) if terms else np.zeros(n))
+                for name in REWARD_TERMS
+            },
+        }
         for key, values in m.extra.items():
-            cols[key][:] = values
-        if "lost_count" in cols:  # a backend that reports it (the robot)
-            cols["lost_count"][:] = self.lost
+            cols[key] = np.array(values)
+        if "lost_count" in self.backend.extra_info:  # a backend that reports it (the robot)
+            cols["lost_count"] = self.lost.copy()
         return cols
 
     # ------------------------------------------------------------------ observations

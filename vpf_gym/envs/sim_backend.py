@@ -48,15 +48,12 @@ class ScalarTruth:
         self.paths[i] = path
 
     def compute(self, poses: np.ndarray) -> dict[str, np.ndarray]:
-        n = len(poses)
-        out = {key: np.zeros(n, dtype=bool if key == "visible" else float) for key in TRUTH_KEYS}
+        rows = []
         for i, path in enumerate(self.paths):
             assert path is not None, "set_path() for every slot before compute()"
             x, y, theta = (float(v) for v in poses[i])
-            truth = horizon_truth(path, (x, y, theta), self.camera, self.window)
-            for key in TRUTH_KEYS:
-                out[key][i] = truth[key]
-        return out
+            rows.append(horizon_truth(path, (x, y, theta), self.camera, self.window))
+        return {key: np.array([row[key] for row in rows]) for key in TRUTH_KEYS}
 
 
 class SimBackend:
@@ -99,6 +96,11 @@ class SimBackend:
         self._ticks = self.robots.ticks_in(task.dt)
         self._poses = np.zeros((num, 3))  # [m, m, rad] at the last measurement
         self._lengths = np.ones(num)  # [m] each scene's path length
+        # What every measurement of the simulator says the same: Ts exactly and a fresh
+        # frame (read-only arrays, shared by the measurements).
+        self._elapsed = _frozen(np.full(num, task.dt))
+        self._fresh = _frozen(np.ones(num, dtype=bool))
+        self._moved = False  # a period ran since the last measurement
         rnd = randomization
         self._plain = not (
             rnd.camera_jitter or rnd.image_noise or rnd.blur or rnd.brightness or rnd.contrast
@@ -149,24 +151,24 @@ class SimBackend:
             robots.advance_ticks(late)
             robots.set_wheel_refs(refs, mask=rows)
             robots.advance_ticks(total - late)
-        if self.pictures:
-            poses = self.robots.poses()
-            for i in np.nonzero(rows)[0]:
-                self.scenes[i].moved((poses[i, 0], poses[i, 1]))
+        self._moved = True
 
     def measure(self, rows: np.ndarray) -> Measurement:
-        n = self.num
         poses = self._poses = self.robots.poses()
+        if self.pictures and self._moved:  # the trails of the robots that moved
+            for i in np.nonzero(rows)[0]:
+                self.scenes[i].moved((poses[i, 0], poses[i, 1]))
+        self._moved = False
         truth = self.truth.compute(poses)
         truth["length"] = self._lengths
         return Measurement(
             angles=self.robots.measured_angles,
-            elapsed=np.full(n, self.task.dt),
+            elapsed=self._elapsed,
             wheel_speeds=self.robots.wheel_speeds,
             pose=poses,
             truth=truth,
-            fresh=np.ones(n, dtype=bool),
-            fault=np.full(n, ""),
+            fresh=self._fresh,
+            fault=None,
         )
 
     def images(self, rows: np.ndarray, gray: bool) -> dict[int, np.ndarray]:
@@ -202,3 +204,8 @@ class SimBackend:
 
     def end_episode(self, rows: np.ndarray) -> None:
         """Nothing to stop: a finished robot ticks on until its reset."""
+
+
+def _frozen(array: np.ndarray) -> np.ndarray:
+    array.flags.writeable = False
+    return array

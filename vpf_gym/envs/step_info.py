@@ -115,6 +115,8 @@ def put_step_info(
     compute ``delay`` [s] and, from ``skipped`` (per sub-env its list of dropped frames'
     infos; empty: none dropped), ``frames_dropped`` and ``skipped_frames``."""
     n = len(stepped)
+    if STEPPED not in cols:
+        add_step_columns(cols, n)
     cols["compute_delay"][stepped] = delay
     cols[STEPPED] = stepped.copy()
     # Object arrays filled in C (fromiter), not row by row: this runs every step.
@@ -145,8 +147,12 @@ def frame_info(cols: dict[str, Any], i: int) -> dict[str, Any]:
     for key, col in cols.items():
         if key == "reward_terms":
             info[key] = {name: float(values[i]) for name, values in col.items()}
-        elif key not in STEP_KEYS and key != STEPPED:
-            info[key] = _scalar(col[i])
+        elif key in STEP_KEYS or key == STEPPED:
+            continue
+        elif col.ndim > 1:
+            info[key] = col[i].copy()
+        else:
+            info[key] = _SCALAR[col.dtype.kind](col[i])
     return info
 
 
@@ -159,16 +165,8 @@ def step_info(cols: dict[str, Any], i: int) -> dict[str, Any]:
     return info
 
 
-def _scalar(value: Any) -> Any:
-    if isinstance(value, np.ndarray):
-        return value.copy()
-    if isinstance(value, np.bool_):
-        return bool(value)
-    if isinstance(value, np.integer):
-        return int(value)
-    if isinstance(value, np.str_):
-        return str(value)
-    return float(value)
+# Python scalars of a column's dtype kind: bool, int, unsigned, str; else float.
+_SCALAR: dict[str, Any] = {"b": bool, "i": int, "u": int, "U": str, "f": float, "O": float}
 
 
 def gymnasium_infos(cols: dict[str, Any], n: int) -> dict[str, Any]:
