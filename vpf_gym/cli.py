@@ -13,9 +13,16 @@ import logging
 import os
 import sys
 from collections.abc import Sequence
+from typing import NoReturn
 
 from vpf_gym.cli_run import add_run_parser
-from vpf_gym.cli_types import comma_list, non_negative_float, positive_float, positive_int
+from vpf_gym.cli_types import (
+    check_speeds,
+    comma_list,
+    non_negative_float,
+    positive_float,
+    positive_int,
+)
 
 # Modules that add subcommands; each has register_cli(subparsers).
 PLUGINS = ("vpf_gym.rl", "vpf_gym.real.calibration", "vpf_gym.sweep.cli")
@@ -24,23 +31,54 @@ PLUGINS = ("vpf_gym.rl", "vpf_gym.real.calibration", "vpf_gym.sweep.cli")
 EXIT_CODES = """exit codes:
   0  the run completed the path (other commands: success)
   1  the path was lost, or not completed (step limit or --max-steps)
-  2  bad input: one line 'vpf-gym: error: ...' on stderr (--debug shows the traceback)"""
+  2  bad input: one line 'vpf-gym: error: ...' on stderr (--debug shows the traceback)
+  130  interrupted (Ctrl-C); a sweep says how many cells it saved"""
 
 
 DEBUG_HELP = "show the traceback of an error instead of one line"
 
 
+EXIT_INTERRUPTED = 130  # Ctrl-C, as a shell reports a process ended by SIGINT
+
+
 class _HelpFormatter(argparse.ArgumentDefaultsHelpFormatter, argparse.RawDescriptionHelpFormatter):
-    """Defaults in the help (but no "default: None"), the exit-code epilog as written."""
+    """Defaults in the help (but no "default: None"; lists as typed on the command line,
+    ``0.05,0.1,0.2``), the exit-code epilog as written."""
 
     def _get_help_string(self, action: argparse.Action) -> str | None:
-        if action.default is None:
+        if action.default is None or action.help is None:
             return action.help
+        if isinstance(action.default, (list, tuple)):
+            shown = ",".join(f"{v:g}" if isinstance(v, float) else str(v) for v in action.default)
+            return f"{action.help} (default: {shown.replace('%', '%%')})"
         return super()._get_help_string(action)
+
+
+class OneLineParser(argparse.ArgumentParser):
+    """An ``ArgumentParser`` whose errors are one line, ``vpf-gym run: error: ...``, and
+    exit 2, without the usage block before it (``--help`` still shows the usage). Its
+    subcommand parsers are of the same class."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"{self.prog}: error: {' '.join(message.split())}\n")
+
+
+LATENCY_AGENTS = ["nc", "sc", "fc", "pid", "pure_pursuit"]
+LATENCY_DELAYS = [0.0, 0.1, 0.2, 0.3, 0.4, 0.6]  # [s]
 
 
 def _bench(args: argparse.Namespace) -> int:
     from vpf_gym.paper_setup import PaperSetup
+
+    check_speeds(args.speeds)
+    if args.which == "paper":  # the paper's experiment has its agents (NC, SC, FC)
+        given = [f for f, v in (("--agents", args.agents), ("--delays", args.delays)) if v]
+        if given:
+            verb = "apply" if len(given) > 1 else "applies"
+            raise ValueError(
+                f"{' and '.join(given)} {verb} to 'bench latency' only; 'bench paper' runs "
+                "the paper's NC, SC and FC without delay (vpf-gym sweep runs other agents)"
+            )
 
     overrides = {"obs": args.obs} if args.obs else {}
     if args.on_failure:
@@ -64,9 +102,9 @@ def _bench(args: argparse.Namespace) -> int:
 
         run_latency(
             args.out,
-            agents=args.agents,
+            agents=args.agents or LATENCY_AGENTS,
             speeds=args.speeds,
-            delays=args.delays,
+            delays=args.delays or LATENCY_DELAYS,
             seeds=seeds,
             workers=args.workers,
             setup=setup,
@@ -76,31 +114,27 @@ def _bench(args: argparse.Namespace) -> int:
     return 0
 
 
-def _evaluation_obs(agents: Sequence[str], obs: str | None) -> str:
-    """The one observation type of an evaluation: ``--obs``, or the policies' (from
-    their JSON sidecars; rgb without policies); a contradiction is an error."""
+def _evaluation_obs(agents: Sequence[str], obs: str | None) -> str | None:
+    """The observation type of an evaluation: ``--obs`` for every agent (a policy
+    trained on another type is an error), or None: each agent its own (a policy's from
+    its JSON sidecar, rgb for the others), as ``vpf-gym sweep`` does."""
     from vpf_gym.evaluation import policy_spec
 
     trained = {a: spec.obs_type for a in agents if (spec := policy_spec(a)) is not None}
-    if obs is None:
-        kinds = sorted(set(trained.values()))
-        if len(kinds) > 1:
-            raise ValueError(
-                f"the policies were trained on different observation types {trained}; "
-                "evaluate them in separate runs"
-            )
-        return kinds[0] if kinds else "rgb"
-    for agent, kind in trained.items():
-        if kind != obs:
-            raise ValueError(
-                f"{agent} was trained on --obs {kind} (its JSON sidecar), not --obs {obs}"
-            )
+    if obs is not None:
+        for agent, kind in trained.items():
+            if kind != obs:
+                raise ValueError(
+                    f"{agent} was trained on --obs {kind} (its JSON sidecar), not --obs {obs}; "
+                    "leave --obs out to run each agent on its own observation type"
+                )
     return obs
 
 
 def _evaluate(args: argparse.Namespace) -> int:
     from vpf_gym import experiments
 
+    check_speeds(args.speeds)
     obs = _evaluation_obs(args.agents, args.obs)
     experiments.run_evaluation(
         args.agents,
@@ -119,7 +153,7 @@ def _evaluate(args: argparse.Namespace) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = OneLineParser(
         prog="vpf-gym",
         description="Visual path following benchmark: run agents, rerun the paper's "
         "experiments, train RL policies, calibrate a real camera.",
@@ -184,14 +218,15 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_argument(
         "--agents",
         type=comma_list(str),
-        default=["nc", "sc", "fc", "pid", "pure_pursuit"],
-        help="latency: comma-separated agent names",
+        default=None,
+        help=f"latency only: comma-separated agent names (default: {','.join(LATENCY_AGENTS)})",
     )
     bench.add_argument(
         "--delays",
         type=comma_list(non_negative_float),
-        default=[0.0, 0.1, 0.2, 0.3, 0.4, 0.6],
-        help="latency: comma-separated compute delays [s]",
+        default=None,
+        help="latency only: comma-separated compute delays [s] (default: "
+        f"{','.join(f'{d:g}' for d in LATENCY_DELAYS)})",
     )
     bench.add_argument(
         "--out",
@@ -203,14 +238,20 @@ def build_parser() -> argparse.ArgumentParser:
     ev = sub.add_parser(
         "evaluate",
         help="evaluate agents on paths, speeds and seeds",
+        description="Run every agent on every (path, speed, seed) in this process, one "
+        "episode each; print a table of the paper's metrics per episode and the means per "
+        "agent, and write it as OUT/STEM.md, .csv and .json. Each agent sees its own "
+        "observation type (a policy's from its JSON sidecar, rgb for the others) unless "
+        "--obs is given. For many seeds on several cores, use vpf-gym sweep.",
         formatter_class=_HelpFormatter,
     )
     ev.add_argument(
         "--agents",
         type=comma_list(str),
         default=["fc", "pid"],
-        help="comma-separated: nc, sc, fc, pid, pure_pursuit or <algo>:<model.zip> (a "
-        "Stable-Baselines3 policy with its JSON sidecar)",
+        help="comma-separated: nc, sc, fc, nc_eq, sc_eq, fc_eq, pid, pure_pursuit, "
+        "distilled_fc, a shipped policy by name (ppo:state_best, see vpf_gym.shipped) or "
+        "<algo>:<model.zip> (a Stable-Baselines3 policy with its JSON sidecar)",
     )
     ev.add_argument(
         "--paths", type=comma_list(str), default=["paper"], help="comma-separated paths"
@@ -224,9 +265,9 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument(
         "--obs",
         default=None,
-        choices=["rgb", "gray", "features", "dict"],
-        help="observation type of every agent (default: the policies' from their JSON "
-        "sidecars, else rgb)",
+        choices=["rgb", "gray", "features", "state", "dict"],
+        help="observation type of every agent (default: each agent its own: a policy's "
+        "from its JSON sidecar, rgb for the others)",
     )
     ev.add_argument("--out", default="vpf_gym_out", help="output folder")
     ev.add_argument("--stem", default="evaluation", help="file name stem of the outputs")
@@ -250,13 +291,23 @@ def _user_errors() -> tuple[type[BaseException], ...]:
     """Exceptions that report bad input (or a missing extra), not a bug: the CLI prints
     them as one line. Config validation raises ValueError/TypeError naming the field."""
     from gymnasium.error import DependencyNotInstalled
+    from gymnasium.error import Error as GymnasiumError
 
     from vpf_gym.real.camera_source import CameraError
     from vpf_gym.real.links import LinkError
 
     # a camera or a link that cannot be opened is the user's to fix (which device, which
     # file), as is a bad link spec: both name what is wrong
-    return (ValueError, TypeError, OSError, DependencyNotInstalled, CameraError, LinkError)
+    # Gymnasium's own errors (a bad seed, a missing env id) are about the input as well
+    return (
+        ValueError,
+        TypeError,
+        OSError,
+        DependencyNotInstalled,
+        GymnasiumError,
+        CameraError,
+        LinkError,
+    )
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -278,6 +329,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         message = " ".join(str(exc).split()) or type(exc).__name__
         print(f"vpf-gym: error: {message}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        # a command that saves as it goes (sweep) says what it saved before this
+        if args.debug:
+            raise
+        print("vpf-gym: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
 
 
 if __name__ == "__main__":

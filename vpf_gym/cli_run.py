@@ -19,7 +19,7 @@ from typing import Any
 
 import gymnasium as gym
 
-from vpf_gym.cli_types import positive_float, positive_int
+from vpf_gym.cli_types import check_speeds, non_negative_int, positive_float, positive_int
 
 # What the columns of the run CSV hold: header with unit, factor from the trace's SI value.
 TRACE_UNITS: dict[str, tuple[str, float]] = {
@@ -215,6 +215,7 @@ def run_command(args: argparse.Namespace) -> int:
     from vpf_gym.metrics import episode_metrics
     from vpf_gym.plotting import format_table, plot_episode
 
+    check_speeds(args.speed)
     obs, size = _policy_settings(args.agent, args.obs, args.camera_size)
     env = make_run_env(args, obs, size)
     try:
@@ -325,9 +326,10 @@ def add_run_parser(
     )
     run.add_argument(
         "--seed",
-        type=int,
+        type=non_negative_int,
         default=0,
-        help="reset seed (changes the run only on path random or with randomization)",
+        help="reset seed, an integer >= 0 (changes the run only on path random or with "
+        "randomization)",
     )
     run.add_argument(
         "--samples",

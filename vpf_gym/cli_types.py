@@ -27,6 +27,14 @@ def positive_int(text: str) -> int:
     return value
 
 
+def non_negative_int(text: str) -> int:
+    """An integer >= 0 (a reset seed)."""
+    value = int(text)
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 0, got {value}")
+    return value
+
+
 def positive_float(text: str) -> float:
     """A finite number > 0."""
     value = float(text)
@@ -66,3 +74,20 @@ def int_ranges(text: str) -> list[int]:
     if not out:
         raise argparse.ArgumentTypeError(f"no integers in {text!r}")
     return out
+
+
+def check_speeds(speeds: float | list[float]) -> None:
+    """Raise ``ValueError`` unless every speed [m/s] is within the robot's limit.
+
+    The one message for every speed the robot cannot drive, the same as the env's
+    (``TaskConfig.speed must be in (0, robot.v_max = 0.3] m/s``), before anything runs;
+    argparse's types already rejected speeds <= 0.
+    """
+    from vpf_gym.config import RobotConfig
+
+    v_max = RobotConfig().v_max
+    for v in [speeds] if isinstance(speeds, (int, float)) else speeds:
+        if not 0 < v <= v_max:
+            raise ValueError(
+                f"TaskConfig.speed must be in (0, robot.v_max = {v_max:g}] m/s, got {v:g}"
+            )

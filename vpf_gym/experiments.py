@@ -71,27 +71,33 @@ def run_evaluation(
     speeds: Sequence[float] = (0.1,),
     paths: Sequence[str] = ("paper",),
     seeds: Sequence[int] = (0,),
-    obs: str = "rgb",
+    obs: str | None = "rgb",
     stem: str = "evaluation",
 ) -> list[dict[str, Any]]:
     """Every agent on every (path, speed, seed); one row each, plus per-agent means.
 
     Agents are names for :func:`vpf_gym.evaluation.make_agent` (``fc``, ``pid``, ...,
-    or ``ppo:models/x.zip`` for a Stable-Baselines3 model). Writes
-    ``{stem}.md/.csv/.json`` into ``out_dir``.
+    or ``ppo:models/x.zip`` for a Stable-Baselines3 model). ``obs``: the observation
+    type of every agent, or None for each agent its own (a policy's from its JSON
+    sidecar, with its camera size; rgb for the others), as :mod:`vpf_gym.sweep` does.
+    Writes ``{stem}.md/.csv/.json`` into ``out_dir``.
     """
+    from vpf_gym.sweep.grid import agent_obs
+
+    settings = {a: agent_obs(a, None if obs is None else [obs]) for a in agents}
     os.makedirs(out_dir, exist_ok=True)
     rows = []
     jobs = [(a, p, v, s) for a in agents for p in paths for v in speeds for s in seeds]
     for name, path, v, seed in _progress(jobs, "evaluate"):
-        trace, _, _ = episode(name, v, seed, obs, path=path)
+        kinds, env_kwargs = settings[name]
+        trace, _, _ = episode(name, v, seed, kinds[0], path=path, env_kwargs=env_kwargs)
         rows.append(
             {
                 "agent": name,
                 "path": path,
                 "speed": v,
                 "seed": seed,
-                "obs": obs,
+                "obs": kinds[0],
                 **episode_metrics(trace),
             }
         )
@@ -119,7 +125,8 @@ def run_evaluation(
     text = [
         "# Evaluation",
         "",
-        f"Paths {list(paths)}, speeds {list(speeds)}, seeds {list(seeds)}, obs `{obs}`.",
+        f"Paths {list(paths)}, speeds {list(speeds)}, seeds {list(seeds)}, obs "
+        + (f"`{obs}`." if obs is not None else "per agent (a policy's from its sidecar)."),
         "",
         "## Means per agent",
         "",
@@ -131,6 +138,7 @@ def run_evaluation(
             rows,
             [
                 "agent",
+                "obs",
                 "path",
                 "speed",
                 "seed",

@@ -116,7 +116,8 @@ class RealRobotEnv(gym.Env):
     ``link`` (spec string ``"ev3:/dev/rfcomm0"``, ``"bridge:socket://host:5000"``,
     ``"sim"`` or a :class:`Link`), ``camera`` (webcam index, video file path, a
     recording ``FILE.npz`` of :class:`vpf_gym.recording.Recorder`, replayed one frame
-    per step, ``"sim"`` or a :class:`FrameSource`), ``calibration`` (path of a ``vpf-gym
+    per step, ``"sim"`` or a :class:`FrameSource`; default ``"sim"`` for ``link="sim"``,
+    else webcam 0), ``calibration`` (path of a ``vpf-gym
     calibrate`` file or a :class:`Camera`; default: the ideal camera of
     ``CameraConfig()``, for dry runs), ``obs_type``, ``action_type``, ``robot``,
     ``task`` and TaskConfig fields (``speed``, ``dt``, ``path``), ``lost_frames`` (3),
@@ -144,7 +145,7 @@ class RealRobotEnv(gym.Env):
     def __init__(
         self,
         link: str | Link = "sim",
-        camera: int | str | FrameSource = 0,
+        camera: int | str | FrameSource | None = None,
         calibration: str | Camera | None = None,
         obs_type: str = "rgb",
         action_type: str = "omega",
@@ -161,6 +162,8 @@ class RealRobotEnv(gym.Env):
         render_mode: str | None = None,
         **task_fields: Any,
     ) -> None:
+        if camera is None:  # the simulated robot is seen by the simulated camera
+            camera = "sim" if isinstance(link, str) and link == "sim" else 0
         self.task = TaskConfig.coerce(task).replace(**task_fields)
         self.robot_config = RobotConfig.coerce(robot)
         if not isinstance(lost_frames, int) or lost_frames < 1:

@@ -49,6 +49,21 @@ def command_line(args: argparse.Namespace) -> str:
     return shlex.join([*parts, "--out", args.out])
 
 
+EXIT_INTERRUPTED = 130  # Ctrl-C, as a shell reports a process ended by SIGINT
+
+
+def interrupted_line(out: str, cells: int) -> str:
+    """What a sweep stopped by Ctrl-C says: how many cells are saved, how to go on."""
+    from vpf_gym.sweep.runner import read_results
+
+    results = os.path.join(out, "sweep.jsonl")
+    saved = sum(r.get("status") == "ok" for r in read_results(results).values())
+    return (
+        f"vpf-gym: interrupted: {saved} of {cells} cells saved in {results}; rerun the same "
+        "command with --resume to run the others"
+    )
+
+
 def json_object(text: str) -> dict[str, Any]:
     """A JSON object (``'{"length": 4.0}'``)."""
     try:
@@ -68,16 +83,22 @@ def _sweep(args: argparse.Namespace) -> int:
         args.agents, args.paths, args.speeds, args.seeds, args.platforms, args.obs, env_kwargs
     )
     command = command_line(args)
-    _, results = run_sweep(
-        args.out,
-        cells,
-        command,
-        workers=args.workers,
-        address=args.address,
-        resume=args.resume,
-        max_retries=args.max_retries,
-        backend=args.backend,
-    )
+    try:
+        _, results = run_sweep(
+            args.out,
+            cells,
+            command,
+            workers=args.workers,
+            address=args.address,
+            resume=args.resume,
+            max_retries=args.max_retries,
+            backend=args.backend,
+        )
+    except KeyboardInterrupt:
+        if getattr(args, "debug", False):
+            raise
+        print(interrupted_line(args.out, len(cells)), file=sys.stderr)
+        return EXIT_INTERRUPTED
     failed = [r for r in results if isinstance(r, CellFailure)]
     print(f"wrote {os.path.join(args.out, 'sweep.md')} and sweep.jsonl ({len(cells)} cells)")
     if failed:
@@ -102,7 +123,7 @@ def register_cli(subparsers: Any) -> None:
         "and one Ray task (local Ray with --workers CPUs, or the cluster at --address; a "
         "process pool when Ray is not installed). Each finished cell is appended to "
         "OUT/sweep.jsonl at once; --resume skips those already there. OUT/sweep.md: "
-        "completion rate with Wilson 95 %% interval and median (IQR) of the metrics over "
+        "completion rate with Wilson 95 % interval and median (IQR) of the metrics over "
         "seeds. Exit code 1 when cells failed (recorded with their errors).",
         epilog=EXAMPLE,
         formatter_class=_HelpFormatter,
