@@ -37,7 +37,7 @@ its decision-only part (FC's ``decide``, the NMPC solve, against the MLP's) and 
 rest (the vision module and the action mapping, shared by both).
 
 Usage:
-  python benchmarks/distill_fc.py                      # train -> models/distilled_fc.npz
+  python benchmarks/distill_fc.py                      # train -> vpf_gym/data/distilled_fc.npz
   python benchmarks/distill_fc.py --evaluate           # -> benchmarks/results/distilled_fc.md
 
 Flags:
@@ -479,7 +479,7 @@ def main() -> int:
     p.add_argument("--lr", type=float, default=3e-3, help="Adam learning rate")
     p.add_argument("--batch", type=int, default=256, help="minibatch size")
     p.add_argument("--seed", type=int, default=0, help="seed of episodes, init, mixture")
-    p.add_argument("--out", default="models/distilled_fc.npz", help="weights file (.npz)")
+    p.add_argument("--out", default="vpf_gym/data/distilled_fc.npz", help="weights file (.npz)")
     p.add_argument("--evaluate", action="store_true", help="evaluate --out against FC")
     p.add_argument("--eval-seeds", type=int, default=10, help="paper-path seeds 0..N-1")
     p.add_argument(

@@ -297,7 +297,8 @@ def add_run_parser(
         default="fc",
         help="nc, sc, fc (NMPC: nominal, stable, feasible), nc_eq, sc_eq, fc_eq "
         "(regulating theta_r to the curve equilibrium), pid, pure_pursuit, distilled_fc "
-        "(FC distilled into an MLP, models/distilled_fc.npz), "
+        "(FC distilled into an MLP, shipped with the package), a policy shipped with the "
+        "package by name (ppo:features_best, ppo:features_smooth, ppo:gray_best), "
         "or <algo>:<model.zip> / <model.zip>, a Stable-Baselines3 policy with its JSON "
         "sidecar <model>.json (which names the algorithm and the observation type)",
     )

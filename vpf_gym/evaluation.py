@@ -63,7 +63,7 @@ AGENTS: dict[str, Callable[..., Any]] = {
     "fc_eq": _nmpc("fc", "equilibrium"),
     "pid": _baseline("PIDController"),
     "pure_pursuit": _baseline("PurePursuit"),
-    # FC distilled into a small MLP (models/distilled_fc.npz; benchmarks/distill_fc.py).
+    # FC distilled into a small MLP (vpf_gym/data/distilled_fc.npz; benchmarks/distill_fc.py).
     "distilled_fc": _distilled,
 }
 
@@ -76,11 +76,18 @@ def parse_policy_name(name: str) -> tuple[str | None, str] | None:
 
     ``ppo:models/ppo_features.zip`` gives ``("ppo", "models/ppo_features.zip")``; a bare
     ``models/ppo_features.zip`` gives ``(None, ...)`` (the algorithm is then read from
-    the policy's JSON sidecar). An unknown algorithm raises ``ValueError``.
+    the policy's JSON sidecar). A shipped policy by name, ``ppo:features_best`` or its
+    stem ``ppo_features_best``, gives ``("ppo", "features_best")`` or ``(None,
+    "ppo_features_best")`` (:func:`vpf_gym.rl.policy_io.shipped_policy` finds the
+    file). An unknown algorithm raises ``ValueError``.
     """
     algo, sep, model_path = name.partition(":")
     if not sep:
-        return (None, name) if name.endswith(".zip") else None
+        if name.endswith(".zip"):
+            return None, name
+        from vpf_gym.rl.policy_io import shipped_policies
+
+        return (None, name) if name not in AGENTS and name in shipped_policies() else None
     if algo in SB3_ALGOS and not model_path:
         raise ValueError(f"{name!r} names no model file; expected {algo}:<model.zip>")
     if algo not in SB3_ALGOS:
@@ -143,8 +150,10 @@ def make_agent(name: str, env: gym.Env, **kwargs: Any) -> Any:
     regulating theta_r to the curve's equilibrium), ``pid``, ``pure_pursuit``,
     ``distilled_fc`` (FC distilled into an MLP, :mod:`vpf_gym.distilled`), or a
     saved Stable-Baselines3 policy: ``<algo>:<file.zip>`` (``ppo:models/ppo.zip``) or
-    just ``<file.zip>``. A policy is loaded by :func:`vpf_gym.rl.load_policy` from its
-    ``.zip`` and JSON sidecar (which names the algorithm and the observation type); an
+    just ``<file.zip>``, or a policy shipped with the package by name
+    (``ppo:features_best``; :func:`vpf_gym.rl.policy_io.shipped_policies`). A policy is
+    loaded by :func:`vpf_gym.rl.load_policy` from its ``.zip`` (a shipped one's ``.pt``)
+    and JSON sidecar (which names the algorithm and the observation type); an
     env whose observation type, image size or action space differ from the policy's
     raises ``ValueError``, as do unknown names. ``kwargs`` go to the agent's
     constructor (to SB3's ``load`` for a policy).

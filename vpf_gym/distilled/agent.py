@@ -17,8 +17,9 @@ The policy's inputs are named in its weights file, each something the agent sees
 * ``prev_omega`` [rad/s]: the agent's own previous command (FC's warm start carries
   its previous plan from frame to frame).
 
-Weights: ``models/distilled_fc.npz`` at the repository's top (written by
-``benchmarks/distill_fc.py``; its JSON sidecar ``models/distilled_fc.json`` says how it
+Weights: ``vpf_gym/data/distilled_fc.npz``, package data that installs with the
+package (written by ``benchmarks/distill_fc.py``; its JSON sidecar
+``vpf_gym/data/distilled_fc.json`` says how it
 was trained).
 
 To the platform model (:func:`vpf_gym.platform.agent_work`) a decision is one policy

@@ -20,11 +20,10 @@ import numpy as np
 
 from vpf_gym.compiled import compiled
 
-# The repository's models/distilled_fc.npz (written by benchmarks/distill_fc.py).
+# The shipped weights, package data vpf_gym/data/distilled_fc.npz (written by
+# benchmarks/distill_fc.py), so an installed package has them too.
 DEFAULT_WEIGHTS = os.path.join(
-    os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))),
-    "models",
-    "distilled_fc.npz",
+    os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "data", "distilled_fc.npz"
 )
 # What the policy may read: the frame's features [m, rad, 1/m], the agent's speed v
 # [m/s] and its previous command [rad/s].

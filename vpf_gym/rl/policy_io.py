@@ -6,6 +6,14 @@ trained with (observation type, camera size, speed) plus training statistics, wr
 :func:`vpf_gym.rl.train`. :func:`read_policy_meta` reads the sidecar without torch;
 :func:`load_policy` also loads the model. Every caller that loads a saved policy (the
 CLI, :func:`vpf_gym.evaluation.make_agent`, the benchmarks) goes through them.
+
+*Shipped* policies travel with the package (package data in ``vpf_gym/data/policies``,
+exported by ``benchmarks/export_agents.py`` from the leaderboard's best): inference
+only, SB3's ``policy.save`` of the network that acts (PPO's actor-critic policy, SAC's
+actor), no optimizer state and no replay buffer, as ``<stem>.pt`` with the training
+sidecar ``<stem>.json``. They load by name: ``ppo:features_best`` (or the stem
+``ppo_features_best``) finds ``vpf_gym/data/policies/ppo_features_best.pt``; a name
+that is an existing file or has a directory part is a path, as before.
 """
 
 from __future__ import annotations
@@ -19,6 +27,14 @@ import gymnasium as gym
 from vpf_gym.rl.config import ALGOS, EnvSpec
 
 SB3_EXTRA = 'pip install "vpf_gym[rl]"'  # what installs Stable-Baselines3 and torch
+SHIPPED_DIR = os.path.join(os.path.dirname(os.path.dirname(__file__)), "data", "policies")
+# The SB3 classes a shipped policy may be (its sidecar's "policy_class"): nothing else
+# is imported by name from a file.
+POLICY_CLASSES = (
+    "stable_baselines3.common.policies.ActorCriticPolicy",
+    "stable_baselines3.common.policies.ActorCriticCnnPolicy",
+    "stable_baselines3.sac.policies.Actor",
+)
 _SIDECAR_EXAMPLE = (
     '{"algo": "ppo", "env": {"obs_type": "state", "speed": 0.1, "camera_size": null}}'
 )
@@ -36,6 +52,31 @@ def require_sb3(purpose: str) -> None:
         ) from exc
 
 
+def shipped_policies() -> dict[str, str]:
+    """The policies shipped with the package: {stem: ``.pt`` file}, e.g.
+    ``{"ppo_features_best": ".../vpf_gym/data/policies/ppo_features_best.pt"}``."""
+    if not os.path.isdir(SHIPPED_DIR):
+        return {}
+    return {
+        name[:-3]: os.path.join(SHIPPED_DIR, name)
+        for name in sorted(os.listdir(SHIPPED_DIR))
+        if name.endswith(".pt")
+    }
+
+
+def shipped_policy(name: str, algo: str | None = None) -> str | None:
+    """The ``.pt`` file of the shipped policy ``name`` (``features_best`` with ``algo``
+    ``"ppo"``, or the stem ``ppo_features_best``), or None when there is none or when
+    ``name`` is a path (it exists, has a directory part or ends in ``.zip``/``.pt``)."""
+    if os.path.exists(name) or os.path.dirname(name) or name.endswith((".zip", ".pt")):
+        return None
+    shipped = shipped_policies()
+    for stem in ([f"{algo}_{name}"] if algo else []) + [name]:
+        if stem in shipped:
+            return shipped[stem]
+    return None
+
+
 def read_policy_meta(
     model_path: str | os.PathLike[str], algo: str | None = None
 ) -> tuple[str, EnvSpec, dict[str, Any]]:
@@ -50,10 +91,15 @@ def read_policy_meta(
     ``ValueError`` naming the sidecar.
     """
     model_path = os.fspath(model_path)
-    stem = model_path[:-4] if model_path.endswith(".zip") else model_path
-    zip_file, meta_file = stem + ".zip", stem + ".json"
+    model_path = shipped_policy(model_path, algo) or model_path
+    suffix = ".pt" if model_path.endswith(".pt") else ".zip"
+    stem = model_path[: -len(suffix)] if model_path.endswith(suffix) else model_path
+    zip_file, meta_file = stem + suffix, stem + ".json"
     if not os.path.exists(zip_file):
-        raise FileNotFoundError(f"no Stable-Baselines3 model {zip_file}")
+        names = ", ".join(_shipped_names()) or "none"
+        raise FileNotFoundError(
+            f"no Stable-Baselines3 model {zip_file} (shipped policies by name: {names})"
+        )
     if not os.path.exists(meta_file):
         raise FileNotFoundError(
             f"{zip_file} has no {meta_file} (written by vpf_gym.rl.train) naming the env "
@@ -98,6 +144,31 @@ def load_policy(
     from stable_baselines3 import PPO, SAC
 
     load_kwargs.setdefault("device", "cpu")
+    if zip_file.endswith(".pt"):  # a shipped, inference-only policy
+        return _policy_class(meta, zip_file).load(zip_file, **load_kwargs), spec, meta
     algos: dict[str, type[PPO] | type[SAC]] = {"ppo": PPO, "sac": SAC}
     model = algos[meta["algo"]].load(zip_file, **load_kwargs)
     return model, spec, meta
+
+
+def _shipped_names() -> list[str]:
+    """The shipped policies as ``--agent`` names: ``ppo:features_best``, ..."""
+    names = []
+    for stem in shipped_policies():
+        algo, _, rest = stem.partition("_")
+        names.append(f"{algo}:{rest}" if algo in ALGOS and rest else stem)
+    return names
+
+
+def _policy_class(meta: dict[str, Any], pt_file: str) -> Any:
+    """The SB3 class named by a shipped policy's sidecar (one of :data:`POLICY_CLASSES`)."""
+    import importlib
+
+    name = meta.get("policy_class")
+    if name not in POLICY_CLASSES:
+        raise ValueError(
+            f"{pt_file}: policy_class must be one of {POLICY_CLASSES} (its JSON sidecar), "
+            f"got {name!r}"
+        )
+    module, _, cls = name.rpartition(".")
+    return getattr(importlib.import_module(module), cls)
