@@ -37,6 +37,7 @@ extensions = [
     "sphinx.ext.viewcode",
     "sphinxarg.ext",
     "vpf_env_pages",
+    "vpf_docstrings",
 ]
 source_suffix = {".rst": "restructuredtext", ".md": "markdown"}
 myst_enable_extensions = ["colon_fence", "dollarmath"]
@@ -44,12 +45,14 @@ myst_heading_anchors = 3
 
 autosummary_generate = True
 autosummary_imported_members = False
-autodoc_default_options = {"members": True, "show-inheritance": True}
+# a package's re-exports (its __all__) are documented where they are defined, once
+autodoc_default_options = {"members": True, "show-inheritance": True, "ignore-module-all": True}
 autodoc_member_order = "bysource"
+autodoc_inherit_docstrings = False  # Gymnasium's own reset/step docs are Gymnasium's
 autodoc_typehints = "description"
-templates_path = ["docs/_templates"]
+templates_path = ["_templates", "docs/_templates"]  # confdir (html), srcdir (autosummary)
 
 html_theme = "furo"
 html_title = f"vpf_gym {release}"
-html_static_path = ["docs/_static"]
-html_extra_path = ["docs/_root"]  # index.html at the site's top: forwards to docs/
+html_static_path = ["_static"]
+html_extra_path = ["_root"]  # index.html at the site's top: forwards to docs/

@@ -55,6 +55,22 @@ def docstring_to_myst(doc: str) -> str:
 
 
 def _space(space: Any) -> str:
+    """A space for a table cell: a Box's bounds as short lists, a Dict per key."""
+    import numpy as np
+    from gymnasium import spaces
+
+    if isinstance(space, spaces.Dict):
+        return "Dict: " + "; ".join(f"`{k}`: {_space(v)}" for k, v in space.spaces.items())
+    if isinstance(space, spaces.Box):
+        lo, hi = np.unique(space.low), np.unique(space.high)
+        if lo.size == 1 and hi.size == 1:
+            bounds = f"{lo[0]:g}, {hi[0]:g}"
+        else:
+            fmt = {"float_kind": lambda v: f"{v:.4g}"}
+            bounds = ", ".join(
+                np.array2string(b, separator=", ", formatter=fmt) for b in (space.low, space.high)
+            )
+        return f"`Box({bounds}, {space.shape}, {space.dtype})`"
     return f"`{space}`".replace("|", "\\|")
 
 
@@ -84,6 +100,8 @@ def env_page(env_id: str) -> str:
     """The Markdown page of one env id."""
     import gymnasium as gym
 
+    from vpf_gym.envs.observations import FEATURE_NAMES
+
     spec = gym.registry[env_id]
     cls = env_class(env_id)
     facts = [
@@ -109,7 +127,9 @@ def env_page(env_id: str) -> str:
             "",
             "## Spaces",
             "",
-            "As the env builds them with its defaults and the one argument changed:",
+            "As the env builds them with its defaults and the one argument changed (vector "
+            f"bounds in the order {', '.join(FEATURE_NAMES)}; units in the Observation "
+            "Space section):",
             "",
             *spaces_table(env_id),
             "",
