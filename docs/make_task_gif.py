@@ -2,7 +2,7 @@
 
 Usage::
 
-    python docs/make_task_gif.py [--speed 0.1] [--every 4] [--width 640] [--out docs/_static/task.gif]
+    python docs/make_task_gif.py [--speed 0.1] [--every 4] [--width 640] [--out FILE.gif]
 
 One episode of FC (camera images through the vision module) on ``VisualPathFollow-v0``
 with ``render_mode="rgb_array"``: the env's own top-down view with the camera image
@@ -46,7 +46,7 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--speed", type=float, default=0.1, help="forward speed [m/s]")
     p.add_argument("--every", type=int, default=4, help="keep every n-th step")
-    p.add_argument("--width", type=int, default=640, help="GIF width [px] (the render is 640 px wide)")
+    p.add_argument("--width", type=int, default=640, help="GIF width [px] (renders: 640)")
     p.add_argument(
         "--out",
         default=os.path.join(os.path.dirname(os.path.abspath(__file__)), "_static", "task.gif"),

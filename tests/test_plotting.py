@@ -53,10 +53,15 @@ def test_the_bounds_have_a_legend_entry(completed_run):
     fig = episode_figure(trace, path, horizon=H, z_bound=0.05, theta_bound=0.3)
     texts = " ".join(t.get_text() for t in fig.axes[1].get_legend().get_texts())
     assert "NC/SC bounds |Z| <= 0.05 m" in texts and "<= 0.3 rad" in texts
-    dotted = sorted(
-        ln.get_ydata()[0] for ln in fig.axes[1].get_lines() if ln.get_linestyle() == ":"
-    )
-    assert dotted == pytest.approx([-0.3, -0.05, 0.05, 0.3])
+
+    # Z's bounds on the state panel's own axis [m], theta_r's on its twin [rad] (axes[4])
+    def dotted(ax):
+        return sorted(ln.get_ydata()[0] for ln in ax.get_lines() if ln.get_linestyle() == ":")
+
+    assert dotted(fig.axes[1]) == pytest.approx([-0.05, 0.05])
+    assert fig.axes[4].get_shared_x_axes().joined(fig.axes[4], fig.axes[1])
+    assert dotted(fig.axes[4]) == pytest.approx([-0.3, 0.3])
+    assert fig.axes[1].get_ylabel() == "Z [m]" and "[rad]" in fig.axes[4].get_ylabel()
 
 
 def _display_points(line, n=200):

@@ -14,7 +14,7 @@ from gymnasium.envs.registration import register, registry
 
 from vpf_gym.config import CameraConfig, RandomizationConfig, RewardConfig, RobotConfig, TaskConfig
 
-__version__ = "0.1.0"
+__version__ = "0.2.0"  # CHANGELOG.md; the env ids follow their own versions
 
 MAX_EPISODE_STEPS = 2000  # 400 s at Ts = 0.2 s; the paper path at 0.05 m/s needs ~550
 

@@ -14,6 +14,7 @@ import argparse
 import csv
 import math
 import os
+import time
 from collections.abc import Sequence
 from typing import Any
 
@@ -221,7 +222,9 @@ def run_command(args: argparse.Namespace) -> int:
     try:
         agent = make_agent(args.agent, env)
         platform = None if args.platform == "none" else args.platform
+        started = time.perf_counter()
         trace = run_episode(env, agent, seed=args.seed, max_steps=args.max_steps, platform=platform)
+        wall = time.perf_counter() - started  # [s]
     finally:
         env.close()  # also finishes the video file
     metrics = episode_metrics(trace, samples=args.samples)
@@ -269,6 +272,7 @@ def run_command(args: argparse.Namespace) -> int:
         stem + ".png",
         title=label,
         horizon=env.get_wrapper_attr("task_spec").camera.H,
+        time_label="simulated time [s]" if args.link is None else "wall-clock time [s]",
     )
     print(f"wrote {stem}.png and {stem}.csv")
     if args.video:
@@ -276,8 +280,21 @@ def run_command(args: argparse.Namespace) -> int:
         print(f"wrote {args.video} ({frames} frames at {fps:g} fps)")
     if args.record:
         print(f"wrote {args.record} ({env.get_wrapper_attr('frames')} frames)")
+    print(_clock(trace, args.link is None, wall, env.get_wrapper_attr("task_spec").dt))
     print(_outcome(trace))
     return 0 if trace.success else 1
+
+
+def _clock(trace: Any, simulated: bool, wall: float, dt: float) -> str:
+    """Which clock the run's times are on: the simulator's, or the robot's wall clock;
+    ``wall`` [s] the run's wall-clock time, ``dt`` [s] the control period Ts."""
+    steps = len(trace) - 1
+    if not simulated:
+        return f"times are wall-clock time on the robot ({steps} steps of Ts = {dt:g} s)"
+    return (
+        f"times are simulated time ({steps} steps of Ts = {dt:g} s); the run took "
+        f"{wall:.1f} s of wall-clock time"
+    )
 
 
 def add_run_parser(
@@ -358,9 +375,10 @@ def add_run_parser(
     run.add_argument(
         "--video",
         default=None,
-        metavar="FILE.mp4",
+        metavar="FILE.mp4|FILE.gif",
         help="also write the top-down view of the whole run (with the camera inset) to "
-        "this MP4 file, one frame per step at 1 / Ts fps",
+        "this H.264 MP4 (the video extra: imageio-ffmpeg) or GIF file, one frame per step "
+        "at 1 / Ts fps",
     )
     run.add_argument(
         "--link",

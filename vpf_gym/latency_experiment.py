@@ -157,26 +157,43 @@ def plot_latency(
     import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(
-        1, len(speeds), figsize=(5 * len(speeds), 4), sharey=True, constrained_layout=True
+        1, len(speeds), figsize=(5 * len(speeds), 4.4), sharey=True, constrained_layout=True
     )
     axes = np.atleast_1d(axes)
+    delays = sorted({r["delay"] for r in summary})
+    gap = min(np.diff(delays)) if len(delays) > 1 else 0.1  # [s] between delays
+    width = 0.7 * gap  # [s] each delay's group of agents spans this much
+    step = width / max(len(agents) - 1, 1)
     for ax, v in zip(axes, speeds, strict=True):
         for i, a in enumerate(agents):
             rs = sorted(
                 (r for r in summary if r["agent"] == a and r["speed"] == v),
                 key=lambda r: r["delay"],
             )
-            d = np.array([r["delay"] for r in rs]) + 0.006 * (i - len(agents) / 2)  # no overlap
+            # dodged: the agents side by side around each delay, so no bar hides another
+            d = np.array([r["delay"] for r in rs]) + step * (i - (len(agents) - 1) / 2)
             rate = np.array([r["completion_rate"] for r in rs])
             ci = np.array([r["completion_ci"] for r in rs])
             ax.errorbar(
-                d, rate, yerr=[rate - ci[:, 0], ci[:, 1] - rate], marker="o", capsize=2, label=a
+                d,
+                rate,
+                yerr=[rate - ci[:, 0], ci[:, 1] - rate],
+                marker="o",
+                ms=4,
+                lw=1.0,
+                elinewidth=2.0,
+                alpha=0.9,
+                capsize=0,
+                label=a,
             )
         ax.axvline(0.2, ls=":", color="k", lw=0.8, label="Ts: longer delays drop frames")
         ax.set_ylim(-0.05, 1.05)
+        ax.set_xticks(delays)
         ax.set_title(f"v = {v:g} m/s")
-        ax.set_xlabel("compute delay [s]")
+        ax.set_xlabel("compute delay [s] (agents side by side at each delay)")
     axes[0].set_ylabel("completion rate over seeds (95 % interval)")
-    axes[0].legend(loc="lower left", fontsize=8)
+    fig.legend(
+        *axes[0].get_legend_handles_labels(), loc="outside upper center", ncol=len(agents) + 1
+    )
     fig.savefig(filename, dpi=100)
     plt.close(fig)

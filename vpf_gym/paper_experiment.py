@@ -292,22 +292,52 @@ def median_run(runs: Sequence[dict[str, Any]], key: str = "Z_IAE") -> dict[str, 
     return ordered[(len(ordered) - 1) // 2]
 
 
+def coinciding_seeds(
+    runs: Sequence[dict[str, Any]], v: float, ref: str, a: str, b: str
+) -> list[int]:
+    """The seeds in which agents ``a`` and ``b`` ran identically at speed ``v`` [m/s] with
+    reference ``ref``: the same Z, theta_r and omega at every step (FC equals NC wherever
+    its relaxation stays inactive), compared on every column the figures plot."""
+    by_seed = {
+        (r["agent"], r["seed"]): r["trace"]
+        for r in runs
+        if r["speed"] == v and r["reference"] == ref and r["agent"] in (a, b)
+    }
+    same = []
+    for (agent, seed), tr in by_seed.items():
+        other = by_seed.get((b, seed))
+        if agent != a or other is None or len(other["time"]) != len(tr["time"]):
+            continue
+        if all(np.array_equal(np.asarray(tr[k]), np.asarray(other[k])) for k in TRACE_KEYS):
+            same.append(seed)
+    return sorted(same)
+
+
+def _coincide_note(same: list[int], seeds: int) -> str:
+    if not same:
+        return ""
+    if len(same) == seeds:
+        return "\n(identical to NC in every seed: FC's relaxation never changed a command)"
+    return f"\n(identical to NC in {len(same)} of {seeds} seeds)"
+
+
 def plot_speed(
     runs: Sequence[dict[str, Any]], v: float, ref: str, path: Any, filename: str
 ) -> None:
-    """Per agent: the median run's trajectory, and Z, theta_r, omega with a q25-q75 band."""
-    import matplotlib
+    """Write the PNG of :func:`speed_figure` (same arguments) to ``filename``."""
+    speed_figure(runs, v, ref, path).savefig(filename, dpi=100)
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplot_mosaic(
-        [["xy", "xy", "xy"], ["Z", "theta", "omega"]],
-        figsize=(14, 8),
-        constrained_layout=True,
-        height_ratios=(1.2, 1),
-    )
+def speed_figure(runs: Sequence[dict[str, Any]], v: float, ref: str, path: Any) -> Any:
+    """Per agent: the median run's trajectory, and Z, theta_r, omega with a q25-q75 band;
+    a matplotlib ``Figure`` outside pyplot (nothing to close). Where NC's and FC's runs
+    are identical (:func:`coinciding_seeds`) the legend says so."""
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(14, 8), layout="constrained")
+    axes = fig.subplot_mosaic([["xy", "xy", "xy"], ["Z", "theta", "omega"]], height_ratios=(1.2, 1))
     axes["xy"].plot(path.xy[:, 0], path.xy[:, 1], "k-", lw=4, alpha=0.3, label="path")
+    same = coinciding_seeds(runs, v, ref, "NC", "FC")
     colors = {"NC": "tab:blue", "SC": "tab:orange", "FC": "tab:green"}
     # NC and FC coincide wherever no constraint is active: NC dashed, on top.
     styles = {"NC": "--", "SC": "-", "FC": "-"}
@@ -329,7 +359,8 @@ def plot_speed(
             color=color,
             lw=1.2,
             zorder=order[variant],
-            label=f"{variant}: robot (P) in the median run; completed {done} of {len(rs)}",
+            label=f"{variant}: robot (P) in the median run; completed {done} of {len(rs)}"
+            + (_coincide_note(same, len(rs)) if variant == "FC" else ""),
         )
         t_end = max(r["trace"]["time"][-1] for r in rs)
         grid = np.arange(0.0, t_end + 1e-9, 0.2)
@@ -351,16 +382,17 @@ def plot_speed(
                 color=color,
                 lw=1.0,
                 zorder=order[variant],
-                label=f"{variant} median run",
+                label=f"{variant} median run" + (" (= NC)" if variant == "FC" and same else ""),
             )
     axes["xy"].set_aspect("equal", adjustable="datalim")
     axes["xy"].set_xlabel("x [m]")
     axes["xy"].set_ylabel("y [m]")
     axes["xy"].legend(loc="best", fontsize=8)
     ref_text = "paper's cost (theta_r -> 0)" if ref == "zero" else "theta_r -> curve equilibrium"
-    axes["xy"].set_title(
-        f"paper path, v = {v:g} m/s, {ref_text}; bands: 25-75 % of the seeds at each time; "
-        "Z and theta_r are measured at the horizon line, H ahead of P"
+    fig.suptitle(
+        f"paper path, v = {v:g} m/s, {ref_text}\n"
+        "bands: 25-75 % of the seeds at each time; Z and theta_r are measured at the horizon "
+        "line, H ahead of P; NC dashed on top where NC and FC coincide"
     )
     for key, bound, label in (
         ("Z", 0.05, "Z [m]"),
@@ -371,7 +403,6 @@ def plot_speed(
             axes[key].axhline(bound, ls=":", color="k", lw=0.8, label="NC/SC bound")
             axes[key].axhline(-bound, ls=":", color="k", lw=0.8)
         axes[key].set_ylabel(label)
-        axes[key].set_xlabel("time [s]")
+        axes[key].set_xlabel("simulated time [s]")
     axes["Z"].legend(loc="upper left", fontsize=8)
-    fig.savefig(filename, dpi=100)
-    plt.close(fig)
+    return fig

@@ -20,9 +20,10 @@ def plot_episode(
     z_bound: float = PAPER_BOUNDS[0],
     theta_bound: float = PAPER_BOUNDS[1],
     horizon: float | None = None,
+    time_label: str = "simulated time [s]",
 ) -> None:
     """Write the PNG of :func:`episode_figure` (same arguments) to ``filename``."""
-    fig = episode_figure(trace, path, title, z_bound, theta_bound, horizon)
+    fig = episode_figure(trace, path, title, z_bound, theta_bound, horizon, time_label)
     fig.savefig(os.fspath(filename), dpi=110)
 
 
@@ -33,11 +34,15 @@ def episode_figure(
     z_bound: float = PAPER_BOUNDS[0],
     theta_bound: float = PAPER_BOUNDS[1],
     horizon: float | None = None,
+    time_label: str = "simulated time [s]",
 ) -> Any:
     """The figure of one episode, a matplotlib ``Figure`` outside pyplot (no display
-    needed, nothing to close): (a) path and trajectory, (b) Z and theta_r with the
-    paper's bounds, (c) the control actions v and omega, (d) the agent's compute time
-    per frame [ms].
+    needed, nothing to close): (a) path and trajectory, (b) Z [m] (left axis) and
+    theta_r [rad] (right axis) with the paper's bounds, (c) the commanded omega [rad/s]
+    (left) and v [m/s] (right) as the agent held them over each period, the measured
+    odometry faint behind, (d) the agent's compute time per frame [ms]. ``fig.axes``
+    lists the four panels first, then the twin axes of (b) and (c).
+    ``time_label`` names the time axis (the robot's is wall-clock time).
 
     ``path`` None (the real robot has no map) leaves the path out of panel (a).
     ``horizon`` = H [m] (``env.unwrapped.camera.H``) also draws the look-ahead point
@@ -90,37 +95,27 @@ def episode_figure(
         ax.legend(loc="best", framealpha=0.9)
     ax.set_title(title or "trajectory")
 
-    ax = fig.add_subplot(grid[1, 0])
-    ax.plot(t, trace["Z"], color="C0", label="Z [m]")
-    ax.plot(t, trace["theta_r"], color="C1", label=r"$\theta_r$ [rad]")
-    bounds = []
-    for b, color in ((z_bound, "C0"), (theta_bound, "C1")):
-        bounds.append(ax.axhline(b, ls=":", color=color))
-        ax.axhline(-b, ls=":", color=color)
-    artists, labels = ax.get_legend_handles_labels()
-    handles: list[Any] = [*artists, tuple(bounds)]  # the tuple: one entry (HandlerTuple)
-    labels.append(
-        f"NC/SC bounds |Z| <= {z_bound:g} m,\n" + r"$|\theta_r|$" + f" <= {theta_bound:g} rad"
-    )
-    ax.set_ylabel("state errors")
-    ax.set_xlabel("time [s]")
-    ax.legend(
-        handles,
-        labels,
-        handler_map={tuple: HandlerTuple(ndivide=None)},
-        loc="lower left",
-        bbox_to_anchor=(0.0, 1.02),
-        ncol=2,
-        fontsize="small",
-        borderaxespad=0.0,
-    )
+    # (b) the state errors, each on an axis of its own unit: Z [m] left, theta_r [rad]
+    # right (a twin, made after panel (d) so that fig.axes keeps the panels' order)
+    ax_state = ax = fig.add_subplot(grid[1, 0])
+    z_line = ax.plot(t, trace["Z"], color="C0", label="Z [m] (left axis)")[0]
+    z_bounds = [ax.axhline(b, ls=":", color="C0") for b in (z_bound, -z_bound)]
+    ax.set_ylabel("Z [m]", color="C0")
+    ax.set_xlabel(time_label)
 
-    ax = fig.add_subplot(grid[1, 1], sharex=ax)
-    ax.plot(t, trace["omega"], label=r"$\omega$ [rad/s]")
-    ax.plot(t, trace["v"], label="v [m/s]")
-    ax.set_ylabel("control actions")
-    ax.set_xlabel("time [s]")
-    ax.legend(loc="lower left", bbox_to_anchor=(0.0, 1.02), ncol=2, borderaxespad=0.0)
+    # (c) what the agent commanded: omega [rad/s] left, v [m/s] right (twin); the
+    # measured odometry (1 degree encoder counts over each period) faint behind
+    ax_act = ax = fig.add_subplot(grid[1, 1], sharex=ax)
+    commanded = "omega_cmd" in trace
+    omega = trace["omega_cmd"] if commanded else trace["omega"]
+    what = "commanded" if commanded else "measured"
+    w_line = ax.step(t, omega, where="post", color="C2", label=rf"{what} $\omega$ [rad/s] (left)")[
+        0
+    ]
+    if commanded:
+        ax.plot(t, trace["omega"], color="C2", alpha=0.25, lw=0.8)
+    ax.set_ylabel(r"$\omega$ [rad/s]", color="C2")
+    ax.set_xlabel(time_label)
 
     ax = fig.add_subplot(grid[1, 2], sharex=ax)
     ms = 1e3 * trace["compute_time"][1:]
@@ -139,8 +134,62 @@ def episode_figure(
     else:
         ax.ticklabel_format(axis="y", style="plain", useOffset=False)
     ax.set_ylabel("compute time per frame [ms]")
-    ax.set_xlabel("time [s]")
+    ax.set_xlabel(time_label)
+
+    theta_ax = ax_state.twinx()
+    th_line = theta_ax.plot(t, trace["theta_r"], color="C1", label=r"$\theta_r$ [rad] (right)")[0]
+    th_bounds = [theta_ax.axhline(b, ls=":", color="C1") for b in (theta_bound, -theta_bound)]
+    theta_ax.set_ylabel(r"$\theta_r$ [rad]", color="C1")
+    _symmetric(ax_state, [trace["Z"], [z_bound]])
+    _symmetric(theta_ax, [trace["theta_r"], [theta_bound]])
+    state_handles: list[Any] = [z_line, th_line, (z_bounds[0], th_bounds[0])]
+    ax_state.legend(
+        state_handles,
+        [
+            str(z_line.get_label()),
+            str(th_line.get_label()),
+            f"NC/SC bounds |Z| <= {z_bound:g} m,\n"
+            + r"$|\theta_r|$"
+            + f" <= {theta_bound:g} rad (axes scaled alike)",
+        ],
+        handler_map={tuple: HandlerTuple(ndivide=None)},
+        loc="lower left",
+        bbox_to_anchor=(0.0, 1.02),
+        ncol=2,
+        fontsize="small",
+        borderaxespad=0.0,
+    )
+
+    handles = [w_line]
+    if commanded:
+        v_ax = ax_act.twinx()
+        v_line = v_ax.step(
+            t, trace["v_cmd"], where="post", color="C4", label="commanded v [m/s] (right)"
+        )[0]
+        v_ax.plot(t, trace["v"], color="C4", alpha=0.25, lw=0.8)
+        v_ax.set_ylabel("v [m/s]", color="C4")
+        v_hi = float(np.nanmax(np.abs(np.concatenate([trace["v_cmd"], trace["v"]]))))
+        v_ax.set_ylim(0.0, 1.15 * v_hi if v_hi > 0 else 1.0)
+        (measured,) = ax_act.plot([], [], color="0.5", alpha=0.4, label="faint: measured")
+        handles += [v_line, measured]
+    ax_act.legend(
+        handles,
+        [str(h.get_label()) for h in handles],
+        loc="lower left",
+        bbox_to_anchor=(0.0, 1.02),
+        ncol=2,
+        fontsize="small",
+        borderaxespad=0.0,
+    )
     return fig
+
+
+def _symmetric(ax: Any, values: list[Any]) -> None:
+    """A y range symmetric about 0 that holds ``values`` (and some margin)."""
+    finite = np.concatenate([np.abs(np.asarray(v, dtype=float)).ravel() for v in values])
+    finite = finite[np.isfinite(finite)]
+    top = 1.15 * float(finite.max()) if finite.size and finite.max() > 0 else 1.0
+    ax.set_ylim(-top, top)
 
 
 def format_table(rows: list[dict[str, object]], columns: list[str]) -> str:

@@ -137,13 +137,19 @@ class VisualPathFollowEnv(gym.Env[Observation, np.ndarray]):
 
     ## Version History
 
-    * v0: initial version. Changed since (before any release, so the id stays v0):
-      the ``paper`` path follows the paper's evidence (its sharp predecessor is
+    Gymnasium's rule applies from the first release on: a change that alters results
+    registers the next version (``VisualPathFollow-v1``), and ``tests/test_env_version.py``
+    pins seeded rollouts of each version so that no such change goes in unnoticed.
+
+    * v0 (vpf_gym 0.2.0, the first release): the behaviour every committed result was
+      produced with. Its pre-release history did not bump the id, because nothing was
+      released or published under the earlier behaviours (CHANGELOG.md says why): the
+      ``paper`` path came to follow the paper's evidence (its sharp predecessor is
       ``paper_sharp``); the path counts as visible only inside the paper's calibrated
       view window; the encoders count 1 degree tacho steps and (v, omega) are odometry
       over each period; ``compute_delay`` drops frames beyond Ts; ``path_lost`` = 100;
-      ``features`` is the vision estimate (as on the robot) and the ground-truth vector
-      is the ``state`` observation.
+      ``features`` became the vision estimate (as on the robot) and the ground-truth
+      vector the ``state`` observation.
     """
 
     metadata = {"render_modes": ["rgb_array", "human"], "render_fps": 5}

@@ -137,7 +137,10 @@ class RealRobotEnv(gym.Env):
 
     ## Version History
 
-    * v0: initial version.
+    * v0 (vpf_gym 0.2.0, the first release): the robot env as released; its spaces,
+      reward and episode end are those of ``VisualPathFollow-v0``, and a change to them
+      that alters results bumps both ids. ``link="sim"`` without ``camera`` now
+      defaults to the simulated camera (before the release: webcam 0).
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 5}
