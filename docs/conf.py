@@ -1,8 +1,9 @@
 """Sphinx configuration of the vpf_gym documentation (furo theme, MyST Markdown).
 
 The source folder is the repository
-(``python -m sphinx -E -W --keep-going -q -c docs . build/docs``), so that the pages here, the committed results in ``benchmarks/results`` and the CHANGELOG
-link to each other as documents; ``include_patterns`` picks what is part of the site.
+(``python -m sphinx -E -W --keep-going -q -c docs . build/docs``), so that the pages
+here, the committed results in ``benchmarks/results`` and the CHANGELOG link to each
+other as documents; ``include_patterns`` picks what is part of the site.
 """
 
 from __future__ import annotations
