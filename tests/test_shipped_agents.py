@@ -59,6 +59,11 @@ def test_names_resolve_to_shipped_files_and_paths_stay_paths():
     assert parse_policy_name("ppo_features_best") == (None, "ppo_features_best")
     assert parse_policy_name("fc") is None and parse_policy_name("nosuch") is None
     assert parse_policy_name("models/x.zip") == (None, "models/x.zip")
+    from vpf_gym.evaluation import policy_spec
+
+    with pytest.raises(FileNotFoundError, match=r"no shipped policy 'nosuch' \(shipped: ppo:"):
+        policy_spec("ppo:nosuch")
+    assert policy_spec("ppo:features_best").obs_type == "features"  # the sidecar, no torch
 
 
 @pytest.mark.parametrize("stem", sorted(shipped_policies()))

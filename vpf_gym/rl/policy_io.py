@@ -96,9 +96,12 @@ def read_policy_meta(
     stem = model_path[: -len(suffix)] if model_path.endswith(suffix) else model_path
     zip_file, meta_file = stem + suffix, stem + ".json"
     if not os.path.exists(zip_file):
-        names = ", ".join(_shipped_names()) or "none"
+        if os.path.dirname(model_path) or model_path.endswith((".zip", ".pt")):
+            raise FileNotFoundError(f"no Stable-Baselines3 model {zip_file}")
+        names = ", ".join(_shipped_names()) or "none"  # a name, not a path: say which exist
         raise FileNotFoundError(
-            f"no Stable-Baselines3 model {zip_file} (shipped policies by name: {names})"
+            f"no Stable-Baselines3 model {zip_file} and no shipped policy {model_path!r} "
+            f"(shipped: {names})"
         )
     if not os.path.exists(meta_file):
         raise FileNotFoundError(
