@@ -301,6 +301,8 @@ def add_run_parser(
     sub: Any, formatter: type[argparse.HelpFormatter], exit_codes: str, debug_help: str
 ) -> None:
     """Add the ``run`` subcommand to ``sub`` (the ``vpf-gym`` subparsers)."""
+    from vpf_gym.rl.policy_io import shipped_names  # no torch: the names of the files
+
     run = sub.add_parser(
         "run",
         help="run one agent on a path, print metrics, write a figure",
@@ -315,7 +317,7 @@ def add_run_parser(
         help="nc, sc, fc (NMPC: nominal, stable, feasible), nc_eq, sc_eq, fc_eq "
         "(regulating theta_r to the curve equilibrium), pid, pure_pursuit, distilled_fc "
         "(FC distilled into an MLP, shipped with the package), a policy shipped with the "
-        "package by name (ppo:features_best, ppo:features_smooth, ppo:gray_best), "
+        f"package by name ({', '.join(shipped_names()) or 'none'}), "
         "or <algo>:<model.zip> / <model.zip>, a Stable-Baselines3 policy with its JSON "
         "sidecar <model>.json (which names the algorithm and the observation type)",
     )

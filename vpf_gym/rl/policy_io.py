@@ -98,7 +98,7 @@ def read_policy_meta(
     if not os.path.exists(zip_file):
         if os.path.dirname(model_path) or model_path.endswith((".zip", ".pt")):
             raise FileNotFoundError(f"no Stable-Baselines3 model {zip_file}")
-        names = ", ".join(_shipped_names()) or "none"  # a name, not a path: say which exist
+        names = ", ".join(shipped_names()) or "none"  # a name, not a path: say which exist
         raise FileNotFoundError(
             f"no Stable-Baselines3 model {zip_file} and no shipped policy {model_path!r} "
             f"(shipped: {names})"
@@ -154,7 +154,7 @@ def load_policy(
     return model, spec, meta
 
 
-def _shipped_names() -> list[str]:
+def shipped_names() -> list[str]:
     """The shipped policies as ``--agent`` names: ``ppo:features_best``, ..."""
     names = []
     for stem in shipped_policies():
