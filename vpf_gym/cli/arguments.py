@@ -27,6 +27,14 @@ def positive_int(text: str) -> int:
     return value
 
 
+def non_negative_int(text: str) -> int:
+    """An integer >= 0 (a reset seed)."""
+    value = int(text)
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 0, got {value}")
+    return value
+
+
 def positive_float(text: str) -> float:
     """A finite number > 0."""
     value = float(text)
@@ -68,10 +76,31 @@ def int_ranges(text: str) -> list[int]:
     return out
 
 
+def check_speeds(speeds: float | list[float]) -> None:
+    """Raise ``ValueError`` unless every speed [m/s] is within the robot's limit.
+
+    The one message for every speed the robot cannot drive, the same as the env's
+    (``TaskConfig.speed must be in (0, robot.v_max = 0.3] m/s``), before anything runs;
+    argparse's types already rejected speeds <= 0.
+    """
+    from vpf_gym.config import RobotConfig
+
+    v_max = RobotConfig().v_max
+    for v in [speeds] if isinstance(speeds, (int, float)) else speeds:
+        if not 0 < v <= v_max:
+            raise ValueError(
+                f"TaskConfig.speed must be in (0, robot.v_max = {v_max:g}] m/s, got {v:g}"
+            )
+
+
 class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter, argparse.RawDescriptionHelpFormatter):
-    """Defaults in the help (but no "default: None"), the exit-code epilog as written."""
+    """Defaults in the help (but no "default: None"; lists as typed on the command line,
+    ``0.05,0.1,0.2``), the exit-code epilog as written."""
 
     def _get_help_string(self, action: argparse.Action) -> str | None:
-        if action.default is None:
+        if action.default is None or action.help is None:
             return action.help
+        if isinstance(action.default, (list, tuple)):
+            shown = ",".join(f"{v:g}" if isinstance(v, float) else str(v) for v in action.default)
+            return f"{action.help} (default: {shown.replace('%', '%%')})"
         return super()._get_help_string(action)

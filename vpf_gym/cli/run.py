@@ -14,12 +14,13 @@ import argparse
 import csv
 import math
 import os
+import time
 from collections.abc import Sequence
 from typing import Any
 
 import gymnasium as gym
 
-from vpf_gym.cli.arguments import positive_float, positive_int
+from vpf_gym.cli.arguments import check_speeds, non_negative_int, positive_float, positive_int
 
 # What the columns of the run CSV hold: header with unit, factor from the trace's SI value.
 TRACE_UNITS: dict[str, tuple[str, float]] = {
@@ -216,12 +217,15 @@ def run_command(args: argparse.Namespace) -> int:
     from vpf_gym.experiments.plotting import format_table, plot_episode
     from vpf_gym.metrics import episode_metrics
 
+    check_speeds(args.speed)
     obs, size = _policy_settings(args.agent, args.obs, args.camera_size)
     env = make_run_env(args, obs, size)
     try:
         agent = make_agent(args.agent, env)
         platform = None if args.platform == "none" else args.platform
+        started = time.perf_counter()
         trace = run_episode(env, agent, seed=args.seed, max_steps=args.max_steps, platform=platform)
+        wall = time.perf_counter() - started  # [s]
     finally:
         env.close()  # also finishes the video file
     metrics = episode_metrics(trace, samples=args.samples)
@@ -269,6 +273,7 @@ def run_command(args: argparse.Namespace) -> int:
         stem + ".png",
         title=label,
         horizon=env.get_wrapper_attr("task_spec").camera.H,
+        time_label="simulated time [s]" if args.link is None else "wall-clock time [s]",
     )
     print(f"wrote {stem}.png and {stem}.csv")
     if args.video:
@@ -276,14 +281,29 @@ def run_command(args: argparse.Namespace) -> int:
         print(f"wrote {args.video} ({frames} frames at {fps:g} fps)")
     if args.record:
         print(f"wrote {args.record} ({env.get_wrapper_attr('frames')} frames)")
+    print(_clock(trace, args.link is None, wall, env.get_wrapper_attr("task_spec").dt))
     print(_outcome(trace))
     return 0 if trace.success else 1
+
+
+def _clock(trace: Any, simulated: bool, wall: float, dt: float) -> str:
+    """Which clock the run's times are on: the simulator's, or the robot's wall clock;
+    ``wall`` [s] the run's wall-clock time, ``dt`` [s] the control period Ts."""
+    steps = len(trace) - 1
+    if not simulated:
+        return f"times are wall-clock time on the robot ({steps} steps of Ts = {dt:g} s)"
+    return (
+        f"times are simulated time ({steps} steps of Ts = {dt:g} s); the run took "
+        f"{wall:.1f} s of wall-clock time"
+    )
 
 
 def add_run_parser(
     sub: Any, formatter: type[argparse.HelpFormatter], exit_codes: str, debug_help: str
 ) -> None:
     """Add the ``run`` subcommand to ``sub`` (the ``vpf-gym`` subparsers)."""
+    from vpf_gym.rl.policy_io import shipped_names  # no torch: the names of the files
+
     run = sub.add_parser(
         "run",
         help="run one agent on a path, print metrics, write a figure",
@@ -297,7 +317,8 @@ def add_run_parser(
         default="fc",
         help="nc, sc, fc (NMPC: nominal, stable, feasible), nc_eq, sc_eq, fc_eq "
         "(regulating theta_r to the curve equilibrium), pid, pure_pursuit, distilled_fc "
-        "(FC distilled into an MLP, models/distilled_fc.npz), "
+        "(FC distilled into an MLP, shipped with the package), a policy shipped with the "
+        f"package by name ({', '.join(shipped_names()) or 'none'}), "
         "or <algo>:<model.zip> / <model.zip>, a Stable-Baselines3 policy with its JSON "
         "sidecar <model>.json (which names the algorithm and the observation type)",
     )
@@ -326,9 +347,10 @@ def add_run_parser(
     )
     run.add_argument(
         "--seed",
-        type=int,
+        type=non_negative_int,
         default=0,
-        help="reset seed (changes the run only on path random or with randomization)",
+        help="reset seed, an integer >= 0 (changes the run only on path random or with "
+        "randomization)",
     )
     run.add_argument(
         "--samples",
@@ -356,9 +378,10 @@ def add_run_parser(
     run.add_argument(
         "--video",
         default=None,
-        metavar="FILE.mp4",
+        metavar="FILE.mp4|FILE.gif",
         help="also write the top-down view of the whole run (with the camera inset) to "
-        "this MP4 file, one frame per step at 1 / Ts fps",
+        "this H.264 MP4 (the video extra: imageio-ffmpeg) or GIF file, one frame per step "
+        "at 1 / Ts fps",
     )
     run.add_argument(
         "--link",

@@ -1,8 +1,8 @@
 """The grid behind ``vpf-gym sweep``: agents x paths x speeds x platforms x obs x seeds.
 
-Each cell is one seeded episode (:func:`sweep_cell`) run exactly as the sequential
-harness runs it (:func:`vpf_gym.experiments.episode`: ``gym.make`` with the speed,
-path and observation type, :func:`~vpf_gym.agents.registry.make_agent`,
+Each cell is one seeded episode (:func:`sweep_cell`) run exactly as every experiment
+runs one (:func:`vpf_gym.experiments.evaluation.run_cell`: ``gym.make`` with the
+speed, path and observation type, :func:`~vpf_gym.agents.registry.make_agent`,
 :func:`~vpf_gym.experiments.evaluation.run_episode`). :func:`run_sweep` runs the cells through
 :func:`vpf_gym.experiments.sweep.run_cells` (Ray tasks by default), appends each one to
 ``sweep.jsonl`` as it finishes and writes ``sweep.md``: per (agent, path, speed,
