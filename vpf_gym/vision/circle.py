@@ -19,10 +19,12 @@ from vpf_gym.vision.path_features import NAN
 
 __all__ = [
     "Circle",
+    "add_normal_sums",
     "advance",
     "circle_sums",
     "fit_circle",
     "frame_sums",
+    "local_ab",
     "reframe",
     "solve_circle",
     "unit_forward",
@@ -61,9 +63,15 @@ class Circle:
         return 2.0 * self.c / math.sqrt(disc) if disc > 0 else NAN
 
     def local(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Local (a, b, a^2 + b^2) of ground points z = x + iy [m] (complex: fewer ops)."""
-        w = (z - complex(self.ox, self.oy)) * complex(self.tx, -self.ty)
-        a, b = w.real, w.imag
+        """Local (a, b, a^2 + b^2) of ground points z = x + iy [m].
+
+        The rotation (z - o) * conj(t) written out in real arithmetic, as ``local_ab``
+        computes it: NumPy's complex product loops fuse multiply-adds where the CPU
+        has them, which would make the last bits depend on the machine.
+        """
+        dx, dy = z.real - self.ox, z.imag - self.oy
+        tx, nty = self.tx, -self.ty
+        a, b = dx * tx - dy * nty, dx * nty + dy * tx
         return a, b, a * a + b * b
 
     def residual(self, a: np.ndarray, b: np.ndarray, r2: np.ndarray) -> np.ndarray:
@@ -189,7 +197,7 @@ def unit_forward(vx: float, vy: float) -> tuple[float, float]:
 
 
 @compiled
-def _normal_sums(a: float, b: float, r2: float, w: float, acc: np.ndarray) -> None:
+def add_normal_sums(a: float, b: float, r2: float, w: float, acc: np.ndarray) -> None:
     """Add one point to the weighted normal equations of c r2 + B a + D = 2 b."""
     wr, wa = w * r2, w * a
     acc[0] += wr * r2
@@ -209,12 +217,12 @@ def circle_sums(a: np.ndarray, b: np.ndarray, r2: np.ndarray, w: np.ndarray) -> 
     the entries [rr, ra, r1, aa, a1, 11] of X W X^T, then [r, a, 1] of X W (2 b)."""
     acc = np.zeros(9)
     for i in range(a.size):
-        _normal_sums(a[i], b[i], r2[i], w[i], acc)
+        add_normal_sums(a[i], b[i], r2[i], w[i], acc)
     return acc
 
 
 @compiled
-def _local(x: float, y: float, frame: tuple[float, float, float, float]):
+def local_ab(x: float, y: float, frame: tuple[float, float, float, float]):
     """(a, b) of the ground point (x, y) in the frame (ox, oy, tx, ty), with the
     arithmetic of the complex product (z - o) * conj(t) of ``Circle.local``."""
     ox, oy, tx, ty = frame
@@ -233,8 +241,8 @@ def frame_sums(
     """:func:`circle_sums` of the points ``idx`` in the local frame (ox, oy, tx, ty)."""
     acc = np.zeros(9)
     for j in idx:
-        a, b = _local(px[j], py[j], frame)
-        _normal_sums(a, b, a * a + b * b, w[j], acc)
+        a, b = local_ab(px[j], py[j], frame)
+        add_normal_sums(a, b, a * a + b * b, w[j], acc)
     return acc
 
 
@@ -264,7 +272,7 @@ def window_inliers(
     near = np.zeros(n, np.bool_)
     a_min, a_max = np.inf, -np.inf
     for i in range(n):
-        ai, bi = _local(px[i], py[i], frame)
+        ai, bi = local_ab(px[i], py[i], frame)
         a[i], b[i] = ai, bi
         res[i] = abs(c * (ai * ai + bi * bi) + bb * ai - 2.0 * bi + dd) * 0.5
         if res[i] < tol:
@@ -290,6 +298,6 @@ def window_inliers(
     acc = np.zeros(9)
     sq = 0.0
     for j in idx:
-        _normal_sums(a[j], b[j], a[j] * a[j] + b[j] * b[j], w[j], acc)
+        add_normal_sums(a[j], b[j], a[j] * a[j] + b[j] * b[j], w[j], acc)
         sq += res[j] * res[j]
     return idx, a[idx], sq, acc

@@ -84,11 +84,20 @@ When the path is not visible (``visible=False``) ``Z``, ``theta_r`` and ``curvat
 are NaN, ``confidence`` is 0 and ``points`` is empty: the caller decides what to hold
 (e.g. the last visible values); this module never returns a guess.
 
-This module holds the pipeline (:class:`FeatureExtractor`, :func:`extract`) and the
-main-point search; its parts: ``tape`` (steps 1-2 in the image), ``row_tables`` (image
-rows -> ground), ``circle`` (the local circle model and its fit), ``curvature``
-(re-centring, the symmetric window, three-point and look-ahead estimates) and
-``path_features`` (the :class:`PathFeatures` result).
+Batches: :func:`extract_batch` (:meth:`FeatureExtractor.batch`) runs N frames (an
+(N, H, W, 3) or (N, H, W) array, as a vector env holds them) in one compiled loop,
+optionally split over ``num_threads`` threads, and returns a :class:`FeatureBatch` of
+arrays; its row i equals ``extract(images[i], ...)`` to the last bit, whatever the
+number of threads.
+
+This module holds the API (:class:`FeatureExtractor`, :func:`extract`,
+:func:`extract_batch`, the messages of :data:`REASONS`); the work is one compiled call
+per frame, :mod:`~vpf_gym.vision.pipeline`, built from ``tape`` and ``kernels`` (steps
+1-2 in the image), ``row_tables`` (image rows -> ground), ``circle`` and
+``fit_kernels`` (the local circle model, its fit, re-centring, three-point and
+look-ahead estimates); ``reference`` is the same algorithm step by step in Python
+(with ``curvature``), the readable specification the compiled one is tested against;
+``path_features`` holds the results (:class:`PathFeatures`, :class:`FeatureBatch`).
 """
 
 from __future__ import annotations
@@ -101,22 +110,50 @@ from typing import Literal
 import numpy as np
 
 from vpf_gym.config import PAPER_VIEW_WINDOW, check_view_window
+from vpf_gym.vision import kernels, pipeline
 from vpf_gym.vision.camera import Camera
-from vpf_gym.vision.circle import Circle, frame_sums, solve_circle, unit_forward, window_inliers
-from vpf_gym.vision.curvature import lookahead_curvature, recentre, three_point
-from vpf_gym.vision.kernels import main_point
-from vpf_gym.vision.path_features import EMPTY1, EMPTY2, NAN, PathFeatures
+from vpf_gym.vision.path_features import EMPTY1, EMPTY2, NAN, FeatureBatch, PathFeatures
 from vpf_gym.vision.row_tables import row_tables
-from vpf_gym.vision.tape import blurred_gray, flat_field, gray_levels, tape_runs
+from vpf_gym.vision.tape import checked_image, flat_field
+from vpf_gym.vision.threads import check_num_threads
 
-__all__ = ["FeatureExtractor", "PathFeatures", "extract"]
+__all__ = [
+    "REASONS",
+    "FeatureBatch",
+    "FeatureExtractor",
+    "PathFeatures",
+    "extract",
+    "extract_batch",
+]
 
 logger = logging.getLogger(__name__)
 
 Method = Literal["lsq", "three_point"]
 METHODS: tuple[str, ...] = ("lsq", "three_point")
 THRESHOLDS: tuple[str, ...] = ("otsu", "adaptive")
-_GAP_ROWS = (0, 3, 6, 10)  # [px] widening search for the main point around the horizon
+
+# Why the path is not visible, by the pipeline's status code (pipeline.VISIBLE = 0 has
+# none); {0} and {1} are the two numbers the pipeline returns with the code, {e} the
+# extractor.
+REASONS: dict[int, str] = {
+    pipeline.UNIFORM: "uniform image",
+    pipeline.CONTRAST: "contrast {0:.0f} < {e.min_contrast:g} grey levels",
+    pipeline.SEPARATION: "grey classes not separated ({0:.1f} sd)",
+    pipeline.DARK_SHARE: "dark share {0:.2f} not that of a tape",
+    pipeline.NO_RUNS: "no tape-like runs",
+    pipeline.NO_HORIZON: "no tape on or near the horizon rows",
+    pipeline.FEW_ROWS: "too few tape rows at the horizon",
+    pipeline.DEGENERATE: "degenerate fit",
+    pipeline.NO_REACH: "the fitted path does not reach the horizon",
+    pipeline.FEW_POINTS: "too few tape points near the horizon",
+    pipeline.OUTSIDE_IMAGE: "the path crosses the horizon outside the image",
+    pipeline.GAP: "no tape seen within max_gap of the horizon",
+    pipeline.THREE_POINT: "three-point estimate impossible (too short)",
+    pipeline.OUTSIDE_WINDOW: (
+        "outside the calibrated window: Z = {0:+.3f} m, theta_r = {1:+.3f} rad "
+        "(limits |Z| <= {e.view_window[0]:g} m, |theta_r| <= {e.view_window[1]:g} rad)"
+    ),
+}
 
 
 class FeatureExtractor:
@@ -181,14 +218,17 @@ class FeatureExtractor:
         self.max_gap = float(max_gap)
         self.view_window = check_view_window("FeatureExtractor", "view_window", view_window)
         self.min_extent = 3.0 * self.line_width  # [m] shortest tape piece taken for the path
-        self._t = row_tables(camera, self.line_width)
+        self.tables = row_tables(camera, self.line_width)  # per-row ground geometry
         # The pixels Otsu's threshold is computed from: every other one (those of a
         # nearest-neighbour resize to half size), a quarter of the histogram work.
-        self._otsu_sample = _half_sample(camera.height), _half_sample(camera.width)
-        k = 2 * math.ceil(1.5 * float(self._t.expected_width.max())) + 1
-        self._kernel = np.ones((k, k), np.uint8)  # flat-field closing, > 1.5 tape widths
+        self.otsu_sample = _half_sample(camera.height), _half_sample(camera.width)
+        k = 2 * math.ceil(1.5 * float(self.tables.expected_width.max())) + 1
+        self.closing_kernel = np.ones((k, k), np.uint8)  # flat-field closing, > 1.5 tape widths
         # Refinement passes: (half window [m], inlier tolerance [m]).
-        self._passes = ((self.window, 1.5 * self.tolerance),)
+        self.passes = ((self.window, 1.5 * self.tolerance),)
+        tb = self.tables
+        self._kernel_tables = (*self.otsu_sample, tb.packed, tb.inv_u)
+        self._options = {m: pipeline.pack_options(self, m == "three_point") for m in METHODS}
 
     # ------------------------------------------------------------------ main entry
     def __call__(
@@ -203,7 +243,107 @@ class FeatureExtractor:
 
         ``lookahead`` [-] number of curvature samples ahead of P_r, spaced
         ``lookahead_step`` [m] of arc; ``method`` "lsq" (default) or "three_point".
+        One compiled call (:mod:`~vpf_gym.vision.pipeline`); the same as row 0 of
+        :meth:`batch` on ``image[None]``.
         """
+        la_s = self._lookahead_s(lookahead, lookahead_step, method)
+        image, rgb = checked_image(image, self.camera)
+        rows, cols, packed, inv_u = self._kernel_tables
+        iopts, fopts = self._options[method]
+        la_c = np.empty(la_s.size)
+        if self.threshold == "adaptive":
+            # Flat-field: uneven light becomes a uniform floor before the global step.
+            g = kernels.blurred_gray(image) if rgb else kernels.blurred(image)
+            g = flat_field(g, self.closing_kernel)
+            frame = pipeline.frame_blurred
+            image = g
+        else:
+            frame = pipeline.frame_rgb if rgb else pipeline.frame_gray
+        out, floats, inl = frame(image, rows, cols, packed, inv_u, iopts, fopts, la_s, la_c)
+        status = int(out[pipeline.OUT_STATUS])
+        if status != pipeline.VISIBLE:
+            return self._invisible(out, la_s, la_c)
+        return PathFeatures(
+            float(out[pipeline.OUT_Z]),
+            float(out[pipeline.OUT_THETA]),
+            float(out[pipeline.OUT_CURVATURE]),
+            True,
+            float(out[pipeline.OUT_CONFIDENCE]),
+            floats[inl, 1:3],
+            la_s,
+            la_c,
+        )
+
+    def batch(
+        self,
+        images: np.ndarray,
+        *,
+        lookahead: int = 0,
+        lookahead_step: float = 0.05,
+        method: Method = "lsq",
+        num_threads: int | None = 1,
+        max_points: int | None = None,
+    ) -> FeatureBatch:
+        """Features of N frames: ``images`` uint8 (N, H, W, 3) RGB or (N, H, W) /
+        (N, H, W, 1) grey, as a vector env's observation batch holds them.
+
+        Options as :meth:`__call__`'s; ``num_threads`` [-] threads the frames are split
+        over (1: the calling thread only, the default; None: one per CPU); the result
+        is the same for any number. ``max_points`` [-] ground points kept per frame in
+        :attr:`FeatureBatch.points` (default: twice the image height, more than a
+        frame has in practice; a frame with more is recomputed alone, so every row's
+        points are complete). Row i equals ``self(images[i], ...)`` to the last bit.
+        """
+        la_s = self._lookahead_s(lookahead, lookahead_step, method)
+        threads = check_num_threads("FeatureExtractor.batch", num_threads)
+        cap = 2 * self.camera.height if max_points is None else int(max_points)
+        if cap < 0:
+            raise ValueError(f"max_points must be >= 0 or None, got {max_points!r}")
+        stack = self._checked_batch(images)
+        kind = 0 if stack.shape[3] == 3 else 1
+        if self.threshold == "adaptive":
+            stack = np.stack(
+                [
+                    flat_field(
+                        kernels.blurred_gray(im) if kind == 0 else kernels.blurred(im[:, :, 0]),
+                        self.closing_kernel,
+                    )
+                    for im in stack
+                ]
+            )[..., None]
+            kind = 2
+        iopts, fopts = self._options[method]
+        out, la_c, pts, npts = pipeline.batch(
+            stack, kind, self._kernel_tables, iopts, fopts, la_s, cap, threads
+        )
+        reasons = [
+            "" if row[pipeline.OUT_STATUS] == pipeline.VISIBLE else self._reason(row) for row in out
+        ]
+        points = [pts[i, : npts[i]] for i in range(len(out))]
+        for i in np.nonzero(npts > cap)[0]:  # more points than kept: this frame alone
+            points[i] = self(
+                images[i], lookahead=lookahead, lookahead_step=lookahead_step, method=method
+            ).points
+        return FeatureBatch(
+            Z=out[:, pipeline.OUT_Z],
+            theta_r=out[:, pipeline.OUT_THETA],
+            curvature=out[:, pipeline.OUT_CURVATURE],
+            visible=out[:, pipeline.OUT_STATUS] == pipeline.VISIBLE,
+            confidence=np.where(
+                out[:, pipeline.OUT_STATUS] == pipeline.VISIBLE,
+                out[:, pipeline.OUT_CONFIDENCE],
+                0.0,
+            ),
+            points=points,
+            lookahead_s=la_s,
+            lookahead_curvature=la_c,
+            reasons=reasons,
+        )
+
+    # ------------------------------------------------------------------ helpers
+    @staticmethod
+    def _lookahead_s(lookahead: int, lookahead_step: float, method: str) -> np.ndarray:
+        """The look-ahead arc lengths [m] (checking the per-call options)."""
         if method not in METHODS:
             raise ValueError(f"method must be one of {METHODS}, got {method!r}")
         if (
@@ -214,130 +354,36 @@ class FeatureExtractor:
             raise ValueError(f"lookahead must be an int >= 0, got {lookahead!r}")
         if not (isinstance(lookahead_step, (int, float)) and 0.005 <= lookahead_step <= 0.5):
             raise ValueError(f"lookahead_step must be in [0.005, 0.5] m, got {lookahead_step!r}")
-        la_s = np.arange(1, lookahead + 1) * float(lookahead_step) if lookahead else EMPTY1
+        return np.arange(1, lookahead + 1) * float(lookahead_step) if lookahead else EMPTY1
 
-        def invisible(reason: str) -> PathFeatures:
-            logger.debug("path not visible: %s", reason)
-            return PathFeatures(
-                NAN, NAN, NAN, False, 0.0, EMPTY2, la_s, np.full(lookahead, NAN), reason
+    def _checked_batch(self, images: np.ndarray) -> np.ndarray:
+        """``images`` as a C-contiguous uint8 (N, H, W, C) array, C = 1 or 3."""
+        if not isinstance(images, np.ndarray):
+            raise TypeError(f"images must be a numpy array, got {type(images).__name__}")
+        if images.dtype != np.uint8:
+            raise TypeError(f"images must have dtype uint8, got {images.dtype}")
+        if images.ndim == 3:
+            images = images[..., None]
+        if images.ndim != 4 or images.shape[3] not in (1, 3):
+            raise ValueError(
+                f"images must be NxHxW or NxHxWx1 grey or NxHxWx3 RGB, got shape {images.shape}"
             )
-
-        tb = self._t
-        g = blurred_gray(image, self.camera)
-        if self.threshold == "adaptive":
-            # Flat-field: uneven light becomes a uniform floor before the global step.
-            g = flat_field(g, self._kernel)
-        levels = gray_levels(g, *self._otsu_sample)
-        if levels is None:
-            return invisible("uniform image")
-        tape, floor, separation, dark_share, thr = levels
-        if floor - tape < self.min_contrast:
-            return invisible(f"contrast {floor - tape:.0f} < {self.min_contrast:g} grey levels")
-        if separation < self.min_separation:
-            return invisible(f"grey classes not separated ({separation:.1f} sd)")
-        if not 0.002 <= dark_share <= 0.4:
-            return invisible(f"dark share {dark_share:.2f} not that of a tape")
-
-        runs = tape_runs(g, thr, tape, floor, tb, self.line_width)
-        if runs is None:
-            return invisible("no tape-like runs")
-        floats, ints = runs
-        px, py, wts = floats[:, 1], floats[:, 2], floats[:, 3]
-
-        # --- main point: on the rows around the horizon, closest to y = 0 (a gap in
-        # the tape there: a few rows further; the fit bridges it), and the band of rows
-        # of its component for a first fit --------------------------------------------
-        best, band = main_point(
-            floats,
-            ints,
-            self.camera.height,
-            tb.horizon_rows,
-            _GAP_ROWS,
-            self.min_extent,
-        )
-        if best < 0:
-            return invisible("no tape on or near the horizon rows")
-        if band.size < 3:
-            return invisible("too few tape rows at the horizon")
-        tx, ty = unit_forward(float(px[band[-1]] - px[band[0]]), float(py[band[-1]] - py[band[0]]))
-        circle = Circle(float(px[best]), float(py[best]), tx, ty)
-        circle.c, circle.B, circle.D = solve_circle(
-            frame_sums(px, py, wts, band, (circle.ox, circle.oy, tx, ty))
-        )
-        if not math.isfinite(circle.c):
-            return invisible("degenerate fit")
-
-        # --- re-centre on P_r, full window, all runs consistent with the circle ----
-        # (one pass measured as accurate as two on the benchmark, at less cost)
-        for half, tol in self._passes:
-            recentred = recentre(circle, tb.H)
-            if recentred is None:
-                return invisible("the fitted path does not reach the horizon")
-            circle = recentred
-            # inliers ordered along the path, their abscissae a [m] in the new frame
-            inl, a_in, sq_res, sums = window_inliers(
-                px,
-                py,
-                wts,
-                (circle.ox, circle.oy, circle.tx, circle.ty),
-                (circle.c, circle.B, circle.D),
-                tol,
-                half,
+        if images.shape[1:3] != (self.camera.height, self.camera.width):
+            raise ValueError(
+                f"images are {images.shape[1]}x{images.shape[2]} (HxW) but the camera "
+                f"is {self.camera.height}x{self.camera.width}; use camera.resized(...)"
             )
-            if inl.size < 6:
-                return invisible("too few tape points near the horizon")
-            circle.c, circle.B, circle.D = solve_circle(sums)
-            if not math.isfinite(circle.c):
-                return invisible("degenerate fit")
+        return np.ascontiguousarray(images)
 
-        final = recentre(circle, tb.H)
-        if final is None:
-            return invisible("the fitted path does not reach the horizon")
-        y0, y1 = tb.y_range
-        if not y0 <= final.oy <= y1:
-            return invisible("the path crosses the horizon outside the image")
-        if max(float(a_in[0]), -float(a_in[-1])) > self.max_gap:
-            return invisible("no tape seen within max_gap of the horizon")
+    def _reason(self, out: np.ndarray) -> str:
+        """The message of a pipeline output row that is not visible."""
+        text = REASONS[int(out[pipeline.OUT_STATUS])]
+        return text.format(float(out[pipeline.OUT_D0]), float(out[pipeline.OUT_D1]), e=self)
 
-        Z = -final.oy
-        theta_r = -math.atan2(final.ty, final.tx)
-        curvature = float(circle.curvature)  # fitted in the frame of the previous centre
-        if method == "three_point":
-            three = three_point(px[inl], py[inl], a_in, tb.H, self.spacing)
-            if three is None:
-                return invisible("three-point estimate impossible (too short)")
-            Z, theta_r, curvature = three
-        if self.view_window is not None and (
-            abs(Z) > self.view_window[0] or abs(theta_r) > self.view_window[1]
-        ):
-            return invisible(
-                f"outside the calibrated window: Z = {Z:+.3f} m, theta_r = {theta_r:+.3f} "
-                f"rad (limits |Z| <= {self.view_window[0]:g} m, "
-                f"|theta_r| <= {self.view_window[1]:g} rad)"
-            )
-
-        rms = math.sqrt(sq_res / inl.size)
-        support = float(a_in[-1] - a_in[0])
-        confidence = (
-            min(1.0, support / (2.0 * self.window))
-            * min(1.0, (separation - self.min_separation) / 4.0 + 0.25)
-            * math.exp(-((rms / self.tolerance) ** 2))
-        )
-        la_c = (
-            lookahead_curvature(final, px + 1j * py, wts, la_s, self.window, self.tolerance)
-            if lookahead
-            else EMPTY1
-        )
-        return PathFeatures(
-            Z,
-            theta_r,
-            curvature,
-            True,
-            min(max(confidence, 0.0), 1.0),
-            floats[inl, 1:3],
-            la_s,
-            la_c,
-        )
+    def _invisible(self, out: np.ndarray, la_s: np.ndarray, la_c: np.ndarray) -> PathFeatures:
+        reason = self._reason(out)
+        logger.debug("path not visible: %s", reason)
+        return PathFeatures(NAN, NAN, NAN, False, 0.0, EMPTY2, la_s, la_c, reason)
 
 
 def _half_sample(n: int) -> np.ndarray:
@@ -353,6 +399,19 @@ def _extractor_cached(
 ) -> FeatureExtractor:
     g = np.frombuffer(g_bytes, dtype=np.float64).reshape(3, 3)
     return FeatureExtractor(Camera(width, height, g.copy()), view_window=view_window)
+
+
+def _extractor(owner: str, camera: Camera, window: object) -> FeatureExtractor:
+    if not isinstance(camera, Camera):
+        raise TypeError(
+            f"camera must be a vpf_gym.vision.camera.Camera, got {type(camera).__name__}"
+        )
+    return _extractor_cached(
+        camera.width,
+        camera.height,
+        np.ascontiguousarray(camera.homography).tobytes(),
+        check_view_window(owner, "window", window),
+    )
 
 
 def extract(
@@ -373,14 +432,33 @@ def extract(
     (and their per-camera tables) are cached per camera and window (keyed by size,
     homography and window), so repeated calls are cheap.
     """
-    if not isinstance(camera, Camera):
-        raise TypeError(
-            f"camera must be a vpf_gym.vision.camera.Camera, got {type(camera).__name__}"
-        )
-    ex = _extractor_cached(
-        camera.width,
-        camera.height,
-        np.ascontiguousarray(camera.homography).tobytes(),
-        check_view_window("extract", "window", window),
-    )
+    ex = _extractor("extract", camera, window)
     return ex(image, lookahead=lookahead, lookahead_step=lookahead_step, method=method)
+
+
+def extract_batch(
+    images: np.ndarray,
+    camera: Camera,
+    *,
+    lookahead: int = 0,
+    lookahead_step: float = 0.05,
+    method: Method = "lsq",
+    window: tuple[float, float] | None = PAPER_VIEW_WINDOW,
+    num_threads: int | None = 1,
+) -> FeatureBatch:
+    """Path features of N images at once: :func:`extract`'s of each, as arrays.
+
+    ``images`` uint8 (N, H, W, 3) RGB or (N, H, W) / (N, H, W, 1) grey; the other
+    options are :func:`extract`'s; ``num_threads`` [-] threads the frames are split
+    over (1: the calling thread, None: one per CPU). Row i of the result equals
+    ``extract(images[i], camera, ...)`` to the last bit, for any ``num_threads``
+    (:meth:`FeatureExtractor.batch`).
+    """
+    ex = _extractor("extract_batch", camera, window)
+    return ex.batch(
+        images,
+        lookahead=lookahead,
+        lookahead_step=lookahead_step,
+        method=method,
+        num_threads=num_threads,
+    )

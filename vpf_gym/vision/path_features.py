@@ -6,7 +6,7 @@ import dataclasses
 
 import numpy as np
 
-__all__ = ["EMPTY1", "EMPTY2", "NAN", "PathFeatures"]
+__all__ = ["EMPTY1", "EMPTY2", "NAN", "FeatureBatch", "PathFeatures"]
 
 NAN = float("nan")
 EMPTY2 = np.zeros((0, 2))  # shared read-only (0, 2) default: no points
@@ -37,3 +37,57 @@ class PathFeatures:
     def as_array(self) -> np.ndarray:
         """float64 [Z, theta_r, curvature] (NaN when not visible)."""
         return np.array([self.Z, self.theta_r, self.curvature])
+
+
+@dataclasses.dataclass(frozen=True)
+class FeatureBatch:
+    """The path as seen in N images (``features.extract_batch``): arrays (N,) of the
+    :class:`PathFeatures` fields, row i being image i's.
+
+    ``Z`` [m], ``theta_r`` [rad], ``curvature`` [1/m] (NaN where not visible),
+    ``visible`` bool, ``confidence`` [0..1]; ``points`` a list of N (K_i, 2) [m] ground
+    point arrays; ``lookahead_s`` (K,) [m] and ``lookahead_curvature`` (N, K) [1/m];
+    ``reasons`` the N messages ("" where visible).
+    """
+
+    Z: np.ndarray
+    theta_r: np.ndarray
+    curvature: np.ndarray
+    visible: np.ndarray
+    confidence: np.ndarray
+    points: list[np.ndarray]
+    lookahead_s: np.ndarray
+    lookahead_curvature: np.ndarray
+    reasons: list[str]
+
+    def __len__(self) -> int:
+        return len(self.Z)
+
+    def __getitem__(self, i: int) -> PathFeatures:
+        """Image i's :class:`PathFeatures` (the same values as ``extract`` gives)."""
+        if not self.visible[i]:
+            return PathFeatures(
+                NAN,
+                NAN,
+                NAN,
+                False,
+                0.0,
+                EMPTY2,
+                self.lookahead_s,
+                self.lookahead_curvature[i],
+                self.reasons[i],
+            )
+        return PathFeatures(
+            float(self.Z[i]),
+            float(self.theta_r[i]),
+            float(self.curvature[i]),
+            True,
+            float(self.confidence[i]),
+            self.points[i],
+            self.lookahead_s,
+            self.lookahead_curvature[i],
+        )
+
+    def as_array(self) -> np.ndarray:
+        """float64 (N, 3) [Z, theta_r, curvature] (NaN where not visible)."""
+        return np.column_stack([self.Z, self.theta_r, self.curvature])

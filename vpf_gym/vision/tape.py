@@ -20,10 +20,36 @@ from vpf_gym.vision import kernels
 from vpf_gym.vision.camera import Camera
 from vpf_gym.vision.row_tables import RowTables
 
-__all__ = ["blurred_gray", "coverage_table", "flat_field", "gray_levels", "tape_runs"]
+__all__ = [
+    "blurred_gray",
+    "checked_image",
+    "coverage_table",
+    "flat_field",
+    "gray_levels",
+    "tape_runs",
+]
 
 _LEVELS = np.arange(256, dtype=np.float32)  # the uint8 grey levels
 _LEVELS.setflags(write=False)
+
+
+def checked_image(image: np.ndarray, cam: Camera) -> tuple[np.ndarray, bool]:
+    """(C-contiguous uint8 (H, W) or (H, W, 3) image, is RGB): ``image`` checked against
+    the camera (uint8, HxW / HxWx1 grey or HxWx3 RGB, the camera's size)."""
+    if not isinstance(image, np.ndarray):
+        raise TypeError(f"image must be a numpy array, got {type(image).__name__}")
+    if image.dtype != np.uint8:
+        raise TypeError(f"image must have dtype uint8, got {image.dtype}")
+    if image.ndim == 3 and image.shape[2] == 1:
+        image = image[:, :, 0]
+    if not (image.ndim == 2 or (image.ndim == 3 and image.shape[2] == 3)):
+        raise ValueError(f"image must be HxW or HxWx1 grey or HxWx3 RGB, got shape {image.shape}")
+    if image.shape[:2] != (cam.height, cam.width):
+        raise ValueError(
+            f"image is {image.shape[0]}x{image.shape[1]} (HxW) but the camera "
+            f"is {cam.height}x{cam.width}; use camera.resized(...)"
+        )
+    return np.ascontiguousarray(image), image.ndim == 3
 
 
 def blurred_gray(image: np.ndarray, cam: Camera) -> np.ndarray:
@@ -32,26 +58,8 @@ def blurred_gray(image: np.ndarray, cam: Camera) -> np.ndarray:
     The same as ``cv2.GaussianBlur(cv2.cvtColor(image, cv2.COLOR_RGB2GRAY), (3, 3), 0)``
     to the last bit, in one compiled pass (:mod:`~vpf_gym.vision.kernels`).
     """
-    if not isinstance(image, np.ndarray):
-        raise TypeError(f"image must be a numpy array, got {type(image).__name__}")
-    if image.dtype != np.uint8:
-        raise TypeError(f"image must have dtype uint8, got {image.dtype}")
-    if image.ndim == 3 and image.shape[2] == 1:
-        image = image[:, :, 0]
-    if image.ndim == 2:
-        gray = image
-    elif image.ndim == 3 and image.shape[2] == 3:
-        gray = None
-    else:
-        raise ValueError(f"image must be HxW or HxWx1 grey or HxWx3 RGB, got shape {image.shape}")
-    if image.shape[:2] != (cam.height, cam.width):
-        raise ValueError(
-            f"image is {image.shape[0]}x{image.shape[1]} (HxW) but the camera "
-            f"is {cam.height}x{cam.width}; use camera.resized(...)"
-        )
-    if gray is None:
-        return kernels.blurred_gray(np.ascontiguousarray(image))
-    return kernels.blurred(np.ascontiguousarray(gray))
+    image, rgb = checked_image(image, cam)
+    return kernels.blurred_gray(image) if rgb else kernels.blurred(image)
 
 
 def flat_field(g: np.ndarray, kernel: np.ndarray) -> np.ndarray:
