@@ -1,0 +1,194 @@
+"""The camera image drawn from the path's geometry (``vision.tape_render``).
+
+Known geometry read back by the vision module, agreement with today's raster warp
+(``envs.ground.Floor``) on the same poses, batches equal to single images for any
+number of threads, the grey image, the mottling, memory and bad input.
+"""
+
+from __future__ import annotations
+
+import math
+
+import cv2
+import numpy as np
+import pytest
+
+from vpf_gym.envs.ground import Floor
+from vpf_gym.paths import circle_path, make_path
+from vpf_gym.vision.camera import Camera
+from vpf_gym.vision.features import extract
+from vpf_gym.vision.tape_render import FLOOR_RGB, SceneBatch, TapeScene, render, render_batch
+
+CAM = Camera.from_config()
+H = CAM.H
+
+
+def _robot_pose_for(z: float, theta: float) -> np.ndarray:
+    """A robot pose whose horizon point sees the world x axis (the tape of
+    :func:`_line_scene`) at offset Z [m] and relative heading theta_r [rad]."""
+    # The path is the x axis heading 0; theta_r = heading - 0; the horizon point
+    # P + H x_R - Z y_R must lie on y = 0.
+    c, s = math.cos(theta), math.sin(theta)
+    y = -(H * s - z * c)
+    return np.array([0.5, y, theta])
+
+
+def _line_scene(**kw) -> TapeScene:
+    xs = np.linspace(-1.0, 3.0, 201)
+    return TapeScene(np.column_stack([xs, np.zeros_like(xs)]), 0.019, **kw)
+
+
+@pytest.mark.parametrize(("z", "theta"), [(0.0, 0.0), (0.03, 0.2), (-0.05, -0.3), (0.08, -0.5)])
+def test_a_straight_tape_is_seen_where_it_is(z, theta):
+    image = render(_line_scene(), _robot_pose_for(z, theta), CAM)
+    f = extract(image, CAM)
+    assert f.visible, f.reason
+    assert f.Z == pytest.approx(z, abs=0.5e-3)
+    assert f.theta_r == pytest.approx(theta, abs=0.005)
+    assert abs(f.curvature) < 0.1
+
+
+def test_a_circle_is_seen_with_its_curvature():
+    path = circle_path(0.5)  # curvature 2 1/m
+    s = 0.4
+    (x, y), psi = path.position(s), float(path.heading(s))
+    # the robot on the path, looking along it: the horizon point is H ahead
+    pose = np.array([x, y, psi])
+    f = extract(render(TapeScene.from_path(path, 0.019), pose, CAM), CAM)
+    assert f.visible, f.reason
+    assert f.curvature == pytest.approx(2.0, abs=0.15)
+
+
+def _agreement(path, poses, width):
+    floor = Floor(path, width, np.random.default_rng(0), texture_std=0.0)
+    # the raster rounds the tape to whole 2 mm texels: draw the width it drew
+    drawn = max(1, round(width / 0.002)) * 0.002
+    scene = TapeScene.from_path(path, drawn, texture_std=0.0)
+    diffs, dz, dth = [], [], []
+    for pose in poses:
+        a = render(scene, pose, CAM)
+        b = floor.camera_image(CAM, tuple(pose))
+        diffs.append(np.abs(a.astype(int) - b.astype(int)).mean())
+        fa, fb = extract(a, CAM), extract(b, CAM)
+        assert fa.visible == fb.visible, (pose, fa.reason, fb.reason)
+        if fa.visible and fb.visible:
+            dz.append(abs(fa.Z - fb.Z))
+            dth.append(abs(fa.theta_r - fb.theta_r))
+    return np.array(diffs), np.array(dz), np.array(dth)
+
+
+def test_agrees_with_the_raster_warp_on_the_paper_path():
+    path = make_path("paper")
+    rng = np.random.default_rng(3)
+    poses = []
+    for s in rng.uniform(0.2, path.length - 0.6, 30):
+        (x, y), psi = path.position(s), float(path.heading(s))
+        dz, dth = rng.uniform(-0.03, 0.03), rng.uniform(-0.25, 0.25)  # well inside the view
+        n = np.array([-math.sin(psi), math.cos(psi)])
+        poses.append(np.array([x + dz * n[0], y + dz * n[1], psi + dth]))
+    diffs, dz, dth = _agreement(path, poses, 0.019)
+    assert diffs.mean() < 3.0  # grey levels, over all pixels (tape edges only differ)
+    assert len(dz) > 20
+    assert np.median(dz) < 0.5e-3 and dz.max() < 2e-3
+    assert np.median(dth) < 0.01
+
+
+@pytest.mark.parametrize("gray", [False, True])
+def test_batches_equal_single_images_for_any_number_of_threads(gray):
+    rng = np.random.default_rng(0)
+    scenes = [
+        TapeScene.from_path(
+            make_path("random", np.random.default_rng(k)), 0.019, texture_std=5.0 * (k % 3), seed=k
+        )
+        for k in range(5)
+    ]
+    poses = []
+    for k in range(11):
+        scene = scenes[k % 5]
+        i = rng.integers(0, len(scene.xy) - 1)
+        (x, y), (x2, y2) = scene.xy[i], scene.xy[i + 1]
+        poses.append([x, y, math.atan2(y2 - y, x2 - x) + rng.uniform(-0.3, 0.3)])
+    poses = np.array(poses)
+    batch = SceneBatch(11, [scenes[k % 5] for k in range(11)])
+    single = np.stack([render(scenes[k % 5], poses[k], CAM, gray=gray) for k in range(11)])
+    for threads in (1, 2, 3):
+        images = render_batch(batch, poses, CAM, gray=gray, num_threads=threads)
+        np.testing.assert_array_equal(images[..., 0] if gray else images, single)
+    out = np.zeros((11, CAM.height, CAM.width, 1 if gray else 3), np.uint8)
+    assert render_batch(batch, poses, CAM, gray=gray, out=out) is out
+    np.testing.assert_array_equal(out[..., 0] if gray else out, single)
+    assert (single < FLOOR_RGB[0] - 60).any()  # some tape in view
+
+
+def test_grey_is_opencvs_grey_of_the_colour_image():
+    scene = _line_scene(texture_std=8.0, seed=5)
+    pose = _robot_pose_for(0.02, 0.1)
+    rgb, grey = render(scene, pose, CAM), render(scene, pose, CAM, gray=True)
+    np.testing.assert_array_equal(grey, cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY))
+
+
+def test_mottling_has_its_strength_is_seeded_and_off_at_zero():
+    far = TapeScene(np.array([[50.0, 50.0], [51.0, 50.0]]), 0.019, texture_std=5.0, seed=1)
+    pose = np.array([0.3, -0.2, 0.7])
+    a = render(far, pose, CAM).astype(float)
+    assert 2.0 < a[:, :, 0].std() < 7.0  # grey levels, near the 5 asked for
+    np.testing.assert_array_equal(a, render(far, pose, CAM))  # the seed fixes it
+    other = TapeScene(far.xy, 0.019, texture_std=5.0, seed=2)
+    assert not np.array_equal(a, render(other, pose, CAM))
+    # no texture: the bare floor colour everywhere off the tape
+    flat = TapeScene(far.xy, 0.019, texture_std=0.0)
+    assert (render(flat, pose, CAM) == np.array(FLOOR_RGB, np.uint8)).all()
+
+
+def test_memory_per_scene_does_not_grow_with_the_floor():
+    path = make_path("random", np.random.default_rng(0))
+    scene = TapeScene.from_path(path, 0.019)
+    assert scene.xy.nbytes < 20_000  # bytes, for a path of several metres
+    batch = SceneBatch(64, [scene] * 64)
+    assert batch.xy.nbytes / 64 < 2e6
+    long = TapeScene.from_path(circle_path(5.0), 0.019)  # 31 m of tape
+    assert long.xy.nbytes < 50_000
+
+
+def test_resampled_centreline_stays_within_a_tenth_of_a_millimetre():
+    path = make_path("random", np.random.default_rng(4))
+    scene = TapeScene.from_path(path, 0.019)
+    a, b = scene.xy[:-1], scene.xy[1:]
+    pts = path.xy
+    # distance of every path sample to the resampled polyline
+    d = np.full(len(pts), np.inf)
+    for p0, p1 in zip(a, b, strict=True):
+        e = p1 - p0
+        t = np.clip(((pts - p0) @ e) / (e @ e), 0, 1)
+        d = np.minimum(d, np.hypot(*(pts - p0 - t[:, None] * e).T))
+    assert d.max() < 1.5e-4
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"xy": np.zeros((1, 2))}, "xy"),
+        ({"line_width": 0.0}, "line_width"),
+        ({"texture_std": -1.0}, "texture_std"),
+        ({"seed": 1.5}, "seed"),
+        ({"floor_rgb": (300, 0, 0)}, "floor_rgb"),
+    ],
+)
+def test_bad_scenes_raise(kwargs, match):
+    args = {"xy": [*np.zeros((3, 2)), [0, 0], [1, 0], [2, 0]], "line_width": 0.019, **kwargs}
+    with pytest.raises(ValueError, match=match):
+        TapeScene(**args)
+
+
+def test_bad_batches_raise():
+    scene = _line_scene()
+    with pytest.raises(ValueError, match="poses"):
+        render_batch([scene], np.zeros((2, 3)), CAM)
+    with pytest.raises(ValueError, match="no scene"):
+        render_batch(SceneBatch(1), np.zeros((1, 3)), CAM)
+    with pytest.raises(ValueError, match="out"):
+        render_batch([scene], np.zeros((1, 3)), CAM, out=np.zeros((1, 96, 128, 3)))
+    with pytest.raises(ValueError, match="num_threads"):
+        render_batch([scene], np.zeros((1, 3)), CAM, num_threads=0)
+    with pytest.raises(ValueError, match="pose"):
+        render(scene, (0.0, math.nan, 0.0), CAM)

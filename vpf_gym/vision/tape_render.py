@@ -1,0 +1,525 @@
+"""Camera images drawn straight from the path's geometry: no floor raster, any floor size.
+
+Today's simulated image is a ``cv2.warpPerspective`` of a top-down floor raster (2 mm
+texels, ~20 MB per random path; ``vpf_gym.envs.ground.Floor``). Here each image is
+drawn directly: for every pixel, the ground point its centre sees (the camera's
+image-to-ground homography composed with the robot's pose), its distance to the tape's
+centreline near the robot, and from those the pixel's shade:
+
+* tape coverage: a linear ramp across the tape's edge, ``(w / 2 - d) / f + 1/2``
+  clipped to [0, 1], for distance d [m] to the centreline, tape width w [m] and edge
+  width f [m] = hypot(the row's ground size of a pixel, ``edge``): the pixel's own
+  footprint (antialiasing) and the raster's anti-aliased edge (``edge``, 2 mm);
+* floor mottling: value noise on a world-fixed lattice of ``CELL`` [m] (16 mm, the
+  raster's noise drawn at 1/8 of 2 mm texels), each lattice value a hash of its integer
+  coordinates and the scene's seed (the sum of four hashed bytes, nearly Gaussian,
+  scaled to ``texture_std`` grey levels), bilinear in between; it is evaluated at the
+  ground points of an image grid every ``GRID`` = 8 pixels and bilinear in the image in
+  between (one ``cv2.resize``; a lattice lookup per pixel cost about the raster warp),
+  so far rows, where 8 pixels span more than a cell, see it smoothed; the tape hides it;
+* shade = floor colour + mottle, blended with the tape colour by the coverage,
+  rounded and saturated to uint8 (grey images: OpenCV's RGB -> grey of that colour).
+
+Only the segments of the centreline near the camera's footprint are visited, and each
+only over the pixels of its bounding box in the image, so an image costs about one pass
+over its pixels. A :class:`TapeScene` holds the centreline resampled to segments whose
+chord error is below 0.1 mm (10-30 mm long): ~10 kB for a 4 m path, whatever the
+floor's area. :func:`render` draws one image, :func:`render_batch` N images (N poses,
+each with its scene) in one compiled loop, split over ``num_threads`` threads; each
+image is computed alone, so row i of a batch equals :func:`render` of it to the bit,
+for any number of threads.
+
+How the env uses it (not wired in yet): at reset, ``TapeScene.from_path(path,
+line_width, texture_std=..., seed=...)`` from the floor recipe (``ground.floor_recipe``:
+width, texture, seed) replaces ``Floor(...)``; per step, ``render(scene, pose, camera)``
+replaces ``floor.camera_image(camera, pose)``, and the vector env keeps a
+:class:`SceneBatch` (``set(i, scene)`` on each sub-env's reset) and calls
+``render_batch(scenes, poses, camera, out=obs, num_threads=k)``. Photometric
+randomization (``perturb_image``) applies to the result as before. What changes in the
+images: the tape is exactly ``line_width`` wide (the raster rounds it to whole 2 mm
+texels: 19 mm is drawn 20 mm) with edges antialiased over each pixel's footprint (the
+warp samples the raster at pixel centres, so far rows alias); the mottling is a
+different random field of the same scale and strength. ``benchmarks/tape_render.py``
+measures the difference: mean absolute pixel difference and the vision estimate's
+errors on both renderers over the same poses.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import math
+from collections.abc import Sequence
+
+import cv2
+import numpy as np
+
+from vpf_gym.compiled import compiled_ieee
+from vpf_gym.vision.camera import Camera
+from vpf_gym.vision.threads import check_num_threads, run_split
+
+__all__ = [
+    "FLOOR_RGB",
+    "TAPE_RGB",
+    "SceneBatch",
+    "TapeScene",
+    "render",
+    "render_batch",
+]
+
+FLOOR_RGB = (206, 200, 188)  # light grey-beige floor (the env's ground.FLOOR_RGB)
+TAPE_RGB = (38, 38, 44)  # black electrical tape (the env's ground.TAPE_RGB)
+FLOOR_TEXTURE_STD = 5.0  # [grey levels] mild mottling (the env's default)
+CELL = 0.016  # [m] mottling lattice: the raster's noise grid (8 texels of 2 mm)
+GRID = 8  # [px] image grid the floor's mottle is evaluated on, bilinear in between
+EDGE = 0.002  # [m] the raster's anti-aliased edge width (one texel)
+CHORD_TOLERANCE = 1e-4  # [m] largest distance of the path from its resampled segments
+MAX_SEGMENT = 0.03  # [m] longest resampled segment
+
+# Scene parameters (per scene row of SceneBatch.params): half width [m], texture std
+# [grey levels], floor RGB, tape RGB, seed (exact in float64 below 2^53).
+_P_HALF, _P_STD, _P_FLOOR, _P_TAPE, _P_SEED = 0, 1, 2, 5, 8
+_N_PARAMS = 9
+
+
+@dataclasses.dataclass(frozen=True)
+class TapeScene:
+    """A tape on a mottled floor, described by its geometry only.
+
+    ``xy`` (K, 2) [m] the tape's centreline in the world frame {W} (an open polyline),
+    ``line_width`` [m] the tape width, ``texture_std`` [grey levels] the mottling's
+    standard deviation (0: a uniform floor), ``seed`` the mottling's random field
+    (an int in [0, 2^32)), ``floor_rgb`` / ``tape_rgb`` the colours [0..255].
+    """
+
+    xy: np.ndarray
+    line_width: float
+    texture_std: float = FLOOR_TEXTURE_STD
+    seed: int = 0
+    floor_rgb: tuple[int, int, int] = FLOOR_RGB
+    tape_rgb: tuple[int, int, int] = TAPE_RGB
+
+    def __post_init__(self) -> None:
+        xy = np.ascontiguousarray(self.xy, dtype=np.float64)
+        if xy.ndim != 2 or xy.shape[1] != 2 or len(xy) < 2 or not np.all(np.isfinite(xy)):
+            raise ValueError(f"TapeScene.xy must be finite (K >= 2, 2) [m], got {xy.shape}")
+        xy.setflags(write=False)
+        object.__setattr__(self, "xy", xy)
+        if not (isinstance(self.line_width, (int, float)) and 0 < self.line_width < 1):
+            raise ValueError(f"TapeScene.line_width must be in (0, 1) m, got {self.line_width!r}")
+        if not (isinstance(self.texture_std, (int, float)) and 0 <= self.texture_std <= 100):
+            raise ValueError(
+                f"TapeScene.texture_std must be in [0, 100] grey levels, got {self.texture_std!r}"
+            )
+        if isinstance(self.seed, bool) or not isinstance(self.seed, (int, np.integer)):
+            raise ValueError(f"TapeScene.seed must be an int, got {self.seed!r}")
+        object.__setattr__(self, "seed", int(self.seed) % (1 << 32))
+        for name in ("floor_rgb", "tape_rgb"):
+            rgb = tuple(getattr(self, name))
+            if len(rgb) != 3 or not all(
+                isinstance(c, (int, np.integer)) and 0 <= c <= 255 for c in rgb
+            ):
+                raise ValueError(f"TapeScene.{name} must be three ints in [0, 255], got {rgb!r}")
+            object.__setattr__(self, name, tuple(int(c) for c in rgb))
+        packed = np.array(
+            [0.5 * self.line_width, self.texture_std, *self.floor_rgb, *self.tape_rgb, self.seed],
+            dtype=np.float64,
+        )
+        packed.setflags(write=False)
+        object.__setattr__(self, "_packed", packed)
+
+    @classmethod
+    def from_path(
+        cls,
+        path: object,
+        line_width: float,
+        *,
+        texture_std: float = FLOOR_TEXTURE_STD,
+        seed: int = 0,
+        floor_rgb: tuple[int, int, int] = FLOOR_RGB,
+        tape_rgb: tuple[int, int, int] = TAPE_RGB,
+    ) -> TapeScene:
+        """The scene of a :class:`vpf_gym.paths.Path` (its ``xy`` and ``kappa``): the
+        samples kept every ``step`` [m] of arc, the longest chord whose sagitta at the
+        path's largest curvature is below ``CHORD_TOLERANCE`` (at most ``MAX_SEGMENT``),
+        plus the last sample."""
+        xy = np.asarray(path.xy, dtype=np.float64)  # type: ignore[attr-defined]
+        kappa = float(np.max(np.abs(path.kappa))) if len(path.kappa) else 0.0  # type: ignore[attr-defined]
+        s = np.asarray(path.s, dtype=np.float64)  # type: ignore[attr-defined]
+        step = (
+            MAX_SEGMENT if kappa <= 0 else min(MAX_SEGMENT, math.sqrt(8 * CHORD_TOLERANCE / kappa))
+        )
+        spacing = float(s[-1] - s[0]) / max(len(s) - 1, 1)
+        k = max(1, int(step / spacing)) if spacing > 0 else 1
+        idx = np.arange(0, len(xy), k)
+        if idx[-1] != len(xy) - 1:
+            idx = np.append(idx, len(xy) - 1)
+        return cls(xy[idx], float(line_width), texture_std, seed, floor_rgb, tape_rgb)
+
+    def params(self) -> np.ndarray:
+        """The scene's numbers for the compiled renderer (``_N_PARAMS`` floats, read-only)."""
+        return self._packed  # type: ignore[attr-defined, no-any-return]
+
+
+class SceneBatch:
+    """N scenes in packed arrays, for :func:`render_batch` (one slot per sub-env).
+
+    ``set(i, scene)`` when sub-env i gets a new path; the vertex array grows to the
+    longest path seen. Memory: 16 bytes per resampled vertex and slot (~10 kB per slot
+    for 4 m paths).
+    """
+
+    def __init__(self, num: int, scenes: Sequence[TapeScene] | None = None) -> None:
+        if isinstance(num, bool) or not isinstance(num, int) or num < 0:
+            raise ValueError(f"SceneBatch.num must be an int >= 0, got {num!r}")
+        self.num = num
+        self.xy = np.zeros((num, 2, 2))
+        self.count = np.zeros(num, np.int64)  # vertices per slot; 0: no scene yet
+        self.params = np.zeros((num, _N_PARAMS))
+        for i, scene in enumerate(scenes or ()):
+            self.set(i, scene)
+
+    def set(self, i: int, scene: TapeScene) -> None:
+        """Put ``scene`` in slot ``i``."""
+        if not isinstance(scene, TapeScene):
+            raise TypeError(f"scene must be a TapeScene, got {type(scene).__name__}")
+        k = len(scene.xy)
+        if k > self.xy.shape[1]:
+            grown = np.zeros((self.num, max(k, 2 * self.xy.shape[1]), 2))
+            grown[:, : self.xy.shape[1]] = self.xy
+            self.xy = grown
+        self.xy[i, :k] = scene.xy
+        self.count[i] = k
+        self.params[i] = scene.params()
+
+
+# ----------------------------------------------------------------- compiled drawing
+@compiled_ieee
+def _hash_noise(ix: int, iy: int, seed: int) -> float:
+    """A nearly Gaussian number (mean 0, sd 1) from integer lattice coordinates: the
+    sum of the four bytes of a 32-bit hash (murmur3's finaliser), centred and scaled."""
+    mask = 0xFFFFFFFF
+    h = ((ix & mask) * 0x9E3779B1 + (iy & mask) * 0x85EBCA77 + seed) & mask
+    h ^= h >> 16
+    h = (h * 0x85EBCA6B) & mask
+    h ^= h >> 13
+    h = (h * 0xC2B2AE35) & mask
+    h ^= h >> 16
+    total = (h & 255) + ((h >> 8) & 255) + ((h >> 16) & 255) + (h >> 24)
+    # four uniform bytes: mean 510, variance 4 (256^2 - 1) / 12
+    return (total - 510.0) * (1.0 / 147.7995940256)
+
+
+@compiled_ieee
+def _homographies(pose, to_ground, to_image):
+    """(image -> {W}, {W} -> image) for a robot at ``pose`` (x, y, heading)."""
+    c, s = math.cos(pose[2]), math.sin(pose[2])
+    px, py = pose[0], pose[1]
+    m = np.empty((3, 3))  # (robot -> world) @ to_ground
+    for j in range(3):
+        gx, gy, gw = to_ground[0, j], to_ground[1, j], to_ground[2, j]
+        m[0, j] = c * gx - s * gy + px * gw
+        m[1, j] = s * gx + c * gy + py * gw
+        m[2, j] = gw
+    q = np.empty((3, 3))  # to_image @ (world -> robot)
+    for i in range(3):
+        a0, a1, a2 = to_image[i, 0], to_image[i, 1], to_image[i, 2]
+        q[i, 0] = a0 * c + a1 * -s
+        q[i, 1] = a0 * s + a1 * c
+        q[i, 2] = a0 * (-c * px - s * py) + a1 * (s * px - c * py) + a2
+    return m, q
+
+
+@compiled_ieee
+def _mottle_at(x: float, y: float, seed: int) -> float:
+    """Value noise (sd about 1) at the ground point (x, y) [m]: the hashed lattice of
+    ``CELL``, bilinear in between."""
+    gx, gy = x * (1.0 / CELL), y * (1.0 / CELL)
+    ix, iy = math.floor(gx), math.floor(gy)
+    fx, fy = gx - ix, gy - iy
+    n00, n10 = _hash_noise(ix, iy, seed), _hash_noise(ix + 1, iy, seed)
+    n01, n11 = _hash_noise(ix, iy + 1, seed), _hash_noise(ix + 1, iy + 1, seed)
+    top = n00 + fx * (n10 - n00)
+    bot = n01 + fx * (n11 - n01)
+    return top + fy * (bot - top)
+
+
+@compiled_ieee
+def _floor_nodes(params, pose, to_ground, to_image, out) -> None:
+    """The floor's colour + mottle on the grid of ``out`` (gh, gw, 3) uint8, the grid
+    whose ``cv2.resize`` to the image puts node (i, j) at pixel
+    ((i + 1/2) GRID - 1/2, (j + 1/2) GRID - 1/2): the mottle at that pixel's ground point."""
+    m, _ = _homographies(pose, to_ground, to_image)
+    std, seed = params[_P_STD], np.int64(params[_P_SEED])
+    for j in range(out.shape[0]):
+        v = (j + 0.5) * GRID - 0.5
+        for i in range(out.shape[1]):
+            u = (i + 0.5) * GRID - 0.5
+            d = 1.0 / (m[2, 0] * u + m[2, 1] * v + m[2, 2])
+            x = (m[0, 0] * u + m[0, 1] * v + m[0, 2]) * d
+            y = (m[1, 0] * u + m[1, 1] * v + m[1, 2]) * d
+            mottle = std * _mottle_at(x, y, seed)
+            for k in range(3):
+                out[j, i, k] = np.uint8(min(max(params[_P_FLOOR + k] + mottle, 0.0), 255.0) + 0.5)
+
+
+@compiled_ieee
+def _fill(params, out) -> None:
+    """``out`` (H, W, 3) uint8 set to the floor colour (NumPy's broadcast of the three
+    float64 colours costs ~50x more)."""
+    flat = out.reshape(out.size)
+    r, g, b = (
+        np.uint8(params[_P_FLOOR]),
+        np.uint8(params[_P_FLOOR + 1]),
+        np.uint8(params[_P_FLOOR + 2]),
+    )
+    for i in range(out.size // 3):
+        flat[3 * i], flat[3 * i + 1], flat[3 * i + 2] = r, g, b
+
+
+@compiled_ieee
+def _draw_tape(xy, count, params, pose, to_ground, to_image, edge_width, f_max, out, gray):
+    """Blend the tape into ``out`` (H, W, 3) holding the floor: over the segments of the
+    centreline near the view, each over the pixels of its bounding box in the image."""
+    h, w = out.shape[0], out.shape[1]
+    half = params[_P_HALF]
+    m, q = _homographies(pose, to_ground, to_image)
+    # [m] beyond it the floor is bare: coverage is 0 past w / 2 + f / 2 (1 um spare)
+    reach = half + 0.5 * f_max + 1e-6
+    # the footprint's bounding box, for culling segments
+    x_lo = y_lo = np.inf
+    x_hi = y_hi = -np.inf
+    for cu, cv in ((-0.5, -0.5), (w - 0.5, -0.5), (-0.5, h - 0.5), (w - 0.5, h - 0.5)):
+        d = 1.0 / (m[2, 0] * cu + m[2, 1] * cv + m[2, 2])
+        x = (m[0, 0] * cu + m[0, 1] * cv + m[0, 2]) * d
+        y = (m[1, 0] * cu + m[1, 1] * cv + m[1, 2]) * d
+        x_lo, x_hi = min(x_lo, x), max(x_hi, x)
+        y_lo, y_hi = min(y_lo, y), max(y_hi, y)
+    far2 = reach * reach
+    dist2 = np.full(h * w, far2)
+    row_lo = np.full(h, w)  # per row, the first and last pixel a segment visited
+    row_hi = np.full(h, -1)
+    pu = np.empty(4)
+    pv = np.empty(4)
+    for k in range(count - 1):
+        ax, ay, bx, by = xy[k, 0], xy[k, 1], xy[k + 1, 0], xy[k + 1, 1]
+        if (
+            max(ax, bx) < x_lo - reach
+            or min(ax, bx) > x_hi + reach
+            or max(ay, by) < y_lo - reach
+            or min(ay, by) > y_hi + reach
+        ):
+            continue
+        ex, ey = bx - ax, by - ay
+        length2 = ex * ex + ey * ey
+        inv_len2 = 1.0 / length2 if length2 > 0 else 0.0
+        # The segment's rectangle widened by reach (it holds every ground point within
+        # reach), corners in cyclic order, through the homography: a convex
+        # quadrilateral in the image, visited row by row.
+        norm = math.sqrt(length2) if length2 > 0 else 1.0
+        tx, ty = ex / norm * reach, ey / norm * reach
+        behind = False
+        n = 0
+        for cx, cy in (
+            (ax - tx - ty, ay - ty + tx),
+            (ax - tx + ty, ay - ty - tx),
+            (bx + tx + ty, by + ty - tx),
+            (bx + tx - ty, by + ty + tx),
+        ):
+            dw = q[2, 0] * cx + q[2, 1] * cy + q[2, 2]
+            if dw <= 1e-9:
+                behind = True
+            else:
+                pu[n] = (q[0, 0] * cx + q[0, 1] * cy + q[0, 2]) / dw
+                pv[n] = (q[1, 0] * cx + q[1, 1] * cy + q[1, 2]) / dw
+            n += 1
+        if behind:  # beyond the vanishing line (never for a floor view): whole rows
+            v0, v1 = 0, h - 1
+        else:
+            v0 = max(math.ceil(pv.min()), 0)
+            v1 = min(math.floor(pv.max()), h - 1)
+        for v in range(v0, v1 + 1):
+            if behind:
+                u0, u1 = 0, w - 1
+            else:
+                lo, hi = np.inf, -np.inf
+                for e in range(4):
+                    f = (e + 1) % 4
+                    if (pv[e] - v) * (pv[f] - v) <= 0 and pv[e] != pv[f]:
+                        uc = pu[e] + (v - pv[e]) * (pu[f] - pu[e]) / (pv[f] - pv[e])
+                        lo, hi = min(lo, uc), max(hi, uc)
+                if hi < lo:
+                    continue
+                u0 = max(math.ceil(lo), 0)
+                u1 = min(math.floor(hi), w - 1)
+                if u1 < u0:
+                    continue
+            row_lo[v], row_hi[v] = min(row_lo[v], u0), max(row_hi[v], u1)
+            bx_, by_, bd = m[0, 1] * v + m[0, 2], m[1, 1] * v + m[1, 2], m[2, 1] * v + m[2, 2]
+            for u in range(u0, u1 + 1):
+                dd = 1.0 / (m[2, 0] * u + bd)
+                dx = (m[0, 0] * u + bx_) * dd - ax
+                dy = (m[1, 0] * u + by_) * dd - ay
+                t = min(max((dx * ex + dy * ey) * inv_len2, 0.0), 1.0)
+                rx, ry = dx - t * ex, dy - t * ey
+                d2 = rx * rx + ry * ry
+                i = v * w + u
+                if d2 < dist2[i]:
+                    dist2[i] = d2
+    tape = (params[_P_TAPE], params[_P_TAPE + 1], params[_P_TAPE + 2])
+    flat = out.reshape(h * w * 3)
+    for v in range(h):
+        inv_f = 1.0 / edge_width[v]
+        for u in range(row_lo[v], row_hi[v] + 1):
+            i = v * w + u
+            if dist2[i] >= far2:
+                continue
+            cov = min(max((half - math.sqrt(dist2[i])) * inv_f + 0.5, 0.0), 1.0)
+            for k in range(3):
+                f = np.float64(flat[3 * i + k])
+                flat[3 * i + k] = np.uint8(f + (tape[k] - f) * cov + 0.5)
+    if gray:
+        for i in range(h * w):
+            # OpenCV's RGB -> grey in 15-bit fixed point (kernels.blurred_gray's)
+            flat[3 * i] = np.uint8(
+                (
+                    np.int64(flat[3 * i]) * 9798
+                    + np.int64(flat[3 * i + 1]) * 19235
+                    + np.int64(flat[3 * i + 2]) * 3735
+                    + 16384
+                )
+                >> 15
+            )
+
+
+def _render_one(
+    xy: np.ndarray,
+    count: int,
+    params: np.ndarray,
+    pose: np.ndarray,
+    tables: tuple[np.ndarray, np.ndarray, np.ndarray, float],
+    out: np.ndarray,
+    gray: bool,
+) -> None:
+    """One image into ``out`` (H, W, 3) uint8 (the grey image in channel 0 with
+    ``gray``): the floor (uniform, or its grid of colours bilinear through one
+    ``cv2.resize``: OpenCV's SIMD loop costs less than half of a compiled per-pixel
+    one here), then the tape blended in (compiled)."""
+    to_ground, to_image, ramp, f_max = tables
+    h, w = out.shape[0], out.shape[1]
+    if params[_P_STD] > 0:
+        nodes = np.empty((-(-h // GRID), -(-w // GRID), 3), np.uint8)
+        _floor_nodes(params, pose, to_ground, to_image, nodes)
+        cv2.resize(nodes, (w, h), dst=out, interpolation=cv2.INTER_LINEAR)
+    else:
+        _fill(params, out)
+    _draw_tape(xy, count, params, pose, to_ground, to_image, ramp, f_max, out, gray)
+
+
+@functools.lru_cache(maxsize=16)
+def _tables_cached(
+    width: int, height: int, g_bytes: bytes, edge: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+    g = np.frombuffer(g_bytes, dtype=np.float64).reshape(3, 3)
+    camera = Camera(width, height, g.copy())
+    v = np.arange(height, dtype=np.float64)
+    uc = (width - 1) / 2.0
+    left = camera.image_to_ground(np.column_stack([np.full(height, uc - 0.5), v]))
+    right = camera.image_to_ground(np.column_stack([np.full(height, uc + 0.5), v]))
+    ramp = np.hypot(np.hypot(*(left - right).T), edge)
+    arrays = (np.ascontiguousarray(camera.inverse), np.ascontiguousarray(camera.homography), ramp)
+    for arr in arrays:
+        arr.setflags(write=False)
+    # [m] beyond this ground distance from the centreline a pixel is bare floor
+    # (coverage 0 past w / 2 + f / 2; the half width is added per scene)
+    return (*arrays, float(ramp.max()))
+
+
+def _camera_tables(
+    camera: Camera, edge: object
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+    """(image -> {R}, {R} -> image, (H,) [m] coverage ramp f per row: hypot(ground
+    width of a pixel on the row, ``edge``), the largest f [m]), cached per camera and
+    edge."""
+    if not isinstance(camera, Camera):
+        raise TypeError(
+            f"camera must be a vpf_gym.vision.camera.Camera, got {type(camera).__name__}"
+        )
+    if isinstance(edge, bool) or not (isinstance(edge, (int, float)) and 0 < edge < 0.1):
+        raise ValueError(f"edge must be in (0, 0.1) m, got {edge!r}")
+    return _tables_cached(
+        camera.width, camera.height, np.ascontiguousarray(camera.homography).tobytes(), float(edge)
+    )
+
+
+def render_batch(
+    scenes: SceneBatch | Sequence[TapeScene],
+    poses: np.ndarray,
+    camera: Camera,
+    *,
+    gray: bool = False,
+    out: np.ndarray | None = None,
+    num_threads: int | None = 1,
+    edge: float = EDGE,
+) -> np.ndarray:
+    """Camera images of N robots, robot i at ``poses[i]`` (x [m], y [m], heading [rad]
+    in {W}) over scene i: uint8 (N, H, W, 3) RGB, or (N, H, W, 1) grey with ``gray``.
+
+    ``scenes`` a :class:`SceneBatch` (one slot per robot, kept across calls) or a
+    sequence of N :class:`TapeScene`; ``out`` an array to draw into (the vector env's
+    observation batch), else a new one; ``num_threads`` [-] threads the images are
+    split over (1: the calling thread, None: one per CPU), the result the same for
+    any; ``edge`` [m] the anti-aliased edge width added to each pixel's footprint.
+    """
+    batch = scenes if isinstance(scenes, SceneBatch) else SceneBatch(len(scenes), scenes)
+    poses = np.ascontiguousarray(poses, dtype=np.float64)
+    if poses.ndim != 2 or poses.shape[1] != 3 or len(poses) != batch.num:
+        raise ValueError(f"poses must be ({batch.num}, 3) [m, m, rad], got {poses.shape}")
+    if not np.all(np.isfinite(poses)):
+        raise ValueError("poses must be finite")
+    if np.any(batch.count < 2):
+        raise ValueError(f"scene slots {np.nonzero(batch.count < 2)[0].tolist()} have no scene")
+    threads = check_num_threads("render_batch", num_threads)
+    tables = _camera_tables(camera, edge)
+    shape = (batch.num, camera.height, camera.width, 1 if gray else 3)
+    if out is None:
+        out = np.empty(shape, np.uint8)
+    elif out.shape != shape or out.dtype != np.uint8 or not out.flags.c_contiguous:
+        raise ValueError(f"out must be a C-contiguous uint8 array of shape {shape}")
+
+    def chunk(part: slice) -> None:
+        # grey: drawn in RGB on a scratch image, channel 0 (the grey) copied out
+        scratch = np.empty((camera.height, camera.width, 3), np.uint8) if gray else None
+        for n in range(part.start, part.stop):
+            image = out[n] if scratch is None else scratch
+            _render_one(
+                batch.xy[n], int(batch.count[n]), batch.params[n], poses[n], tables, image, gray
+            )
+            if scratch is not None:
+                out[n, :, :, 0] = scratch[:, :, 0]
+
+    run_split(chunk, batch.num, threads)
+    return out
+
+
+def render(
+    scene: TapeScene,
+    pose: tuple[float, float, float] | np.ndarray,
+    camera: Camera,
+    *,
+    gray: bool = False,
+    edge: float = EDGE,
+) -> np.ndarray:
+    """The camera image of a robot at ``pose`` (x [m], y [m], heading [rad] in {W})
+    over ``scene``: uint8 (H, W, 3) RGB, or (H, W) grey with ``gray`` (the env's
+    ``Floor.camera_image`` shapes); row 0 of :func:`render_batch` of it."""
+    if not isinstance(scene, TapeScene):
+        raise TypeError(f"scene must be a TapeScene, got {type(scene).__name__}")
+    p = np.asarray(pose, dtype=np.float64)
+    if p.shape != (3,) or not math.isfinite(p[0] + p[1] + p[2]):
+        raise ValueError(f"pose must be finite (x, y, heading) [m, m, rad], got {pose!r}")
+    image = np.empty((camera.height, camera.width, 3), np.uint8)
+    _render_one(
+        scene.xy, len(scene.xy), scene.params(), p, _camera_tables(camera, edge), image, gray
+    )
+    return image[:, :, 0].copy() if gray else image
