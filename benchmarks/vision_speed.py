@@ -77,7 +77,9 @@ def _median_us(fn, items, repeats: int) -> float:
 
 
 def _best_batch_us(fn, n_items: int, repeats: int) -> float:
-    """[us] per item: the fastest of ``repeats`` calls of fn() on n_items items."""
+    """[us] per item: the fastest of ``repeats`` calls of fn() on n_items items (after
+    one call untimed: a first call may compile for its argument types)."""
+    fn()
     best = np.inf
     for _ in range(repeats):
         t0 = time.perf_counter()

@@ -401,17 +401,33 @@ def _extractor_cached(
     return FeatureExtractor(Camera(width, height, g.copy()), view_window=view_window)
 
 
+# The extractors last used, by camera object and window tuple: an env calls with the
+# same camera every frame, and the key above (the homography's bytes) costs ~5 us.
+# The entry holds the camera, so its id is not reused while the entry lives.
+_RECENT: dict[tuple[int, tuple[float, float] | None], tuple[Camera, FeatureExtractor]] = {}
+
+
 def _extractor(owner: str, camera: Camera, window: object) -> FeatureExtractor:
+    key = (id(camera), window) if window is None or type(window) is tuple else None
+    if key is not None:
+        hit = _RECENT.get(key)  # type: ignore[arg-type]
+        if hit is not None and hit[0] is camera:
+            return hit[1]
     if not isinstance(camera, Camera):
         raise TypeError(
             f"camera must be a vpf_gym.vision.camera.Camera, got {type(camera).__name__}"
         )
-    return _extractor_cached(
+    ex = _extractor_cached(
         camera.width,
         camera.height,
         np.ascontiguousarray(camera.homography).tobytes(),
         check_view_window(owner, "window", window),
     )
+    if key is not None:
+        if len(_RECENT) >= 16:
+            _RECENT.clear()
+        _RECENT[key] = (camera, ex)  # type: ignore[index]
+    return ex
 
 
 def extract(

@@ -38,7 +38,7 @@ __all__ = [
 
 # Luma (ITU-R BT.601) in OpenCV's 15-bit fixed point: the same grey level as
 # cv2.cvtColor(RGB2GRAY) for all 2^24 colours (checked exhaustively).
-_R, _G, _B, _SHIFT = 9798, 19235, 3735, 15
+_R, _G, _B, _SHIFT = np.uint32(9798), np.uint32(19235), np.uint32(3735), 15
 _FLT_EPSILON = 1.1920928955078125e-07
 
 
@@ -85,18 +85,20 @@ def blurred_gray(image: np.ndarray) -> np.ndarray:
     repeating the edge (BORDER_REFLECT_101).
     """
     h, w = image.shape[0], image.shape[1]
+    # Grey of every pixel in one flat loop: indexing the (h, w, 3) image row by row
+    # cost three times as much (per-access index checks that stop vectorisation).
+    flat = image.reshape(h * w * 3)
+    gray = np.empty(h * w, np.uint16)
+    for i in range(h * w):
+        gray[i] = (
+            np.uint32(flat[3 * i]) * _R
+            + np.uint32(flat[3 * i + 1]) * _G
+            + np.uint32(flat[3 * i + 2]) * _B
+            + np.uint32(1 << (_SHIFT - 1))
+        ) >> np.uint32(_SHIFT)
     hs = np.empty((h, w), np.uint16)
-    gy = np.empty(w, np.uint16)
     for y in range(h):
-        row = image[y]
-        for x in range(w):
-            gy[x] = (
-                np.uint32(row[x, 0]) * _R
-                + np.uint32(row[x, 1]) * _G
-                + np.uint32(row[x, 2]) * _B
-                + (1 << (_SHIFT - 1))
-            ) >> _SHIFT
-        _row_sum(gy, hs[y])
+        _row_sum(gray[y * w : (y + 1) * w], hs[y])
     return _blur_rows(hs)
 
 
