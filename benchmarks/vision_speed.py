@@ -107,7 +107,7 @@ def worker(frames: int, repeats: int, batch: int, seed: int) -> dict[str, float]
     out["warp"] = _median_us(lambda p: floor.camera_image(camera, p), poses, repeats)
     try:
         from vpf_gym.vision.features import extract_batch
-        from vpf_gym.vision.tape_render import TapeScene, render_batch
+        from vpf_gym.vision.tape_render import SceneBatch, TapeScene, render, render_batch
     except ImportError:  # the baseline has neither
         return out
     stack = np.stack(images[:batch])
@@ -117,13 +117,10 @@ def worker(frames: int, repeats: int, batch: int, seed: int) -> dict[str, float]
             lambda t=threads: extract_batch(stack, camera, num_threads=t), len(stack), repeats
         )
     scene = TapeScene.from_path(u.path, u.task.line_width)
-    one = np.asarray(poses[:1])
-    render_batch([scene], one, camera)
-    out["render"] = _median_us(
-        lambda p: render_batch([scene], np.asarray([p]), camera), poses, repeats
-    )
+    render(scene, poses[0], camera)
+    out["render"] = _median_us(lambda p: render(scene, p, camera), poses, repeats)
     many = np.asarray(poses[:batch])
-    scenes = [scene] * len(many)
+    scenes = SceneBatch(len(many), [scene] * len(many))  # kept across calls, as an env would
     for threads in (1, 2):
         out[f"render_batch_t{threads}"] = _best_batch_us(
             lambda t=threads: render_batch(scenes, many, camera, num_threads=t),

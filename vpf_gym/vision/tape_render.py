@@ -295,6 +295,7 @@ def _draw_tape(xy, count, params, pose, to_ground, to_image, edge_width, f_max, 
         y = (m[1, 0] * cu + m[1, 1] * cv + m[1, 2]) * d
         x_lo, x_hi = min(x_lo, x), max(x_hi, x)
         y_lo, y_hi = min(y_lo, y), max(y_hi, y)
+    affine = m[2, 0] == 0.0  # rows are ground lines mapped affinely in u (no camera roll)
     far2 = reach * reach
     dist2 = np.full(h * w, far2)
     row_lo = np.full(h, w)  # per row, the first and last pixel a segment visited
@@ -356,8 +357,9 @@ def _draw_tape(xy, count, params, pose, to_ground, to_image, edge_width, f_max, 
                     continue
             row_lo[v], row_hi[v] = min(row_lo[v], u0), max(row_hi[v], u1)
             bx_, by_, bd = m[0, 1] * v + m[0, 2], m[1, 1] * v + m[1, 2], m[2, 1] * v + m[2, 2]
+            row_d = 1.0 / bd  # the denominator when it does not depend on u (no roll)
             for u in range(u0, u1 + 1):
-                dd = 1.0 / (m[2, 0] * u + bd)
+                dd = row_d if affine else 1.0 / (m[2, 0] * u + bd)
                 dx = (m[0, 0] * u + bx_) * dd - ax
                 dy = (m[1, 0] * u + by_) * dd - ay
                 t = min(max((dx * ex + dy * ey) * inv_len2, 0.0), 1.0)
