@@ -13,7 +13,8 @@ noisy P-controller, seeded):
   ``Floor.camera_image(camera, pose)`` (one ``cv2.warpPerspective`` of the floor raster);
 * on side A only (new code): ``extract_batch`` per frame over batches of ``--batch``
   frames with 1 and 2 threads, and ``tape_render`` (``vpf_gym.vision.tape_render``) per
-  image, one at a time and in batches with 1 and 2 threads.
+  image, one at a time (with the env's floor mottling, and without: a uniform floor)
+  and in batches with 1 and 2 threads.
 
 Each number is the best (lowest) of ``--rounds`` worker runs per side, and the ratios
 B / A (speed-ups) are formed from those. Machines are noisy: compare the ratios, which
@@ -119,6 +120,9 @@ def worker(frames: int, repeats: int, batch: int, seed: int) -> dict[str, float]
     scene = TapeScene.from_path(u.path, u.task.line_width)
     render(scene, poses[0], camera)
     out["render"] = _median_us(lambda p: render(scene, p, camera), poses, repeats)
+    plain = TapeScene.from_path(u.path, u.task.line_width, texture_std=0.0)
+    render(plain, poses[0], camera)
+    out["render_plain"] = _median_us(lambda p: render(plain, p, camera), poses, repeats)
     many = np.asarray(poses[:batch])
     scenes = SceneBatch(len(many), [scene] * len(many))  # kept across calls, as an env would
     for threads in (1, 2):
@@ -205,6 +209,7 @@ def main(argv: list[str] | None = None) -> int:
         ("`extract_batch`, per frame, 1 thread", "extract", "extract_batch_t1", ""),
         ("`extract_batch`, per frame, 2 threads", "extract", "extract_batch_t2", ""),
         ("camera image: `tape_render`, one image", "warp", "render", ">= 3x"),
+        ("camera image: `tape_render`, one image, no mottling", "warp", "render_plain", ""),
         ("camera image: `render_batch`, per image, 1 thread", "warp", "render_batch_t1", ""),
         ("camera image: `render_batch`, per image, 2 threads", "warp", "render_batch_t2", ""),
     ]
