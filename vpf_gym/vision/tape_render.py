@@ -20,14 +20,17 @@ centreline near the robot, and from those the pixel's shade:
 * shade = floor colour + mottle, blended with the tape colour by the coverage,
   rounded and saturated to uint8 (grey images: OpenCV's RGB -> grey of that colour).
 
-Only the segments of the centreline near the camera's footprint are visited, and each
-only over the pixels of its bounding box in the image, so an image costs about one pass
-over its pixels. A :class:`TapeScene` holds the centreline resampled to segments whose
-chord error is below 0.1 mm (10-30 mm long): ~10 kB for a 4 m path, whatever the
-floor's area. :func:`render` draws one image, :func:`render_batch` N images (N poses,
-each with its scene) in one compiled loop, split over ``num_threads`` threads; each
-image is computed alone, so row i of a batch equals :func:`render` of it to the bit,
-for any number of threads.
+Only the segments of the centreline near the camera's footprint are visited, each only
+over the pixels inside the image of its rectangle widened by the coverage's reach, and
+the floor is one small compiled grid plus one ``cv2.resize``. A :class:`TapeScene`
+holds the centreline resampled to segments whose chord error is below 0.1 mm (10-30 mm
+long): ~3 kB for a 5 m random path (built in ~0.1 ms), whatever the floor's area.
+:func:`render` draws one image, :func:`render_batch` N images (N poses, each with its
+scene), split over ``num_threads`` threads (the compiled parts and OpenCV release the
+GIL); each image is computed alone by the same calls, so row i of a batch equals
+:func:`render` of it to the bit, for any number of threads. Speed, A/B against the
+raster warp in the same run (``benchmarks/vision_speed.py``): about 1.4x faster with
+the mottling, 2.5x with a uniform floor (``texture_std=0``), on a loaded 2-core machine.
 
 How the env uses it (not wired in yet): at reset, ``TapeScene.from_path(path,
 line_width, texture_std=..., seed=...)`` from the floor recipe (``ground.floor_recipe``:
@@ -88,8 +91,9 @@ class TapeScene:
 
     ``xy`` (K, 2) [m] the tape's centreline in the world frame {W} (an open polyline),
     ``line_width`` [m] the tape width, ``texture_std`` [grey levels] the mottling's
-    standard deviation (0: a uniform floor), ``seed`` the mottling's random field
-    (an int in [0, 2^32)), ``floor_rgb`` / ``tape_rgb`` the colours [0..255].
+    standard deviation (0: a uniform floor), ``seed`` the mottling's random field (any
+    int, e.g. the env's floor recipe seed; kept modulo 2^32), ``floor_rgb`` /
+    ``tape_rgb`` the colours [0..255].
     """
 
     xy: np.ndarray
@@ -165,8 +169,8 @@ class SceneBatch:
     """N scenes in packed arrays, for :func:`render_batch` (one slot per sub-env).
 
     ``set(i, scene)`` when sub-env i gets a new path; the vertex array grows to the
-    longest path seen. Memory: 16 bytes per resampled vertex and slot (~10 kB per slot
-    for 4 m paths).
+    longest path seen. Memory: 16 bytes per resampled vertex and slot (~3 kB per slot
+    for 5 m paths).
     """
 
     def __init__(self, num: int, scenes: Sequence[TapeScene] | None = None) -> None:
