@@ -91,7 +91,7 @@ def _best_batch_us(fn, n_items: int, repeats: int) -> float:
 
 def worker(frames: int, repeats: int, batch: int, seed: int) -> dict[str, float]:
     """The measurements of one side, in this process's ``vpf_gym``."""
-    from vpf_gym.evaluation import make_agent
+    from vpf_gym.experiments.evaluation import make_agent
     from vpf_gym.vision.features import extract
 
     images, poses, env = _frames(frames, seed)
