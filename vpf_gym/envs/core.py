@@ -206,7 +206,7 @@ class TaskCore:
         if running.any():
             self.backend.advance(command[2], switch, running)
             for mine, new in zip(self.command, command, strict=True):
-                mine[..., running] = new[..., running]
+                np.copyto(mine, new, where=running)
             m = self.backend.measure(running)
             period, r, ended, cut = self._period(m, actions, running, command)
             reward[running] += r[running]
@@ -318,26 +318,25 @@ class TaskCore:
             visible = m.fresh & np.array([e.visible for e in self.estimators])
         if command is None:
             command = (np.zeros(n), np.zeros(n), np.zeros((2, n)))
+        # The measurement's and the reward's arrays are new every period: kept as they
+        # are; the core's own state (odometry, command) is copied.
         cols: dict[str, Any] = {
-            "Z": np.array(z, dtype=float),
-            "theta_r": np.array(theta_r, dtype=float),
-            "curvature": np.array(curvature, dtype=float),
-            "s": np.array(s, dtype=float),
+            "Z": z,
+            "theta_r": theta_r,
+            "curvature": curvature,
+            "s": s,
             "progress": s / self.path_length,
-            "path_visible": np.array(visible, dtype=bool),
+            "path_visible": visible,
             "v": self.measured[0].copy(),
             "omega": self.measured[1].copy(),
-            "wheel_speeds": m.wheel_speeds.T.copy(),
-            "is_success": np.array(success, dtype=bool),
-            "v_cmd": np.array(command[0], dtype=float),
-            "omega_cmd": np.array(command[1], dtype=float),
+            "wheel_speeds": m.wheel_speeds.T,
+            "is_success": success,
+            "v_cmd": command[0].copy(),
+            "omega_cmd": command[1].copy(),
             "wheel_refs": command[2].T.copy(),
-            "pose": np.array(m.pose, dtype=float),
+            "pose": m.pose,
             "time": self.steps * self.task.dt,
-            "reward_terms": {
-                name: (np.array(terms[name], dtype=float) if terms else np.zeros(n))
-                for name in REWARD_TERMS
-            },
+            "reward_terms": terms if terms else {name: np.zeros(n) for name in REWARD_TERMS},
         }
         for key, values in m.extra.items():
             cols[key] = np.array(values)

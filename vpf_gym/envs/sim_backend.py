@@ -164,7 +164,7 @@ class SimBackend:
         return Measurement(
             angles=self.robots.measured_angles,
             elapsed=self._elapsed,
-            wheel_speeds=self.robots.wheel_speeds,
+            wheel_speeds=np.array(self.robots.wheel_speeds),  # RobotBatch ticks it in place
             pose=poses,
             truth=truth,
             fresh=self._fresh,
