@@ -79,9 +79,12 @@ static int body_size(uint8_t type)
 {
     switch (type) {
     case BC_HELLO: return 1;
-    case BC_HELLO_REPLY: return 5;
+    case BC_HELLO_REPLY: return 9;
     case BC_SET_REFS: return 6;
     case BC_STOP: return 0;
+    case BC_GET_STATE: return 0;
+    case BC_ESTOP: return 0;
+    case BC_RELEASE: return 0;
     case BC_STATE: return 20;
     default: return -1;
     }
@@ -103,6 +106,8 @@ int bc_message_encode(const bc_message *msg, uint8_t *p)
         b[0] = msg->u.hello_reply.version;
         put16(b + 1, msg->u.hello_reply.control_rate);
         put16(b + 3, msg->u.hello_reply.counts_per_rev);
+        put16(b + 5, msg->u.hello_reply.max_ttl);
+        put16(b + 7, msg->u.hello_reply.accel_limit);
         break;
     case BC_SET_REFS:
         put16(b, (uint16_t)msg->u.set_refs.w1_mrad);
@@ -147,6 +152,8 @@ int bc_message_decode(const uint8_t *p, size_t len, bc_message *msg)
         msg->u.hello_reply.version = b[0];
         msg->u.hello_reply.control_rate = get16(b + 1);
         msg->u.hello_reply.counts_per_rev = get16(b + 3);
+        msg->u.hello_reply.max_ttl = get16(b + 5);
+        msg->u.hello_reply.accel_limit = get16(b + 7);
         break;
     case BC_SET_REFS:
         msg->u.set_refs.w1_mrad = (int16_t)get16(b);
@@ -215,27 +222,50 @@ const char *bc_error_name(int code)
 }
 
 /* ------------------------------------------------------------------ firmware core */
-void bc_core_init(bc_core *core, uint16_t control_rate, uint16_t counts_per_rev,
-                  int16_t limit_mrad)
+void bc_core_init(bc_core *core, const bc_config *config)
 {
+    int32_t step;
     memset(core, 0, sizeof(*core));
-    core->limit_mrad = limit_mrad;
-    core->control_rate = control_rate;
-    core->counts_per_rev = counts_per_rev;
+    core->config = *config;
+    step = config->control_rate ? (int32_t)config->accel_limit * 1000 / config->control_rate : 0;
+    if (config->accel_limit == 0 || step > 32767)
+        step = 32767; /* no slew limit */
+    if (step < 1)
+        step = 1;
+    core->step_mrad = (int16_t)step;
     core->flags = BC_FLAG_STOPPED;
 }
 
+void bc_core_note_watchdog_reset(bc_core *core) { core->flags |= BC_FLAG_REBOOTED; }
+
 static int16_t clip(bc_core *core, int16_t v)
 {
-    if (v > core->limit_mrad) {
+    if (v > core->config.limit_mrad) {
         core->flags |= BC_FLAG_SATURATED;
-        return core->limit_mrad;
+        return core->config.limit_mrad;
     }
-    if (v < -core->limit_mrad) {
+    if (v < -core->config.limit_mrad) {
         core->flags |= BC_FLAG_SATURATED;
-        return (int16_t)-core->limit_mrad;
+        return (int16_t)-core->config.limit_mrad;
     }
     return v;
+}
+
+/* refs and targets to zero at once (STOP, watchdog, e-stop): the motors brake */
+static void halt(bc_core *core)
+{
+    core->ref1_mrad = core->ref2_mrad = 0;
+    core->target1_mrad = core->target2_mrad = 0;
+    core->lease_active = 0;
+    core->flags |= BC_FLAG_STOPPED;
+}
+
+static void update_stopped(bc_core *core)
+{
+    if (core->ref1_mrad || core->ref2_mrad || core->target1_mrad || core->target2_mrad)
+        core->flags &= (uint8_t)~BC_FLAG_STOPPED;
+    else
+        core->flags |= BC_FLAG_STOPPED;
 }
 
 static size_t reply_state(bc_core *core, uint8_t seq, uint32_t now_ms, const bc_measurement *m,
@@ -257,8 +287,9 @@ static size_t reply_state(bc_core *core, uint8_t seq, uint32_t now_ms, const bc_
     /* events are reported once: a watchdog trip survives until a STATE carries it to
        the host (clearing it on the next SET_REFS, before the reply, lost it) */
     core->flags &= (uint8_t)~(BC_FLAG_BAD_FRAME | BC_FLAG_WATCHDOG);
-    n = bc_frame_encode(&r, out);
-    return n > 0 ? (size_t)n : 0;
+    out[0] = 0; /* ends any garbage before the reply at the host's decoder */
+    n = bc_frame_encode(&r, out + 1);
+    return n > 0 ? (size_t)n + 1 : 0;
 }
 
 static size_t handle(bc_core *core, const bc_message *msg, uint32_t now_ms,
@@ -268,32 +299,49 @@ static size_t handle(bc_core *core, const bc_message *msg, uint32_t now_ms,
     int n;
     switch (msg->type) {
     case BC_HELLO:
+        core->flags &= (uint8_t)~BC_FLAG_REBOOTED; /* the host has seen the (re)boot */
         memset(&r, 0, sizeof(r));
         r.type = BC_HELLO_REPLY;
         r.seq = msg->seq;
         r.u.hello_reply.version = BC_PROTOCOL_VERSION;
-        r.u.hello_reply.control_rate = core->control_rate;
-        r.u.hello_reply.counts_per_rev = core->counts_per_rev;
-        n = bc_frame_encode(&r, out);
-        return n > 0 ? (size_t)n : 0;
+        r.u.hello_reply.control_rate = core->config.control_rate;
+        r.u.hello_reply.counts_per_rev = core->config.counts_per_rev;
+        r.u.hello_reply.max_ttl = core->config.max_ttl_ms;
+        r.u.hello_reply.accel_limit = core->config.accel_limit;
+        out[0] = 0;
+        n = bc_frame_encode(&r, out + 1);
+        return n > 0 ? (size_t)n + 1 : 0;
     case BC_SET_REFS:
         core->flags &= (uint8_t)~BC_FLAG_SATURATED;
-        core->ref1_mrad = clip(core, msg->u.set_refs.w1_mrad);
-        core->ref2_mrad = clip(core, msg->u.set_refs.w2_mrad);
+        if (core->estop_latched)
+            return reply_state(core, msg->seq, now_ms, m, out); /* refused: stays stopped */
+        core->target1_mrad = clip(core, msg->u.set_refs.w1_mrad);
+        core->target2_mrad = clip(core, msg->u.set_refs.w2_mrad);
         core->lease_start_ms = now_ms;
-        core->lease_ttl_ms = msg->u.set_refs.ttl;
-        core->lease_active = msg->u.set_refs.ttl > 0;
+        /* the firmware's own bound: a host cannot ask for a longer lease */
+        core->lease_ttl_ms = msg->u.set_refs.ttl < core->config.max_ttl_ms
+                                 ? msg->u.set_refs.ttl
+                                 : core->config.max_ttl_ms;
+        core->lease_active = core->lease_ttl_ms > 0;
         if (!core->lease_active)
-            core->ref1_mrad = core->ref2_mrad = 0; /* a zero lease is no lease */
-        if (core->ref1_mrad || core->ref2_mrad)
-            core->flags &= (uint8_t)~BC_FLAG_STOPPED;
-        else
-            core->flags |= BC_FLAG_STOPPED;
+            halt(core); /* a zero lease is no lease */
+        update_stopped(core);
         return reply_state(core, msg->seq, now_ms, m, out);
     case BC_STOP:
-        core->ref1_mrad = core->ref2_mrad = 0;
-        core->lease_active = 0;
-        core->flags |= BC_FLAG_STOPPED;
+        halt(core);
+        return reply_state(core, msg->seq, now_ms, m, out);
+    case BC_GET_STATE:
+        return reply_state(core, msg->seq, now_ms, m, out);
+    case BC_ESTOP:
+        core->estop_latched = 1;
+        core->flags |= BC_FLAG_ESTOP;
+        halt(core);
+        return reply_state(core, msg->seq, now_ms, m, out);
+    case BC_RELEASE:
+        if (!core->estop_pin) {
+            core->estop_latched = 0;
+            core->flags &= (uint8_t)~BC_FLAG_ESTOP;
+        }
         return reply_state(core, msg->seq, now_ms, m, out);
     default:
         return 0; /* replies sent by a confused host are ignored */
@@ -326,16 +374,42 @@ size_t bc_core_feed(bc_core *core, uint8_t byte, uint32_t now_ms, const bc_measu
     return handle(core, &msg, now_ms, m, out);
 }
 
-int bc_core_tick(bc_core *core, uint32_t now_ms)
+static int16_t slew(int16_t ref, int16_t target, int16_t step)
 {
+    int32_t d = (int32_t)target - ref;
+    if (d > step)
+        d = step;
+    if (d < -step)
+        d = -step;
+    return (int16_t)(ref + d);
+}
+
+int bc_core_tick(bc_core *core, uint32_t now_ms, uint8_t estop_pin)
+{
+    int expired = 0;
+    core->ticked = 1;
+    core->last_tick_ms = now_ms;
+    core->estop_pin = estop_pin ? 1 : 0;
+    if (core->estop_pin && !core->estop_latched) {
+        core->estop_latched = 1;
+        core->flags |= BC_FLAG_ESTOP;
+        halt(core);
+    }
     /* unsigned subtraction is correct across the 2^32 ms wrap of millis() */
     if (core->lease_active && (uint32_t)(now_ms - core->lease_start_ms) > core->lease_ttl_ms) {
-        core->ref1_mrad = core->ref2_mrad = 0;
-        core->lease_active = 0;
-        core->flags |= BC_FLAG_WATCHDOG | BC_FLAG_STOPPED;
-        return 1;
+        halt(core);
+        core->flags |= BC_FLAG_WATCHDOG;
+        expired = 1;
     }
-    return 0;
+    core->ref1_mrad = slew(core->ref1_mrad, core->target1_mrad, core->step_mrad);
+    core->ref2_mrad = slew(core->ref2_mrad, core->target2_mrad, core->step_mrad);
+    update_stopped(core);
+    return expired;
+}
+
+int bc_core_watchdog_ok(const bc_core *core, uint32_t now_ms)
+{
+    return core->ticked && (uint32_t)(now_ms - core->last_tick_ms) <= BC_WDT_TICK_MS;
 }
 
 /* ------------------------------------------------------------------ wheel PID */

@@ -8,7 +8,9 @@
  *   decode HEX           -> TEXT | ERR name          (HEX: a frame without its delimiter)
  *   measure T1 T2 S1 S2  -> OK                      (values the core reports in STATE)
  *   feed MS HEX          -> one "OUT hex" line per reply frame, then END
- *   tick MS              -> REFS ref1 ref2 flags expired
+ *   tick MS [PIN]        -> REFS ref1 ref2 flags expired   (PIN: e-stop input level, 0/1)
+ *   wdt MS               -> WDT 0|1                 (may the sketch feed the watchdog)
+ *   boot_wdt             -> OK                      (booted after a watchdog reset)
  *
  * Build: gcc -std=c99 -Wall -Wextra -O2 bridge_core.c bridge_host.c -o bridge_host
  */
@@ -64,6 +66,8 @@ static int parse_text(const char *text, bc_message *m)
         m->u.hello_reply.version = (uint8_t)field(text, "version");
         m->u.hello_reply.control_rate = (uint16_t)field(text, "control_rate");
         m->u.hello_reply.counts_per_rev = (uint16_t)field(text, "counts_per_rev");
+        m->u.hello_reply.max_ttl = (uint16_t)field(text, "max_ttl");
+        m->u.hello_reply.accel_limit = (uint16_t)field(text, "accel_limit");
     } else if (!strcmp(name, "SET_REFS")) {
         m->type = BC_SET_REFS;
         m->u.set_refs.w1_mrad = (int16_t)field(text, "w1_mrad");
@@ -71,6 +75,12 @@ static int parse_text(const char *text, bc_message *m)
         m->u.set_refs.ttl = (uint16_t)field(text, "ttl");
     } else if (!strcmp(name, "STOP")) {
         m->type = BC_STOP;
+    } else if (!strcmp(name, "GET_STATE")) {
+        m->type = BC_GET_STATE;
+    } else if (!strcmp(name, "ESTOP")) {
+        m->type = BC_ESTOP;
+    } else if (!strcmp(name, "RELEASE")) {
+        m->type = BC_RELEASE;
     } else if (!strcmp(name, "STATE")) {
         m->type = BC_STATE;
         m->u.state.tacho1 = (int32_t)field(text, "tacho1");
@@ -95,9 +105,10 @@ static void print_text(const bc_message *m)
         printf("HELLO seq=%u version=%u", m->seq, m->u.hello.version);
         break;
     case BC_HELLO_REPLY:
-        printf("HELLO_REPLY seq=%u version=%u control_rate=%u counts_per_rev=%u", m->seq,
-               m->u.hello_reply.version, m->u.hello_reply.control_rate,
-               m->u.hello_reply.counts_per_rev);
+        printf("HELLO_REPLY seq=%u version=%u control_rate=%u counts_per_rev=%u max_ttl=%u "
+               "accel_limit=%u", m->seq, m->u.hello_reply.version, m->u.hello_reply.control_rate,
+               m->u.hello_reply.counts_per_rev, m->u.hello_reply.max_ttl,
+               m->u.hello_reply.accel_limit);
         break;
     case BC_SET_REFS:
         printf("SET_REFS seq=%u w1_mrad=%d w2_mrad=%d ttl=%u", m->seq, m->u.set_refs.w1_mrad,
@@ -105,6 +116,15 @@ static void print_text(const bc_message *m)
         break;
     case BC_STOP:
         printf("STOP seq=%u", m->seq);
+        break;
+    case BC_GET_STATE:
+        printf("GET_STATE seq=%u", m->seq);
+        break;
+    case BC_ESTOP:
+        printf("ESTOP seq=%u", m->seq);
+        break;
+    case BC_RELEASE:
+        printf("RELEASE seq=%u", m->seq);
         break;
     case BC_STATE:
         printf("STATE seq=%u tacho1=%ld tacho2=%ld speed1_mrad=%d speed2_mrad=%d flags=%u "
@@ -126,7 +146,9 @@ int main(void)
     bc_measurement meas = {0, 0, 0, 0};
     bc_message msg;
     int n, rc;
-    bc_core_init(&core, 100, 360, 15000);
+    /* the sketch's constants (firmware/bridge_firmware/bridge_firmware.ino) */
+    const bc_config config = {100, 360, 15000, 500, 100};
+    bc_core_init(&core, &config);
     setvbuf(stdout, NULL, _IOLBF, 0);
     while (fgets(line, sizeof(line), stdin)) {
         char *arg = strchr(line, ' ');
@@ -189,8 +211,16 @@ int main(void)
             }
             printf("END\n");
         } else if (!strncmp(line, "tick ", 5)) {
-            rc = bc_core_tick(&core, (uint32_t)strtoul(arg, NULL, 10));
+            char *rest;
+            unsigned long ms = strtoul(arg, &rest, 10);
+            long pin = strtol(rest, NULL, 10);
+            rc = bc_core_tick(&core, (uint32_t)ms, (uint8_t)(pin != 0));
             printf("REFS %d %d %u %d\n", core.ref1_mrad, core.ref2_mrad, core.flags, rc);
+        } else if (!strncmp(line, "wdt ", 4)) {
+            printf("WDT %d\n", bc_core_watchdog_ok(&core, (uint32_t)strtoul(arg, NULL, 10)));
+        } else if (!strncmp(line, "boot_wdt", 8)) {
+            bc_core_note_watchdog_reset(&core);
+            printf("OK\n");
         } else {
             printf("ERR command\n");
         }

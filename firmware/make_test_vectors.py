@@ -42,7 +42,10 @@ def main() -> None:
     msgs: list[bp.Message] = [
         bp.Hello(0),
         bp.Hello(255, 7),
-        bp.HelloReply(1, 1, 100, 360),
+        bp.HelloReply(1, 2, 100, 360, 500, 100),
+        bp.GetState(3),
+        bp.EStop(4),
+        bp.Release(250),
         bp.SetRefs(5, 1500, -1500, 300),
         bp.SetRefs(6, 32767, -32768, 65535),
         bp.SetRefs(0, 0, 0, 0),
@@ -80,7 +83,7 @@ def main() -> None:
     ]
     bad_frames = [{"frame": f.hex(), "error": e} for f, e in bad]
     # a firmware session: each step is a command and the lines the core must print
-    core = BridgeCore(100, 360, 15000)
+    core = BridgeCore()  # the sketch's constants, as bridge_host.c
     meas = Measurement()
     session: list[dict[str, object]] = []
 
@@ -90,11 +93,11 @@ def main() -> None:
             {"cmd": f"feed {ms} {data.hex()}", "out": [f"OUT {o.hex()}" for o in outs] + ["END"]}
         )
 
-    def tick(ms: int) -> None:
-        expired = core.tick(ms)
+    def tick(ms: int, pin: int = 0) -> None:
+        expired = core.tick(ms, bool(pin))
         session.append(
             {
-                "cmd": f"tick {ms}",
+                "cmd": f"tick {ms} {pin}",
                 "out": [f"REFS {core.ref1_mrad} {core.ref2_mrad} {core.flags} {int(expired)}"],
             }
         )
@@ -102,6 +105,13 @@ def main() -> None:
     def measure(t1: int, t2: int, s1: int, s2: int) -> None:
         meas.tacho1, meas.tacho2, meas.speed1_mrad, meas.speed2_mrad = t1, t2, s1, s2
         session.append({"cmd": f"measure {t1} {t2} {s1} {s2}", "out": ["OK"]})
+
+    def wdt(ms: int) -> None:
+        session.append({"cmd": f"wdt {ms}", "out": [f"WDT {int(core.watchdog_ok(ms))}"]})
+
+    def boot_wdt() -> None:
+        core.note_watchdog_reset()
+        session.append({"cmd": "boot_wdt", "out": ["OK"]})
 
     feed(0, bp.encode(bp.Hello(1)))
     tick(5)
@@ -120,6 +130,44 @@ def main() -> None:
     feed(2**32 - 20, bp.encode(bp.SetRefs(7, 500, 500, 40)))  # lease across the ms wrap
     tick(10)
     tick(21)
+    # protocol v2: the firmware's own lease bound, the slew limit, the latched e-stop
+    feed(1000, bp.encode(bp.SetRefs(8, 2500, -2500, 65535)))  # ttl cut to max_ttl (500 ms)
+    for ms in (1010, 1020, 1030, 1040):  # slewed: 1000 mrad/s per tick
+        tick(ms)
+    feed(1050, bp.encode(bp.GetState(9)))  # reads, changes nothing
+    tick(1500)
+    tick(1501)  # the 500 ms lease expired, not the 65.5 s asked for
+    feed(1510, bp.encode(bp.SetRefs(10, 3000, 3000, 300)))
+    tick(1520)
+    feed(1525, bp.encode(bp.EStop(11)))  # latched: refs zero at once
+    feed(1530, bp.encode(bp.SetRefs(12, 3000, 3000, 300)))  # refused
+    tick(1540)
+    feed(1545, bp.encode(bp.Release(13)))
+    feed(1550, bp.encode(bp.SetRefs(14, 800, 800, 300)))  # accepted again
+    tick(1560)
+    tick(1570, 1)  # the e-stop pin: latched at the tick
+    tick(1580, 0)  # pin released: still latched
+    feed(1585, bp.encode(bp.SetRefs(15, 800, 800, 300)))  # refused
+    tick(1590, 1)
+    feed(1595, bp.encode(bp.Release(16)))  # refused while the pin is active
+    tick(1600, 0)
+    feed(1605, bp.encode(bp.Release(17)))
+    feed(1610, bp.encode(bp.SetRefs(18, -5000, 5000, 300)))
+    tick(1620)
+    feed(1625, bp.encode(bp.Stop(19)))  # STOP brakes at once, no slew
+    tick(1630)
+    feed(1640, bp.encode(bp.SetRefs(20, 2000, 2000, 300)))
+    tick(1650)
+    feed(1660, bp.encode(bp.SetRefs(21, 0, 0, 300)))  # zero refs: slewed down
+    tick(1670)
+    tick(1680)
+    wdt(1680)
+    wdt(1730)
+    wdt(1731)  # no tick for more than 50 ms: the hardware watchdog is not fed
+    boot_wdt()
+    feed(1740, bp.encode(bp.GetState(22)))  # FLAG_REBOOTED until a HELLO
+    feed(1750, bp.encode(bp.Hello(23)))
+    feed(1760, bp.encode(bp.GetState(24)))
     vectors = {
         "description": __doc__.splitlines()[0],
         "crc": crc,

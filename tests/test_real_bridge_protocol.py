@@ -122,7 +122,7 @@ def test_decoder_fuzz_never_raises_and_counts() -> None:
 
 
 def test_core_session_python() -> None:
-    core = BridgeCore(100, 360, 15000)
+    core = BridgeCore()  # the sketch's constants, as bridge_host.c
     meas = Measurement()
     for step in VECTORS["core_session"]:
         words = step["cmd"].split()
@@ -130,8 +130,13 @@ def test_core_session_python() -> None:
             outs = core.feed(bytes.fromhex(words[2]), int(words[1]), meas)
             lines = [f"OUT {o.hex()}" for o in outs] + ["END"]
         elif words[0] == "tick":
-            expired = core.tick(int(words[1]))
+            expired = core.tick(int(words[1]), words[2:] == ["1"])
             lines = [f"REFS {core.ref1_mrad} {core.ref2_mrad} {core.flags} {int(expired)}"]
+        elif words[0] == "wdt":
+            lines = [f"WDT {int(core.watchdog_ok(int(words[1])))}"]
+        elif words[0] == "boot_wdt":
+            core.note_watchdog_reset()
+            lines = ["OK"]
         else:
             meas = Measurement(*map(int, words[1:]))
             lines = ["OK"]

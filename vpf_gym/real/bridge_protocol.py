@@ -20,18 +20,26 @@ Wire format of one frame::
 Messages (body layout; units in brackets)::
 
     0x01 HELLO        host->fw  version u8
-    0x81 HELLO_REPLY  fw->host  version u8, control_rate u16 [Hz], counts_per_rev u16
+    0x81 HELLO_REPLY  fw->host  version u8, control_rate u16 [Hz], counts_per_rev u16,
+                                max_ttl u16 [ms], accel_limit u16 [rad/s^2]
     0x02 SET_REFS     host->fw  w1 i16 [mrad/s], w2 i16 [mrad/s], ttl u16 [ms]
     0x03 STOP         host->fw  (empty)
+    0x04 GET_STATE    host->fw  (empty): read the state, change nothing
+    0x05 ESTOP        host->fw  (empty): latch the emergency stop
+    0x06 RELEASE      host->fw  (empty): release it (not while the e-stop pin is active)
     0x83 STATE        fw->host  tacho1 i32 [counts], tacho2 i32 [counts],
                                 speed1 i16 [mrad/s], speed2 i16 [mrad/s], flags u8,
                                 echo_seq u8, time u32 [ms], crc_errors u16
 
 Wheel 1 is the right wheel, wheel 2 the left one (the paper's eqs 2-3 and 42). The
-firmware answers HELLO with HELLO_REPLY and every SET_REFS or STOP with a STATE whose
-``echo_seq`` is the request's seq; if no valid SET_REFS arrives within its ``ttl`` the
-firmware's watchdog zeroes the references and sets ``FLAG_WATCHDOG``, which the next
-STATE (whichever request it answers) reports once.
+firmware answers HELLO with HELLO_REPLY and every other request with a STATE whose
+``echo_seq`` is the request's seq, each reply preceded by a 0x00 so that the host's
+decoder drops any garbage before it; if no valid SET_REFS arrives within its ``ttl``
+(cut to the firmware's ``max_ttl``) the firmware's watchdog zeroes the references and
+sets ``FLAG_WATCHDOG``, which the next STATE (whichever request it answers) reports
+once. The references follow a SET_REFS at most ``accel_limit`` fast; STOP, the lease
+watchdog and the e-stop zero them at once. An e-stop (the pin or ESTOP) is latched:
+SET_REFS are refused (``FLAG_ESTOP``) until a RELEASE.
 """
 
 from __future__ import annotations
@@ -40,15 +48,17 @@ import struct
 from dataclasses import dataclass
 from typing import ClassVar
 
-PROTOCOL_VERSION = 1
+PROTOCOL_VERSION = 2
 MAX_PAYLOAD = 32  # [bytes] longest payload either side accepts
 MAX_FRAME = MAX_PAYLOAD + 2 + 2  # [bytes] COBS-encoded payload + CRC, without the delimiter
 
 # STATE flag bits
 FLAG_WATCHDOG = 0x01  # a SET_REFS lease expired (refs zeroed) since the last STATE
-FLAG_STOPPED = 0x02  # motors are commanded to zero (boot, STOP or watchdog)
+FLAG_STOPPED = 0x02  # refs and targets are zero (boot, STOP, watchdog, e-stop)
 FLAG_SATURATED = 0x04  # a reference was clipped to the firmware's wheel-speed limit
 FLAG_BAD_FRAME = 0x08  # a frame with a bad CRC or layout arrived since the last STATE
+FLAG_ESTOP = 0x10  # the emergency stop is latched (pin or ESTOP), until a RELEASE
+FLAG_REBOOTED = 0x20  # the board booted after a hardware watchdog reset (until a HELLO)
 
 
 class BridgeProtocolError(ValueError):
@@ -161,7 +171,7 @@ def _rad_to_mrad(value: float, name: str) -> int:
 
 @dataclass(frozen=True)
 class Message:
-    """Base of the five message kinds; ``seq`` is a wrapping 8-bit sequence number."""
+    """Base of the eight message kinds; ``seq`` is a wrapping 8-bit sequence number."""
 
     seq: int
     TYPE: ClassVar[int] = 0
@@ -192,15 +202,24 @@ class Hello(Message):
 
 @dataclass(frozen=True)
 class HelloReply(Message):
-    """Firmware identifies itself: protocol version, PID rate [Hz], encoder counts/rev."""
+    """Firmware identifies itself: protocol version, PID rate [Hz], encoder counts/rev,
+    the longest lease it grants [ms] and the slew limit of its references [rad/s^2]."""
 
     version: int = PROTOCOL_VERSION
     control_rate: int = 100  # [Hz]
     counts_per_rev: int = 360  # [counts]
+    max_ttl: int = 500  # [ms]
+    accel_limit: int = 100  # [rad/s^2]
     TYPE: ClassVar[int] = 0x81
     NAME: ClassVar[str] = "HELLO_REPLY"
-    FORMAT: ClassVar[str] = "<BHH"
-    FIELDS: ClassVar[tuple[str, ...]] = ("version", "control_rate", "counts_per_rev")
+    FORMAT: ClassVar[str] = "<BHHHH"
+    FIELDS: ClassVar[tuple[str, ...]] = (
+        "version",
+        "control_rate",
+        "counts_per_rev",
+        "max_ttl",
+        "accel_limit",
+    )
 
 
 @dataclass(frozen=True)
@@ -244,6 +263,33 @@ class Stop(Message):
 
 
 @dataclass(frozen=True)
+class GetState(Message):
+    """Read the firmware's state (answered by a STATE); changes nothing."""
+
+    TYPE: ClassVar[int] = 0x04
+    NAME: ClassVar[str] = "GET_STATE"
+    FORMAT: ClassVar[str] = "<"
+
+
+@dataclass(frozen=True)
+class EStop(Message):
+    """Latch the emergency stop: refs zero, SET_REFS refused until a :class:`Release`."""
+
+    TYPE: ClassVar[int] = 0x05
+    NAME: ClassVar[str] = "ESTOP"
+    FORMAT: ClassVar[str] = "<"
+
+
+@dataclass(frozen=True)
+class Release(Message):
+    """Release a latched emergency stop (refused while the e-stop pin is active)."""
+
+    TYPE: ClassVar[int] = 0x06
+    NAME: ClassVar[str] = "RELEASE"
+    FORMAT: ClassVar[str] = "<"
+
+
+@dataclass(frozen=True)
 class State(Message):
     """Firmware state: tachos [counts], measured speeds [mrad/s], flags, echoed seq."""
 
@@ -281,7 +327,7 @@ class State(Message):
 
 
 MESSAGE_TYPES: dict[int, type[Message]] = {
-    cls.TYPE: cls for cls in (Hello, HelloReply, SetRefs, Stop, State)
+    cls.TYPE: cls for cls in (Hello, HelloReply, SetRefs, Stop, GetState, EStop, Release, State)
 }
 _BY_NAME: dict[str, type[Message]] = {cls.NAME: cls for cls in MESSAGE_TYPES.values()}
 

@@ -12,15 +12,20 @@ from dataclasses import dataclass
 
 from vpf_gym.real.bridge_protocol import (
     FLAG_BAD_FRAME,
+    FLAG_ESTOP,
+    FLAG_REBOOTED,
     FLAG_SATURATED,
     FLAG_STOPPED,
     FLAG_WATCHDOG,
     MAX_FRAME,
     PROTOCOL_VERSION,
     BridgeProtocolError,
+    EStop,
+    GetState,
     Hello,
     HelloReply,
     Message,
+    Release,
     SetRefs,
     State,
     Stop,
@@ -29,6 +34,15 @@ from vpf_gym.real.bridge_protocol import (
 )
 
 _REPORTED_ONCE = FLAG_WATCHDOG | FLAG_BAD_FRAME  # events: cleared once a STATE carried them
+WDT_TICK_MS = 50  # [ms] the sketch feeds the hardware watchdog only if a tick ran this recently
+
+# The sketch's constants (firmware/bridge_firmware/bridge_firmware.ino), checked against
+# RobotConfig by tests/test_real_firmware_constants.py
+CONTROL_RATE = 100  # [Hz]
+COUNTS_PER_REV = 360  # [counts]
+SPEED_LIMIT_MRAD = 15000  # [mrad/s]
+MAX_TTL_MS = 500  # [ms] longest lease the firmware grants
+ACCEL_LIMIT = 100  # [rad/s^2] slew limit of the references
 
 
 @dataclass
@@ -44,28 +58,53 @@ class Measurement:
 class BridgeCore:
     """The firmware's protocol state machine, line for line the C ``bc_core``.
 
-    Used by the simulated firmware (:mod:`vpf_gym.real.testing.bridge_firmware`) and checked against
-    the compiled C core with a shared session in ``firmware/test_vectors.json``.
-    Times are the firmware clock [ms], wrapping at 2^32 like Arduino's ``millis()``.
+    Used by the simulated firmware (:mod:`vpf_gym.real.testing.bridge_firmware`) and
+    checked against the compiled C core with a shared session in
+    ``firmware/test_vectors.json``. Times are the firmware clock [ms], wrapping at 2^32
+    like Arduino's ``millis()``. ``ref1_mrad``/``ref2_mrad`` [mrad/s] are the references
+    the wheel PID gets (slewed at ``accel_limit`` [rad/s^2] per :meth:`tick` towards
+    ``target1_mrad``/``target2_mrad``, the last SET_REFS's); ``max_ttl_ms`` [ms] bounds
+    every lease; an e-stop (pin level at :meth:`tick`, or ESTOP) latches until RELEASE.
     """
 
     def __init__(
-        self, control_rate: int = 100, counts_per_rev: int = 360, limit_mrad: int = 15000
+        self,
+        control_rate: int = CONTROL_RATE,
+        counts_per_rev: int = COUNTS_PER_REV,
+        limit_mrad: int = SPEED_LIMIT_MRAD,
+        max_ttl_ms: int = MAX_TTL_MS,
+        accel_limit: int = ACCEL_LIMIT,
     ) -> None:
         self.control_rate = control_rate
         self.counts_per_rev = counts_per_rev
         self.limit_mrad = limit_mrad
-        self.ref1_mrad = 0  # [mrad/s]
+        self.max_ttl_ms = max_ttl_ms
+        self.accel_limit = accel_limit
+        step = accel_limit * 1000 // control_rate if control_rate else 0
+        if accel_limit == 0 or step > 32767:
+            step = 32767
+        self.step_mrad = max(1, step)  # [mrad/s per tick]
+        self.ref1_mrad = 0  # [mrad/s] applied (slewed)
         self.ref2_mrad = 0  # [mrad/s]
+        self.target1_mrad = 0  # [mrad/s] of the last SET_REFS
+        self.target2_mrad = 0  # [mrad/s]
         self.lease_start_ms = 0
         self.lease_ttl_ms = 0
         self.lease_active = False
+        self.estop_latched = False
+        self.estop_pin = False
+        self.ticked = False
+        self.last_tick_ms = 0
         self.flags = FLAG_STOPPED
         self.crc_errors = 0
         self.set_refs_accepted = 0  # Python-only counter for the simulators' bookkeeping
-        self.stops_accepted = 0  # Python-only, likewise
+        self.stops_accepted = 0  # Python-only, likewise (STOP and ESTOP)
         self._rx = bytearray()
         self._overflow = False
+
+    def note_watchdog_reset(self) -> None:
+        """The board booted after a hardware watchdog reset: FLAG_REBOOTED until a HELLO."""
+        self.flags |= FLAG_REBOOTED
 
     def _clip(self, value: int) -> int:
         if value > self.limit_mrad:
@@ -75,6 +114,18 @@ class BridgeCore:
             self.flags |= FLAG_SATURATED
             return -self.limit_mrad
         return value
+
+    def _halt(self) -> None:
+        self.ref1_mrad = self.ref2_mrad = 0
+        self.target1_mrad = self.target2_mrad = 0
+        self.lease_active = False
+        self.flags |= FLAG_STOPPED
+
+    def _update_stopped(self) -> None:
+        if self.ref1_mrad or self.ref2_mrad or self.target1_mrad or self.target2_mrad:
+            self.flags &= ~FLAG_STOPPED
+        else:
+            self.flags |= FLAG_STOPPED
 
     def _state(self, seq: int, now_ms: int, m: Measurement) -> bytes:
         reply = State(
@@ -91,38 +142,55 @@ class BridgeCore:
         # events are reported once: a watchdog trip must survive until a STATE carries
         # it to the host (clearing it on the next SET_REFS, before the reply, lost it)
         self.flags &= ~_REPORTED_ONCE
-        return encode(reply)
+        return b"\x00" + encode(reply)  # the leading 0x00 ends garbage before the reply
 
     def _handle(self, msg: Message, now_ms: int, m: Measurement) -> bytes:
         if isinstance(msg, Hello):
-            return encode(
-                HelloReply(msg.seq, PROTOCOL_VERSION, self.control_rate, self.counts_per_rev)
+            self.flags &= ~FLAG_REBOOTED
+            hello = HelloReply(
+                msg.seq,
+                PROTOCOL_VERSION,
+                self.control_rate,
+                self.counts_per_rev,
+                self.max_ttl_ms,
+                self.accel_limit,
             )
+            return b"\x00" + encode(hello)
         if isinstance(msg, SetRefs):
-            self.set_refs_accepted += 1
             self.flags &= ~FLAG_SATURATED
-            self.ref1_mrad = self._clip(msg.w1_mrad)
-            self.ref2_mrad = self._clip(msg.w2_mrad)
+            if self.estop_latched:
+                return self._state(msg.seq, now_ms, m)  # refused: stays stopped
+            self.set_refs_accepted += 1
+            self.target1_mrad = self._clip(msg.w1_mrad)
+            self.target2_mrad = self._clip(msg.w2_mrad)
             self.lease_start_ms = now_ms & 0xFFFFFFFF
-            self.lease_ttl_ms = msg.ttl
-            self.lease_active = msg.ttl > 0
+            self.lease_ttl_ms = min(msg.ttl, self.max_ttl_ms)
+            self.lease_active = self.lease_ttl_ms > 0
             if not self.lease_active:
-                self.ref1_mrad = self.ref2_mrad = 0
-            if self.ref1_mrad or self.ref2_mrad:
-                self.flags &= ~FLAG_STOPPED
-            else:
-                self.flags |= FLAG_STOPPED
+                self._halt()
+            self._update_stopped()
             return self._state(msg.seq, now_ms, m)
         if isinstance(msg, Stop):
             self.stops_accepted += 1
-            self.ref1_mrad = self.ref2_mrad = 0
-            self.lease_active = False
-            self.flags |= FLAG_STOPPED
+            self._halt()
+            return self._state(msg.seq, now_ms, m)
+        if isinstance(msg, GetState):
+            return self._state(msg.seq, now_ms, m)
+        if isinstance(msg, EStop):
+            self.stops_accepted += 1
+            self.estop_latched = True
+            self.flags |= FLAG_ESTOP
+            self._halt()
+            return self._state(msg.seq, now_ms, m)
+        if isinstance(msg, Release):
+            if not self.estop_pin:
+                self.estop_latched = False
+                self.flags &= ~FLAG_ESTOP
             return self._state(msg.seq, now_ms, m)
         return b""
 
     def feed(self, data: bytes, now_ms: int, m: Measurement) -> list[bytes]:
-        """Feed received bytes; return the reply frames (delimiters included)."""
+        """Feed received bytes; return the replies (leading and trailing 0x00 included)."""
         out = []
         for byte in data:
             if byte:
@@ -150,11 +218,32 @@ class BridgeCore:
                 out.append(reply)
         return out
 
-    def tick(self, now_ms: int) -> bool:
-        """Watchdog; True on the call that expired the lease (refs are then zero)."""
+    def tick(self, now_ms: int, estop_pin: bool = False) -> bool:
+        """Control tick: e-stop pin level, lease watchdog, slew of the references.
+
+        True on the call that expired the lease (the refs are then zero).
+        """
+        expired = False
+        now_ms &= 0xFFFFFFFF
+        self.ticked, self.last_tick_ms = True, now_ms
+        self.estop_pin = bool(estop_pin)
+        if self.estop_pin and not self.estop_latched:
+            self.estop_latched = True
+            self.flags |= FLAG_ESTOP
+            self._halt()
         if self.lease_active and ((now_ms - self.lease_start_ms) & 0xFFFFFFFF) > self.lease_ttl_ms:
-            self.ref1_mrad = self.ref2_mrad = 0
-            self.lease_active = False
-            self.flags |= FLAG_WATCHDOG | FLAG_STOPPED
-            return True
-        return False
+            self._halt()
+            self.flags |= FLAG_WATCHDOG
+            expired = True
+        self.ref1_mrad = _slew(self.ref1_mrad, self.target1_mrad, self.step_mrad)
+        self.ref2_mrad = _slew(self.ref2_mrad, self.target2_mrad, self.step_mrad)
+        self._update_stopped()
+        return expired
+
+    def watchdog_ok(self, now_ms: int) -> bool:
+        """Whether the sketch may feed the hardware watchdog: a tick ran within 50 ms."""
+        return self.ticked and ((now_ms - self.last_tick_ms) & 0xFFFFFFFF) <= WDT_TICK_MS
+
+
+def _slew(ref: int, target: int, step: int) -> int:
+    return ref + max(-step, min(step, target - ref))

@@ -113,6 +113,7 @@ class SimDevice:
         self._last_motion = -math.inf
         self._pending_standstill: StopEvent | None = None
         self._next_tick = clock()
+        self._connections = 0  # host connections seen (socket: accepts)
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name=type(self).__name__, daemon=True)
         self._error: BaseException | None = None
@@ -174,6 +175,9 @@ class SimDevice:
             while not self._stop.is_set():
                 data = self._endpoint.read(0.002)
                 now = self.clock()
+                if self._endpoint.connections != self._connections:
+                    self._connections = self._endpoint.connections
+                    self._on_connect(now)
                 ticks = self.ticks
                 while now >= self._next_tick:
                     self.drive.advance_to(self._next_tick)
@@ -280,6 +284,9 @@ class SimDevice:
             self.at_rest_since = math.inf
 
     # ------------------------------------------------------------ device specifics
+    def _on_connect(self, now: float) -> None:
+        """The host opened the port (socket transport: a new connection)."""
+
     def _on_bytes(self, data: bytes, now: float) -> None:
         raise NotImplementedError
 

@@ -14,11 +14,13 @@ import socket
 import time
 import tty
 
+WRITE_PATIENCE = 0.2  # [s] how long a pty write waits for the host to drain its buffer
 
 class Endpoint:
     """The device's end of a transport; the host opens :attr:`url`."""
 
     url: str
+    connections = 0  # how often a host connected (socket only; a pty cannot tell)
 
     def read(self, timeout: float) -> bytes:
         """Bytes from the host, waiting at most ``timeout`` [s] (b"" when none came)."""
@@ -45,6 +47,7 @@ class PtyEndpoint(Endpoint):
         os.set_blocking(self._master, False)
         self.url = os.ttyname(self._slave)
         self.plugged = True
+        self.lost_bytes = 0  # bytes dropped because the host did not read them in time
 
     def read(self, timeout: float) -> bytes:
         if not self.plugged:
@@ -57,12 +60,33 @@ class PtyEndpoint(Endpoint):
             return b""
 
     def write(self, data: bytes) -> None:
+        """Write all of ``data``: ``os.write`` on a pty may take only part of it (the
+        line discipline's buffer is full while the host is busy); the rest is written as
+        the host drains it, for at most ``WRITE_PATIENCE`` [s], and only then dropped
+        (counted in :attr:`lost_bytes`), as a UART loses what nobody reads."""
         if not self.plugged:
             return
-        try:
-            os.write(self._master, data)
-        except (BlockingIOError, OSError):
-            pass  # a host that does not read loses bytes, as on a real UART
+        view = memoryview(data)
+        deadline = time.monotonic() + WRITE_PATIENCE
+        while view:
+            try:
+                n = os.write(self._master, view)
+                view = view[n:]
+                continue
+            except BlockingIOError:
+                pass
+            except OSError:  # the host closed its end: nobody reads
+                self.lost_bytes += len(view)
+                return
+            remaining = deadline - time.monotonic()
+            if remaining <= 0.0:
+                self.lost_bytes += len(view)
+                return
+            try:
+                select.select([], [self._master], [], min(remaining, 0.01))
+            except (OSError, ValueError):
+                self.lost_bytes += len(view)
+                return
 
     def unplug(self, replug: bool = False) -> None:
         # Closing the master removes the slave's path; the host sees EIO. The device
@@ -114,6 +138,7 @@ class SocketEndpoint(Endpoint):
                 if self._conn is not None:
                     self._conn.close()
                 self._conn = conn
+                self.connections += 1
             except OSError:
                 pass
         if self._conn is not None and self._conn in ready:
