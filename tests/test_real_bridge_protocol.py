@@ -175,3 +175,19 @@ def test_vectors_cover_the_watchdog_report() -> None:
                 if isinstance(msg, bp.State) and msg.flags & bp.FLAG_WATCHDOG:
                     reported.append(msg.echo_seq)
     assert reported
+
+
+def test_replies_survive_garbage_before_them() -> None:
+    # The firmware's replies lead with a 0x00: garbage bytes the line adds before a
+    # reply end there as one bad frame, the reply itself decodes. Without it, the garbage
+    # and the reply were one frame, lost (19,928 of 20,000 in the run).
+    rng = random.Random(22)
+    core, meas = BridgeCore(), Measurement(5, -5, 100, -100)
+    decoder = bp.FrameDecoder()
+    got = 0
+    for i in range(2000):
+        (reply,) = core.feed(bp.encode(bp.GetState(i & 0xFF)), i, meas)
+        garbage = bytes(rng.randrange(256) for _ in range(rng.randrange(1, 9)))
+        msgs = decoder.feed(garbage + reply)
+        got += sum(isinstance(m, bp.State) and m.echo_seq == i & 0xFF for m in msgs)
+    assert got == 2000

@@ -26,8 +26,8 @@ def _exchange(
     deadline = time.monotonic() + timeout
     while len(out) < want and time.monotonic() < deadline:
         out += port.read(1 if frame else want - len(out))
-        if frame and out.endswith(b"\x00"):
-            break
+        if frame and out.endswith(b"\x00") and out.strip(b"\x00"):
+            break  # (replies lead with a 0x00 of their own)
     return out
 
 
@@ -69,6 +69,7 @@ def test_bridge_firmware_watchdog_and_bad_frames() -> None:
         wire = _exchange(port, bp.encode(bp.SetRefs.from_rad_s(3, 2.0, -2.0, 0.15)), 40, frame=True)
         state = bp.FrameDecoder().feed(wire)[0]
         assert isinstance(state, bp.State) and state.echo_seq == 3
+        assert fw.wait_ticks(3)  # the references slew at 1 rad/s per tick
         assert fw.drive.snapshot().ref1 == pytest.approx(2.0)
         assert fw.wait_until(lambda: len(fw.stop_events) == 1)  # the 150 ms lease expired
         assert fw.drive.snapshot().ref1 == 0.0 and fw.core.flags & bp.FLAG_WATCHDOG
@@ -96,8 +97,8 @@ def test_faults_are_injected_and_counted() -> None:
             wire += port.read(64)
         assert len(wire) > size and bp.decode(wire[-size:-1]).seq == 9  # garbage, then it
         msgs = bp.FrameDecoder().feed(wire)
-        # the garbage lands in front of the frame (no delimiter between): the frame is lost
-        assert msgs == [] or msgs[0].seq == 9
+        # the garbage lands in front of the reply, whose leading 0x00 ends it: kept
+        assert [m.seq for m in msgs] == [9]
         assert fw.injected["garbage"] == 1 and fw.injected["split"] == 1
         faults.garbage_prob, faults.split = 0.0, False
         faults.mute_until = time.monotonic() + 60.0  # silence: the host is ignored

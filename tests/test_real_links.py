@@ -115,10 +115,12 @@ def test_wheel_one_is_the_right_wheel(backend: str, transport: str) -> None:
             for _ in range(8):
                 moving = link.send_wheel_refs(4.0, 2.0)
                 assert moving is not None
-                snap = dev.drive.snapshot()  # the reply came after the refs were applied
+                # 50 ms of motion under this command; the bridge firmware slews its
+                # references at 1 rad/s per tick, so they have arrived by then
+                assert dev.wait_ticks(5)
+                snap = dev.drive.snapshot()
                 assert snap.ref1 == pytest.approx(4.0, rel=0.06)
                 assert snap.ref2 == pytest.approx(2.0, rel=0.06)
-                assert dev.wait_ticks(5)  # 50 ms of motion under this command
             # right faster than left: a left (counter-clockwise) turn, psi grows
             assert dev.drive.snapshot().psi > 0.0
             assert moving.speed1 > moving.speed2 > 0.0
@@ -163,7 +165,7 @@ def test_bridge_reports_saturation_flag() -> None:
     with SimBridgeFirmware(limit_mrad=5000) as dev, BridgeLink(dev.url) as link:
         state = link.send_wheel_refs(9.0, 1.0)
         assert state is not None and state.flags & bp.FLAG_SATURATED
-        assert dev.core.ref1_mrad == 5000
+        assert dev.core.target1_mrad == 5000  # the applied ref slews towards it
 
 
 def test_sim_link_drives_the_simulators_robot() -> None:

@@ -51,6 +51,9 @@ OP_OUTPUT_POLARITY = 0xA7
 OP_OUTPUT_TIME_SPEED = 0xAF
 OP_OUTPUT_CLR_COUNT = 0xB2
 OP_OUTPUT_GET_COUNT = 0xB3
+OP_COM_GET = 0xD3
+COM_GET_BRICKNAME = 0x0D  # opCOM_GET sub-code: the brick's name (zero-terminated string)
+BRICKNAME_LENGTH = 13  # [bytes] the longest name (12 characters) plus its NUL
 
 # opINPUT_DEVICE sub-codes
 INPUT_DEVICE_GET_TYPEMODE = 0x05
@@ -217,6 +220,11 @@ def op_output_get_count(port: str, global_offset: int, layer: int = 0) -> bytes:
     return bytes([OP_OUTPUT_GET_COUNT]) + LCX(layer) + LCX(port_number(port)) + GVX(global_offset)
 
 
+def op_com_get_brickname(global_offset: int, length: int = BRICKNAME_LENGTH) -> bytes:
+    """opCOM_GET GET_BRICKNAME: the brick's name, zero-terminated, into global memory."""
+    return bytes([OP_COM_GET]) + LCX(COM_GET_BRICKNAME) + LCX(length) + GVX(global_offset)
+
+
 def op_input_device_ready_si(
     sensor_port: int,
     global_offset: int,
@@ -329,6 +337,11 @@ class DirectReply:
     def float32(self, offset: int) -> float:
         """32-bit LE float at a global-memory byte offset."""
         return float(struct.unpack_from("<f", self.data, offset)[0])
+
+    def string(self, offset: int, length: int) -> str:
+        """The zero-terminated string of at most ``length`` bytes at an offset."""
+        raw = self.data[offset : offset + length].split(b"\x00", 1)[0]
+        return raw.decode("ascii", errors="replace")
 
 
 def direct_reply(counter: int, data: bytes = b"", ok: bool = True) -> bytes:

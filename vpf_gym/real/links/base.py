@@ -7,6 +7,8 @@ import abc
 import math
 from dataclasses import dataclass
 
+from vpf_gym.real.health import RttStats
+
 
 class LinkError(RuntimeError):
     """A link that cannot be built or opened (bad spec, missing port, wrong device)."""
@@ -14,15 +16,22 @@ class LinkError(RuntimeError):
 
 @dataclass(frozen=True)
 class WheelState:
-    """One measurement of the wheels, as received by the host."""
+    """One measurement of the wheels, as received by the host.
 
-    t: float  # [s] host monotonic time when the reply arrived
+    ``t`` is when the device measured, on the host's monotonic clock: from the device's
+    own clock where it has one (the bridge's ``time_ms``, mapped to the host clock by the
+    smallest offset seen over recent exchanges), else the middle of the exchange (EV3),
+    or the simulation time (``SimLink``).
+    """
+
+    t: float  # [s] host monotonic time of the measurement (see above)
     tacho1: float  # [rad] right wheel angle since the link opened
     tacho2: float  # [rad] left wheel angle
     speed1: float  # [rad/s] measured right wheel speed
     speed2: float  # [rad/s] measured left wheel speed
     rtt: float  # [s] request -> reply round-trip time
     flags: int = 0  # backend flags (bridge: bridge_protocol.FLAG_*)
+    received: float = math.nan  # [s] host monotonic time when the reply arrived
 
 
 @dataclass
@@ -42,6 +51,10 @@ class LinkStats:
     stop_acks: int = 0  # STOPs the device acknowledged
     stop_retries: int = 0  # STOPs repeated by close() because no acknowledgement came
     stops_unconfirmed: int = 0  # close()s whose STOP was never acknowledged (lease stops)
+    saturated: int = 0  # device STATEs saying a reference was clipped (bridge)
+    device_bad_frames: int = 0  # device STATEs saying it dropped a bad frame (bridge)
+    device_resets: int = 0  # the device restarted (its clock went back), tachos re-anchored
+    estopped: int = 0  # 1 while the device reports a latched e-stop (bridge), else 0
     last_rtt: float = math.nan  # [s]
 
     def as_dict(self) -> dict[str, float]:
@@ -51,8 +64,11 @@ class LinkStats:
 class Link(abc.ABC):
     """Send wheel speed references, read the wheels back, stop safely."""
 
+    identity = ""  # what the device said it is at open (firmware, brick name)
+
     def __init__(self) -> None:
         self.stats = LinkStats()
+        self.rtt = RttStats()  # the round-trip time distribution
         self._latest: WheelState | None = None
         self._closed = False
 
@@ -67,6 +83,25 @@ class Link(abc.ABC):
     def latest_state(self) -> WheelState | None:
         """The newest state received so far (may be old: compare ``state.t``)."""
         return self._latest
+
+    def read_state(self) -> WheelState | None:
+        """Measure the wheels now, changing no command (bounded by the reply timeout).
+
+        The fresh read at the end of a control step (ros_control's read). Returns None
+        when no valid reply came; the default returns :meth:`latest_state`.
+        """
+        return self.latest_state()
+
+    def estop(self) -> bool:
+        """Latch the device's emergency stop where it has one (the bridge's ESTOP: no
+        later SET_REFS moves the motors until :meth:`release`), else one :meth:`stop`.
+        Never raises; whether the device acknowledged it."""
+        return self.stop()
+
+    def release(self) -> bool:
+        """Release a latched e-stop (the bridge refuses while its e-stop pin is active);
+        whether the device reports it released. Links without one: True."""
+        return True
 
     @abc.abstractmethod
     def stop(self) -> bool:

@@ -55,6 +55,7 @@ class SerialLink(Link):
         self.stop_timeout = stop_timeout
         self.stop_attempts = stop_attempts
         self._port: Any = None
+        self._sent = self._received = math.nan  # [s] the last accepted exchange
         self._last_open_attempt = -math.inf
         self._closers: list[threading.Thread] = []  # background closes of dropped ports
         self._lock = threading.RLock()  # stop() may come from a signal handler or atexit
@@ -152,7 +153,10 @@ class SerialLink(Link):
             self.stats.timeouts += 1
             return False
         self.stats.replies += 1
-        self.stats.last_rtt = time.monotonic() - sent_at
+        self._received = time.monotonic()
+        self._sent = sent_at
+        self.stats.last_rtt = self._received - sent_at
+        self.rtt.add(self.stats.last_rtt)
         return True
 
     def _read_until(self, handle: Callable[[bytes], bool], timeout: float) -> bool:

@@ -44,8 +44,10 @@ class SimEV3Brick(SimDevice):
         left_port: str = "C",
         polarity: tuple[int, int] = (1, 1),
         deg_per_s_at_full: float = 1050.0,
+        name: str = "EV3",
         **kwargs: object,
     ) -> None:
+        self.name = name  # what opCOM_GET GET_BRICKNAME answers
         self.ports = (right_port.upper(), left_port.upper())
         self.polarity = polarity
         self.deg_per_s_at_full = deg_per_s_at_full
@@ -205,6 +207,18 @@ class SimEV3Brick(SimDevice):
                 (_, no, _type, _mode, values), i = self._params(ops, i, 5)
                 refs, i = self._params(ops, i, int(values))  # type: ignore[call-overload]
                 self._store(memory, refs[0], "<f", self._sensor(int(no)))  # type: ignore[call-overload]
+            elif op == ev3.OP_COM_GET:
+                sub, i = self._param(ops, i)
+                if sub != ev3.COM_GET_BRICKNAME:
+                    raise ev3.EV3ProtocolError(f"opCOM_GET sub-code {sub} not simulated")
+                (length, ref), i = self._params(ops, i, 2)
+                if not (isinstance(ref, tuple) and ref[0] == "GV"):
+                    raise ev3.EV3ProtocolError("result must go to a global variable")
+                raw = self.name.encode("ascii")[: int(length) - 1] + b"\x00"  # type: ignore[call-overload]
+                start = int(ref[1])  # type: ignore[call-overload]
+                if start + len(raw) > len(memory):
+                    raise ev3.EV3ProtocolError("the name does not fit the global memory")
+                memory[start : start + len(raw)] = raw
             elif op == ev3.OP_INPUT_READSI:
                 (_, no, _type, _mode, ref), i = self._params(ops, i, 5)
                 self._store(memory, ref, "<f", self._sensor(int(no)))  # type: ignore[call-overload]
