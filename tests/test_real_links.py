@@ -59,18 +59,34 @@ def test_bridge_on_a_loopback_gets_no_hello_reply() -> None:
         BridgeLink("loop://", hello_timeout=0.1)
 
 
-def test_ev3_on_a_loopback_times_out_cleanly(caplog: pytest.LogCaptureFixture) -> None:
-    with EV3DirectLink("loop://", reply_timeout=0.05, stop_timeout=0.15) as link:
-        t0 = time.monotonic()
-        assert link.send_wheel_refs(1.0, 1.0) is None
+def test_ev3_without_a_brick_is_a_link_error_at_open() -> None:
+    # loop:// echoes the request for the brick's name: no brick answers. This used to
+    # open fine and end the run after one step with "see the CSV".
+    t0 = time.monotonic()
+    with pytest.raises(LinkError, match="no EV3 brick answers on 'loop://' within 0.3 s"):
+        EV3DirectLink("loop://", reply_timeout=0.05, hello_timeout=0.3)
+    assert time.monotonic() - t0 < 1.0
+
+
+def test_ev3_link_names_the_brick() -> None:
+    with SimEV3Brick(name="vpf-robot") as brick, EV3DirectLink(brick.url) as link:
+        assert link.identity == "EV3 brick 'vpf-robot'"
+
+
+def test_ev3_that_goes_silent_times_out_cleanly(caplog: pytest.LogCaptureFixture) -> None:
+    with SimEV3Brick() as brick:
+        with EV3DirectLink(brick.url, reply_timeout=0.05, stop_timeout=0.15) as link:
+            brick.faults.mute_until = math.inf
+            t0 = time.monotonic()
+            assert link.send_wheel_refs(1.0, 1.0) is None
+            assert time.monotonic() - t0 < 0.5
+            assert link.stats.timeouts == 1
+            t0 = time.monotonic()
+        # no reply to the STOP: close() retried within stop_timeout, then gave up loudly
         assert time.monotonic() - t0 < 0.5
-        assert link.stats.timeouts == 1 and link.stats.framing_errors > 0
-        t0 = time.monotonic()
-    # the echoed STOP is no reply: close() retried within stop_timeout, then gave up loudly
-    assert time.monotonic() - t0 < 0.5
-    assert link.stats.stop_acks == 0 and link.stats.stops_unconfirmed == 1
-    assert 0 <= link.stats.stop_retries < link.stop_attempts
-    assert "STOP on close not acknowledged" in caplog.text
+        assert link.stats.stop_acks == 0 and link.stats.stops_unconfirmed == 1
+        assert 0 <= link.stats.stop_retries < link.stop_attempts
+        assert "STOP on close not acknowledged" in caplog.text
 
 
 def test_sim_link_lease_and_stop() -> None:

@@ -48,6 +48,15 @@ TRACE_UNITS: dict[str, tuple[str, float]] = {
     "relax_Z": ("relax_Z [m]", 1.0),
     "relax_theta": ("relax_theta [rad]", 1.0),
     "solver_ok": ("solver_ok [0/1]", 1.0),
+    # the robot's health (vpf_gym.real.health)
+    "fault_code": ("fault [0 none/1 link/2 camera/3 overrun]", 1.0),
+    "rtt": ("rtt [ms]", 1e3),
+    "overrun": ("overrun [ms]", 1e3),
+    "frame_age": ("frame_age [ms]", 1e3),
+    "odometry_age": ("odometry_age [ms]", 1e3),
+    "link_timeouts": ("link_timeouts [count]", 1.0),
+    "crc_errors": ("crc_errors [count]", 1.0),
+    "reconnects": ("reconnects [count]", 1.0),
 }
 
 AGENT_LABELS = {

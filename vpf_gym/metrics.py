@@ -77,6 +77,15 @@ class Trace:
         "path_visible",
         "compute_delay",
         "frames_dropped",
+        # the robot's health (RealRobotEnv's info; absent on the simulator)
+        "fault_code",
+        "rtt",
+        "overrun",
+        "frame_age",
+        "odometry_age",
+        "link_timeouts",
+        "crc_errors",
+        "reconnects",
     )
 
     def record(self, info: Mapping[str, object], extra: Mapping[str, float] | None = None) -> None:

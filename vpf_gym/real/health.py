@@ -18,6 +18,10 @@ from typing import Any
 import numpy as np
 
 
+# info["fault"] as a number, for the CSV and the recording
+FAULT_CODES = {"": 0, "link": 1, "camera": 2, "overrun": 3}
+
+
 class RttStats:
     """Round-trip times [s] of the last ``window`` exchanges, and how many there were."""
 

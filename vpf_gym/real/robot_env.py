@@ -19,7 +19,9 @@ from vpf_gym.envs.core import TaskCore
 from vpf_gym.kinematics import forward_kinematics
 from vpf_gym.real.camera_choice import is_sim, load_camera, open_source
 from vpf_gym.real.camera_source import CameraError, Frame, FrameSource
-from vpf_gym.real.links import Link, SimLink, open_link
+from vpf_gym.real.health import FAULT_CODES, LoopStats
+from vpf_gym.real.links import Link, SimLink, WheelState, open_link
+from vpf_gym.real.links.worker import LinkWorker
 from vpf_gym.real.resets import ResetRoutine, SimReset, operator_reset, replay_reset
 from vpf_gym.real.safety import StopGuard
 from vpf_gym.recording import RecordingSource
@@ -83,8 +85,10 @@ class RealRobotEnv(gym.Env):
       ``task.view_window`` (default the paper's |Z| <= 0.1 m, |theta_r| <= 0.8 rad), in
       ``lost_frames`` consecutive fresh frames;
     * truncated: no valid wheel state for ``link_timeout`` [s] (``info["fault"] ==
-      "link"``) or no fresh frame for ``camera_timeout`` [s] (``"camera"``); the robot
-      is stopped. Use a ``TimeLimit`` wrapper for a step budget.
+      "link"``), no fresh frame for ``camera_timeout`` [s] (``"camera"``), or
+      ``max_overruns`` steps in a row overran their deadline (``"overrun"``: the loop
+      cannot keep its rate); the robot is stopped. Use a ``TimeLimit`` wrapper for a
+      step budget.
 
     ## Info
 
@@ -94,7 +98,20 @@ class RealRobotEnv(gym.Env):
     minus capture time of the frame used), ``frame_fresh``, ``rtt`` [s], ``crc_errors``,
     ``link_timeouts``, ``io_errors``, ``reconnects``, ``dropped_frames`` (frames the
     grabber replaced unread -- normal at 30 fps), ``frame_timeouts`` (steps without a
-    fresh frame), ``lost_count``, ``fault`` ("" or "link"/"camera"), ``time`` [s].
+    fresh frame), ``lost_count``, ``fault`` ("" or "link"/"camera"/"overrun") and
+    ``fault_code`` (``health.FAULT_CODES``: 0 none, 1 link, 2 camera, 3 overrun),
+    ``time`` [s]; the health of the run: ``odometry_age`` [s] (how old the wheel
+    measurement is when ``step`` returns: it is read at the end of the step),
+    ``rtt_p50``/``rtt_p99`` [s], ``overruns``, ``max_period`` [s], ``steps``, ``frames``,
+    ``framing_errors``, ``saturated``, ``bad_frames`` (frames the device dropped),
+    ``command_expiries`` (commands the I/O thread stopped because no new one came).
+
+    ## Timing
+
+    The link's I/O runs in its own thread (:class:`~vpf_gym.real.links.worker.LinkWorker`):
+    ``step`` hands it the command without waiting for the device, the thread repeats it
+    to keep the device's lease alive and stops the motors if the agent gives no new
+    command within the lease; at the end of ``step`` the wheels are read afresh.
 
     ## Safety
 
@@ -122,8 +139,8 @@ class RealRobotEnv(gym.Env):
     ``task`` and TaskConfig fields (``speed``, ``dt``, ``path``), ``lost_frames`` (3),
     ``link_timeout`` (1.5 s), ``camera_timeout`` (1.0 s), ``frame_timeout`` (per-step
     wait for a fresh frame, default ``dt / 2``), ``reset_routine``, ``reset_timeout``
-    (5 s), ``link_options`` (forwarded to the link constructor), ``handle_sigint``
-    (True).
+    (5 s), ``link_options`` (forwarded to the link constructor; ``lease`` defaults to
+    ``dt + 0.1`` for every link spec), ``handle_sigint`` (True), ``max_overruns`` (5).
 
     A dry run without any hardware: ``RealRobotEnv(link="sim", camera="sim")``. The
     link drives a simulated robot in real time (:class:`~vpf_gym.real.links.SimLink`),
@@ -159,6 +176,7 @@ class RealRobotEnv(gym.Env):
         link_options: Mapping[str, Any] | None = None,
         handle_sigint: bool = True,
         render_mode: str | None = None,
+        max_overruns: int = 5,
         **task_fields: Any,
     ) -> None:
         self.task = TaskConfig.coerce(task).replace(**task_fields)
@@ -207,14 +225,17 @@ class RealRobotEnv(gym.Env):
         self.frame_timeout = self.task.dt / 2 if frame_timeout is None else frame_timeout
         self.reset_timeout = reset_timeout
 
+        self.loop_stats = LoopStats(self.task.dt, max_overruns)  # raises on a bad count
         options = dict(link_options or {})
-        if isinstance(link, str) and link.strip().lower() != "sim":
+        if isinstance(link, str):  # the simulated link's lease too (it was a fixed 0.25 s)
             options.setdefault("lease", self.task.dt + 0.1)
         self.link = open_link(link, **options)
+        self._io = LinkWorker(self.link)  # the link's I/O, apart from the agent's compute
         try:
             # sim_path: the dry run's path (camera="sim"), else None
             self.source, self.sim_path = open_source(camera, self.camera, self.link, self.task)
         except BaseException:
+            self._io.close()
             self.link.close()
             raise
         if reset_routine is None and self.sim_path is not None:
@@ -235,11 +256,14 @@ class RealRobotEnv(gym.Env):
         ref = weakref.ref(self)
         self._guard = StopGuard(lambda: _stop_if_open(ref), signals=handle_sigint)
         self._frame: Frame | None = None
+        self._state: WheelState | None = None  # read at the end of the last step
         self._lost = 0
         self._deadline = time.monotonic()
         self._last_fresh = time.monotonic()
         self._steps = 0
         self._frame_timeouts = 0
+        self._needs_reset = True
+        self._last_command = math.nan  # [s] when the previous step's command went out
 
     @property
     def compute_delay(self) -> float:
@@ -261,7 +285,7 @@ class RealRobotEnv(gym.Env):
     # ------------------------------------------------------------------ gym API
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
-        self.link.stop()
+        self._io.stop()
         self._core.start()
         self.reset_routine(self)
         deadline = time.monotonic() + self.reset_timeout
@@ -287,19 +311,27 @@ class RealRobotEnv(gym.Env):
         now = time.monotonic()
         self._deadline = now
         self._last_fresh = now
-        self.link.latest_state()
+        self._needs_reset = False
+        self.loop_stats.start()
+        self._last_command = math.nan
+        self._state = self._io.fresh_state()
         info = self._info(features, None, now, fresh=True, overrun=0.0, fault="", terms={})
         return self._observe(), info
 
     def step(self, action):
+        if self._needs_reset:  # a step before reset() would drive a robot nobody placed
+            raise RealRobotError("call reset() before step(): the robot has not been placed")
         command = self._core.command(action)  # raises ValueError on NaN / inf
         if self._core.compute_delay > 0:
             time.sleep(self._core.compute_delay)  # the modelled compute time (property)
-        self.link.send_wheel_refs(*command.wheel_refs)
+        self._io.command(*command.wheel_refs)  # the I/O thread sends it
         # Fixed-rate schedule on the monotonic clock; an overrun re-anchors the schedule
         # instead of trying to catch up with a burst of short steps.
         self._deadline += self.task.dt
         now = time.monotonic()
+        if not math.isnan(self._last_command):
+            self.loop_stats.record(now - self._last_command, now > self._deadline)
+        self._last_command = now
         overrun = max(0.0, now - self._deadline)
         if overrun > 0:
             self._deadline = now
@@ -318,16 +350,21 @@ class RealRobotEnv(gym.Env):
             self._lost = 0 if self._core.estimator.visible else self._lost + 1
         self._steps += 1
 
-        state = self.link.latest_state()
+        # read the wheels at the end of the step (read -> update -> write)
+        self._state = self._io.fresh_state() or self._io.latest_state()
+        state = self._state
+        now = time.monotonic()
         fault = ""
         if state is None or now - state.t > self.link_timeout:
             fault = "link"
         elif now - self._last_fresh > self.camera_timeout:
             fault = "camera"
+        elif self.loop_stats.persistent:
+            fault = "overrun"
         terminated = self._lost >= self.lost_frames
         truncated = bool(fault)
         if terminated or truncated:
-            self.link.stop()
+            self._io.stop()
 
         v, _ = self._velocities()
         z, theta_r, _ = self._core.estimator.held
@@ -354,6 +391,8 @@ class RealRobotEnv(gym.Env):
             return
         self._closed = True
         try:
+            self._io.stop()
+            self._io.close()
             self.link.close()
         finally:
             self.source.close()
@@ -379,7 +418,7 @@ class RealRobotEnv(gym.Env):
         return self._core.estimate(image)
 
     def _velocities(self) -> tuple[float, float]:
-        state = self.link.latest_state()
+        state = self._state
         if state is None:
             return 0.0, 0.0
         return forward_kinematics(state.speed1, state.speed2, self.robot_config)
@@ -399,7 +438,7 @@ class RealRobotEnv(gym.Env):
         fault: str,
         terms: dict[str, float],
     ) -> dict[str, Any]:
-        state = self.link.latest_state()
+        state = self._state
         v, omega = self._velocities()
         st = self.link.stats
         z, theta_r, curvature = (float(x) for x in self._core.estimator.held)
@@ -425,8 +464,20 @@ class RealRobotEnv(gym.Env):
             "frame_timeouts": self._frame_timeouts,
             "lost_count": self._lost,
             "fault": fault,
+            "fault_code": FAULT_CODES[fault],
             "time": self._steps * self.task.dt,
             "reward_terms": dict(terms),
+            # health (issue 22): fresh odometry, rtt distribution, loop rate, device flags
+            "odometry_age": now - state.t if state else math.inf,
+            **{k: x for k, x in self.link.rtt.as_dict().items() if k in ("rtt_p50", "rtt_p99")},
+            "overruns": self.loop_stats.overruns,
+            "max_period": self.loop_stats.max_period,
+            "steps": self._steps,
+            "frames": self.source.delivered,
+            "framing_errors": st.framing_errors,
+            "saturated": st.saturated,
+            "bad_frames": st.device_bad_frames,
+            "command_expiries": self._io.command_expiries,
         }
         if isinstance(self.link, SimLink):  # a dry run knows where its robot is
             snap = self.link.drive.snapshot()
@@ -437,7 +488,7 @@ class RealRobotEnv(gym.Env):
 def _stop_if_open(ref: weakref.ReferenceType[RealRobotEnv]) -> None:
     env = ref()
     if env is not None and not env._closed:
-        env.link.stop()
+        env._io.stop()
 
 
 __all__ = [

@@ -20,6 +20,9 @@ What a device adds to the bare robot:
   then settles the robot at rest where it stands (:meth:`DiffDriveRobot.reset` at the
   current pose, which also clears the integrators) and holds it there until the next
   non-zero reference.
+* **Leases expire in the drive.** ``set_refs(w1, w2, until=t)`` is a lease: the drive
+  itself zeroes the references at ``t`` (a STOP, as above) while it is advanced past
+  it, whoever advances it -- the link, a device thread or the synthetic camera.
 * **Encoders count on.** A robot put somewhere else (:meth:`SimDrive.set_pose`) or
   settled at rest keeps its tacho counts: the drive adds the angles measured before each
   such reset, so :attr:`DriveSnapshot.tacho1` / ``tacho2`` are the robot's
@@ -78,21 +81,27 @@ class SimDrive:
         self._braking: tuple[float, float] | None = None  # wheel speeds at the STOP
         self._stopped = [False, False]  # wheel reached zero since the STOP
         self._at_rest = True  # settled, held at rest until a non-zero reference
+        self._lease_end = math.inf  # [s] the references are zeroed at this time
 
     # ------------------------------------------------------------ commands
-    def set_refs(self, w1: float, w2: float) -> None:
-        """Wheel speed references [rad/s], clipped to ``wheel_speed_limit``.
+    def set_refs(self, w1: float, w2: float, until: float = math.inf) -> None:
+        """Wheel speed references [rad/s], clipped to ``wheel_speed_limit``, valid until
+        ``until`` [s] on the drive's clock (a lease; default: for good).
 
         ``(0, 0)`` is a STOP: the wheels brake to rest and stay there.
         """
         with self._lock:
-            self._sim.set_wheel_refs(float(w1), float(w2))
-            if self._sim.wheel_refs != (0.0, 0.0):
-                self._braking, self._at_rest = None, False
-            elif self._braking is None and not self._at_rest:
-                self._braking = self._sim.wheel_speeds
-                self._stopped = [False, False]
-                self._check_stopped()
+            self._lease_end = until
+            self._set_refs(float(w1), float(w2))
+
+    def _set_refs(self, w1: float, w2: float) -> None:
+        self._sim.set_wheel_refs(w1, w2)
+        if self._sim.wheel_refs != (0.0, 0.0):
+            self._braking, self._at_rest = None, False
+        elif self._braking is None and not self._at_rest:
+            self._braking = self._sim.wheel_speeds
+            self._stopped = [False, False]
+            self._check_stopped()
 
     def set_pose(self, x: float, y: float, psi: float) -> None:
         """Teleport (the operator lifts the robot and puts it down at rest).
@@ -114,6 +123,9 @@ class SimDrive:
             # tolerate float error in t: a tick due at t runs at t
             due = math.floor((t - self._t0) / sim.tick + 1e-6)
             while self._ticks < due:
+                if self._t0 + self._ticks * sim.tick >= self._lease_end:
+                    self._lease_end = math.inf  # the lease ran out: a STOP
+                    self._set_refs(0.0, 0.0)
                 if self._at_rest:  # held by the brake: nothing moves
                     self._ticks = due
                     break

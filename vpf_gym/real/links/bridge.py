@@ -14,7 +14,7 @@ from vpf_gym.real.links.serial_port import SerialLink
 
 logger = logging.getLogger(__name__)
 
-RESET_SLACK = 0.5  # [s] the device clock may lag the host's by this much before it counts as a reset
+RESET_SLACK = 0.5  # [s] how far the device clock may lag the host's before it counts as reset
 
 
 class BridgeLink(SerialLink):
@@ -123,7 +123,7 @@ class BridgeLink(SerialLink):
     def _hello(self, wait: float) -> bp.HelloReply | None:
         seq = self._next_seq()
         reply = self._request(bp.Hello(seq), bp.HelloReply, wait, tuple(self._hellos))
-        self._hellos = (self._hellos + [seq])[-32:]
+        self._hellos = [*self._hellos, seq][-32:]
         return reply if isinstance(reply, bp.HelloReply) else None
 
     def _check_version(self, reply: bp.HelloReply) -> None:

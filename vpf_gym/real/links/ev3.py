@@ -7,7 +7,7 @@ import math
 import time
 
 from vpf_gym.real import ev3_protocol as ev3
-from vpf_gym.real.links.base import WheelState
+from vpf_gym.real.links.base import LinkError, WheelState
 from vpf_gym.real.links.serial_port import SerialLink
 
 logger = logging.getLogger(__name__)
@@ -61,7 +61,12 @@ class EV3DirectLink(SerialLink):
         stop_timeout: float = 1.0,
         stop_attempts: int = 3,
         reanchor_after: int = 3,
+        hello_timeout: float = 3.0,
     ) -> None:
+        if not 0.0 < hello_timeout <= 60.0:
+            raise ValueError(f"hello_timeout must be in (0, 60] s, got {hello_timeout}")
+        self.hello_timeout = hello_timeout
+        self.brick_name: str | None = None
         ev3.port_number(right_port)
         ev3.port_number(left_port)
         if right_port.upper() == left_port.upper():
@@ -100,11 +105,36 @@ class EV3DirectLink(SerialLink):
             stop_attempts=stop_attempts,
         )
 
+    @property
+    def identity(self) -> str:  # type: ignore[override]
+        return "" if self.brick_name is None else f"EV3 brick {self.brick_name!r}"
+
     def _on_open(self) -> None:
         self._reader.clear()
         self._prev = None
         self._candidate, self._candidate_run = None, 0
         self._port.reset_input_buffer()
+        if self.brick_name is None:
+            self.brick_name = self._ask_name()
+
+    def _ask_name(self) -> str:
+        """The brick's name, asked until ``hello_timeout``; LinkError if none answers."""
+        deadline = time.monotonic() + self.hello_timeout
+        sent: list[int] = []
+        while self._port is not None:
+            wait = min(max(self.reply_timeout, 0.25), deadline - time.monotonic())
+            if wait <= 0.0:
+                break
+            ops = ev3.op_com_get_brickname(0)
+            counter, reply = self._transact(ops, ev3.BRICKNAME_LENGTH, wait, tuple(sent))
+            sent.append(counter)
+            if reply is not None:
+                return reply.string(0, ev3.BRICKNAME_LENGTH)
+        raise LinkError(
+            f"no EV3 brick answers on {self.url!r} within {self.hello_timeout} s "
+            f"({len(sent)} requests for its name): is the brick on and paired, and is "
+            "this its Bluetooth serial port (e.g. /dev/rfcomm0)?"
+        )
 
     def _speeds(
         self, ref: tuple[float, float, float], now: float, deg1: float, deg2: float
@@ -176,42 +206,57 @@ class EV3DirectLink(SerialLink):
         ops += ev3.op_output_get_count(self.ports[0], 0) + ev3.op_output_get_count(self.ports[1], 4)
         with self._lock:
             _, reply = self._transact(ops, 8)
-            if reply is None:
-                return None
-            deg1 = self.polarity[0] * reply.int32(0)
-            deg2 = self.polarity[1] * reply.int32(4)
-            now = time.monotonic()
-            s1 = s2 = 0.0
-            if self._prev is not None:
-                s1, s2, plausible = self._speeds(self._prev, now, deg1, deg2)
-                if not plausible:
-                    # The EV3 protocol has no checksum (Bluetooth carries its own): a
-                    # tacho jump no motor can make means this reply or the anchor is
-                    # corrupted. Replies that agree with each other outvote the anchor.
-                    run, c1, c2 = 1, 0.0, 0.0
-                    if self._candidate is not None:
-                        c1, c2, agree = self._speeds(self._candidate, now, deg1, deg2)
-                        if agree:
-                            run = self._candidate_run + 1
-                    if run < self.reanchor_after:
-                        self._candidate, self._candidate_run = (now, deg1, deg2), run
-                        self.implausible += 1
-                        self.stats.framing_errors += 1
-                        return None
-                    logger.warning(
-                        "link %s: %d consecutive replies disagree with the tacho anchor; "
-                        "the anchor was a corrupted reply, re-anchored",
-                        self.url,
-                        run,
-                    )
-                    self.reanchors += 1
-                    s1, s2 = c1, c2
-            self._candidate, self._candidate_run = None, 0
-            self._prev = (now, deg1, deg2)
-            self._latest = WheelState(
-                now, math.radians(deg1), math.radians(deg2), s1, s2, self.stats.last_rtt
-            )
-            return self._latest
+            return None if reply is None else self._counts_to_state(reply)
+
+    def read_state(self) -> WheelState | None:
+        """The tachos now (two ``opOUTPUT_GET_COUNT``), the motors untouched."""
+        ops = ev3.op_output_get_count(self.ports[0], 0) + ev3.op_output_get_count(self.ports[1], 4)
+        with self._lock:
+            _, reply = self._transact(ops, 8)
+            return None if reply is None else self._counts_to_state(reply)
+
+    def _counts_to_state(self, reply: ev3.DirectReply) -> WheelState | None:
+        """The wheel state of a reply holding both tachos [deg] (None if implausible)."""
+        deg1 = self.polarity[0] * reply.int32(0)
+        deg2 = self.polarity[1] * reply.int32(4)
+        now = self._sent + 0.5 * self.stats.last_rtt  # no brick clock: mid-exchange
+        s1 = s2 = 0.0
+        if self._prev is not None:
+            s1, s2, plausible = self._speeds(self._prev, now, deg1, deg2)
+            if not plausible:
+                # The EV3 protocol has no checksum (Bluetooth carries its own): a
+                # tacho jump no motor can make means this reply or the anchor is
+                # corrupted. Replies that agree with each other outvote the anchor.
+                run, c1, c2 = 1, 0.0, 0.0
+                if self._candidate is not None:
+                    c1, c2, agree = self._speeds(self._candidate, now, deg1, deg2)
+                    if agree:
+                        run = self._candidate_run + 1
+                if run < self.reanchor_after:
+                    self._candidate, self._candidate_run = (now, deg1, deg2), run
+                    self.implausible += 1
+                    self.stats.framing_errors += 1
+                    return None
+                logger.warning(
+                    "link %s: %d consecutive replies disagree with the tacho anchor; "
+                    "the anchor was a corrupted reply, re-anchored",
+                    self.url,
+                    run,
+                )
+                self.reanchors += 1
+                s1, s2 = c1, c2
+        self._candidate, self._candidate_run = None, 0
+        self._prev = (now, deg1, deg2)
+        self._latest = WheelState(
+            now,
+            math.radians(deg1),
+            math.radians(deg2),
+            s1,
+            s2,
+            self.stats.last_rtt,
+            received=self._received,
+        )
+        return self._latest
 
     def _send_stop(self, timeout: float, earlier: tuple[int, ...]) -> tuple[int, bool]:
         # With reply: a fire-and-forget STOP written just before the port closes can be

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 import threading
 import time
 from collections.abc import Callable
@@ -20,7 +19,10 @@ class SimLink(Link):
     behaves like a robot running in real time; a STOP (or an expired lease) brakes its
     wheels to rest. Share ``drive`` with a synthetic camera
     (:class:`~vpf_gym.real.camera_source.SyntheticSource`) for full dry runs.
-    ``lease`` [s] emulates the device watchdog.
+    ``lease`` [s] emulates the device watchdog: each command is a lease of the drive
+    itself (``SimDrive.set_refs(until=...)``), so it expires whoever advances the drive
+    (the synthetic camera does, between commands). ``RealRobotEnv`` sets it to
+    ``dt + 0.1`` as for the serial links.
     """
 
     def __init__(
@@ -33,8 +35,9 @@ class SimLink(Link):
         super().__init__()
         self.clock = clock
         self.drive = drive or SimDrive(robot, t0=clock())
+        if not 0.02 <= lease <= 10.0:
+            raise ValueError(f"lease must be in [0.02, 10] s, got {lease}")
         self.lease = lease
-        self._lease_end = -math.inf
         self._lock = threading.Lock()
 
     @property
@@ -43,13 +46,7 @@ class SimLink(Link):
 
     def _advance(self) -> float:
         now = self.clock()
-        if now > self._lease_end:
-            # the lease expired somewhere before now: integrate to that instant first
-            snap = self.drive.snapshot()
-            if snap.ref1 or snap.ref2:
-                self.drive.advance_to(self._lease_end)
-                self.drive.set_refs(0.0, 0.0)
-        self.drive.advance_to(now)
+        self.drive.advance_to(now)  # an expired lease zeroes the refs in the drive
         return now
 
     def send_wheel_refs(self, w1: float, w2: float) -> WheelState | None:
@@ -57,17 +54,22 @@ class SimLink(Link):
         with self._lock:
             t_sent = self.clock()
             now = self._advance()
-            self.drive.set_refs(w1, w2)
-            self._lease_end = now + self.lease
+            self.drive.set_refs(w1, w2, until=now + self.lease)
             self.stats.requests += 1
             self.stats.replies += 1
             self.stats.last_rtt = self.clock() - t_sent
+            self.rtt.add(self.stats.last_rtt)
             return self._read(now)
 
     def _read(self, now: float) -> WheelState:
         s = self.drive.snapshot()
-        self._latest = WheelState(now, s.tacho1, s.tacho2, s.w1, s.w2, self.stats.last_rtt)
+        self._latest = WheelState(
+            s.t, s.tacho1, s.tacho2, s.w1, s.w2, self.stats.last_rtt, received=now
+        )
         return self._latest
+
+    def read_state(self) -> WheelState | None:
+        return self.latest_state()
 
     def latest_state(self) -> WheelState | None:
         with self._lock:
@@ -79,7 +81,6 @@ class SimLink(Link):
         with self._lock:
             self._advance()
             self.drive.set_refs(0.0, 0.0)
-            self._lease_end = -math.inf
             self.stats.requests += 1
             self.stats.stop_acks += 1  # in-process: applied before returning
             return True
