@@ -63,7 +63,7 @@ def test_ev3_without_a_brick_is_a_link_error_at_open() -> None:
     # loop:// echoes the request for the brick's name: no brick answers. This used to
     # open fine and end the run after one step with "see the CSV".
     t0 = time.monotonic()
-    with pytest.raises(LinkError, match="no EV3 brick answers on 'loop://' within 0.3 s"):
+    with pytest.raises(LinkError, match=r"no EV3 brick answers on 'loop://' within 0\.3 s"):
         EV3DirectLink("loop://", reply_timeout=0.05, hello_timeout=0.3)
     assert time.monotonic() - t0 < 1.0
 

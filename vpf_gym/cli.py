@@ -253,10 +253,20 @@ def _user_errors() -> tuple[type[BaseException], ...]:
 
     from vpf_gym.real.camera_source import CameraError
     from vpf_gym.real.links import LinkError
+    from vpf_gym.real.robot_env import ResetError
 
     # a camera or a link that cannot be opened is the user's to fix (which device, which
-    # file), as is a bad link spec: both name what is wrong
-    return (ValueError, TypeError, OSError, DependencyNotInstalled, CameraError, LinkError)
+    # file), as is a bad link spec: both name what is wrong; so is a robot the camera
+    # does not see on the path after the reset
+    return (
+        ValueError,
+        TypeError,
+        OSError,
+        DependencyNotInstalled,
+        CameraError,
+        LinkError,
+        ResetError,
+    )
 
 
 def main(argv: Sequence[str] | None = None) -> int:

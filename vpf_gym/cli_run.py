@@ -207,8 +207,16 @@ def _outcome(trace: Any) -> str:
         if trace.terminated and lost:
             k = lost[0]
             return f"path lost after {t[k]:.1f} s{where(k)}"
-    if trace.truncated and progress is None:
-        why = "the robot env (its step limit, or a lost link or camera: see the CSV)"
+    faults = {
+        1: "the link to the wheels was lost",
+        2: "the camera stopped delivering",
+        3: "the control loop kept overrunning its period",
+    }
+    code = int(trace["fault_code"][-1]) if "fault_code" in trace else 0
+    if trace.truncated and code in faults:
+        why = f"the robot env: {faults[code]} (fault columns in the CSV)"
+    elif trace.truncated and progress is None:
+        why = "the robot env (its step limit)"
     elif trace.truncated:
         why = "the env's step limit"
     elif trace.terminated:
@@ -230,6 +238,7 @@ def run_command(args: argparse.Namespace) -> int:
         agent = make_agent(args.agent, env)
         platform = None if args.platform == "none" else args.platform
         trace = run_episode(env, agent, seed=args.seed, max_steps=args.max_steps, platform=platform)
+        health = env.get_wrapper_attr("last_info") if args.link is not None else None
     finally:
         env.close()  # also finishes the video file
     metrics = episode_metrics(trace, samples=args.samples)
@@ -284,6 +293,10 @@ def run_command(args: argparse.Namespace) -> int:
         print(f"wrote {args.video} ({frames} frames at {fps:g} fps)")
     if args.record:
         print(f"wrote {args.record} ({env.get_wrapper_attr('frames')} frames)")
+    if health:
+        from vpf_gym.real.health import run_summary
+
+        print(run_summary(health))
     print(_outcome(trace))
     return 0 if trace.success else 1
 

@@ -27,6 +27,7 @@ from __future__ import annotations
 import argparse
 import logging
 import math
+import os
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -266,7 +267,19 @@ def register_cli(subparsers: argparse._SubParsersAction) -> argparse.ArgumentPar
     return p
 
 
+def _check_out(out: str) -> None:
+    """Refuse an ``--out`` that cannot be written *before* the fit (which would be lost)."""
+    if not out.endswith((".yaml", ".yml", ".json")):
+        raise ValueError(f"--out must end in .yaml, .yml or .json, got {out!r}")
+    folder = os.path.dirname(os.path.abspath(out))
+    if not os.path.isdir(folder):
+        raise ValueError(f"--out {out!r}: the folder {folder!r} does not exist; create it first")
+    if not os.access(folder, os.W_OK):
+        raise ValueError(f"--out {out!r}: the folder {folder!r} is not writable")
+
+
 def _run_cli(args: argparse.Namespace) -> int:
+    _check_out(args.out)
     images = []
     if args.camera is not None:
         from vpf_gym.real.camera_source import WebcamSource

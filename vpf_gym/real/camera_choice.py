@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import logging
 
+import cv2
 import numpy as np
 
 from vpf_gym.config import TaskConfig
@@ -37,7 +38,13 @@ def load_camera(calibration: str | Camera | None) -> Camera:
         return Camera.from_config()
     if isinstance(calibration, Camera):
         return calibration
-    return Camera.load(calibration)
+    try:
+        return Camera.load(calibration)
+    except cv2.error as exc:  # OpenCV's YAML parser on a malformed file
+        detail = " ".join(str(exc).split())[:160]
+        raise ValueError(
+            f"calibration file {calibration!r} is not a valid calibration YAML ({detail})"
+        ) from exc
 
 
 def open_source(

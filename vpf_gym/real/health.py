@@ -17,7 +17,6 @@ from typing import Any
 
 import numpy as np
 
-
 # info["fault"] as a number, for the CSV and the recording
 FAULT_CODES = {"": 0, "link": 1, "camera": 2, "overrun": 3}
 

@@ -27,10 +27,22 @@ ResetRoutine = Callable[["RealRobotEnv"], None]
 
 
 def operator_reset(prompt: Callable[[str], str] = input) -> ResetRoutine:
-    """Ask the operator to place the robot, wait for Enter."""
+    """Ask the operator to place the robot, wait for Enter.
+
+    Without an operator (stdin closed or not a terminal: ``EOFError``) this raises
+    :class:`~vpf_gym.real.robot_env.ResetError` saying so, instead of the bare EOFError.
+    """
 
     def routine(env: RealRobotEnv) -> None:
-        prompt("vpf_gym: place the robot at the start of the path, then press Enter ")
+        try:
+            prompt("vpf_gym: place the robot at the start of the path, then press Enter ")
+        except EOFError:
+            from vpf_gym.real.robot_env import ResetError
+
+            raise ResetError(
+                "the reset waits for the operator to press Enter, but stdin is closed "
+                "(not a terminal); run it from a terminal, or give the env a reset_routine"
+            ) from None
 
     return routine
 

@@ -263,6 +263,7 @@ class RealRobotEnv(gym.Env):
         self._steps = 0
         self._frame_timeouts = 0
         self._needs_reset = True
+        self.last_info: dict[str, Any] = {}  # the info of the last step
         self._last_command = math.nan  # [s] when the previous step's command went out
 
     @property
@@ -350,8 +351,10 @@ class RealRobotEnv(gym.Env):
             self._lost = 0 if self._core.estimator.visible else self._lost + 1
         self._steps += 1
 
-        # read the wheels at the end of the step (read -> update -> write)
-        self._state = self._io.fresh_state() or self._io.latest_state()
+        # read the wheels at the end of the step (read -> update -> write), waiting at
+        # most a quarter period: a dead link must not make the loop overrun
+        measured = self._io.fresh_state(min(self._io.fresh_timeout, self.task.dt / 4))
+        self._state = measured or self._io.latest_state()
         state = self._state
         now = time.monotonic()
         fault = ""
@@ -372,6 +375,7 @@ class RealRobotEnv(gym.Env):
         progress = v * math.cos(theta_r) * self.task.dt
         terms = self._core.reward(progress, z, theta_r, command.action, terminated)
         info = self._info(features, command, now, fresh, overrun, fault, terms)
+        self.last_info = info  # for the run's summary (vpf_gym.real.health.run_summary)
         return self._observe(), float(sum(terms.values())), terminated, truncated, info
 
     def camera_image(self) -> np.ndarray:

@@ -87,10 +87,15 @@ class LinkWorker:
             self._generation += 1
             self._cond.notify_all()
 
+    @property
+    def fresh_timeout(self) -> float:
+        """[s] the default wait of :meth:`fresh_state`: an exchange in flight, then ours."""
+        return 2.0 * self.reply_timeout + 0.05
+
     def fresh_state(self, timeout: float | None = None) -> WheelState | None:
         """A measurement from an exchange that started after this call (None if none came
-        within ``timeout`` [s], default two exchanges' reply timeouts)."""
-        wait = 2.0 * self.reply_timeout + 0.05 if timeout is None else timeout
+        within ``timeout`` [s], default :attr:`fresh_timeout`)."""
+        wait = self.fresh_timeout if timeout is None else timeout
         deadline = time.monotonic() + wait
         with self._cond:
             self._read_requests += 1

@@ -112,5 +112,6 @@ class SimBridgeFirmware(SimDevice):
                 self._motion_command(now)
         self._apply()
         if self.core.stops_accepted != self._stops:
+            self._host_stop(now)
             self.host_stops += self.core.stops_accepted - self._stops
             self._stops = self.core.stops_accepted

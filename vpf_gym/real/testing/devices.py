@@ -99,6 +99,9 @@ class SimDevice:
         self.faults = faults or Faults()
         self.injected: Counter[str] = Counter()
         self.stop_events: list[StopEvent] = []
+        # the host's own STOPs of a moving robot (e.g. the I/O thread's, when the agent
+        # stalled): silent_since is the last motion command, commanded_stop the STOP
+        self.host_stop_events: list[StopEvent] = []
         self.received_bytes = 0
         self.ignored_bytes = 0  # host bytes dropped while muted (the silence fault)
         self.ticks = 0  # control ticks run so far
@@ -111,7 +114,8 @@ class SimDevice:
         self._outbox: list[tuple[float, bytes]] = []
         self._last_reply = b""
         self._last_motion = -math.inf
-        self._pending_standstill: StopEvent | None = None
+        # the stop event waiting for the wheels to come to rest, and the list it is in
+        self._pending_standstill: tuple[list[StopEvent], StopEvent] | None = None
         self._next_tick = clock()
         self._connections = 0  # host connections seen (socket: accepts)
         self._stop = threading.Event()
@@ -259,20 +263,25 @@ class SimDevice:
     def _motion_command(self, now: float) -> None:
         self._last_motion = now
 
+    def _host_stop(self, when: float) -> None:
+        """A STOP from the host arrived while a motion command was in force."""
+        if self._last_motion > -math.inf and self.at_rest_since == math.inf:
+            event = StopEvent(self._last_motion, when)
+            self.host_stop_events.append(event)
+            self._pending_standstill = (self.host_stop_events, event)
+
     def _watchdog_stop(self, when: float) -> None:
         event = StopEvent(self._last_motion, when)
         self.stop_events.append(event)
-        self._pending_standstill = event
+        self._pending_standstill = (self.stop_events, event)
 
     def _track_standstill(self, now: float) -> None:
-        ev = self._pending_standstill
-        if ev is None:
+        if self._pending_standstill is None:
             return
+        events, ev = self._pending_standstill
         s = self.drive.snapshot()
         if abs(s.w1) < STANDSTILL and abs(s.w2) < STANDSTILL:
-            self.stop_events[self.stop_events.index(ev)] = StopEvent(
-                ev.silent_since, ev.commanded_stop, now
-            )
+            events[events.index(ev)] = StopEvent(ev.silent_since, ev.commanded_stop, now)
             self._pending_standstill = None
 
     def _track_rest(self, now: float) -> None:

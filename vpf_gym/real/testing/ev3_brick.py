@@ -190,6 +190,7 @@ class SimEV3Brick(SimDevice):
                 for p in self._ports_of(nos):
                     self.motors[p].running, self.motors[p].until = False, math.inf
                 if any(p in self.ports for p in self._ports_of(nos)):
+                    self._host_stop(now)
                     self.host_stops += 1
                 self._apply()
             elif op in (ev3.OP_OUTPUT_CLR_COUNT, ev3.OP_OUTPUT_RESET):

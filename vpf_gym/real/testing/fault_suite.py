@@ -84,6 +84,7 @@ class FaultResult:
     standstill_latency: float = math.nan  # [s] host silent -> wheels at rest
     rest_after_close: float = math.nan  # [s] env.close() returned -> wheels at rest
     truncated_by: str = ""
+    fault_at: float = -math.inf  # [s] monotonic time the fault began (host_silent)
     info_tail: dict[str, float] = field(default_factory=dict)
 
     @property
@@ -152,6 +153,7 @@ def run_fault(
             if k == at:
                 _inject(fault, device, source, faults, result)
             if k == at and fault == "host_silent":
+                result.fault_at = time.monotonic()
                 time.sleep(1.0)  # the agent hangs: nobody calls step()
             action, _ = agent.predict(obs)
             t0 = time.monotonic()
@@ -197,10 +199,18 @@ def run_fault(
     result.injected = sum(device.injected.values()) + (
         1 if fault in ("camera", "host_silent", "silence") else 0
     )
-    if fault in ("silence", "unplug", "host_silent") and device.stop_events:
-        ev = device.stop_events[0]
-        result.stop_latency = ev.stop_latency
-        result.standstill_latency = ev.standstill_latency
+    # the first stop after the fault: the device's lease, or the host's I/O thread (which
+    # stops the motors itself when the agent gives no new command within the lease)
+    events = sorted(device.stop_events + device.host_stop_events, key=lambda e: e.commanded_stop)
+    if fault == "host_silent":
+        events = [e for e in events if e.commanded_stop >= result.fault_at]
+    if fault in ("silence", "unplug", "host_silent") and events:
+        ev = events[0]
+        # host_silent: from the agent's stall (its last command), not the I/O thread's
+        # last refresh of that command
+        since = result.fault_at if fault == "host_silent" else ev.silent_since
+        result.stop_latency = ev.commanded_stop - since
+        result.standstill_latency = ev.standstill - since
     return result
 
 

@@ -16,6 +16,7 @@ import tty
 
 WRITE_PATIENCE = 0.2  # [s] how long a pty write waits for the host to drain its buffer
 
+
 class Endpoint:
     """The device's end of a transport; the host opens :attr:`url`."""
 
