@@ -40,7 +40,9 @@ def load_camera(calibration: str | Camera | None) -> Camera:
         return calibration
     try:
         return Camera.load(calibration)
-    except cv2.error as exc:  # OpenCV's YAML parser on a malformed file
+    # OpenCV's YAML parser on a malformed file raises cv2.error, or (from the
+    # FileStorage constructor) a SystemError wrapping it
+    except (cv2.error, SystemError) as exc:
         detail = " ".join(str(exc).split())[:160]
         raise ValueError(
             f"calibration file {calibration!r} is not a valid calibration YAML ({detail})"
