@@ -92,3 +92,14 @@ def test_the_camera_does_not_see_the_path_after_the_reset(
     args = [*RUN, "--link", "sim", "--camera", str(black_video), "--out", str(tmp_path)]
     result = vpf_gym(*args, stdin="\n")
     one_line_error(result, "the path is not visible after the reset routine")
+
+
+def test_a_real_run_ends_with_a_health_line_and_health_columns(tmp_path: Path) -> None:
+    result = vpf_gym(*RUN, "--link", "sim", "--camera", "sim", "--out", str(tmp_path))
+    assert result.returncode in (0, 1), result.stderr
+    (line,) = [x for x in result.stdout.splitlines() if x.startswith("robot: ")]
+    assert line.startswith("robot: 3 steps, ") and "overruns" in line and "rtt median" in line
+    (csv_file,) = tmp_path.glob("*.csv")
+    header = csv_file.read_text(encoding="utf-8").splitlines()[0].split(",")
+    for column in ("fault [0 none/1 link/2 camera/3 overrun]", "rtt [ms]", "odometry_age [ms]"):
+        assert column in header, header
