@@ -109,9 +109,20 @@ def test_webcam_buffer_size_is_honoured() -> None:
 class _FakeCapture:
     """A ``cv2.VideoCapture`` stand-in whose driver picks the mode ``size`` (w, h)."""
 
-    def __init__(self, size: tuple[int, int], first_frame_after: float = 0.0) -> None:
+    def __init__(
+        self,
+        size: tuple[int, int],
+        first_frame_after: float = 0.0,
+        decode_time: float = 0.0,
+        driver_stamp_age: float | None = None,
+    ) -> None:
         self.size, self.props = size, {}
         self.first_frame_after = first_frame_after
+        self.decode_time = decode_time  # [s] what retrieve() takes (MJPEG decoding)
+        # [s] age at grab time of the capture stamp the driver reports (None: no stamp)
+        self.driver_stamp_age = driver_stamp_age
+        self.grabbed: list[float] = []  # when each grab() returned
+        self.decoding: list[float] = []  # when each retrieve() began
         self.released = False
 
     def isOpened(self) -> bool:  # the cv2 API
@@ -122,14 +133,27 @@ class _FakeCapture:
         return True
 
     def get(self, prop: int) -> float:
+        if prop == cv2.CAP_PROP_POS_MSEC and self.driver_stamp_age is not None and self.grabbed:
+            return (self.grabbed[-1] - self.driver_stamp_age) * 1000.0
         return self.props.get(prop, 0.0)
 
-    def read(self) -> tuple[bool, np.ndarray]:
+    def grab(self) -> bool:
         # the device's frame rate (200 Hz), not a synchronisation of the test
         delay, self.first_frame_after = max(0.005, self.first_frame_after), 0.0
         time.sleep(delay)
+        self.grabbed.append(time.monotonic())
+        return True
+
+    def retrieve(self) -> tuple[bool, np.ndarray]:
+        self.decoding.append(time.monotonic())
+        if self.decode_time:
+            time.sleep(self.decode_time)  # the decoder's work, not a synchronisation
         w, h = self.size
         return True, np.zeros((h, w, 3), np.uint8)
+
+    def read(self) -> tuple[bool, np.ndarray]:
+        self.grab()
+        return self.retrieve()
 
     def release(self) -> None:
         self.released = True
@@ -175,3 +199,24 @@ def test_webcam_mode_checked_at_a_late_first_frame(monkeypatch: pytest.MonkeyPat
     with WebcamSource(0, width=128, height=96, first_frame_timeout=0.01) as cam:
         with pytest.raises(CameraError, match=r"1280x720.*128x96"):
             cam.read(5.0)
+
+
+def test_webcam_frames_carry_the_capture_time_not_the_decoded_time(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    made = _fake_webcam(monkeypatch, (128, 96), decode_time=0.03)
+    with WebcamSource(0, width=128, height=96) as cam:
+        frame = cam.read(2.0)
+    assert frame is not None
+    cap = made[0]
+    k = frame.index - 1  # grabs and decodes in order, one per frame
+    assert cap.grabbed[k] <= frame.t <= cap.decoding[k]  # before the 30 ms of decoding
+
+
+def test_webcam_frames_use_the_drivers_timestamp(monkeypatch: pytest.MonkeyPatch) -> None:
+    made = _fake_webcam(monkeypatch, (128, 96), driver_stamp_age=0.02)
+    with WebcamSource(0, width=128, height=96) as cam:
+        frame = cam.read(2.0)
+    assert frame is not None
+    k = frame.index - 1
+    assert frame.t == pytest.approx(made[0].grabbed[k] - 0.02, abs=1e-6)

@@ -11,7 +11,9 @@ Images are RGB uint8 (H, W, 3).
 * :class:`WebcamSource` -- ``cv2.VideoCapture`` with ``CAP_PROP_BUFFERSIZE`` set to 1
   and read back (``buffer_size`` holds what the driver reports; backends that ignore
   the property are logged), frames grabbed continuously so the driver's queue never
-  fills. The driver may pick another mode than the size asked for: the first frame is
+  fills. A frame is stamped with the driver's capture time where the backend gives one
+  on the monotonic clock (V4L2's buffer timestamp, ``CAP_PROP_POS_MSEC``), else with
+  the time ``grab()`` returned -- before the decoding of ``retrieve()``, not after it. The driver may pick another mode than the size asked for: the first frame is
   checked, and a different aspect ratio is a :class:`CameraError` naming both sizes.
 * :class:`VideoFileSource` -- replays a file at its frame rate (for offline dry runs).
 * :class:`SyntheticSource` -- renders the view of the simulated robot
@@ -244,11 +246,29 @@ class WebcamSource(FrameSource):
             wanted,
         )
 
-    def _grab(self) -> np.ndarray | None:
-        ok, bgr = self.cap.read()
+    def _grab(self) -> tuple[np.ndarray, float] | None:
+        if not self.cap.grab():  # waits for the driver's next buffer, does not decode
+            return None
+        grabbed = self.clock()
+        ok, bgr = self.cap.retrieve()  # decodes (MJPEG: several ms at 640x480)
         if not ok or bgr is None:
             return None
-        return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+        return cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB), self._capture_time(grabbed)
+
+    def _capture_time(self, grabbed: float) -> float:
+        """The driver's capture time [s] when it is on our clock, else ``grabbed``.
+
+        V4L2 reports the buffer's timestamp (CLOCK_MONOTONIC, in ms) as
+        ``CAP_PROP_POS_MSEC``; other backends report a position in the stream or 0. A
+        value within 1 s before the grab is taken as the capture instant.
+        """
+        try:
+            driver = float(self.cap.get(cv2.CAP_PROP_POS_MSEC)) / 1000.0
+        except Exception:  # a backend without the property
+            return grabbed
+        if grabbed - 1.0 <= driver <= grabbed:
+            return driver
+        return grabbed
 
     def _release(self) -> None:
         self.cap.release()
