@@ -254,3 +254,20 @@ def test_the_odometry_is_read_at_the_end_of_the_step(backend: str) -> None:
         tick = dev.tick_period
         assert statistics.median(ages) <= tick, ages
         assert max(ages) < 0.5 * env.task.dt, ages
+
+
+def test_the_recording_has_the_health_columns(tmp_path) -> None:
+    from vpf_gym.recording import Recorder
+
+    env = RealRobotEnv(link="sim", camera="sim", obs_type="features", handle_sigint=False)
+    rec = Recorder(env, tmp_path / "run.npz")
+    try:
+        rec.reset(seed=0)
+        for _ in range(2):
+            rec.step(np.zeros(1))
+    finally:
+        rec.close()
+    data = np.load(tmp_path / "run.npz")
+    for key in ("fault_code", "rtt", "rtt_p99", "overrun", "frame_age", "odometry_age"):
+        assert key in data.files, data.files
+    assert np.all(data["fault_code"][1:] == 0) and np.all(data["odometry_age"][1:] < 0.1)

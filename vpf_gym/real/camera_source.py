@@ -13,8 +13,9 @@ Images are RGB uint8 (H, W, 3).
   the property are logged), frames grabbed continuously so the driver's queue never
   fills. A frame is stamped with the driver's capture time where the backend gives one
   on the monotonic clock (V4L2's buffer timestamp, ``CAP_PROP_POS_MSEC``), else with
-  the time ``grab()`` returned -- before the decoding of ``retrieve()``, not after it. The driver may pick another mode than the size asked for: the first frame is
-  checked, and a different aspect ratio is a :class:`CameraError` naming both sizes.
+  the time ``grab()`` returned -- before the decoding of ``retrieve()``, not after it.
+  The driver may pick another mode than the size asked for: the first frame is checked,
+  and a different aspect ratio is a :class:`CameraError` naming both sizes.
 * :class:`VideoFileSource` -- replays a file at its frame rate (for offline dry runs).
 * :class:`SyntheticSource` -- renders the view of the simulated robot
   (:class:`~vpf_gym.real.sim_robot.SimDrive`, the simulator's pymunk robot) on a floor

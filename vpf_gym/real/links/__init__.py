@@ -15,7 +15,8 @@ The serial backends accept any pyserial URL through ``serial.serial_for_url``: a
 Wheel 1 is the right wheel, wheel 2 the left one (eq 42 of the paper). Speeds [rad/s],
 positive forward.
 
-Safety model: every motion command is a lease. The EV3 gets ``opOUTPUT_TIME_SPEED``
+Safety model (the whole of it: ``docs/real_robot.md``, "Safety"): every motion command is
+a lease. The EV3 gets ``opOUTPUT_TIME_SPEED``
 with a run time of ``lease`` [s]; the bridge gets ``SET_REFS`` with ``ttl = lease``.
 If the host stops talking -- crash, hang, unplugged cable -- the motors stop on their
 own after ``lease``. ``stop()``, ``close()`` and the context-manager exit additionally
@@ -32,7 +33,15 @@ send an explicit stop (best effort, never raising):
   :attr:`LinkStats.stops_unconfirmed`; the motors then still stop, by the device-side
   lease (the EV3's ``opOUTPUT_TIME_SPEED`` run time, the bridge firmware's watchdog)
   at most ``lease`` after the last motion command -- which is also what stops them
-  when the serial link itself is lost.
+  when the serial link itself is lost. The bridge firmware grants at most its own
+  ``max_ttl`` (500 ms) whatever ``lease`` asks for, slews its references, and latches
+  an e-stop (pin or :meth:`Link.estop`) that only :meth:`Link.release` clears.
+
+:class:`~vpf_gym.real.links.worker.LinkWorker` runs a link's exchanges in a thread of
+their own (``RealRobotEnv`` does): the control loop never waits on the device to send a
+command, the lease is refreshed while the agent computes, and an agent that gives no new
+command within the lease gets an explicit STOP. :meth:`Link.read_state` measures the
+wheels without a command (the fresh read at the end of a step).
 
 Errors: transient I/O faults never raise from :meth:`Link.send_wheel_refs`; they are
 counted in :attr:`Link.stats` and the call returns ``None`` (no fresh state). The port

@@ -46,6 +46,7 @@ class LinkStats:
     framing_errors: int = 0  # undecodable frames / bytes discarded while resyncing
     device_crc_errors: int = 0  # CRC errors the device reports (bridge STATE)
     io_errors: int = 0  # OS-level read/write failures (cable pulled, port gone)
+    write_timeouts: int = 0  # writes the OS did not take within the timeout (port kept)
     reconnects: int = 0  # successful reopenings of the port
     watchdog_trips: int = 0  # device-reported lease expiries (bridge)
     stop_acks: int = 0  # STOPs the device acknowledged

@@ -136,6 +136,13 @@ class SerialLink(Link):
         try:
             self._port.write(data)
             return True
+        except serial.SerialTimeoutException:
+            # the OS buffer stayed full for write_timeout (the device is not reading, or
+            # this host was starved): the port itself is fine, so keep it; a partial
+            # frame is ended by the next request's leading delimiter
+            self.stats.write_timeouts += 1
+            logger.warning("link %s: write timed out; request dropped", self.url)
+            return False
         except (serial.SerialException, OSError) as exc:
             self._drop_port(exc)
             return False

@@ -49,6 +49,7 @@ class SimBridgeFirmware(SimDevice):
         self.boot_time = boot_time  # [s] bootloader time after each reset on open
         self.resets = 0  # resets on open (boot_time > 0)
         self.estop_pin = False
+        self.estop_at = math.inf  # [s] the control tick (or message) that latched the e-stop
         clock = kwargs.get("clock", time.monotonic)
         self._t0: float = clock()  # type: ignore[operator]
         self._booting_until = -math.inf
@@ -94,7 +95,11 @@ class SimBridgeFirmware(SimDevice):
         if now < self._booting_until:
             return
         before = (self.core.ref1_mrad, self.core.ref2_mrad)
-        if self.core.tick(self._ms(now), self.estop_pin):
+        latched = self.core.estop_latched
+        expired = self.core.tick(self._ms(now), self.estop_pin)
+        if self.core.estop_latched and not latched:
+            self.estop_at = now
+        if expired:
             self._apply()
             self._watchdog_stop(now)
         elif (self.core.ref1_mrad, self.core.ref2_mrad) != before:
@@ -104,8 +109,11 @@ class SimBridgeFirmware(SimDevice):
         if now < self._booting_until:
             self.ignored_bytes += len(data)  # the bootloader does not answer the host
             return
+        latched = self.core.estop_latched
         for reply in self.core.feed(data, self._ms(now), self._measure()):
             self._send(reply, now)
+        if self.core.estop_latched and not latched:
+            self.estop_at = now
         if self.core.set_refs_accepted != self._accepted:
             self._accepted = self.core.set_refs_accepted
             if self.core.lease_active:
