@@ -230,7 +230,7 @@ def test_persistent_overruns_stop_the_run() -> None:
     with rig(max_overruns=3) as (env, dev):
         env.reset()
         env.step(FORWARD)
-        env.set_wrapper_attr("compute_delay", 0.15)  # every step now misses its deadline
+        env.set_wrapper_attr("compute_delay", 0.25)  # every command now goes out >= dt late
         for k in range(6):
             _, _, terminated, truncated, info = env.step(FORWARD)
             if truncated:

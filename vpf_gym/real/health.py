@@ -3,9 +3,11 @@
 * :class:`RttStats` -- the distribution of a link's request -> reply round-trip times
   [s] over its last ``window`` exchanges (median, 90 %, 99 %, max), not only the last.
 * :class:`LoopStats` -- the control loop's periods [s] and overruns (a step whose
-  deadline had passed when its command was sent); ``persistent`` once ``max_consecutive``
-  steps in a row overran, which :class:`~vpf_gym.real.robot_env.RealRobotEnv` treats as
-  a fault (``info["fault"] == "overrun"``) and stops the robot.
+  command went out more than ``tolerance`` x dt after its deadline: a loop that runs at
+  less than 1 / (1 + tolerance) of its rate, not a millisecond of scheduling jitter);
+  ``persistent`` once ``max_consecutive`` steps in a row overran, which
+  :class:`~vpf_gym.real.robot_env.RealRobotEnv` treats as a fault
+  (``info["fault"] == "overrun"``): it stops the robot.
 * :func:`run_summary` -- the one line ``vpf-gym run`` prints at the end of a real run.
 """
 
@@ -52,17 +54,22 @@ class RttStats:
 class LoopStats:
     """The control loop's periods [s] and overruns since :meth:`start`.
 
-    ``record(period, overran)`` once per step; ``persistent`` is True once
-    ``max_consecutive`` steps in a row overran (the loop cannot keep its rate).
+    ``record(period, lateness)`` once per step (lateness [s]: how long after its
+    deadline the step's command went out); the step overran when that exceeds
+    ``tolerance`` x ``dt``. ``persistent`` is True once ``max_consecutive`` steps in a
+    row overran (the loop cannot keep its rate).
     """
 
-    def __init__(self, dt: float, max_consecutive: int = 5) -> None:
+    def __init__(self, dt: float, max_consecutive: int = 5, tolerance: float = 0.5) -> None:
         if isinstance(max_consecutive, bool) or not isinstance(max_consecutive, int):
             raise ValueError(f"max_consecutive must be an int >= 1, got {max_consecutive!r}")
         if max_consecutive < 1:
             raise ValueError(f"max_consecutive must be an int >= 1, got {max_consecutive!r}")
+        if not 0.0 <= tolerance <= 10.0:
+            raise ValueError(f"tolerance must be in [0, 10] periods, got {tolerance}")
         self.dt = dt  # [s] the nominal period
         self.max_consecutive = max_consecutive
+        self.tolerance = tolerance  # [periods] lateness that counts as an overrun
         self.start()
 
     def start(self) -> None:
@@ -72,11 +79,12 @@ class LoopStats:
         self.max_period = 0.0  # [s]
         self._sum = 0.0
 
-    def record(self, period: float, overran: bool) -> None:
+    def record(self, period: float, lateness: float) -> None:
+        """One step: its period [s] and how late [s] its command went out."""
         self.steps += 1
         self._sum += period
         self.max_period = max(self.max_period, period)
-        if overran:
+        if lateness > self.tolerance * self.dt:
             self.overruns += 1
             self.consecutive += 1
         else:

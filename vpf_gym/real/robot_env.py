@@ -86,9 +86,9 @@ class RealRobotEnv(gym.Env):
       ``lost_frames`` consecutive fresh frames;
     * truncated: no valid wheel state for ``link_timeout`` [s] (``info["fault"] ==
       "link"``), no fresh frame for ``camera_timeout`` [s] (``"camera"``), or
-      ``max_overruns`` steps in a row overran their deadline (``"overrun"``: the loop
-      cannot keep its rate); the robot is stopped. Use a ``TimeLimit`` wrapper for a
-      step budget.
+      ``max_overruns`` steps in a row sent their command more than dt/2 after its
+      deadline (``"overrun"``: the loop cannot keep its rate); the robot is stopped.
+      Use a ``TimeLimit`` wrapper for a step budget.
 
     ## Info
 
@@ -331,7 +331,7 @@ class RealRobotEnv(gym.Env):
         self._deadline += self.task.dt
         now = time.monotonic()
         if not math.isnan(self._last_command):
-            self.loop_stats.record(now - self._last_command, now > self._deadline)
+            self.loop_stats.record(now - self._last_command, now - self._deadline)
         self._last_command = now
         overrun = max(0.0, now - self._deadline)
         if overrun > 0:
