@@ -401,8 +401,11 @@ def test_webcam_mode_other_than_the_calibration_fails_at_construction(
         def get(self, prop: int) -> float:
             return 1.0
 
-        def read(self) -> tuple[bool, np.ndarray]:
+        def grab(self) -> bool:
             time.sleep(0.005)  # the device's frame rate
+            return True
+
+        def retrieve(self) -> tuple[bool, np.ndarray]:
             return True, np.zeros((720, 1280, 3), np.uint8)
 
         def release(self) -> None:

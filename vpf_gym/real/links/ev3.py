@@ -5,6 +5,7 @@ from __future__ import annotations
 import logging
 import math
 import time
+from collections import deque
 
 from vpf_gym.real import ev3_protocol as ev3
 from vpf_gym.real.links.base import LinkError, WheelState
@@ -37,6 +38,11 @@ class EV3DirectLink(SerialLink):
     agree with each other but not with the anchor replace it: a corrupted anchor costs
     ``reanchor_after - 1`` dropped replies, a single corrupted reply costs one.
 
+    Wheel speeds are tacho differences over at least ``speed_window`` [s] (0.1): the
+    I/O thread refreshes the lease between steps and reads the wheels at each step's
+    end, so two replies can be milliseconds apart, where a 1 degree count would be
+    rad/s of noise.
+
     Arguments: ``url`` (pyserial URL), ``right_port``/``left_port`` (motor ports, default
     B and C), ``polarity`` (+1/-1 per wheel for mirrored motors), ``deg_per_s_at_full``
     [deg/s] (the regulated speed at 100 %, about 1050 for the large motor), ``lease`` [s],
@@ -62,7 +68,12 @@ class EV3DirectLink(SerialLink):
         stop_attempts: int = 3,
         reanchor_after: int = 3,
         hello_timeout: float = 3.0,
+        speed_window: float = 0.1,
     ) -> None:
+        if not 0.0 <= speed_window <= 2.0:
+            raise ValueError(f"speed_window must be in [0, 2] s, got {speed_window}")
+        self.speed_window = speed_window  # [s]
+        self._history: deque[tuple[float, float, float]] = deque(maxlen=64)
         if not 0.0 < hello_timeout <= 60.0:
             raise ValueError(f"hello_timeout must be in (0, 60] s, got {hello_timeout}")
         self.hello_timeout = hello_timeout
@@ -112,6 +123,7 @@ class EV3DirectLink(SerialLink):
     def _on_open(self) -> None:
         self._reader.clear()
         self._prev = None
+        self._history.clear()
         self._candidate, self._candidate_run = None, 0
         self._port.reset_input_buffer()
         if self.brick_name is None:
@@ -245,8 +257,19 @@ class EV3DirectLink(SerialLink):
                 )
                 self.reanchors += 1
                 s1, s2 = c1, c2
+                self._history.clear()  # it holds the corrupted anchor
         self._candidate, self._candidate_run = None, 0
+        if self._history:
+            # over at least speed_window: the newest accepted sample that old, else the
+            # oldest one there is
+            ref = self._history[0]
+            for sample in self._history:
+                if now - sample[0] >= self.speed_window:
+                    ref = sample
+            if now - ref[0] > 1e-3:
+                s1, s2, _ = self._speeds(ref, now, deg1, deg2)
         self._prev = (now, deg1, deg2)
+        self._history.append(self._prev)
         self._latest = WheelState(
             now,
             math.radians(deg1),
