@@ -122,7 +122,7 @@ def test_decoder_fuzz_never_raises_and_counts() -> None:
 
 
 def test_core_session_python() -> None:
-    core = BridgeCore(100, 360, 15000)
+    core = BridgeCore()  # the sketch's constants, as bridge_host.c
     meas = Measurement()
     for step in VECTORS["core_session"]:
         words = step["cmd"].split()
@@ -130,8 +130,13 @@ def test_core_session_python() -> None:
             outs = core.feed(bytes.fromhex(words[2]), int(words[1]), meas)
             lines = [f"OUT {o.hex()}" for o in outs] + ["END"]
         elif words[0] == "tick":
-            expired = core.tick(int(words[1]))
+            expired = core.tick(int(words[1]), words[2:] == ["1"])
             lines = [f"REFS {core.ref1_mrad} {core.ref2_mrad} {core.flags} {int(expired)}"]
+        elif words[0] == "wdt":
+            lines = [f"WDT {int(core.watchdog_ok(int(words[1])))}"]
+        elif words[0] == "boot_wdt":
+            core.note_watchdog_reset()
+            lines = ["OK"]
         else:
             meas = Measurement(*map(int, words[1:]))
             lines = ["OK"]
@@ -170,3 +175,19 @@ def test_vectors_cover_the_watchdog_report() -> None:
                 if isinstance(msg, bp.State) and msg.flags & bp.FLAG_WATCHDOG:
                     reported.append(msg.echo_seq)
     assert reported
+
+
+def test_replies_survive_garbage_before_them() -> None:
+    # The firmware's replies lead with a 0x00: garbage bytes the line adds before a
+    # reply end there as one bad frame, the reply itself decodes. Without it, the garbage
+    # and the reply were one frame, lost (19,928 of 20,000 in the run).
+    rng = random.Random(22)
+    core, meas = BridgeCore(), Measurement(5, -5, 100, -100)
+    decoder = bp.FrameDecoder()
+    got = 0
+    for i in range(2000):
+        (reply,) = core.feed(bp.encode(bp.GetState(i & 0xFF)), i, meas)
+        garbage = bytes(rng.randrange(256) for _ in range(rng.randrange(1, 9)))
+        msgs = decoder.feed(garbage + reply)
+        got += sum(isinstance(m, bp.State) and m.echo_seq == i & 0xFF for m in msgs)
+    assert got == 2000

@@ -283,9 +283,11 @@ def _user_errors() -> tuple[type[BaseException], ...]:
 
     from vpf_gym.real.camera_source import CameraError
     from vpf_gym.real.links import LinkError
+    from vpf_gym.real.robot_env import ResetError
 
     # a camera or a link that cannot be opened is the user's to fix (which device, which
-    # file), as is a bad link spec: both name what is wrong
+    # file), as is a bad link spec: both name what is wrong; so is a robot the camera
+    # does not see on the path after the reset
     # Gymnasium's own errors (a bad seed, a missing env id) are about the input as well
     return (
         ValueError,
@@ -295,6 +297,7 @@ def _user_errors() -> tuple[type[BaseException], ...]:
         GymnasiumError,
         CameraError,
         LinkError,
+        ResetError,
     )
 
 

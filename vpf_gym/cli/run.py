@@ -49,6 +49,15 @@ TRACE_UNITS: dict[str, tuple[str, float]] = {
     "relax_Z": ("relax_Z [m]", 1.0),
     "relax_theta": ("relax_theta [rad]", 1.0),
     "solver_ok": ("solver_ok [0/1]", 1.0),
+    # the robot's health (vpf_gym.real.health)
+    "fault_code": ("fault [0 none/1 link/2 camera/3 overrun]", 1.0),
+    "rtt": ("rtt [ms]", 1e3),
+    "overrun": ("overrun [ms]", 1e3),
+    "frame_age": ("frame_age [ms]", 1e3),
+    "odometry_age": ("odometry_age [ms]", 1e3),
+    "link_timeouts": ("link_timeouts [count]", 1.0),
+    "crc_errors": ("crc_errors [count]", 1.0),
+    "reconnects": ("reconnects [count]", 1.0),
 }
 
 AGENT_LABELS = {
@@ -199,8 +208,16 @@ def _outcome(trace: Any) -> str:
         if trace.terminated and lost:
             k = lost[0]
             return f"path lost after {t[k]:.1f} s{where(k)}"
-    if trace.truncated and progress is None:
-        why = "the robot env (its step limit, or a lost link or camera: see the CSV)"
+    faults = {
+        1: "the link to the wheels was lost",
+        2: "the camera stopped delivering",
+        3: "the control loop kept overrunning its period",
+    }
+    code = int(trace["fault_code"][-1]) if "fault_code" in trace else 0
+    if trace.truncated and code in faults:
+        why = f"the robot env: {faults[code]} (fault columns in the CSV)"
+    elif trace.truncated and progress is None:
+        why = "the robot env (its step limit)"
     elif trace.truncated:
         why = "the env's step limit"
     elif trace.terminated:
@@ -226,6 +243,7 @@ def run_command(args: argparse.Namespace) -> int:
         started = time.perf_counter()
         trace = run_episode(env, agent, seed=args.seed, max_steps=args.max_steps, platform=platform)
         wall = time.perf_counter() - started  # [s]
+        health = env.get_wrapper_attr("last_info") if args.link is not None else None
     finally:
         env.close()  # also finishes the video file
     metrics = episode_metrics(trace, samples=args.samples)
@@ -282,6 +300,10 @@ def run_command(args: argparse.Namespace) -> int:
     if args.record:
         print(f"wrote {args.record} ({env.get_wrapper_attr('frames')} frames)")
     print(_clock(trace, args.link is None, wall, env.get_wrapper_attr("task_spec").dt))
+    if health:
+        from vpf_gym.real.health import run_summary
+
+        print(run_summary(health))
     print(_outcome(trace))
     return 0 if trace.success else 1
 

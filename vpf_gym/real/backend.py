@@ -24,7 +24,9 @@ from vpf_gym.envs.backend import Measurement
 from vpf_gym.envs.ground_truth import horizon_truth
 from vpf_gym.paths import Path
 from vpf_gym.real.camera_source import Frame, FrameSource
-from vpf_gym.real.links import Link, SimLink
+from vpf_gym.real.health import FAULT_CODES, LoopStats
+from vpf_gym.real.links import Link, SimLink, WheelState
+from vpf_gym.real.links.worker import LinkWorker
 from vpf_gym.vision.camera import Camera
 from vpf_gym.vision.estimator import FeatureEstimator
 
@@ -44,7 +46,20 @@ EXTRA_INFO: dict[str, Any] = {
     "tacho1": float,  # [rad] right wheel angle of the wheel state used
     "tacho2": float,  # [rad] left wheel angle
     "odometry_dt": float,  # [s] the time the angles were differenced over
-    "fault": "<U8",  # "" or "link" / "camera": the episode was cut short
+    "fault": "<U8",  # "" or "link" / "camera" / "overrun": the episode was cut short
+    "fault_code": np.int64,  # health.FAULT_CODES of fault, for the CSV and the recording
+    # the health of the run (vpf_gym.real.health)
+    "odometry_age": float,  # [s] age of the wheel state when step returns
+    "rtt_p50": float,  # [s] median round trip of the link's recent exchanges
+    "rtt_p99": float,  # [s]
+    "overruns": np.int64,  # steps whose command went out more than dt/2 late
+    "max_period": float,  # [s] the longest step period since the reset
+    "steps": np.int64,  # steps since the reset
+    "frames": np.int64,  # frames the camera delivered
+    "framing_errors": np.int64,
+    "saturated": np.int64,  # device STATEs saying a reference was clipped
+    "bad_frames": np.int64,  # frames the device dropped
+    "command_expiries": np.int64,  # commands the I/O thread stopped: none came in time
 }
 
 
@@ -52,9 +67,14 @@ class RobotBackend:
     """One robot over ``link`` seen by ``source`` through the ``camera`` model.
 
     ``task`` gives Ts; ``lost_frames`` consecutive fresh frames without the path end an
-    episode; ``link_timeout`` [s] without a valid wheel state or ``camera_timeout`` [s]
-    without a fresh frame cut it short (``fault``); ``frame_timeout`` [s] is the wait
-    for a fresh frame after each deadline. ``sim_path``: the dry run's path (its truth).
+    episode; ``link_timeout`` [s] without a valid wheel state, ``camera_timeout`` [s]
+    without a fresh frame or ``max_overruns`` late steps in a row cut it short
+    (``fault``); ``frame_timeout`` [s] is the wait for a fresh frame after each
+    deadline. ``sim_path``: the dry run's path (its truth). The link's I/O runs in its
+    own thread (:class:`~vpf_gym.real.links.worker.LinkWorker`): a step hands it the
+    command without waiting for the device, the thread keeps the device's lease alive
+    and stops the motors when no new command comes within the lease, and the wheels are
+    read afresh at the end of each step (ros_control's read, then update, then write).
     """
 
     num = 1
@@ -72,8 +92,11 @@ class RobotBackend:
         camera_timeout: float,
         frame_timeout: float,
         sim_path: Path | None,
+        max_overruns: int = 5,
     ) -> None:
         self.link, self.source, self.camera, self.task = link, source, camera, task
+        self.loop_stats = LoopStats(task.dt, max_overruns)  # raises on a bad count
+        self.io = LinkWorker(link)  # the link's I/O, apart from the agent's compute
         self.lost_frames = lost_frames
         self.link_timeout, self.camera_timeout = link_timeout, camera_timeout
         self.frame_timeout = frame_timeout
@@ -87,6 +110,9 @@ class RobotBackend:
         self._frame_timeouts = 0
         self._angles = np.zeros((2, 1))  # [rad] at the last measurement
         self._stamp = math.nan  # [s] the link's time of the last wheel state used
+        self._state: WheelState | None = None  # read at the end of the last step
+        self._last_command = math.nan  # [s] when the previous step's command went out
+        self._steps = 0  # steps (commands sent) since the reset
 
     # ------------------------------------------------------------------ episodes
     def wait_for_path(self, timeout: float, estimator: FeatureEstimator) -> Any:
@@ -106,6 +132,9 @@ class RobotBackend:
         now = time.monotonic()
         self._deadline = self._last_fresh = now
         self._fresh, self._overrun = self.frame is not None, 0.0
+        self.loop_stats.start()
+        self._last_command, self._steps = math.nan, 0
+        self._state = self.io.fresh_state()
         return features
 
     # ------------------------------------------------------------------ the protocol
@@ -113,11 +142,16 @@ class RobotBackend:
         if refs is not None:
             if switch > 0:
                 time.sleep(switch)  # the modelled compute time: hold the command back
-            self.link.send_wheel_refs(float(refs[0, 0]), float(refs[1, 0]))
+            self.io.command(float(refs[0, 0]), float(refs[1, 0]))  # the I/O thread sends it
+            self._steps += 1
         # Fixed-rate schedule on the monotonic clock; an overrun re-anchors the schedule
         # instead of trying to catch up with a burst of short steps.
         self._deadline += self.task.dt
         now = time.monotonic()
+        if refs is not None:
+            if not math.isnan(self._last_command):
+                self.loop_stats.record(now - self._last_command, now - self._deadline)
+            self._last_command = now
         self._overrun = max(0.0, now - self._deadline)
         if self._overrun > 0:
             self._deadline = now
@@ -132,13 +166,18 @@ class RobotBackend:
             self._frame_timeouts += 1
 
     def measure(self, rows: np.ndarray) -> Measurement:
+        # the wheels read at the end of the step, waiting at most a quarter period: a
+        # dead link must not make the loop overrun
+        measured = self.io.fresh_state(min(self.io.fresh_timeout, self.task.dt / 4))
+        self._state = state = measured or self.io.latest_state()
         now = time.monotonic()
-        state = self.link.latest_state()
         fault = ""
         if state is None or now - state.t > self.link_timeout:
             fault = "link"
         elif now - self._last_fresh > self.camera_timeout:
             fault = "camera"
+        elif self.loop_stats.persistent:
+            fault = "overrun"
         elapsed = self.task.dt
         speeds = np.zeros((2, 1))
         if state is not None:
@@ -171,6 +210,18 @@ class RobotBackend:
             "tacho1": self._angles[0].copy(),
             "tacho2": self._angles[1].copy(),
             "odometry_dt": np.array([elapsed]),
+            "fault_code": np.array([FAULT_CODES[fault]]),
+            "odometry_age": np.array([now - state.t if state else math.inf]),
+            "rtt_p50": np.array([self.link.rtt.percentile(50)]),
+            "rtt_p99": np.array([self.link.rtt.percentile(99)]),
+            "overruns": np.array([self.loop_stats.overruns]),
+            "max_period": np.array([self.loop_stats.max_period]),
+            "steps": np.array([self._steps]),
+            "frames": np.array([self.source.delivered]),
+            "framing_errors": np.array([st.framing_errors]),
+            "saturated": np.array([st.saturated]),
+            "bad_frames": np.array([st.device_bad_frames]),
+            "command_expiries": np.array([self.io.command_expiries]),
         }
         return Measurement(
             angles=self._angles.copy(),
@@ -191,8 +242,13 @@ class RobotBackend:
         return out
 
     def stop(self) -> None:
-        """Stop the motors (before a reset routine)."""
-        self.link.stop()
+        """Stop the motors (before a reset routine, at the end of an episode)."""
+        self.io.stop()
+
+    def close(self) -> None:
+        """Stop the motors and end the I/O thread (the link is closed by its owner)."""
+        self.io.stop()
+        self.io.close()
 
     def images(self, rows: np.ndarray, gray: bool) -> dict[int, np.ndarray]:
         if self.frame is None:
@@ -201,7 +257,7 @@ class RobotBackend:
         return {0: cv2.cvtColor(image, cv2.COLOR_RGB2GRAY) if gray else image}
 
     def end_episode(self, rows: np.ndarray) -> None:
-        self.link.stop()
+        self.io.stop()
 
     def _resized(self, image: np.ndarray) -> np.ndarray:
         """``image`` at the calibration's size (a webcam may deliver another mode)."""

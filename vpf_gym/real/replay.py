@@ -73,6 +73,9 @@ class ReplayBackend:
     def stop(self) -> None:
         """Nothing to stop: a replay drives nothing."""
 
+    def close(self) -> None:
+        """Nothing to release."""
+
     # ------------------------------------------------------------------ the protocol
     def advance(self, refs: np.ndarray | None, switch: float, rows: np.ndarray) -> None:
         self.row = min(self.row + 1, len(self.recording))

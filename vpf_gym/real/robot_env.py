@@ -20,6 +20,7 @@ from vpf_gym.paths import Path
 from vpf_gym.real.backend import RobotBackend
 from vpf_gym.real.camera_choice import is_recording, is_sim, load_camera, open_source
 from vpf_gym.real.camera_source import CameraError, FrameSource
+from vpf_gym.real.errors import RealRobotError, ResetError
 from vpf_gym.real.links import Link, SimLink, open_link
 from vpf_gym.real.recording import Recording
 from vpf_gym.real.replay import ReplayBackend
@@ -28,14 +29,6 @@ from vpf_gym.real.safety import StopGuard
 from vpf_gym.vision.camera import Camera
 
 logger = logging.getLogger(__name__)
-
-
-class RealRobotError(RuntimeError):
-    """Base of the errors RealRobotEnv raises at run time."""
-
-
-class ResetError(RealRobotError):
-    """The reset routine finished but the camera does not see the path (or no frames)."""
 
 
 class RealRobotEnv(gym.Env):
@@ -88,8 +81,10 @@ class RealRobotEnv(gym.Env):
       ``lost_frames`` consecutive fresh frames; in a dry run also when P_r reaches the
       path's end (``is_success``), as in the simulator;
     * truncated: no valid wheel state for ``link_timeout`` [s] (``info["fault"] ==
-      "link"``) or no fresh frame for ``camera_timeout`` [s] (``"camera"``); the robot
-      is stopped. Use a ``TimeLimit`` wrapper for a step budget.
+      "link"``), no fresh frame for ``camera_timeout`` [s] (``"camera"``), or
+      ``max_overruns`` steps in a row sent their command more than dt/2 after its
+      deadline (``"overrun"``: the loop cannot keep its rate); the robot is stopped.
+      Use a ``TimeLimit`` wrapper for a step budget.
 
     ## Info
 
@@ -104,7 +99,20 @@ class RealRobotEnv(gym.Env):
     minus capture time of the frame used), ``frame_fresh``, ``rtt`` [s], ``crc_errors``,
     ``link_timeouts``, ``io_errors``, ``reconnects``, ``frames_unread`` (frames the
     grabber replaced unread -- normal at 30 fps), ``frame_timeouts`` (steps without a
-    fresh frame), ``lost_count``, ``fault`` ("" or "link"/"camera"), ``time`` [s].
+    fresh frame), ``lost_count``, ``fault`` ("" or "link"/"camera"/"overrun") and
+    ``fault_code`` (``health.FAULT_CODES``: 0 none, 1 link, 2 camera, 3 overrun),
+    ``time`` [s]; the health of the run: ``odometry_age`` [s] (how old the wheel
+    measurement is when ``step`` returns: it is read at the end of the step),
+    ``rtt_p50``/``rtt_p99`` [s], ``overruns``, ``max_period`` [s], ``steps``, ``frames``,
+    ``framing_errors``, ``saturated``, ``bad_frames`` (frames the device dropped),
+    ``command_expiries`` (commands the I/O thread stopped because no new one came).
+
+    ## Timing
+
+    The link's I/O runs in its own thread (:class:`~vpf_gym.real.links.worker.LinkWorker`):
+    ``step`` hands it the command without waiting for the device, the thread repeats it
+    to keep the device's lease alive and stops the motors if the agent gives no new
+    command within the lease; at the end of ``step`` the wheels are read afresh.
 
     ## Safety
 
@@ -133,8 +141,8 @@ class RealRobotEnv(gym.Env):
     ``task`` and TaskConfig fields (``speed``, ``dt``, ``path``), ``lost_frames`` (3),
     ``link_timeout`` (1.5 s), ``camera_timeout`` (1.0 s), ``frame_timeout`` (per-step
     wait for a fresh frame, default ``dt / 2``), ``reset_routine``, ``reset_timeout``
-    (5 s), ``link_options`` (forwarded to the link constructor), ``handle_sigint``
-    (True).
+    (5 s), ``link_options`` (forwarded to the link constructor; ``lease`` defaults to
+    ``dt + 0.1`` for every link spec), ``handle_sigint`` (True), ``max_overruns`` (5).
 
     A dry run without any hardware: ``RealRobotEnv(link="sim", source="sim")``. The
     link drives a simulated robot in real time (:class:`~vpf_gym.real.links.SimLink`),
@@ -172,6 +180,7 @@ class RealRobotEnv(gym.Env):
         link_options: Mapping[str, Any] | None = None,
         handle_sigint: bool = True,
         render_mode: str | None = None,
+        max_overruns: int = 5,
         **task_fields: Any,
     ) -> None:
         if "camera" in task_fields:
@@ -211,6 +220,7 @@ class RealRobotEnv(gym.Env):
             )
         self.action_type, self.obs_type = action_type, obs_type
         self.lost_frames = lost_frames
+        self._max_overruns = max_overruns
         self.link_timeout = link_timeout
         self.camera_timeout = camera_timeout
         self.frame_timeout = self.task.dt / 2 if frame_timeout is None else frame_timeout
@@ -260,13 +270,14 @@ class RealRobotEnv(gym.Env):
         ref = weakref.ref(self)
         self._guard = StopGuard(lambda: _stop_if_open(ref), signals=handle_sigint)
         self._started = False
+        self.last_info: dict[str, Any] = {}  # the info of the last step
 
     def _robot(
         self, link: str | Link, source: int | str | FrameSource, options: Any
     ) -> RobotBackend:
         """The robot's backend: the link opened, then the image source."""
         options = dict(options or {})
-        if isinstance(link, str) and link.strip().lower() != "sim":
+        if isinstance(link, str):  # the simulated link's lease too
             options.setdefault("lease", self.task.dt + 0.1)
         self.link = open_link(link, **options)
         try:
@@ -284,6 +295,7 @@ class RealRobotEnv(gym.Env):
             self.camera_timeout,
             self.frame_timeout,
             self.sim_path,
+            self._max_overruns,
         )
 
     def _replay(self, file: str, link: str | Link, calibration: Any) -> ReplayBackend:
@@ -341,20 +353,13 @@ class RealRobotEnv(gym.Env):
         return _row(obs), info
 
     def step(self, action):
-        if not self._started:
-            raise RuntimeError(
-                "call reset() before step(): the robot has not been placed on the path"
-            )
+        if not self._started:  # a step before reset() would drive a robot nobody placed
+            raise RealRobotError("call reset() before step(): the robot has not been placed")
         actions = self._core.action.validate(action)[None, :]  # raises on NaN / inf
         obs = new_obs(self._batch_space)
         reward, terminated, truncated, cols = self._core.step(actions, ONE, obs)
-        return (
-            _row(obs),
-            float(reward[0]),
-            bool(terminated[0]),
-            bool(truncated[0]),
-            step_info(cols, 0),
-        )
+        info = self.last_info = step_info(cols, 0)  # for the run's summary (real.health)
+        return _row(obs), float(reward[0]), bool(terminated[0]), bool(truncated[0]), info
 
     def camera_image(self) -> np.ndarray:
         """The last camera frame, RGB uint8 (height, width, 3) at the calibration's size."""
@@ -373,6 +378,7 @@ class RealRobotEnv(gym.Env):
             return
         self._closed = True
         try:
+            self.backend.close()
             if self.link is not None:
                 self.link.close()
         finally:

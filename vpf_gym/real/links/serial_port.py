@@ -55,6 +55,7 @@ class SerialLink(Link):
         self.stop_timeout = stop_timeout
         self.stop_attempts = stop_attempts
         self._port: Any = None
+        self._sent = self._received = math.nan  # [s] the last accepted exchange
         self._last_open_attempt = -math.inf
         self._closers: list[threading.Thread] = []  # background closes of dropped ports
         self._lock = threading.RLock()  # stop() may come from a signal handler or atexit
@@ -135,6 +136,13 @@ class SerialLink(Link):
         try:
             self._port.write(data)
             return True
+        except serial.SerialTimeoutException:
+            # the OS buffer stayed full for write_timeout (the device is not reading, or
+            # this host was starved): the port itself is fine, so keep it; a partial
+            # frame is ended by the next request's leading delimiter
+            self.stats.write_timeouts += 1
+            logger.warning("link %s: write timed out; request dropped", self.url)
+            return False
         except (serial.SerialException, OSError) as exc:
             self._drop_port(exc)
             return False
@@ -152,7 +160,10 @@ class SerialLink(Link):
             self.stats.timeouts += 1
             return False
         self.stats.replies += 1
-        self.stats.last_rtt = time.monotonic() - sent_at
+        self._received = time.monotonic()
+        self._sent = sent_at
+        self.stats.last_rtt = self._received - sent_at
+        self.rtt.add(self.stats.last_rtt)
         return True
 
     def _read_until(self, handle: Callable[[bytes], bool], timeout: float) -> bool:
