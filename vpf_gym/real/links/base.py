@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import abc
 import math
+import threading
 from dataclasses import dataclass
 
 from vpf_gym.real.health import RttStats
@@ -72,6 +73,14 @@ class Link(abc.ABC):
         self.rtt = RttStats()  # the round-trip time distribution
         self._latest: WheelState | None = None
         self._closed = False
+        # every exchange holds it; re-entrant, as stop() may come from a signal handler
+        self._lock = threading.RLock()
+
+    def exclusive(self) -> threading.RLock:
+        """The lock every exchange of this link holds (re-entrant): a caller holding it
+        knows no other request goes out until it lets go (the I/O thread checks, under
+        it, that its command is still current before sending it)."""
+        return self._lock
 
     @abc.abstractmethod
     def send_wheel_refs(self, w1: float, w2: float) -> WheelState | None:

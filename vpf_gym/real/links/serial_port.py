@@ -58,7 +58,6 @@ class SerialLink(Link):
         self._sent = self._received = math.nan  # [s] the last accepted exchange
         self._last_open_attempt = -math.inf
         self._closers: list[threading.Thread] = []  # background closes of dropped ports
-        self._lock = threading.RLock()  # stop() may come from a signal handler or atexit
         if not self._open():
             raise LinkError(f"cannot open {url!r}: {self._open_error}")
         try:

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import threading
 import time
 from collections.abc import Callable
 
@@ -38,7 +37,6 @@ class SimLink(Link):
         if not 0.02 <= lease <= 10.0:
             raise ValueError(f"lease must be in [0.02, 10] s, got {lease}")
         self.lease = lease
-        self._lock = threading.Lock()
 
     @property
     def connected(self) -> bool:

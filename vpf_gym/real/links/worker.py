@@ -198,7 +198,13 @@ class LinkWorker:
                     if math.isfinite(self._last_exchange):
                         gap = started - self._last_exchange
                         self.max_refresh_gap = max(self.max_refresh_gap, gap)
-                    state = self.link.send_wheel_refs(*refs)
+                    # Under the link's own lock: a stop() that bumped the generation
+                    # meanwhile (and may send its STOP directly, if this thread was
+                    # starved) must not be followed by this stale command.
+                    with self.link.exclusive():
+                        with self._cond:
+                            current = self._generation == token
+                        state = self.link.send_wheel_refs(*refs) if current else None
                 else:
                     state = self.link.read_state()
             except Exception:  # the link counts its faults; the thread must live on
