@@ -84,6 +84,13 @@ def main() -> int:
     p.add_argument("--out", default=os.path.join(HERE, "benchmarks", "results", "core_overhead.md"))
     args = p.parse_args()
     base = os.path.abspath(args.baseline)
+    commits = [
+        subprocess.run(
+            ["git", "-C", tree, "rev-parse", "--short", "HEAD"], capture_output=True, text=True
+        ).stdout.strip()
+        or "?"
+        for tree in (base, HERE)
+    ]
     rows = []
     for case in CASES:
         a = b = 0.0
@@ -97,8 +104,9 @@ def main() -> int:
             "# The task core's cost: env step rates, this tree against a baseline",
             "",
             f"Command: `python benchmarks/core_overhead.py --baseline {args.baseline} "
-            f"--rounds {args.rounds}`; robot-steps/s, best of {args.rounds} alternating "
-            "rounds per side, each in a fresh process; seeded actions (reset seed 0).",
+            f"--rounds {args.rounds}` (baseline {commits[0]}, this tree {commits[1]}); "
+            f"robot-steps/s, best of {args.rounds} alternating rounds per side, each in a "
+            "fresh process; seeded actions (reset seed 0).",
             "",
             "| measurement | baseline | this tree | ratio |",
             "|---|---|---|---|",
