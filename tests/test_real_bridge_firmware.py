@@ -5,68 +5,21 @@ from __future__ import annotations
 
 import json
 import random
-import shutil
-import subprocess
 from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
+from bridge_host import FIRMWARE, Harness, build
 
 from vpf_gym.real import bridge_protocol as bp
 
-FIRMWARE = Path(__file__).parents[1] / "firmware"
 VECTORS = json.loads((FIRMWARE / "test_vectors.json").read_text(encoding="utf-8"))
-
-
-class Harness:
-    """The compiled ``bridge_host`` filter, one request line -> its reply lines."""
-
-    def __init__(self, exe: Path) -> None:
-        self.proc = subprocess.Popen(
-            [str(exe)], stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, bufsize=1
-        )
-
-    def ask(self, line: str, until: str | None = None) -> list[str]:
-        assert self.proc.stdin is not None and self.proc.stdout is not None
-        self.proc.stdin.write(line + "\n")
-        self.proc.stdin.flush()
-        out = [self.proc.stdout.readline().rstrip("\n")]
-        while until is not None and out[-1] != until:
-            out.append(self.proc.stdout.readline().rstrip("\n"))
-        return out
-
-    def close(self) -> None:
-        assert self.proc.stdin is not None
-        self.proc.stdin.close()
-        self.proc.wait(timeout=5)
 
 
 @pytest.fixture(scope="module")
 def bridge_host(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """The compiled harness (built once per module)."""
-    gcc = shutil.which("gcc")
-    if gcc is None:
-        pytest.skip("gcc not found: the C core cannot be built on this machine")
-    exe = tmp_path_factory.mktemp("firmware") / "bridge_host"
-    subprocess.run(
-        [
-            gcc,
-            "-std=c99",
-            "-Wall",
-            "-Wextra",
-            "-Werror",
-            "-pedantic",
-            "-O2",
-            str(FIRMWARE / "bridge_core.c"),
-            str(FIRMWARE / "bridge_host.c"),
-            "-o",
-            str(exe),
-        ],
-        check=True,
-        capture_output=True,
-        timeout=60,
-    )
-    return exe
+    return build(tmp_path_factory.mktemp("firmware"))
 
 
 @pytest.fixture(scope="module")

@@ -11,31 +11,17 @@ import subprocess
 from pathlib import Path
 
 import pytest
+from bridge_host import FIRMWARE, Harness, build
 
 from vpf_gym.config import RobotConfig
 from vpf_gym.real import bridge_protocol as bp
 from vpf_gym.real.testing import bridge_core
 
-FIRMWARE = Path(__file__).parents[1] / "firmware"
 SKETCH = FIRMWARE / "bridge_firmware" / "bridge_firmware.ino"
 
 
-class Core:
+class Core(Harness):
     """A fresh compiled C core (bridge_host), one line in, its reply lines out."""
-
-    def __init__(self, exe: Path) -> None:
-        self.proc = subprocess.Popen(
-            [str(exe)], stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True, bufsize=1
-        )
-
-    def ask(self, line: str, until: str | None = None) -> list[str]:
-        assert self.proc.stdin is not None and self.proc.stdout is not None
-        self.proc.stdin.write(line + "\n")
-        self.proc.stdin.flush()
-        out = [self.proc.stdout.readline().rstrip("\n")]
-        while until is not None and out[-1] != until:
-            out.append(self.proc.stdout.readline().rstrip("\n"))
-        return out
 
     def send(self, msg: bp.Message, ms: int) -> bp.State:
         out = self.ask(f"feed {ms} {bp.encode(msg).hex()}", until="END")
@@ -50,22 +36,10 @@ class Core:
         r1, r2, flags, expired = map(int, words[1:])
         return r1, r2, flags, expired
 
-    def close(self) -> None:
-        assert self.proc.stdin is not None
-        self.proc.stdin.close()
-        self.proc.wait(timeout=5)
-
 
 @pytest.fixture(scope="module")
 def bridge_host(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    gcc = shutil.which("gcc")
-    if gcc is None:
-        pytest.skip("gcc not found: the C core cannot be built on this machine")
-    exe = tmp_path_factory.mktemp("firmware") / "bridge_host"
-    sources = [str(FIRMWARE / "bridge_core.c"), str(FIRMWARE / "bridge_host.c")]
-    flags = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-O2"]
-    subprocess.run([gcc, *flags, *sources, "-o", str(exe)], check=True, timeout=60)
-    return exe
+    return build(tmp_path_factory.mktemp("firmware"))
 
 
 @pytest.fixture
