@@ -122,7 +122,6 @@ class StateObservation(ObservationType):
 class DictObservation(ObservationType):
     name = "dict"
     estimate = True
-    keys = ("image", "features")  # the order of the observation's keys
 
     def space(self) -> spaces.Dict:
         return spaces.Dict({"image": self._image_space(3), "features": self.vector_space})

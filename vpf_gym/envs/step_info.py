@@ -76,6 +76,17 @@ def put_obs(obs: Any, i: int, o: Any) -> None:
         obs[i] = o
 
 
+ONE = np.ones(1, dtype=bool)  # the rows of a one-robot env (the single env, the robot)
+
+
+def first_row(obs: Any) -> Any:
+    """Row 0 of a batch of observations (a dict of them in the order ``image``,
+    ``features``: the observation type's): a one-robot env's observation."""
+    if isinstance(obs, dict):
+        return {key: obs[key][0] for key in ("image", "features") if key in obs}
+    return obs[0]
+
+
 def copy_rows(dst: Any, src: Any, rows: np.ndarray) -> None:
     """Copy the sub-envs where ``rows`` (N,) is True from batch ``src`` to ``dst``."""
     if isinstance(dst, dict):

@@ -13,18 +13,16 @@ from gymnasium.vector.utils import batch_space
 from vpf_gym.config import CameraConfig, RandomizationConfig, RobotConfig, TaskConfig
 from vpf_gym.envs.core import TaskCore
 from vpf_gym.envs.ground import Floor
-from vpf_gym.envs.observations import DictObservation, Observation
+from vpf_gym.envs.observations import Observation
 from vpf_gym.envs.scene import Scene
 from vpf_gym.envs.sim_backend import SimBackend
-from vpf_gym.envs.step_info import frame_info, new_obs, step_info
+from vpf_gym.envs.step_info import ONE, first_row, frame_info, new_obs, step_info
 from vpf_gym.envs.world import DiffDriveRobot
 from vpf_gym.paths import Path
 from vpf_gym.vision.camera import Camera
 
 if TYPE_CHECKING:
     from vpf_gym.envs.rendering import TopDownRenderer
-
-ONE = np.ones(1, dtype=bool)  # the single env is row 0 of the task core
 
 
 class VisualPathFollowEnv(gym.Env[Observation, np.ndarray]):
@@ -257,7 +255,7 @@ class VisualPathFollowEnv(gym.Env[Observation, np.ndarray]):
         info = self._last_info = step_info(cols, 0)
         if self.render_mode == "human":
             self.render()
-        return self._row(obs), float(reward[0]), bool(terminated[0]), False, info
+        return first_row(obs), float(reward[0]), bool(terminated[0]), False, info
 
     def _begin(self) -> tuple[Observation, dict[str, Any]]:
         """The first observation and info of an episode the backend has just placed."""
@@ -268,13 +266,7 @@ class VisualPathFollowEnv(gym.Env[Observation, np.ndarray]):
         info["reward_terms"] = {}
         if self.render_mode == "human":
             self.render()
-        return self._row(obs), info
-
-    @staticmethod
-    def _row(obs: Any) -> Observation:
-        if isinstance(obs, dict):  # in the observation type's order (image first)
-            return {key: obs[key][0] for key in DictObservation.keys}
-        return obs[0]
+        return first_row(obs), info
 
     @property
     def compute_delay(self) -> float:

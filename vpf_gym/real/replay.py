@@ -16,6 +16,7 @@ from __future__ import annotations
 import math
 from typing import Any
 
+import cv2
 import numpy as np
 
 from vpf_gym.envs.backend import Measurement
@@ -104,8 +105,6 @@ class ReplayBackend:
         )
 
     def images(self, rows: np.ndarray, gray: bool) -> dict[int, np.ndarray]:
-        import cv2
-
         image = self.recording.images[min(self.row, len(self.recording) - 1)]
         return {0: cv2.cvtColor(image, cv2.COLOR_RGB2GRAY) if gray else image}
 

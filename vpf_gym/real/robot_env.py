@@ -14,8 +14,7 @@ from gymnasium.vector.utils import batch_space
 
 from vpf_gym.config import RobotConfig, TaskConfig
 from vpf_gym.envs.core import TaskCore
-from vpf_gym.envs.observations import DictObservation
-from vpf_gym.envs.step_info import frame_info, new_obs, step_info
+from vpf_gym.envs.step_info import ONE, first_row, frame_info, new_obs, step_info
 from vpf_gym.paths import Path
 from vpf_gym.real.backend import RobotBackend
 from vpf_gym.real.camera_choice import is_recording, is_sim, load_camera, open_source
@@ -350,7 +349,7 @@ class RealRobotEnv(gym.Env):
         self._started = True
         info = frame_info(cols, 0)
         info["reward_terms"] = {}
-        return _row(obs), info
+        return first_row(obs), info
 
     def step(self, action):
         if not self._started:  # a step before reset() would drive a robot nobody placed
@@ -359,7 +358,7 @@ class RealRobotEnv(gym.Env):
         obs = new_obs(self._batch_space)
         reward, terminated, truncated, cols = self._core.step(actions, ONE, obs)
         info = self.last_info = step_info(cols, 0)  # for the run's summary (real.health)
-        return _row(obs), float(reward[0]), bool(terminated[0]), bool(truncated[0]), info
+        return first_row(obs), float(reward[0]), bool(terminated[0]), bool(truncated[0]), info
 
     def camera_image(self) -> np.ndarray:
         """The last camera frame, RGB uint8 (height, width, 3) at the calibration's size."""
@@ -385,15 +384,6 @@ class RealRobotEnv(gym.Env):
             if self.source is not None:
                 self.source.close()
             self._guard.release()
-
-
-ONE = np.ones(1, dtype=bool)  # the robot is row 0 of the task core
-
-
-def _row(obs: Any) -> Any:
-    if isinstance(obs, dict):  # in the observation type's order (image first)
-        return {key: obs[key][0] for key in DictObservation.keys}
-    return obs[0]
 
 
 def _stop_if_open(ref: weakref.ReferenceType[RealRobotEnv]) -> None:
