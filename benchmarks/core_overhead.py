@@ -43,9 +43,9 @@ kind, obs, mode = sys.argv[1], sys.argv[2], sys.argv[5]
 n, steps = int(sys.argv[3]), int(sys.argv[4])
 rng = np.random.default_rng(0)
 if kind == "single":
-    env = gym.make("VisualPathFollow-v0", obs_type=obs)
+    env = gym.make("VisualPathFollow-v1", obs_type=obs)
 else:
-    env = gym.make_vec("VisualPathFollow-v0", num_envs=n, obs_type=obs)
+    env = gym.make_vec("VisualPathFollow-v1", num_envs=n, obs_type=obs)
 env.reset(seed=0)
 best = 0.0
 for _ in range(4):  # the first round warms the caches up; the best is kept

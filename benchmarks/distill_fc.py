@@ -106,7 +106,7 @@ def make_env(path: str, speed: float, offset: float, heading: float) -> gym.Env:
     kwargs = setup.env_kwargs(speed)
     if path == "random":
         kwargs["path"], kwargs["path_options"] = "random", dict(RANDOM_OPTIONS)
-    return gym.make("VisualPathFollow-v0", **kwargs)
+    return gym.make("VisualPathFollow-v1", **kwargs)
 
 
 # ---------------------------------------------------------------------- rollouts
@@ -292,7 +292,7 @@ def evaluate(args: argparse.Namespace) -> int:
             (
                 "paper",
                 speed,
-                lambda v=speed: gym.make("VisualPathFollow-v0", **setup.env_kwargs(v)),
+                lambda v=speed: gym.make("VisualPathFollow-v1", **setup.env_kwargs(v)),
                 list(range(args.eval_seeds)),
                 paper_kwargs,
                 make_platform(setup.platform),
@@ -304,7 +304,7 @@ def evaluate(args: argparse.Namespace) -> int:
                 "held-out random",
                 speed,
                 lambda v=speed: gym.make(
-                    "VisualPathFollow-v0",
+                    "VisualPathFollow-v1",
                     speed=v,
                     path="random",
                     obs_type="rgb",

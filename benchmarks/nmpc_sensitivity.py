@@ -34,7 +34,7 @@ JUMP = 1e-3  # [rad/s] a command difference that no rounding explains
 
 def record_inputs(agent_name: str, speed: float, seed: int) -> tuple[list[tuple], Any]:
     """The controller inputs (x0, c, v, H) of one closed-loop episode, and its config."""
-    env = gym.make("VisualPathFollow-v0", speed=speed, path="paper", obs_type="rgb")
+    env = gym.make("VisualPathFollow-v1", speed=speed, path="paper", obs_type="rgb")
     agent = make_agent(agent_name, env)
     controller = agent.controller
     solve = controller.solve

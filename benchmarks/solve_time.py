@@ -2,7 +2,7 @@
 
 Read top to bottom:
 
-1. For each variant and stage-cost reference, drive ``VisualPathFollow-v0`` (the
+1. For each variant and stage-cost reference, drive ``VisualPathFollow-v1`` (the
    ``paper`` path, ``features`` observations) with the compiled agent and record every
    solve's wall time and the (Z, theta_r, c) it was given.
 2. Replay exactly those inputs, in order (so warm starts evolve the same way), through
@@ -46,7 +46,7 @@ REFERENCES = ("zero", "equilibrium")
 
 def closed_loop(cls, speed: float, obs_type: str, seed: int, **kw) -> dict:
     """One episode; returns metrics, the solve inputs and per-step timings."""
-    env = gym.make("VisualPathFollow-v0", obs_type=obs_type, speed=speed)
+    env = gym.make("VisualPathFollow-v1", obs_type=obs_type, speed=speed)
     agent = cls.from_env(env, **kw)
     obs, info = env.reset(seed=seed)
     dt = env.unwrapped.task.dt
@@ -158,7 +158,7 @@ def main(argv: list[str] | None = None) -> int:
     ]
     for v in speeds:
         run = closed_loop(FeasibleNMPC, v, "rgb", args.seed)
-        env = gym.make("VisualPathFollow-v0", obs_type="rgb", speed=v)
+        env = gym.make("VisualPathFollow-v1", obs_type="rgb", speed=v)
         img, _ = env.reset(seed=args.seed)
         cam = env.unwrapped.camera
         vis = []

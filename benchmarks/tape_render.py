@@ -2,7 +2,7 @@
 
 What it does, top to bottom:
 
-1. Builds ``VisualPathFollow-v0`` (clean rgb images) with a new seeded random path per
+1. Builds ``VisualPathFollow-v1`` (clean rgb images) with a new seeded random path per
    reset (``max_curvature`` 2.5 1/m, as ``vision_accuracy.py``), and for each path a
    :class:`~vpf_gym.vision.tape_render.TapeScene` of it with the env's tape width and
    floor texture strength.
@@ -41,7 +41,7 @@ import cv2
 import gymnasium as gym
 import numpy as np
 
-import vpf_gym  # noqa: F401 - registers VisualPathFollow-v0
+import vpf_gym  # noqa: F401 - registers VisualPathFollow-v1
 from vpf_gym.envs.ground import FLOOR_TEXTURE_STD, RESOLUTION
 from vpf_gym.vision.features import extract
 from vpf_gym.vision.tape_render import TapeScene, render
@@ -62,7 +62,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
 
 def run(args: argparse.Namespace) -> dict:
     env = gym.make(
-        "VisualPathFollow-v0",
+        "VisualPathFollow-v1",
         path="random",
         obs_type="rgb",
         path_options={"max_curvature": 2.5, "length": 4.0, "lead": 0.1},

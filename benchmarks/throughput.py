@@ -1,4 +1,4 @@
-"""Throughput of VisualPathFollow-v0, single and vectorised, against baselines in the same run.
+"""Throughput of VisualPathFollow-v1, single and vectorised, against baselines in the same run.
 
 Measures env steps per second (robot-steps for vector envs: vector steps x N) of:
   1. the single env through ``gymnasium.make`` (so with Gymnasium's standard wrappers):
@@ -56,7 +56,7 @@ import numpy as np
 
 import vpf_gym  # noqa: F401  (registers the env)
 
-ENV_ID = "VisualPathFollow-v0"
+ENV_ID = "VisualPathFollow-v1"
 NATIVE_SIZES = (1, 8, 64, 256)
 STATE_SIZES = (*NATIVE_SIZES, 1024)  # state obs is cheap enough to try a larger batch
 

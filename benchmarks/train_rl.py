@@ -1,4 +1,4 @@
-"""Stable-Baselines3 baselines on VisualPathFollow-v0, measured against the paper's FC.
+"""Stable-Baselines3 baselines on VisualPathFollow-v1, measured against the paper's FC.
 
 Two subcommands:
 

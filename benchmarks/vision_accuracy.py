@@ -2,7 +2,7 @@
 
 What it does, top to bottom:
 
-1. Builds ``VisualPathFollow-v0`` with a new seeded random path per reset
+1. Builds ``VisualPathFollow-v1`` with a new seeded random path per reset
    (``max_curvature`` 2.5 1/m) and RGB observations, once with clean images and once
    with the env's noise / blur / brightness / contrast / floor-texture / tape-width
    randomization on.
@@ -45,7 +45,7 @@ import cv2
 import gymnasium as gym
 import numpy as np
 
-import vpf_gym  # noqa: F401 - registers VisualPathFollow-v0
+import vpf_gym  # noqa: F401 - registers VisualPathFollow-v1
 from vpf_gym.vision.features import METHODS, extract
 
 CONDITIONS = {
@@ -88,7 +88,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
 def run_condition(name: str, args: argparse.Namespace, rng: np.random.Generator) -> dict:
     """Poses, truths, estimates and timings for one image condition."""
     env = gym.make(
-        "VisualPathFollow-v0",
+        "VisualPathFollow-v1",
         path="random",
         obs_type="rgb",
         path_options={"max_curvature": 2.5, "length": 4.0, "lead": 0.1},

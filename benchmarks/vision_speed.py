@@ -53,7 +53,7 @@ def _frames(n: int, seed: int):
 
     import vpf_gym  # noqa: F401
 
-    env = gym.make("VisualPathFollow-v0")
+    env = gym.make("VisualPathFollow-v1")
     rng = np.random.default_rng(seed)
     obs, info = env.reset(seed=seed)
     images, poses = [], []

@@ -4,7 +4,7 @@ Usage::
 
     python docs/make_task_gif.py [--speed 0.1] [--every 4] [--width 640] [--out FILE.gif]
 
-One episode of FC (camera images through the vision module) on ``VisualPathFollow-v0``
+One episode of FC (camera images through the vision module) on ``VisualPathFollow-v1``
 with ``render_mode="rgb_array"``: the env's own top-down view with the camera image
 inset, every ``--every``-th step (played at 1 / Ts fps, so ``--every 4`` is 4x faster
 than simulated time), scaled to ``--width`` px and written as a GIF with an adaptive
@@ -26,7 +26,7 @@ from vpf_gym.agents.registry import make_agent
 
 def frames(speed: float, every: int) -> tuple[list[np.ndarray], float]:
     """Every ``every``-th render of one FC episode on the paper path, and Ts [s]."""
-    env = gym.make("VisualPathFollow-v0", speed=speed, path="paper", render_mode="rgb_array")
+    env = gym.make("VisualPathFollow-v1", speed=speed, path="paper", render_mode="rgb_array")
     agent = make_agent("fc", env)
     obs, _ = env.reset(seed=0)
     shots, k, done = [env.render()], 0, False

@@ -47,11 +47,11 @@ class CurvatureFeedForward(FrameAgent):
 def main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--speed", type=float, default=0.1, help="forward speed [m/s]")
-    p.add_argument("--path", default="s_curve", help="a path name of VisualPathFollow-v0")
+    p.add_argument("--path", default="s_curve", help="a path name of VisualPathFollow-v1")
     p.add_argument("--seed", type=int, default=0, help="reset seed")
     args = p.parse_args(argv)
 
-    env = gym.make("VisualPathFollow-v0", speed=args.speed, path=args.path)  # rgb images
+    env = gym.make("VisualPathFollow-v1", speed=args.speed, path=args.path)  # rgb images
     agent = CurvatureFeedForward.from_env(env)  # everything it knows comes from task_spec
     trace = run_episode(env, agent, seed=args.seed)
     m = episode_metrics(trace)

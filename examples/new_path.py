@@ -53,7 +53,7 @@ def main(argv: list[str] | None = None) -> None:
     args = p.parse_args(argv)
 
     for path in (arcs(), wave()):
-        env = gym.make("VisualPathFollow-v0", speed=args.speed, path=path)
+        env = gym.make("VisualPathFollow-v1", speed=args.speed, path=path)
         H = env.get_wrapper_attr("task_spec").camera.H  # [m] from the camera pose
         c_max = float(np.max(np.abs(path.kappa)))  # [1/m] at the samples
         feasible = c_max <= math.sin(THETA_BOUND) / H

@@ -1,4 +1,4 @@
-"""Train RLlib's PPO on ``VisualPathFollow-v0``, named by its Gymnasium id.
+"""Train RLlib's PPO on ``VisualPathFollow-v1``, named by its Gymnasium id.
 
 Usage (in a venv of its own: ``ray[rllib]`` pins its own gymnasium, see the README)::
 
@@ -23,9 +23,9 @@ from ray.rllib.algorithms.ppo import PPOConfig
 from ray.rllib.core.rl_module.default_model_config import DefaultModelConfig
 
 # RLlib's env runners are separate processes that never ran ``import vpf_gym``, so a bare
-# "VisualPathFollow-v0" is unknown there. Gymnasium's "module:id" form imports the module
+# "VisualPathFollow-v1" is unknown there. Gymnasium's "module:id" form imports the module
 # (which registers the id) inside gym.make / gym.make_vec, in whichever process calls it.
-ENV_ID = "vpf_gym:VisualPathFollow-v0"
+ENV_ID = "vpf_gym:VisualPathFollow-v1"
 
 
 def main(argv: list[str] | None = None) -> list[dict[str, Any]]:

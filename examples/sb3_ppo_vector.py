@@ -4,7 +4,7 @@ Usage::
 
     python examples/sb3_ppo_vector.py --steps 20000 --envs 8
 
-``gym.make_vec("VisualPathFollow-v0", num_envs=N)`` gives the native vector env (all
+``gym.make_vec("VisualPathFollow-v1", num_envs=N)`` gives the native vector env (all
 robots in one pymunk space); :class:`vpf_gym.rl.sb3_vec_env.GymnasiumVecEnv` hands it to
 SB3, and SB3's ``VecMonitor`` records each episode's return and length. Without the
 monitor SB3 logs no ``ep_rew_mean`` and ``evaluate_policy`` warns that the episodes
@@ -33,7 +33,7 @@ PATH_OPTIONS = {"length": 1.0, "max_curvature": 1.0}  # [m], [1/m]: short episod
 def make_env(envs: int, seed: int) -> VecMonitor:
     """The native vector env of ``envs`` robots on random paths, for SB3, monitored."""
     vec = gym.make_vec(
-        "VisualPathFollow-v0",
+        "VisualPathFollow-v1",
         num_envs=envs,
         obs_type="state",
         path="random",

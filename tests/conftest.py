@@ -42,7 +42,7 @@ def make_kind(kind: str, **kwargs: Any) -> Any:
     import vpf_gym  # noqa: F401  (registers the env)
 
     if kind == "single":
-        return gym.make("VisualPathFollow-v0", **kwargs)
+        return gym.make("VisualPathFollow-v1", **kwargs)
     from vector_views import SubEnvView
 
     return SubEnvView(1, 0, **kwargs) if kind == "vector1" else SubEnvView(3, 1, **kwargs)

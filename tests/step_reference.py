@@ -4,8 +4,10 @@ The step loops of the single and the vector env moved into one core
 (:class:`vpf_gym.envs.core.TaskCore`) with every number unchanged: the digests in
 ``tests/data/step_reference.json`` were recorded on commit 189be00 (the three separate
 step loops) and ``tests/test_step_reference.py`` checks that today's envs reproduce
-them, observations, rewards and every info key, bit for bit. Re-record only for a
-change that is meant to alter results: ``python tests/step_reference.py --write``.
+them, observations, rewards and every info key, bit for bit. They run
+``VisualPathFollow-v0`` (release 0.2.0's raster images, which 189be00 drew; v1 draws
+them from the tape's geometry). Re-record only for a change that is meant to alter
+results: ``python tests/step_reference.py --write``.
 """
 
 from __future__ import annotations

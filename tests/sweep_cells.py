@@ -15,8 +15,8 @@ def where(x: int) -> dict:
     """The worker's pid, whether the env id is registered there, and one env step."""
     import gymnasium as gym
 
-    registered = "VisualPathFollow-v0" in gym.registry
-    env = gym.make("VisualPathFollow-v0", obs_type="state")
+    registered = "VisualPathFollow-v1" in gym.registry
+    env = gym.make("VisualPathFollow-v1", obs_type="state")
     obs, _ = env.reset(seed=x)
     env.close()
     return {"x": x, "pid": os.getpid(), "registered": registered, "obs_len": len(obs)}

@@ -22,7 +22,7 @@ SPEC = TaskSpec.create(speed=0.1)  # the default task at 0.1 m/s, as a spec
 
 
 def make_env(obs_type: str = "features", speed: float = 0.1, **kw):
-    return gym.make("VisualPathFollow-v0", obs_type=obs_type, speed=speed, **kw)
+    return gym.make("VisualPathFollow-v1", obs_type=obs_type, speed=speed, **kw)
 
 
 def run(agent, env, seed: int = 0) -> tuple[dict, int]:
@@ -104,7 +104,7 @@ def test_batch_of_one_and_episode_start() -> None:
 def test_an_agent_is_built_from_a_task_spec() -> None:
     with pytest.raises(TypeError, match=r"built from a vpf_gym.envs.task.TaskSpec.*from_env"):
         FeasibleNMPC(0.25, 0.1)  # type: ignore[arg-type]
-    env = gym.make("VisualPathFollow-v0", speed=0.2, action_type="unicycle")
+    env = gym.make("VisualPathFollow-v1", speed=0.2, action_type="unicycle")
     spec = env.unwrapped.task_spec
     made = TaskSpec.create(0.2, "unicycle")  # the env's spec, without the env
     assert np.array_equal(made.camera.homography, spec.camera.homography)
@@ -166,9 +166,9 @@ def test_dict_observation_uses_the_image() -> None:
 def test_fc_relaxes_up_to_the_envs_view_window():
     from vpf_gym.mpc_agents.agent import FeasibleNMPC
 
-    env = gym.make("VisualPathFollow-v0", view_window=(0.08, 0.6))
+    env = gym.make("VisualPathFollow-v1", view_window=(0.08, 0.6))
     assert FeasibleNMPC.from_env(env).config.fov == (0.08, 0.6)
-    assert FeasibleNMPC.from_env(gym.make("VisualPathFollow-v0")).config.fov == (0.1, 0.8)
+    assert FeasibleNMPC.from_env(gym.make("VisualPathFollow-v1")).config.fov == (0.1, 0.8)
 
 
 def test_the_classical_baselines_do_not_load_casadi():

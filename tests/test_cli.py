@@ -199,12 +199,12 @@ def test_make_agent_checks_the_env_against_the_sidecar():
     import vpf_gym  # noqa: F401
     from vpf_gym.agents.registry import make_agent
 
-    env = gym.make("VisualPathFollow-v0", path="line")  # rgb
+    env = gym.make("VisualPathFollow-v1", path="line")  # rgb
     with pytest.raises(ValueError, match=r"trained on obs_type 'state'.*has obs_type 'rgb'"):
         make_agent(f"ppo:{PPO_FEATURES}", env)
     with pytest.raises(ValueError, match="is a PPO policy"):
         make_agent(f"sac:{PPO_FEATURES}", env)
-    gray = gym.make("VisualPathFollow-v0", path="line", obs_type="gray")  # 128 x 96
+    gray = gym.make("VisualPathFollow-v1", path="line", obs_type="gray")  # 128 x 96
     with pytest.raises(ValueError, match=r"64 x 48 px images.*128 x 96 px"):
         make_agent(os.path.join(MODELS, "ppo_gray.zip"), gray)
     env.close()
@@ -218,7 +218,7 @@ def test_without_the_rl_extra_the_error_says_what_to_install(monkeypatch, capsys
     from vpf_gym.agents.registry import make_agent
 
     monkeypatch.setitem(sys.modules, "stable_baselines3", None)  # import fails
-    env = gym.make("VisualPathFollow-v0", obs_type="state", path="line")
+    env = gym.make("VisualPathFollow-v1", obs_type="state", path="line")
     with pytest.raises(gym.error.DependencyNotInstalled, match=r'pip install "vpf_gym\[rl\]"'):
         make_agent(f"ppo:{PPO_FEATURES}", env)
     env.close()
@@ -372,7 +372,7 @@ def test_video_of_the_run(tmp_path):
     assert result.returncode == 1, result.stderr
     assert f"wrote {video} (4 frames at 5 fps)" in result.stdout
 
-    env = gym.make("VisualPathFollow-v0", path="line", obs_type="features", render_mode="rgb_array")
+    env = gym.make("VisualPathFollow-v1", path="line", obs_type="features", render_mode="rgb_array")
     env.reset(seed=0)
     first = env.render()
     env.close()

@@ -102,7 +102,7 @@ def test_corrupt_weights_name_the_file(tmp_path, content) -> None:
         np.savez(bad, **arrays)
     else:
         bad.write_bytes(content)
-    env = gym.make("VisualPathFollow-v0", obs_type="features")
+    env = gym.make("VisualPathFollow-v1", obs_type="features")
     with pytest.raises(WeightsError, match=re.escape(str(bad))):
         make_agent("distilled_fc", env, weights=str(bad))
 
@@ -119,7 +119,7 @@ def test_make_agent_follows_the_paper_path_from_images() -> None:
     """The committed weights, the paper path at 0.1 m/s, rgb observations: completed."""
     from vpf_gym.experiments.evaluation import run_episode
 
-    env = gym.make("VisualPathFollow-v0", obs_type="rgb", speed=0.1, path="paper")
+    env = gym.make("VisualPathFollow-v1", obs_type="rgb", speed=0.1, path="paper")
     agent = make_agent("distilled_fc", env)
     assert isinstance(agent, DistilledFC)
     trace = run_episode(env, agent, seed=0)
@@ -139,7 +139,7 @@ def test_dagger_rows_are_the_teachers_commands_on_the_frames_it_saw() -> None:
     from vpf_gym.agents.rollout import run_episode
 
     def env():
-        return gym.make("VisualPathFollow-v0", path="s_curve", speed=0.2, obs_type="features")
+        return gym.make("VisualPathFollow-v1", path="s_curve", speed=0.2, obs_type="features")
 
     e = env()
     x, y, completed = mixture_rollout(

@@ -45,7 +45,7 @@ def test_readme_has_the_env_agent_dry_run_and_hardware_snippets() -> None:
     blocks = python_blocks("README.md")
     run = [b for b in blocks if not needs_hardware(b)]
     skipped = [b for b in blocks if needs_hardware(b)]
-    assert any('gym.make("VisualPathFollow-v0"' in b for b in run)
+    assert any('gym.make("VisualPathFollow-v1"' in b for b in run)
     assert any("FeasibleNMPC.from_env(env)" in b and "RealRobotEnv" not in b for b in run)
     assert any('"vpf_gym/RealRobot-v0", link="sim", source="sim"' in b for b in run)
     assert len(skipped) == 1 and 'link="ev3:/dev/rfcomm0"' in skipped[0]

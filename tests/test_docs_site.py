@@ -99,7 +99,7 @@ def test_every_vpf_gym_id_gets_a_page():
     ids = vpf_env_pages.env_ids()
     ours = [i for i, spec in gym.registry.items() if str(spec.entry_point).startswith("vpf_gym.")]
     assert ids == sorted(ours)
-    assert {"VisualPathFollow-v0", "vpf_gym/RealRobot-v0"} <= set(ids)
+    assert {"VisualPathFollow-v1", "vpf_gym/RealRobot-v0"} <= set(ids)
 
 
 @pytest.mark.parametrize("env_id", vpf_env_pages.env_ids())

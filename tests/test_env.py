@@ -21,7 +21,7 @@ INFO_KEYS = set(INFO_SCHEMA)  # every env reports the one schema
 
 
 def make(**kwargs):
-    return gym.make("VisualPathFollow-v0", **kwargs)
+    return gym.make("VisualPathFollow-v1", **kwargs)
 
 
 # The env kinds of the make_any fixture (conftest.py) for long closed-loop runs: a 1-env
@@ -62,7 +62,7 @@ def test_public_env_import_is_the_registered_class_and_lazy():
     from vpf_gym.envs import VisualPathFollowEnv
 
     assert type(make().unwrapped) is VisualPathFollowEnv
-    assert gym.spec("VisualPathFollow-v0").entry_point == (
+    assert gym.spec("VisualPathFollow-v1").entry_point == (
         f"{VisualPathFollowEnv.__module__}:{VisualPathFollowEnv.__name__}"
     )
     code = (
@@ -76,9 +76,9 @@ def test_public_env_import_is_the_registered_class_and_lazy():
 def test_public_vector_env_is_the_registered_vector_entry_point_and_lazy():
     from vpf_gym.envs.vector import VisualPathFollowVectorEnv
 
-    vec = gym.make_vec("VisualPathFollow-v0", num_envs=2, obs_type="state")
+    vec = gym.make_vec("VisualPathFollow-v1", num_envs=2, obs_type="state")
     assert type(vec.unwrapped) is VisualPathFollowVectorEnv
-    assert gym.spec("VisualPathFollow-v0").vector_entry_point == (
+    assert gym.spec("VisualPathFollow-v1").vector_entry_point == (
         f"{VisualPathFollowVectorEnv.__module__}:{VisualPathFollowVectorEnv.__name__}"
     )
     code = (
@@ -130,7 +130,7 @@ def test_features_observation_is_the_vision_estimate(make_any):
         # a proportional law on the truth keeps the tape in view
         a = np.clip(-(5.0 * info["Z"] + info["theta_r"]), -1, 1)
         obs, *_, info = env.step(np.array([a], np.float32))
-        gray = env.unwrapped.floor.camera_image(env.unwrapped.camera, info["pose"], gray=True)
+        gray = env.unwrapped.scene.tape.camera_image(env.unwrapped.camera, info["pose"], gray=True)
         f = extract(gray, env.unwrapped.camera, window=env.unwrapped.task.view_window)
         assert f.visible
         assert np.allclose(obs[:3], [f.Z, f.theta_r, f.curvature], atol=1e-6)

@@ -1,11 +1,13 @@
-"""``VisualPathFollow-v0`` is the behaviour of release 0.2.0 (CHANGELOG.md): seeded
-rollouts of the env give the results recorded in ``tests/data/env_v0.json``.
+"""Each registered version of the env keeps the behaviour of its release (CHANGELOG.md):
+seeded rollouts give the results recorded in ``tests/data/env_v<k>.json``.
+``VisualPathFollow-v0`` is release 0.2.0 (images warped from a floor raster),
+``VisualPathFollow-v1`` release 0.3.0 (images drawn from the tape's geometry).
 
 Gymnasium's rule: a change that alters results registers the id with the next version.
 When this test fails, the env's results changed: either the change is a bug, or it is
-wanted, and then the env becomes ``VisualPathFollow-v1`` (its Version History and the
-CHANGELOG say what changed) and this file gets a v1 record, regenerated with
-``python tests/test_env_version.py --write``. Rounding noise is not a change: floats
+wanted, and then the env gets the next version (its Version History and the CHANGELOG
+say what changed) and this file a record of it, written with
+``python tests/test_env_version.py --write <id>``. Rounding noise is not a change: floats
 compare to 1e-9 relative; the camera images (uint8) exactly, by digest.
 """
 
@@ -21,10 +23,10 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-import vpf_gym  # noqa: F401
+import vpf_gym
 
-RECORD = os.path.join(os.path.dirname(os.path.abspath(__file__)), "data", "env_v0.json")
-ENV_ID = "VisualPathFollow-v0"
+DATA = os.path.join(os.path.dirname(os.path.abspath(__file__)), "data")
+RELEASES = {"VisualPathFollow-v0": "0.2.0", "VisualPathFollow-v1": "0.3.0"}  # id -> release
 # (name, make kwargs, reset seed, steps): ground truth, images, a random path, the other
 # two action types, and a compute delay beyond Ts (dropped frames)
 ROLLOUTS: list[tuple[str, dict[str, Any], int, int]] = [
@@ -43,13 +45,17 @@ ROLLOUTS: list[tuple[str, dict[str, Any], int, int]] = [
 INFO_KEYS = ("Z", "theta_r", "curvature", "s", "progress", "v", "omega", "time")
 
 
-def rollout(kwargs: dict[str, Any], seed: int, steps: int) -> dict[str, Any]:
+def record_file(env_id: str) -> str:
+    return os.path.join(DATA, f"env_{env_id.rsplit('-', 1)[1]}.json")
+
+
+def rollout(env_id: str, kwargs: dict[str, Any], seed: int, steps: int) -> dict[str, Any]:
     """A seeded rollout of PID plus seeded action noise (so the robot stays on the path
     and still exercises the whole action range): its rewards, last info and a digest of
     every observation."""
     from vpf_gym.agents.registry import make_agent
 
-    env = gym.make(ENV_ID, **kwargs)
+    env = gym.make(env_id, **kwargs)
     agent = make_agent("pid", env)
     noise = np.random.default_rng(seed).normal(0.0, 0.1, size=(steps, *env.action_space.shape))
     obs, info = env.reset(seed=seed)
@@ -70,18 +76,19 @@ def rollout(kwargs: dict[str, Any], seed: int, steps: int) -> dict[str, Any]:
     return {"rewards": rewards, "ended": ended, "last": last, "obs_sha256": digest.hexdigest()}
 
 
-def _record() -> dict[str, Any]:
-    with open(RECORD, encoding="utf-8") as f:
+def _record(env_id: str) -> dict[str, Any]:
+    with open(record_file(env_id), encoding="utf-8") as f:
         return json.load(f)
 
 
+@pytest.mark.parametrize("env_id", sorted(RELEASES))
 @pytest.mark.parametrize(
     ("name", "kwargs", "seed", "steps"), ROLLOUTS, ids=[r[0] for r in ROLLOUTS]
 )
-def test_v0_gives_the_results_of_its_release(name, kwargs, seed, steps):
-    want = _record()["rollouts"][name]
-    got = rollout(kwargs, seed, steps)
-    bump = f"{ENV_ID}'s results changed ({name}): a bug, or bump the id (see this module)"
+def test_each_version_gives_the_results_of_its_release(env_id, name, kwargs, seed, steps):
+    want = _record(env_id)["rollouts"][name]
+    got = rollout(env_id, kwargs, seed, steps)
+    bump = f"{env_id}'s results changed ({name}): a bug, or bump the id (see this module)"
     assert got["ended"] == want["ended"], bump
     np.testing.assert_allclose(got["rewards"], want["rewards"], rtol=1e-9, atol=1e-12, err_msg=bump)
     for key, value in want["last"].items():
@@ -90,25 +97,33 @@ def test_v0_gives_the_results_of_its_release(name, kwargs, seed, steps):
         assert got["obs_sha256"] == want["obs_sha256"], bump
 
 
-def test_the_record_is_of_the_registered_version_and_release():
-    record = _record()
-    assert record["env_id"] == ENV_ID and ENV_ID in gym.registry
-    assert record["release"] == "0.2.0"  # the release v0 names (CHANGELOG.md)
+@pytest.mark.parametrize("env_id", sorted(RELEASES))
+def test_the_record_is_of_the_registered_version_and_release(env_id):
+    record = _record(env_id)
+    assert record["env_id"] == env_id and env_id in gym.registry
+    assert record["release"] == RELEASES[env_id]  # the release it names (CHANGELOG.md)
     assert {r[0] for r in ROLLOUTS} == set(record["rollouts"])
 
 
+def test_the_newest_version_is_the_default():
+    newest = max(RELEASES, key=lambda env_id: int(env_id.rsplit("-v", 1)[1]))
+    assert gym.make(newest).unwrapped.task == vpf_gym.TaskConfig()
+
+
 def main() -> None:
-    if sys.argv[1:] != ["--write"]:
-        raise SystemExit("usage: python tests/test_env_version.py --write")
+    if len(sys.argv) != 3 or sys.argv[1] != "--write" or sys.argv[2] not in RELEASES:
+        ids = "|".join(RELEASES)
+        raise SystemExit(f"usage: python tests/test_env_version.py --write {{{ids}}}")
+    env_id = sys.argv[2]
     record = {
-        "env_id": ENV_ID,
-        "release": "0.2.0",
-        "rollouts": {name: rollout(kw, seed, steps) for name, kw, seed, steps in ROLLOUTS},
+        "env_id": env_id,
+        "release": RELEASES[env_id],
+        "rollouts": {name: rollout(env_id, kw, seed, steps) for name, kw, seed, steps in ROLLOUTS},
     }
-    with open(RECORD, "w", encoding="utf-8") as f:
+    with open(record_file(env_id), "w", encoding="utf-8") as f:
         json.dump(record, f, indent=1)
         f.write("\n")
-    print(f"wrote {RECORD}")
+    print(f"wrote {record_file(env_id)}")
 
 
 if __name__ == "__main__":

@@ -21,7 +21,7 @@ from vpf_gym.paths import make_path
 
 @pytest.fixture(scope="module")
 def pid_run():
-    env = gym.make("VisualPathFollow-v0", path="s_curve", obs_type="features")
+    env = gym.make("VisualPathFollow-v1", path="s_curve", obs_type="features")
     trace = run_episode(env, make_agent("pid", env), seed=0, max_steps=60)
     yield trace, env.unwrapped.path, env.unwrapped.camera.H
     env.close()

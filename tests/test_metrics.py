@@ -97,14 +97,14 @@ def test_trace_has_one_row_per_frame():
 def test_metrics_of_a_run_that_drops_frames_equal_those_of_its_full_record():
     # The agent needs 0.45 s a decision: two of every three frames are never processed.
     kwargs = dict(path="paper", speed=0.05, obs_type="features", action_type="wheels")
-    env = gym.make("VisualPathFollow-v0", **kwargs)
+    env = gym.make("VisualPathFollow-v1", **kwargs)
     delayed = run_episode(
         env, make_agent("pid", env), seed=0, max_steps=60, platform={"per_frame": 0.45}
     )
 
     # The same run one frame at a time, recording every frame: the previous command
     # (at rest after reset) for two periods, then the new one from 50 ms into the third.
-    ref = gym.make("VisualPathFollow-v0", **kwargs)
+    ref = gym.make("VisualPathFollow-v1", **kwargs)
     agent = make_agent("pid", ref)
     obs, info = ref.reset(seed=0)
     full = Trace(dt=0.2)
@@ -138,7 +138,7 @@ def test_metrics_of_a_run_that_drops_frames_equal_those_of_its_full_record():
 def test_harness_is_deterministic_per_seed():
     def once(seed):
         env = gym.make(
-            "VisualPathFollow-v0", path="random", speed=0.2, path_options={"length": 1.5}
+            "VisualPathFollow-v1", path="random", speed=0.2, path_options={"length": 1.5}
         )
         trace = run_episode(env, make_agent("fc", env), seed=seed, max_steps=25)
         return {k: v for k, v in trace.columns.items() if k not in ("compute_time", "solve_time")}
@@ -149,7 +149,7 @@ def test_harness_is_deterministic_per_seed():
 
 
 def test_make_agent_rejects_unknown_names():
-    env = gym.make("VisualPathFollow-v0")
+    env = gym.make("VisualPathFollow-v1")
     with pytest.raises(ValueError, match="unknown agent 'mpc'; allowed: nc, sc, fc"):
         make_agent("mpc", env)
     with pytest.raises(ValueError, match="unknown SB3 algorithm 'trpo'"):
@@ -157,7 +157,7 @@ def test_make_agent_rejects_unknown_names():
 
 
 def test_trace_records_nmpc_reports():
-    env = gym.make("VisualPathFollow-v0", obs_type="features")
+    env = gym.make("VisualPathFollow-v1", obs_type="features")
     trace = run_episode(env, make_agent("sc", env), seed=0, max_steps=5)
     assert len(trace) == 6 and np.all(np.isfinite(trace["cost"][1:]))
     assert np.all(trace["solve_time"][1:] > 0)

@@ -182,7 +182,7 @@ def test_model_matches_simulator_ground_truth(path: str, action: float, heading:
     Ideal encoders: 1 degree tacho counts would make the measured speeds dither.
     """
     env = gym.make(
-        "VisualPathFollow-v0",
+        "VisualPathFollow-v1",
         robot={"encoder_resolution": 0.0},
         obs_type="features",
         path=path,

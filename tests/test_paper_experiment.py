@@ -22,7 +22,7 @@ SETUP = PaperSetup.fitted()
 
 def test_a_cell_is_the_plain_episode_with_the_setups_inputs():
     row = paper_cell("FC", 0.2, "zero", 3, SETUP)
-    env = gym.make("VisualPathFollow-v0", **SETUP.env_kwargs(0.2))
+    env = gym.make("VisualPathFollow-v1", **SETUP.env_kwargs(0.2))
     agent = make_agent("fc", env, **SETUP.agent_kwargs("FC", "zero"))
     trace = run_episode(env, agent, seed=3, platform=make_platform(SETUP.platform))
     m = episode_metrics(trace)
@@ -74,7 +74,7 @@ def test_each_speeds_figure_is_written_once_its_cells_are_in(tmp_path, monkeypat
 
 
 def test_seeds_spread_the_start_pose_within_a_few_mm_and_mrad():
-    env = gym.make("VisualPathFollow-v0", **{**SETUP.env_kwargs(0.1), "obs_type": "features"})
+    env = gym.make("VisualPathFollow-v1", **{**SETUP.env_kwargs(0.1), "obs_type": "features"})
     starts = [env.reset(seed=s)[1] for s in range(6)]
     assert len({round(i["Z"], 9) for i in starts}) == 6  # each seed its own start
     assert max(abs(i["Z"]) for i in starts) <= SETUP.start_offset + 1e-6

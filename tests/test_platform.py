@@ -60,7 +60,7 @@ def test_agent_work_reads_the_solver_report_or_counts_one_evaluation():
 
 
 def test_agent_work_of_real_agents():
-    env = gym.make("VisualPathFollow-v0", obs_type="features")
+    env = gym.make("VisualPathFollow-v1", obs_type="features")
     pid = make_agent("pid", env)
     assert agent_work(pid) == Work(evaluations=1)
     nc = make_agent("nc", env)
@@ -74,7 +74,7 @@ def test_agent_work_of_real_agents():
 
 
 def test_compute_time_beyond_the_period_drops_frames_through_run_episode():
-    env = gym.make("VisualPathFollow-v0", path="line", obs_type="features")
+    env = gym.make("VisualPathFollow-v1", path="line", obs_type="features")
     agent = make_agent("pid", env)
     slow = {"name": "slow", "per_frame": 0.2, "per_evaluation": 0.05}  # 0.25 s a decision
     trace = run_episode(env, agent, seed=0, max_steps=10, platform=slow)
@@ -93,7 +93,7 @@ def test_compute_time_beyond_the_period_drops_frames_through_run_episode():
 
 def test_platform_none_gives_zero_delay():
     def run(platform):
-        env = gym.make("VisualPathFollow-v0", path="s_curve", obs_type="features")
+        env = gym.make("VisualPathFollow-v1", path="s_curve", obs_type="features")
         return run_episode(env, make_agent("sc", env), seed=1, max_steps=15, platform=platform)
 
     plain, none = run(None), run("none")
@@ -139,4 +139,4 @@ def test_bad_platform_specs_raise():
         Work(iterations=-1)
     env = gym.make("CartPole-v1")
     with pytest.raises(TypeError, match="needs an env with a compute_delay"):
-        run_episode(env, make_agent("pid", gym.make("VisualPathFollow-v0")), platform=MODEL)
+        run_episode(env, make_agent("pid", gym.make("VisualPathFollow-v1")), platform=MODEL)

@@ -17,7 +17,7 @@ from vpf_gym.experiments.plotting import episode_figure, format_table, plot_epis
 @pytest.fixture(scope="module")
 def completed_run():
     """PID on the straight line from ground truth: completes in about 150 steps."""
-    env = gym.make("VisualPathFollow-v0", path="line", obs_type="features")
+    env = gym.make("VisualPathFollow-v1", path="line", obs_type="features")
     trace = run_episode(env, make_agent("pid", env), seed=0)
     assert trace.success
     yield trace, env.unwrapped.path, env.unwrapped.camera.H

@@ -189,7 +189,7 @@ def test_sim_link_drives_the_simulators_robot() -> None:
 
     now = [0.0]
     link = SimLink(lease=0.5, clock=lambda: now[0])
-    robot = DiffDriveRobot()  # what VisualPathFollow-v0 simulates
+    robot = DiffDriveRobot()  # what VisualPathFollow-v1 simulates
     for k in range(1, 6):
         link.send_wheel_refs(4.0, 2.0)
         robot.set_wheel_refs(4.0, 2.0)

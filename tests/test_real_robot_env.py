@@ -62,7 +62,7 @@ def rig(
 @pytest.mark.parametrize("obs_type", ["rgb", "gray", "features", "dict"])
 @pytest.mark.parametrize("action_type", ["omega", "unicycle", "wheels"])
 def test_same_spaces_as_the_simulated_env(obs_type: str, action_type: str) -> None:
-    sim = gym.make("VisualPathFollow-v0", obs_type=obs_type, action_type=action_type)
+    sim = gym.make("VisualPathFollow-v1", obs_type=obs_type, action_type=action_type)
     with rig(obs_type=obs_type, action_type=action_type) as (env, _, _):
         assert env.observation_space == sim.observation_space
         assert env.action_space == sim.action_space
@@ -363,7 +363,7 @@ def test_gym_make_dry_run_resets_and_steps() -> None:
         assert isinstance(env, gym.wrappers.TimeLimit) and env.spec is not None
         assert env.spec.max_episode_steps == 2000 and env.spec.nondeterministic
         assert isinstance(env.unwrapped, RealRobotEnv)
-        sim = gym.make("VisualPathFollow-v0")
+        sim = gym.make("VisualPathFollow-v1")
         assert env.observation_space == sim.observation_space
         assert env.action_space == sim.action_space
         obs, info = env.reset(seed=0)

@@ -15,7 +15,7 @@ from vpf_gym.real.robot_env import RealRobotEnv
 
 def test_recorder_keeps_every_frame_state_and_action(tmp_path):
     file = tmp_path / "sim.npz"
-    env = Recorder(gym.make("VisualPathFollow-v0", path="line"), file)
+    env = Recorder(gym.make("VisualPathFollow-v1", path="line"), file)
     obs, info = env.reset(seed=0)
     images, zs = [obs], [info["Z"]]
     actions = [np.array([0.3 * (-1) ** k], np.float32) for k in range(6)]
@@ -30,7 +30,7 @@ def test_recorder_keeps_every_frame_state_and_action(tmp_path):
     assert np.array_equal(rec.columns["Z"], zs)
     assert np.isnan(rec.action[0]).all() and np.allclose(rec.action[1:, 0], [a[0] for a in actions])
     assert np.all(np.diff(rec.columns["wall_time"]) >= 0)
-    assert rec.meta["env_id"] == "VisualPathFollow-v0" and rec.meta["dt"] == 0.2
+    assert rec.meta["env_id"] == "VisualPathFollow-v1" and rec.meta["dt"] == 0.2
     assert rec.camera.width == 128 and np.allclose(
         rec.camera.homography, env.unwrapped.camera.homography
     )
@@ -38,9 +38,9 @@ def test_recorder_keeps_every_frame_state_and_action(tmp_path):
 
 def test_bad_recording_files_are_clear_errors(tmp_path):
     with pytest.raises(ValueError, match=r"\.npz"):
-        Recorder(gym.make("VisualPathFollow-v0"), tmp_path / "run.mp4")
+        Recorder(gym.make("VisualPathFollow-v1"), tmp_path / "run.mp4")
     with pytest.raises(ValueError, match="does not exist"):
-        Recorder(gym.make("VisualPathFollow-v0"), tmp_path / "no" / "run.npz")
+        Recorder(gym.make("VisualPathFollow-v1"), tmp_path / "no" / "run.npz")
     np.savez(tmp_path / "other.npz", x=np.zeros(3))
     with pytest.raises(CameraError, match="not a vpf_gym recording"):
         Recording(tmp_path / "other.npz")

@@ -15,7 +15,7 @@ import vpf_gym  # noqa: F401  (registers the env)
 
 
 def make(**kwargs):
-    return gym.make("VisualPathFollow-v0", **kwargs)
+    return gym.make("VisualPathFollow-v1", **kwargs)
 
 
 def test_render_rgb_array(make_any):
@@ -114,8 +114,8 @@ def test_render_frame_i_equals_the_single_envs_render(kwargs):
     image the agent saw (noise included), or for ``state`` the noise-free view."""
     num, seed = 3, 5
     kwargs = {**kwargs, "render_mode": "rgb_array"}
-    vec = gym.make_vec("VisualPathFollow-v0", num_envs=num, **kwargs)
-    singles = [gym.make("VisualPathFollow-v0", **kwargs) for _ in range(num)]
+    vec = gym.make_vec("VisualPathFollow-v1", num_envs=num, **kwargs)
+    singles = [gym.make("VisualPathFollow-v1", **kwargs) for _ in range(num)]
     assert vec.render_mode == "rgb_array" and vec.metadata["render_fps"] == pytest.approx(5.0)
     _, info = vec.reset(seed=seed)
     for i, env in enumerate(singles):
@@ -147,14 +147,14 @@ def test_render_modes_and_errors():
     assert VisualPathFollowVectorEnv.metadata["render_modes"] == ["rgb_array"]
     for mode in ("human", "rgb_array_list"):
         with pytest.raises(ValueError, match=r"render_mode must be None or 'rgb_array'"):
-            gym.make_vec("VisualPathFollow-v0", num_envs=2, render_mode=mode)
-    vec = gym.make_vec("VisualPathFollow-v0", num_envs=2, obs_type="state")
+            gym.make_vec("VisualPathFollow-v1", num_envs=2, render_mode=mode)
+    vec = gym.make_vec("VisualPathFollow-v1", num_envs=2, obs_type="state")
     vec.reset(seed=0)
     with pytest.warns(UserWarning, match="without a render_mode"):
         assert vec.render() is None
     with pytest.raises(RuntimeError, match=r"camera_images\(\) needs render_mode='rgb_array'"):
         vec.unwrapped.camera_images()
-    vec = gym.make_vec("VisualPathFollow-v0", num_envs=2, render_mode="rgb_array")
+    vec = gym.make_vec("VisualPathFollow-v1", num_envs=2, render_mode="rgb_array")
     with pytest.raises(RuntimeError, match=r"call reset\(\) before render\(\)"):
         vec.render()
     obs, _ = vec.reset(seed=0)

@@ -279,7 +279,7 @@ def test_native_training_env_keeps_paths_and_follows_sb3_seeding():
     venv.seed(5)
     obs = venv.reset()
     single = gym.make(
-        "VisualPathFollow-v0",
+        "VisualPathFollow-v1",
         obs_type="state",
         path="random",
         path_options={"length": 2.0},

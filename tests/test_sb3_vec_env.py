@@ -27,9 +27,9 @@ def test_adapter_matches_dummy_vec_env(mode):
     kwargs = {"obs_type": "state", "max_episode_steps": 25}
     num, seed = 3, 7
     ours = GymnasiumVecEnv(
-        gym.make_vec("VisualPathFollow-v0", num_envs=num, vectorization_mode=mode, **kwargs)
+        gym.make_vec("VisualPathFollow-v1", num_envs=num, vectorization_mode=mode, **kwargs)
     )
-    ref = DummyVecEnv([lambda: gym.make("VisualPathFollow-v0", **kwargs) for _ in range(num)])
+    ref = DummyVecEnv([lambda: gym.make("VisualPathFollow-v1", **kwargs) for _ in range(num)])
     ours.seed(seed)
     ref.seed(seed)
     obs, ref_obs = ours.reset(), ref.reset()
@@ -60,12 +60,12 @@ def test_adapter_trains_ppo_and_rejects_same_step_autoreset():
     from gymnasium.vector import AutoresetMode
     from stable_baselines3 import PPO
 
-    venv = GymnasiumVecEnv(gym.make_vec("VisualPathFollow-v0", num_envs=4, obs_type="state"))
+    venv = GymnasiumVecEnv(gym.make_vec("VisualPathFollow-v1", num_envs=4, obs_type="state"))
     model = PPO("MlpPolicy", venv, n_steps=16, batch_size=32, n_epochs=1, seed=0, device="cpu")
     model.learn(64)
     assert model.num_timesteps == 64
     sync = gym.make_vec(
-        "VisualPathFollow-v0",
+        "VisualPathFollow-v1",
         num_envs=2,
         vectorization_mode="sync",
         vector_kwargs={"autoreset_mode": AutoresetMode.SAME_STEP},
@@ -77,14 +77,14 @@ def test_adapter_trains_ppo_and_rejects_same_step_autoreset():
 
 def test_adapter_passes_the_vector_envs_frames_to_sb3():
     venv = GymnasiumVecEnv(
-        gym.make_vec("VisualPathFollow-v0", num_envs=2, obs_type="state", render_mode="rgb_array")
+        gym.make_vec("VisualPathFollow-v1", num_envs=2, obs_type="state", render_mode="rgb_array")
     )
     venv.reset()
     frames = venv.get_images()
     assert len(frames) == 2 and all(f.ndim == 3 and f.dtype == np.uint8 for f in frames)
     tiled = venv.render()  # SB3 tiles the frames of all sub-envs into one picture
     assert tiled.ndim == 3 and tiled.shape[1] >= frames[0].shape[1]
-    plain = GymnasiumVecEnv(gym.make_vec("VisualPathFollow-v0", num_envs=2, obs_type="state"))
+    plain = GymnasiumVecEnv(gym.make_vec("VisualPathFollow-v1", num_envs=2, obs_type="state"))
     assert plain.render_mode is None and plain.get_images() == [None, None]
     venv.close()
     plain.close()

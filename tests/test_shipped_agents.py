@@ -83,7 +83,7 @@ def test_a_shipped_policy_acts_as_its_training_file_without_optimizer_state(stem
     if meta["env"]["camera_size"]:
         w, h = meta["env"]["camera_size"]
         env_kwargs["camera"] = {"width": w, "height": h}
-    env = gym.make("VisualPathFollow-v0", **env_kwargs)
+    env = gym.make("VisualPathFollow-v1", **env_kwargs)
     shipped = make_agent(f"{algo}:{stem.partition('_')[2]}", env)
     trained = make_agent(f"{algo}:{os.path.join(ROOT, meta['source'])}", env)
     obs, _ = env.reset(seed=0)

@@ -30,7 +30,7 @@ def test_reward_terms_on_arrays_equal_the_terms_of_each_step():
 
 @pytest.mark.parametrize(("z", "theta_r"), [(0.0, 0.0), (0.04, -0.2), (-0.07, 0.3)])
 def test_pose_on_path_gives_the_asked_errors(z, theta_r):
-    env = gym.make("VisualPathFollow-v0", path="s_curve", obs_type="features")
+    env = gym.make("VisualPathFollow-v1", path="s_curve", obs_type="features")
     env.reset(seed=0)
     base = env.unwrapped
     s = 0.9
@@ -44,7 +44,7 @@ def test_pose_on_path_gives_the_asked_errors(z, theta_r):
 def test_both_envs_describe_the_task_alike_through_wrappers():
     from vpf_gym.real.robot_env import RealRobotEnv
 
-    sim = gym.make("VisualPathFollow-v0", speed=0.08, view_window=(0.09, 0.7))
+    sim = gym.make("VisualPathFollow-v1", speed=0.08, view_window=(0.09, 0.7))
     spec = sim.get_wrapper_attr("task_spec")
     assert (spec.speed, spec.dt, spec.action_type, spec.view_window) == (
         0.08,
@@ -64,7 +64,7 @@ def test_the_dry_run_camera_sees_the_simulators_floor():
     """``source="sim"`` renders the simulator's floor: the same first frame."""
     from vpf_gym.real.robot_env import RealRobotEnv
 
-    sim = gym.make("VisualPathFollow-v0", path="paper", start_offset=0.02)
+    sim = gym.make("VisualPathFollow-v1", path="paper", start_offset=0.02)
     sim_obs, _ = sim.reset(seed=0)
     with RealRobotEnv(link="sim", source="sim", path="paper", start_offset=0.02) as real:
         real_obs, info = real.reset(seed=0)
@@ -74,7 +74,7 @@ def test_the_dry_run_camera_sees_the_simulators_floor():
 
 @pytest.mark.parametrize(
     ("env_id", "kwargs"),
-    [("VisualPathFollow-v0", {}), ("vpf_gym/RealRobot-v0", {"link": "sim", "source": "sim"})],
+    [("VisualPathFollow-v1", {}), ("vpf_gym/RealRobot-v0", {"link": "sim", "source": "sim"})],
 )
 def test_an_fc_agent_from_env_runs_unchanged_on_both_backends(env_id, kwargs):
     from vpf_gym.mpc_agents import FeasibleNMPC
@@ -97,7 +97,7 @@ def test_one_validation_for_both_envs():
     from vpf_gym.real.robot_env import RealRobotEnv
 
     with pytest.raises(ValueError, match=r"VisualPathFollowEnv: speed .*v_max = 0\.3"):
-        gym.make("VisualPathFollow-v0", speed=0.5)
+        gym.make("VisualPathFollow-v1", speed=0.5)
     with pytest.raises(ValueError, match=r"RealRobotEnv: speed .*v_max = 0\.3"):
         RealRobotEnv(link="sim", source="sim", speed=0.5)
     with pytest.raises(ValueError, match=r"'state' is the simulator's ground truth"):

@@ -131,8 +131,8 @@ def test_sub_env_i_equals_a_single_env_with_seed_plus_i(kwargs, tick, monkeypatc
     delay = kwargs.get("compute_delay", 0.0)
     dropped = int(delay / 0.2)  # per step, unless the episode ends among them
     gains = (2.0, 0.5) if delay > 0.2 else (8.0, 2.0)
-    vec = gym.make_vec("VisualPathFollow-v0", num_envs=num, **kwargs)
-    singles = [gym.make("VisualPathFollow-v0", **kwargs) for _ in range(num)]
+    vec = gym.make_vec("VisualPathFollow-v1", num_envs=num, **kwargs)
+    singles = [gym.make("VisualPathFollow-v1", **kwargs) for _ in range(num)]
     obs, info = vec.reset(seed=seed)
     for i, env in enumerate(singles):
         o, first = env.reset(seed=seed + i)
@@ -187,7 +187,7 @@ def test_make_vec_returns_the_native_env_with_gymnasium_conventions():
     import vpf_gym
     from vpf_gym.envs.vector import VisualPathFollowVectorEnv
 
-    vec = gym.make_vec("VisualPathFollow-v0", num_envs=4, obs_type="state")
+    vec = gym.make_vec("VisualPathFollow-v1", num_envs=4, obs_type="state")
     assert isinstance(vec, VisualPathFollowVectorEnv)
     assert vec.metadata["autoreset_mode"] is AutoresetMode.NEXT_STEP
     assert vec.max_episode_steps == vpf_gym.MAX_EPISODE_STEPS
@@ -228,8 +228,8 @@ def test_autoreset_truncation_and_infos_match_gymnasiums_sync_vector_env(delay):
     import vpf_gym  # noqa: F401
 
     kwargs = {"obs_type": "state", "max_episode_steps": 25, "compute_delay": delay}
-    native = gym.make_vec("VisualPathFollow-v0", num_envs=3, **kwargs)
-    sync = gym.make_vec("VisualPathFollow-v0", num_envs=3, vectorization_mode="sync", **kwargs)
+    native = gym.make_vec("VisualPathFollow-v1", num_envs=3, **kwargs)
+    sync = gym.make_vec("VisualPathFollow-v1", num_envs=3, vectorization_mode="sync", **kwargs)
     a_obs, info = native.reset(seed=4)
     b_obs, b_info = sync.reset(seed=4)
     _assert_same_infos(info, b_info, ("reset",))
@@ -252,10 +252,12 @@ def test_shared_floor_and_reset_mask():
 
     import vpf_gym  # noqa: F401
 
-    vec = gym.make_vec("VisualPathFollow-v0", num_envs=3, obs_type="gray")
+    vec = gym.make_vec("VisualPathFollow-v1", num_envs=3, obs_type="gray")
     obs, _ = vec.reset(seed=0)
+    tapes = {id(scene.tape) for scene in vec.unwrapped.scenes}
+    assert len(tapes) == 1  # one tape for a fixed path
     floors = {id(scene.floor) for scene in vec.unwrapped.scenes}
-    assert len(floors) == 1  # one raster for a fixed path
+    assert len(floors) == 1  # and one raster for its human view
     stepped, *_ = vec.step(np.zeros((3, 1), np.float32))
     again, _ = vec.reset(options={"reset_mask": np.array([True, False, False])})
     assert np.array_equal(again[1:], stepped[1:])  # the others keep their observation
@@ -297,26 +299,26 @@ def test_path_steps_keeps_a_random_path_and_its_floor_for_that_many_env_steps():
 
     import vpf_gym  # noqa: F401
 
-    env = gym.make("VisualPathFollow-v0", obs_type="gray", path="random", path_steps=5)
+    env = gym.make("VisualPathFollow-v1", obs_type="gray", path="random", path_steps=5)
     base = env.unwrapped
     env.reset(seed=3)
-    first, floor = base.path, base.floor
+    first, tape = base.path, base.scene.tape
     for _ in range(3):
         env.step(np.zeros(1, np.float32))
     env.reset()
-    assert base.path is first and base.floor is floor, "kept: 3 of 5 steps spent"
+    assert base.path is first and base.scene.tape is tape, "kept: 3 of 5 steps spent"
     for _ in range(2):
         env.step(np.zeros(1, np.float32))
     env.reset()
-    assert base.path is not first and base.floor is not floor
+    assert base.path is not first and base.scene.tape is not tape
     second = base.path
     env.reset(seed=3)  # a seeded reset draws anew: the same path as the first reset
     assert base.path is not second and np.array_equal(base.path.xy, first.xy)
     with pytest.raises(ValueError, match="path_steps must be an integer >= 0"):
-        gym.make("VisualPathFollow-v0", path="random", path_steps=-1)
+        gym.make("VisualPathFollow-v1", path="random", path_steps=-1)
 
     vec = gym.make_vec(
-        "VisualPathFollow-v0",
+        "VisualPathFollow-v1",
         num_envs=2,
         obs_type="state",
         path="random",
@@ -331,24 +333,6 @@ def test_path_steps_keeps_a_random_path_and_its_floor_for_that_many_env_steps():
     for _ in range(4):
         vec.step(np.zeros((2, 1), np.float32))
     assert all(e.path is not p for e, p in zip(vec.unwrapped.scenes, paths, strict=True))
-
-
-def test_batched_warp_maps_equal_the_single_envs_bit_for_bit():
-    import gymnasium as gym
-
-    import vpf_gym  # noqa: F401
-    from vpf_gym.vision.raster import image_to_texel_batch
-
-    env = gym.make("VisualPathFollow-v0").unwrapped
-    env.reset(seed=0)
-    rng = np.random.default_rng(1)
-    poses = np.column_stack(
-        [rng.uniform(-1, 6, 50), rng.uniform(-1, 2, 50), rng.uniform(-4, 4, 50)]
-    )
-    maps = np.stack([env.floor.world_to_texel] * 50)
-    batch = image_to_texel_batch(maps, env.camera, poses)
-    for pose, m in zip(poses, batch, strict=True):
-        assert np.array_equal(env.floor.image_to_texel(env.camera, tuple(pose)), m)
 
 
 def test_single_env_checkers_pass_on_every_sub_env(monkeypatch):
@@ -385,7 +369,7 @@ def test_vector_env_pickles_mid_episode_with_the_batched_tick(monkeypatch):
     from vpf_gym.envs import vector
 
     monkeypatch.setattr(vector, "SCALAR_TICK_MAX", 0)
-    vec = gym.make_vec("VisualPathFollow-v0", num_envs=3, path="s_curve", compute_delay=0.25)
+    vec = gym.make_vec("VisualPathFollow-v1", num_envs=3, path="s_curve", compute_delay=0.25)
     vec.reset(seed=3)
     vec.step(np.full((3, 1), 0.3, np.float32))
     clone = pickle.loads(pickle.dumps(vec))

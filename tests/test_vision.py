@@ -317,7 +317,7 @@ def test_bad_input_raises_clear_errors():
 @pytest.mark.parametrize("obs_type", ["rgb", "gray"])
 def test_features_agree_with_env_ground_truth_on_a_circle(obs_type):
     env = gym.make(
-        "VisualPathFollow-v0",
+        "VisualPathFollow-v1",
         obs_type=obs_type,
         path=circle_path(0.6, turns=1),
         start_offset=0.03,
@@ -345,7 +345,7 @@ def test_features_agree_with_env_ground_truth_on_a_circle(obs_type):
 
 def test_features_agree_with_env_ground_truth_on_random_paths():
     env = gym.make(
-        "VisualPathFollow-v0",
+        "VisualPathFollow-v1",
         obs_type="rgb",
         path="random",
         path_options={"max_curvature": 2.0, "length": 3.0, "lead": 0.1},

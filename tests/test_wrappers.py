@@ -12,7 +12,7 @@ NEW_INFO_KEYS = {"compute_delay", "frames_dropped", "skipped_frames"}
 
 
 def make(**kwargs):
-    return gym.make("VisualPathFollow-v0", **kwargs)
+    return gym.make("VisualPathFollow-v1", **kwargs)
 
 
 def assert_same_info(a, b):

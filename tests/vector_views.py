@@ -22,7 +22,7 @@ from gymnasium.envs.registration import EnvSpec
 
 import vpf_gym  # noqa: F401  (registers the env)
 
-ENV_ID = "VisualPathFollow-v0"
+ENV_ID = "VisualPathFollow-v1"
 
 
 def policy(info, k, num, gains=(8.0, 2.0)):
@@ -214,5 +214,9 @@ class SubEnvView(gym.Env):
         return self.vec.unwrapped.scenes[self.index].path
 
     @property
+    def scene(self) -> Any:
+        return self.vec.unwrapped.scenes[self.index]
+
+    @property
     def floor(self) -> Any:
-        return self.vec.unwrapped.scenes[self.index].floor
+        return self.scene.floor

@@ -1,6 +1,6 @@
 """A fixed, seeded set of camera frames from the env for the vision equality test.
 
-``frames()`` drives ``VisualPathFollow-v0`` (rgb) with a noisy P-controller on the true
+``frames()`` drives ``VisualPathFollow-v1`` (rgb) with a noisy P-controller on the true
 errors (so the robot wanders over the whole view, loses the path sometimes and resets)
 on the paper path and on random paths, clean and with image randomization, and returns
 the frames with the settings that made them. ``python tests/vision_frames.py`` rewrites
@@ -49,7 +49,7 @@ def frames() -> tuple[list[np.ndarray], object]:
     out: list[np.ndarray] = []
     camera = None
     for path, rnd, seed, n in CASES:
-        env = gym.make("VisualPathFollow-v0", path=path, randomization=rnd)
+        env = gym.make("VisualPathFollow-v1", path=path, randomization=rnd)
         rng = np.random.default_rng(seed)
         obs, info = env.reset(seed=seed)
         camera = env.unwrapped.camera

@@ -293,6 +293,9 @@ class TaskConfig(Config):
     view_window: tuple[float, float] | None = PAPER_VIEW_WINDOW
     # [s] delay from a frame to its action taking effect; >= Ts drops frames
     compute_delay: float = 0.0
+    # how camera images are drawn: "tape" from the path's geometry (VisualPathFollow-v1),
+    # "raster" warped from a 2 mm top-down floor raster (VisualPathFollow-v1, release 0.2)
+    renderer: str = "tape"
 
     _ranges = {
         "speed": field_range(0.0, 10.0, "m/s"),
@@ -315,6 +318,13 @@ class TaskConfig(Config):
         window = check_view_window("TaskConfig", "view_window", self.view_window)
         object.__setattr__(self, "view_window", window)
         object.__setattr__(self, "reward", RewardConfig.coerce(self.reward))
+        if self.renderer not in RENDERERS:
+            raise ValueError(
+                f"TaskConfig.renderer must be one of {RENDERERS}, got {self.renderer!r}"
+            )
+
+
+RENDERERS = ("tape", "raster")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -334,6 +344,14 @@ class RandomizationConfig(Config):
     camera_jitter: float = 0.0  # [m and rad] std of camera height and tilt jitter per step
     start_offset: float = 0.0  # [m] initial Z drawn uniformly in start_offset +- this
     start_heading: float = 0.0  # [rad] initial theta_r drawn uniformly in +- this
+    # The run's mount and lighting (WebcamConfig), per reset: the camera's true pitch,
+    # roll and height off its calibration by a uniform draw in +- these, and the
+    # exposure time scaled by a uniform draw in 1 +- exposure (auto exposure under
+    # another lighting); only with a WebcamConfig that forms images (webcam.enabled).
+    mount_pitch: float = 0.0  # [rad]
+    mount_roll: float = 0.0  # [rad]
+    mount_height: float = 0.0  # [m]
+    exposure: float = 0.0  # [-]
 
     _ranges = {
         "image_noise": field_range(0.0, 128.0, "grey levels"),
@@ -345,8 +363,90 @@ class RandomizationConfig(Config):
         "camera_jitter": field_range(0.0, 0.05, "m / rad"),
         "start_offset": field_range(0.0, 0.2, "m"),
         "start_heading": field_range(0.0, 1.0, "rad"),
+        "mount_pitch": field_range(0.0, 0.2, "rad"),
+        "mount_roll": field_range(0.0, 0.2, "rad"),
+        "mount_height": field_range(0.0, 0.05, "m"),
+        "exposure": field_range(0.0, 0.9, ""),
     }
 
     @property
     def enabled(self) -> bool:
         return any(getattr(self, f) for f in self.field_names())
+
+
+@dataclasses.dataclass(frozen=True)
+class WebcamConfig(Config):
+    """How a consumer webcam on a moving robot forms its image; all off by default
+    (the ideal pinhole camera of :class:`CameraConfig`: instantaneous, noise-free, on
+    its calibrated pose, rigidly mounted). The vision module and the agents keep the
+    calibrated camera; only the images change (:mod:`vpf_gym.envs.webcam`).
+
+    * Exposure: the image averages ``blur_samples`` views over the last ``exposure``
+      seconds before capture (motion blur: the robot moves v x exposure meanwhile).
+    * Lag: the capture happens ``lag`` seconds before the frame is used (USB transfer
+      and the driver's buffer): the image shows the robot's pose of then.
+    * Sensor noise: Gaussian, std ``noise`` grey levels at the nominal exposure and
+      ``noise * sqrt(exposure / e)`` at exposure e (auto exposure: the same mean level
+      from fewer photons, shot-noise limited).
+    * Lens: radial distortion ``distortion`` (k1 in normalised image coordinates,
+      < 0 barrel) that the vision does not correct.
+    * Mount: the camera's true pitch, roll and height off its calibration
+      (``mount_*``; drawn per run by RandomizationConfig).
+    * Structure: the camera mast is a damped oscillator in pitch and roll (natural
+      frequency ``mast_frequency``, damping ratio ``mast_damping``). It leans by
+      ``mast_lean`` rad per m/s^2 of the robot's acceleration (pitch: forward
+      acceleration, roll: lateral v omega) and is shaken by the floor's roughness: an
+      elevation spectrum proportional to n^-2 (ISO 8608's shape) rolled over at v
+      drives it with white noise of intensity proportional to v, so its angles' std is
+      ``roughness * sqrt(v)`` [rad] in steady state.
+    """
+
+    exposure: float = 0.0  # [s] exposure time; 0: an instantaneous image
+    blur_samples: int = 4  # [-] views averaged over the exposure
+    lag: float = 0.0  # [s] capture to use
+    noise: float = 0.0  # [grey levels] sensor noise std at the nominal exposure
+    distortion: float = 0.0  # [-] radial k1, normalised coordinates (x / f)
+    mount_pitch: float = 0.0  # [rad] true tilt minus calibrated (> 0: looks lower)
+    mount_roll: float = 0.0  # [rad] about the optical axis (> 0: image turns clockwise)
+    mount_height: float = 0.0  # [m] true height minus calibrated
+    mast_frequency: float = 6.0  # [Hz] first mode of the camera mast
+    mast_damping: float = 0.1  # [-] its damping ratio
+    mast_lean: float = 0.0  # [rad per m/s^2] static lean per acceleration
+    roughness: float = 0.0  # [rad per sqrt(m/s)] mast angle std at 1 m/s
+
+    _ranges = {
+        "exposure": field_range(0.0, 0.2, "s"),
+        "lag": field_range(0.0, 1.0, "s"),
+        "noise": field_range(0.0, 64.0, "grey levels"),
+        "distortion": field_range(-0.5, 0.5, ""),
+        "mount_pitch": field_range(-0.3, 0.3, "rad"),
+        "mount_roll": field_range(-0.3, 0.3, "rad"),
+        "mount_height": field_range(-0.1, 0.1, "m"),
+        "mast_frequency": field_range(0.5, 100.0, "Hz"),
+        "mast_damping": field_range(0.01, 0.99, ""),
+        "mast_lean": field_range(0.0, 1.0, "rad s^2/m"),
+        "roughness": field_range(0.0, 1.0, "rad/sqrt(m/s)"),
+    }
+
+    def _validate(self) -> None:
+        n = self.blur_samples
+        if isinstance(n, bool) or not isinstance(n, numbers.Integral) or not 1 <= n <= 32:
+            raise ValueError(f"WebcamConfig.blur_samples must be an int in [1, 32], got {n!r}")
+
+    @property
+    def enabled(self) -> bool:
+        """Whether images differ from the ideal camera's (anything but the mast's mode)."""
+        return any(
+            getattr(self, name)
+            for name in (
+                "exposure",
+                "lag",
+                "noise",
+                "distortion",
+                "mount_pitch",
+                "mount_roll",
+                "mount_height",
+                "mast_lean",
+                "roughness",
+            )
+        )

@@ -149,7 +149,7 @@ def make_run_env(args: argparse.Namespace, obs: str, size: tuple[int, int] | Non
             )
         camera = {"width": size[0], "height": size[1]} if size else None
         env = gym.make(
-            "VisualPathFollow-v0",
+            "VisualPathFollow-v1",
             speed=args.speed,
             path=args.path,
             obs_type=obs,

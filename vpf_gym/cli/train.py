@@ -55,7 +55,7 @@ def register_cli(subparsers: Any) -> None:
     p = subparsers.add_parser(
         "train",
         help="train an SB3 policy (PPO/SAC) on random paths",
-        description="Train a Stable-Baselines3 policy on VisualPathFollow-v0 random paths. "
+        description="Train a Stable-Baselines3 policy on VisualPathFollow-v1 random paths. "
         "benchmarks/train_rl.py runs the same training and also evaluates.",
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )

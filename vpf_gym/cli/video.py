@@ -2,7 +2,7 @@
 
 ``vpf-gym run --video FILE.mp4`` (or ``FILE.gif``) wraps its env in
 :class:`VideoRecorder`: one frame after ``reset`` and one after every ``step`` (the
-top-down picture with the camera inset that ``VisualPathFollow-v0`` renders), at the
+top-down picture with the camera inset that ``VisualPathFollow-v1`` renders), at the
 env's ``render_fps`` (1 / Ts, real time). MP4 files are H.264 (``libx264``,
 ``yuv420p``: what browsers play inline), encoded by the ffmpeg that the
 ``imageio-ffmpeg`` package ships (the ``video`` extra: ``pip install "vpf_gym[video]"``);

@@ -36,7 +36,8 @@ from vpf_gym.envs.step_info import (
 )
 from vpf_gym.envs.task import TaskSpec, reward_terms
 from vpf_gym.vision.camera import Camera
-from vpf_gym.vision.estimator import FeatureEstimator
+from vpf_gym.vision.estimator import FeatureEstimator, update_all
+from vpf_gym.vision.threads import check_num_threads
 
 # floor(d / Ts) with this tolerance keeps 0.6 / 0.2 at 3 dropped frames
 DROP_TOLERANCE = 1e-9
@@ -61,6 +62,8 @@ class TaskCore:
     :mod:`vpf_gym.envs.observations` / :mod:`vpf_gym.envs.actions`, ``backend`` the
     world, ``owner`` names the env in error messages. ``compute_delay`` [s] is the
     delay from a frame to its action taking effect (initially ``task.compute_delay``).
+    ``num_threads`` [-]: threads the vision estimate of a step's frames is split over
+    (1: the calling thread, None: one per CPU; the estimates are the same for any).
     """
 
     def __init__(
@@ -72,7 +75,9 @@ class TaskCore:
         action_type: str,
         owner: str,
         backend: Backend,
+        num_threads: int | None = 1,
     ) -> None:
+        self.num_threads = check_num_threads(owner, num_threads)
         if task.speed > robot.v_max:
             raise ValueError(
                 f"{owner}: speed must be in [0, robot.v_max = {robot.v_max}] m/s, got {task.speed}"
@@ -350,8 +355,7 @@ class TaskCore:
         if not rows.any():
             return
         images = self.backend.images(rows, gray=self.obs.image == "gray")
-        for i, image in images.items():
-            self.estimators[i].update(image)
+        update_all(self.estimators, images, self.num_threads)
 
     def _observe(self, obs: Any, m: Measurement, rows: np.ndarray) -> None:
         """Write the observations of ``rows`` (N,) bool at measurement ``m`` into ``obs``."""
@@ -365,9 +369,9 @@ class TaskCore:
             obs[rows] = np.clip(vector[rows], spec.vector_space.low, spec.vector_space.high)
             return
         images = self.backend.images(rows, gray=spec.image == "gray")
+        if spec.estimate and not self._sees:
+            update_all(self.estimators, images, self.num_threads)
         for i, image in images.items():
-            if spec.estimate and not self._sees:
-                self.estimators[i].update(image)
             features = np.array([*self.estimators[i].held, *self.measured[:, i]])
             o = spec.observe(image, features, None)
             if isinstance(obs, dict):

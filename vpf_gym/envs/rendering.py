@@ -129,7 +129,7 @@ class TopDownRenderer:
         if self._window is None:
             pygame.display.init()  # only the display: pygame.init() also opens audio
             self._window = pygame.display.set_mode((frame.shape[1], frame.shape[0]))
-            pygame.display.set_caption("VisualPathFollow-v0")
+            pygame.display.set_caption("VisualPathFollow-v1")
             _warn_if_headless(pygame.display.get_driver(), os.environ.get("SDL_VIDEODRIVER"))
         pygame.event.pump()
         surface = pygame.surfarray.make_surface(np.ascontiguousarray(frame.swapaxes(0, 1)))

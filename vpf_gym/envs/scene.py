@@ -2,12 +2,14 @@
 
 A :class:`Scene` is what a sub-env of the simulator has of its own (the single env has
 one, the vector env one per sub-env): the path on the floor (a new one per reset for
-``path="random"``), the floor's recipe (tape width, texture, mottling seed) and the
-raster drawn from it on first use, the seeded random stream every draw of the episode
-comes from (start noise, camera jitter, image noise), the trail of the robot's
-positions and the last image observed (for ``render``). It is public: a user or a test
-reads ``scene.path``, ``scene.floor`` and ``scene.np_random`` instead of an env's
-internals.
+``path="random"``), the floor's recipe (tape width, texture, mottling seed), the tape
+drawn from it (:attr:`tape`, a :class:`~vpf_gym.vision.tape_render.TapeScene` of a few
+kB that renders the camera images straight from the path's geometry), the seeded random
+stream every draw of the episode comes from (start noise, camera jitter, image noise),
+the trail of the robot's positions and the last image observed (for ``render``). The
+top-down floor raster (:attr:`floor`, ~20 MB for a 5 m path) is drawn only when a
+human view (``render``) asks for it. It is public: a user or a test reads
+``scene.path``, ``scene.tape`` and ``scene.np_random`` instead of an env's internals.
 """
 
 from __future__ import annotations
@@ -16,10 +18,12 @@ from typing import Any
 
 import numpy as np
 
-from vpf_gym.config import CameraConfig, RandomizationConfig, TaskConfig
+from vpf_gym.config import CameraConfig, RandomizationConfig, TaskConfig, WebcamConfig
 from vpf_gym.envs.ground import Floor, floor_recipe, perturb_image
+from vpf_gym.envs.webcam import Webcam
 from vpf_gym.paths import Path, make_path
 from vpf_gym.vision.camera import Camera
+from vpf_gym.vision.tape_render import TapeScene, render
 
 FIXED_FLOOR_SEED = 0  # floor mottling of fixed paths: the same floor for every episode
 RESET_OPTIONS = ("start_s", "start_offset", "start_heading")  # reset(options=...) keys
@@ -40,13 +44,18 @@ class Scene:
         randomization: RandomizationConfig,
         camera_config: CameraConfig,
         path: Path,
+        webcam: WebcamConfig | None = None,
     ) -> None:
         self.task, self.randomization, self.camera_config = task, randomization, camera_config
+        # the webcam's image formation, when it differs from the ideal camera's
+        self.webcam = Webcam(webcam, camera_config, task.dt) if webcam and webcam.enabled else None
         self.random_path = isinstance(task.path, str) and task.path == "random"
         self.path = path
         self.np_random: np.random.Generator | None = None
         self.recipe: tuple[float, float, int] | None = None  # tape width, texture, seed
         self._floor: Floor | None = None
+        self._tape: TapeScene | None = None
+        self._floor_owner: Scene | None = None  # the scene whose raster this one shares
         self.path_steps_used = 0  # env steps on the current random path (path_steps)
         self.trail: list[tuple[float, float]] = []  # [m] robot positions this episode
         self.observed_image: np.ndarray | None = None  # the last observed camera image
@@ -84,6 +93,8 @@ class Scene:
             self.new_floor_recipe(rng if varies else None)
         z0 = start["start_offset"] + rng.uniform(-rnd.start_offset, rnd.start_offset)
         th0 = start["start_heading"] + rng.uniform(-rnd.start_heading, rnd.start_heading)
+        if self.webcam is not None:
+            self.webcam.start(rng, rnd)
         return float(start["start_s"]), z0, th0
 
     @property
@@ -96,24 +107,40 @@ class Scene:
         """Draw tape width, floor texture and mottling seed; ``None``: the fixed floor."""
         width = self.path.line_width or self.task.line_width
         self.recipe = floor_recipe(width, self.randomization, rng, FIXED_FLOOR_SEED)
-        self._floor = None
+        self._floor = self._tape = self._floor_owner = None
 
     def share_floor(self, other: Scene) -> None:
-        """Use ``other``'s floor raster (same path and fixed recipe): one raster for all."""
+        """Use ``other``'s tape and floor raster (same path and fixed recipe): one for all."""
         if other.recipe is None:
             other.new_floor_recipe(None)
         self.recipe = other.recipe
-        self._floor = other.floor
+        self._tape = other.tape
+        self._floor_owner = other
+
+    @property
+    def tape(self) -> TapeScene:
+        """The tape on the floor of the current path, what the camera images are drawn
+        from (built on first use: ~0.1 ms, a few kB)."""
+        if self._tape is None:
+            width, texture, seed = self._checked_recipe()
+            self._tape = TapeScene.from_path(self.path, width, texture_std=texture, seed=seed)
+        return self._tape
 
     @property
     def floor(self) -> Floor:
-        """The floor raster of the current path, drawn when an image first needs it."""
+        """The top-down raster of the floor (2 mm texels), for the human view of
+        ``render`` only: drawn when first asked for."""
+        if self._floor_owner is not None:
+            return self._floor_owner.floor
         if self._floor is None:
-            if self.recipe is None:
-                raise RuntimeError("call reset() first")
-            width, texture, seed = self.recipe
+            width, texture, seed = self._checked_recipe()
             self._floor = Floor(self.path, width, np.random.default_rng(seed), texture)
         return self._floor
+
+    def _checked_recipe(self) -> tuple[float, float, int]:
+        if self.recipe is None:
+            raise RuntimeError("call reset() first")
+        return self.recipe
 
     def start_episode(self, position: tuple[float, float]) -> None:
         """The robot was placed at ``position`` [m]: a new trail, nothing observed."""
@@ -125,20 +152,38 @@ class Scene:
         self.trail.append(position)
         self.observed_image = None
 
-    def observe(self, camera: Camera, pose: tuple[float, float, float], gray: bool) -> np.ndarray:
-        """The observed camera image at ``pose``, with the configured camera jitter and
-        photometric randomization drawn from :attr:`np_random`; kept for
-        :meth:`camera_image` until the robot moves."""
+    def draw(self, camera: Camera, pose: tuple[float, float, float], gray: bool) -> np.ndarray:
+        """The ideal camera's image at ``pose`` by the task's renderer (no randomness)."""
+        if self.task.renderer == "raster":
+            return self.floor.camera_image(camera, pose, gray=gray)
+        return render(self.tape, pose, camera, gray=gray)
+
+    def observe(
+        self,
+        camera: Camera,
+        pose: tuple[float, float, float],
+        gray: bool,
+        motion: tuple[float, float] = (0.0, 0.0),
+    ) -> np.ndarray:
+        """The observed camera image at ``pose`` of a robot moving at ``motion`` (v
+        [m/s], omega [rad/s]): the webcam's if one is configured, with the configured
+        camera jitter and photometric randomization drawn from :attr:`np_random`; kept
+        for :meth:`camera_image` until the robot moves."""
         rnd = self.randomization
-        if rnd.camera_jitter > 0:
-            rng, cfg = self.rng, self.camera_config
-            camera = Camera.from_config(
-                cfg.replace(
-                    z=max(1e-3, cfg.z + rng.normal(0.0, rnd.camera_jitter)),
-                    tilt=float(np.clip(cfg.tilt + rng.normal(0.0, rnd.camera_jitter), 0.05, 1.5)),
+        if self.webcam is not None:
+            image = self.webcam.image(self.tape, np.asarray(pose), *motion, self.rng, gray)
+        else:
+            if rnd.camera_jitter > 0:
+                rng, cfg = self.rng, self.camera_config
+                camera = Camera.from_config(
+                    cfg.replace(
+                        z=max(1e-3, cfg.z + rng.normal(0.0, rnd.camera_jitter)),
+                        tilt=float(
+                            np.clip(cfg.tilt + rng.normal(0.0, rnd.camera_jitter), 0.05, 1.5)
+                        ),
+                    )
                 )
-            )
-        image = self.floor.camera_image(camera, pose, gray=gray)
+            image = self.draw(camera, pose, gray)
         if rnd.image_noise or rnd.blur or rnd.brightness or rnd.contrast:
             image = perturb_image(
                 image, self.rng, rnd.image_noise, rnd.blur, rnd.brightness, rnd.contrast
@@ -152,7 +197,7 @@ class Scene:
         ``camera``. Draws nothing from :attr:`np_random`."""
         image = self.observed_image
         if image is None:
-            return self.floor.camera_image(camera, pose)
+            return self.draw(camera, pose, False)
         if image.ndim == 2:
             return np.repeat(image[:, :, None], 3, axis=2)
         return image.copy()

@@ -15,20 +15,25 @@ from __future__ import annotations
 
 from typing import Any
 
-import cv2
 import numpy as np
 
-from vpf_gym.config import CameraConfig, RandomizationConfig, RobotConfig, TaskConfig
+from vpf_gym.config import (
+    CameraConfig,
+    RandomizationConfig,
+    RobotConfig,
+    TaskConfig,
+    WebcamConfig,
+)
 from vpf_gym.envs.backend import Measurement
 from vpf_gym.envs.batch_truth import HorizonBatch
 from vpf_gym.envs.batch_world import RobotBatch, ScalarRobots
-from vpf_gym.envs.ground import FLOOR_RGB
 from vpf_gym.envs.ground_truth import horizon_truth
 from vpf_gym.envs.scene import Scene
 from vpf_gym.envs.task import pose_on_path
 from vpf_gym.paths import Path, make_path
 from vpf_gym.vision.camera import Camera
-from vpf_gym.vision.raster import image_to_texel_batch
+from vpf_gym.vision.tape_render import SceneBatch, render_batch
+from vpf_gym.vision.threads import check_num_threads
 
 # Up to this many sub-envs the robots run the scalar tick one by one (ScalarRobots):
 # below it NumPy's per-call cost makes the batched tick dearer (same trajectories).
@@ -61,7 +66,10 @@ class SimBackend:
 
     ``pictures``: keep each scene's trail and last observed image (for ``render`` and
     ``camera_image``). ``batched``: the vector env's array tick and truth (else the
-    scalar reference, for the single env).
+    scalar reference, for the single env). ``num_threads`` [-]: threads the camera
+    images of a step are drawn on (1: the calling thread, None: one per CPU); the
+    images are the same for any number. ``webcam``: the webcam's image formation
+    (:mod:`vpf_gym.envs.webcam`; None or disabled: the ideal camera).
     """
 
     has_truth = True
@@ -79,12 +87,20 @@ class SimBackend:
         randomization: RandomizationConfig,
         batched: bool,
         pictures: bool,
+        num_threads: int | None = 1,
+        webcam: WebcamConfig | None = None,
     ) -> None:
         self.num, self.task, self.camera = num, task, camera
+        self.robot_config = robot
         self.randomization, self.pictures = randomization, pictures
+        self.num_threads = check_num_threads("SimBackend", num_threads)
+        self.tapes = SceneBatch(num)  # each scene's tape, packed for render_batch
+        self._tape_stale = np.ones(num, dtype=bool)  # a reset since the slot was set
         # A fixed path is built once and shared; "random" draws a new one each reset.
         path = make_path(task.path, np.random.default_rng(0), task.path_options)
-        self.scenes = [Scene(task, randomization, camera_config, path) for _ in range(num)]
+        self.scenes = [Scene(task, randomization, camera_config, path, webcam) for _ in range(num)]
+        self.webcams = self.scenes[0].webcam is not None
+        self._motion = np.zeros((num, 2))  # [m/s, rad/s] true v, omega at the last period's end
         scalar = not batched or num <= SCALAR_TICK_MAX
         self.robots: RobotBatch | ScalarRobots = (ScalarRobots if scalar else RobotBatch)(
             num, robot
@@ -103,7 +119,13 @@ class SimBackend:
         self._moved = False  # a period ran since the last measurement
         rnd = randomization
         self._plain = not (
-            rnd.camera_jitter or rnd.image_noise or rnd.blur or rnd.brightness or rnd.contrast
+            self.webcams
+            or task.renderer == "raster"
+            or rnd.camera_jitter
+            or rnd.image_noise
+            or rnd.blur
+            or rnd.brightness
+            or rnd.contrast
         )
 
     # ------------------------------------------------------------------ episodes
@@ -118,9 +140,10 @@ class SimBackend:
         s, z, theta_r = scene.reset(seeded, options)
         self.path_steps[i] = scene.path_steps_used
         self.place(i, s, z, theta_r)
+        self._tape_stale[i] = True  # the tape is built when an image first needs it
 
     def share_floor(self, i: int) -> None:
-        """Scene ``i`` uses scene 0's raster (a fixed floor is drawn once for all)."""
+        """Scene ``i`` uses scene 0's tape and raster (a fixed floor is drawn once)."""
         if i > 0 and not self.scenes[i].floor_varies and self.scenes[i].recipe is None:
             self.scenes[i].share_floor(self.scenes[0])
 
@@ -132,6 +155,7 @@ class SimBackend:
         s0 = min(max(float(s), 0.0), path.length - self.task.end_tolerance)
         x, y, theta = pose_on_path(path, s0, self.camera.H, offset, heading)
         self.robots.reset(i, x, y, theta)
+        self._motion[i] = 0.0
         self.truth.set_path(i, path)
         self._lengths[i] = path.length
         if self.pictures:
@@ -152,6 +176,15 @@ class SimBackend:
             robots.set_wheel_refs(refs, mask=rows)
             robots.advance_ticks(total - late)
         self._moved = True
+        if self.webcams:  # the camera masts move with the robots
+            r, track = self.robot_config.wheel_radius, self.robot_config.track_width
+            right, left = np.asarray(robots.wheel_speeds)
+            self._motion[:, 0] = r * (right + left) / 2.0
+            self._motion[:, 1] = r * (right - left) / track
+            for i in np.nonzero(rows)[0]:
+                scene = self.scenes[i]
+                assert scene.webcam is not None
+                scene.webcam.advance(self._motion[i, 0], self._motion[i, 1], scene.rng)
 
     def measure(self, rows: np.ndarray) -> Measurement:
         poses = self._poses = self.robots.poses()
@@ -177,26 +210,23 @@ class SimBackend:
         if not self._plain:  # jitter and photometric noise from each scene's stream
             return {
                 int(i): self.scenes[i].observe(
-                    camera, (poses[i, 0], poses[i, 1], poses[i, 2]), gray
+                    camera,
+                    (poses[i, 0], poses[i, 1], poses[i, 2]),
+                    gray,
+                    (self._motion[i, 0], self._motion[i, 1]),
                 )
                 for i in indices
             }
-        # The single env's warp (Floor.camera_image) with the maps of all rows at once.
-        floors = [self.scenes[i].floor for i in indices]
-        texel_maps = np.array([floor.world_to_texel for floor in floors]).reshape(-1, 3, 3)
-        maps = image_to_texel_batch(texel_maps, camera, poses[indices])
-        size, flags = (camera.width, camera.height), cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP
+        for i in indices[self._tape_stale[indices]]:
+            self.tapes.set(i, self.scenes[i].tape)
+            self._tape_stale[i] = False
+        # The single env's image (tape_render.render) of every row, in one batch call.
+        drawn = render_batch(
+            self.tapes, poses, camera, gray=gray, num_threads=self.num_threads, rows=indices
+        )
         images = {}
-        for k, (i, floor) in enumerate(zip(indices, floors, strict=True)):
-            raster, border = (floor.gray, floor.floor_gray) if gray else (floor.rgb, FLOOR_RGB)
-            image = cv2.warpPerspective(
-                raster,
-                maps[k],
-                size,
-                flags=flags,
-                borderMode=cv2.BORDER_CONSTANT,
-                borderValue=border,
-            )
+        for k, i in enumerate(indices):
+            image = drawn[k, :, :, 0] if gray else drawn[k]
             if self.pictures:
                 self.scenes[i].observed_image = image
             images[int(i)] = image

@@ -64,7 +64,7 @@ class TaskSpec:
         camera: CameraConfig | Mapping[str, Any] | None = None,
     ) -> TaskSpec:
         """The spec of the simulator's task with these settings, without an env: what
-        ``VisualPathFollow-v0`` with the same arguments exposes as ``task_spec``.
+        ``VisualPathFollow-v1`` with the same arguments exposes as ``task_spec``.
 
         ``speed`` [m/s] overrides ``task``'s; the configurations are validated as the
         env validates them.

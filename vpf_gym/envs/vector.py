@@ -1,4 +1,4 @@
-"""VisualPathFollow-v0 as a native vector env: N robots stepped together in NumPy."""
+"""VisualPathFollow-v1 as a native vector env: N robots stepped together in NumPy."""
 
 from __future__ import annotations
 
@@ -11,7 +11,13 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from vpf_gym.config import CameraConfig, RandomizationConfig, RobotConfig, TaskConfig
+from vpf_gym.config import (
+    CameraConfig,
+    RandomizationConfig,
+    RobotConfig,
+    TaskConfig,
+    WebcamConfig,
+)
 from vpf_gym.envs.core import TaskCore, checked_delay
 from vpf_gym.envs.scene import Scene
 from vpf_gym.envs.sim_backend import SCALAR_TICK_MAX, SimBackend
@@ -24,6 +30,7 @@ from vpf_gym.envs.step_info import (
 )
 from vpf_gym.envs.vector_render import SubEnvPictures
 from vpf_gym.envs.visual_path_follow import VisualPathFollowEnv
+from vpf_gym.vision.threads import check_num_threads
 
 RENDER_MODES = ["rgb_array"]
 __all__ = ["SCALAR_TICK_MAX", "VisualPathFollowVectorEnv"]
@@ -43,14 +50,16 @@ class VisualPathFollowVectorEnv(VectorEnv):
     env's tick; up to ``SCALAR_TICK_MAX`` = 12 robots the scalar tick runs per robot
     instead, which is faster there), and the ground truth at the horizon line
     (:class:`~vpf_gym.envs.batch_truth.HorizonBatch`), odometry, commands and reward
-    are array operations too. Images are one ``warpPerspective`` per sub-env through a
-    floor raster shared by all sub-envs when the floor does not vary (fixed path, no
-    floor randomization); ``features`` also runs the vision module per sub-env. Each
+    are array operations too. The images of a step are drawn in one batch from each
+    sub-env's tape geometry (:func:`vpf_gym.vision.tape_render.render_batch`, a few kB
+    per sub-env whatever the path) and ``features`` runs the vision module on them in
+    one batch (:func:`vpf_gym.vision.features.extract_batch`), both split over
+    ``num_threads`` threads (the same images and estimates for any number). Each
     sub-env's path, floor and random stream are its public
     :class:`~vpf_gym.envs.scene.Scene`, ``env.scenes[i]``. Sub-env i behaves exactly
     like a single env reset with seed ``seed + i``: its own path (``path="random"``), randomization,
     random stream and episode (``tests/test_vector_env.py`` checks it step by step);
-    with ``path="random", path_steps=k`` each sub-env keeps its path (and floor raster)
+    with ``path="random", path_steps=k`` each sub-env keeps its path (and its tape)
     until k of its env steps were spent on it, as the single env does.
 
     The compute delay d = :attr:`compute_delay` [s] is the single env's, one value for
@@ -96,10 +105,12 @@ class VisualPathFollowVectorEnv(VectorEnv):
 
     ## Arguments
 
-    ``gym.make_vec("VisualPathFollow-v0", num_envs=64, **kwargs)``, or
+    ``gym.make_vec("VisualPathFollow-v1", num_envs=64, **kwargs)``, or
     ``VisualPathFollowVectorEnv(num_envs, max_episode_steps=None, **kwargs)`` with the
     single env's keyword arguments (``obs_type``, ``action_type``, ``path``, ``robot``,
-    ``camera``, ``randomization``, ``task``, any ``TaskConfig`` field, ``render_mode``).
+    ``camera``, ``randomization``, ``task``, any ``TaskConfig`` field, ``render_mode``)
+    and ``num_threads`` (threads for the images and the vision estimate: 1, the default,
+    the calling thread; None one per CPU; any other int >= 1).
     ``render_mode="rgb_array"``: :meth:`render` returns a tuple of N frames, frame i
     the single env's ``render()`` of sub-env i (as Gymnasium's ``SyncVectorEnv``);
     ``"human"`` is refused (one window for N robots: watch a single env instead).
@@ -134,6 +145,8 @@ class VisualPathFollowVectorEnv(VectorEnv):
         camera: CameraConfig | Mapping[str, Any] | None = None,
         randomization: RandomizationConfig | Mapping[str, Any] | None = None,
         task: TaskConfig | Mapping[str, Any] | None = None,
+        webcam: WebcamConfig | Mapping[str, Any] | None = None,
+        num_threads: int | None = 1,
         **task_fields: Any,
     ) -> None:
         if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)):
@@ -164,6 +177,7 @@ class VisualPathFollowVectorEnv(VectorEnv):
             camera=camera,
             randomization=randomization,
             task=task,
+            webcam=webcam,
             **task_fields,
         )
         self.task, self.robot_config = first.task, first.robot_config
@@ -178,6 +192,8 @@ class VisualPathFollowVectorEnv(VectorEnv):
             self.randomization,
             batched=True,
             pictures=render_mode is not None,
+            num_threads=check_num_threads(type(self).__name__, num_threads),
+            webcam=first.webcam_config,
         )
         self._core = TaskCore(
             self.task,
@@ -187,6 +203,7 @@ class VisualPathFollowVectorEnv(VectorEnv):
             action_type,
             type(self).__name__,
             self.backend,
+            num_threads=self.backend.num_threads,
         )
         self.task_spec = self._core.spec
         self.scenes: list[Scene] = self.backend.scenes

@@ -1,4 +1,4 @@
-"""VisualPathFollow-v0: follow a tape line on the floor with a downward-tilted camera."""
+"""VisualPathFollow-v1: follow a tape line on the floor with a downward-tilted camera."""
 
 from __future__ import annotations
 
@@ -10,7 +10,13 @@ import numpy as np
 from gymnasium import spaces
 from gymnasium.vector.utils import batch_space
 
-from vpf_gym.config import CameraConfig, RandomizationConfig, RobotConfig, TaskConfig
+from vpf_gym.config import (
+    CameraConfig,
+    RandomizationConfig,
+    RobotConfig,
+    TaskConfig,
+    WebcamConfig,
+)
 from vpf_gym.envs.core import TaskCore
 from vpf_gym.envs.ground import Floor
 from vpf_gym.envs.observations import Observation
@@ -35,8 +41,8 @@ class VisualPathFollowEnv(gym.Env[Observation, np.ndarray]):
     robot is a pymunk body driven by two PID-controlled DC motors (inner loop at
     ``robot.control_rate`` >= 100 Hz); each env step lasts ``dt`` = Ts = 0.2 s, during
     which the commanded (v, omega) goes through the saturation of eq 41 and the inverse
-    kinematics of eq 42 to wheel speed references. The image is a perspective warp of a
-    top-down raster of the floor through the camera's homography.
+    kinematics of eq 42 to wheel speed references. The image is drawn from the tape's
+    geometry through the camera's homography (:mod:`vpf_gym.vision.tape_render`).
 
     The paper's errors are measured on the *horizon line*, the ground line seen by the
     image's centre row, at H ~ 0.25 m ahead of the robot: ``Z`` is the lateral offset
@@ -110,7 +116,7 @@ class VisualPathFollowEnv(gym.Env[Observation, np.ndarray]):
 
     ## Arguments
 
-    ``gymnasium.make("VisualPathFollow-v0", speed=0.1, path="paper", obs_type="rgb",
+    ``gymnasium.make("VisualPathFollow-v1", speed=0.1, path="paper", obs_type="rgb",
     action_type="omega", render_mode=None, robot=None, camera=None,
     randomization=None, task=None, **task_fields)``: ``path`` is a name (``"paper"``,
     ``"line"``, ``"circle"``, ``"s_curve"``, ``"figure_eight"``, ``"random"`` - a new
@@ -160,11 +166,12 @@ class VisualPathFollowEnv(gym.Env[Observation, np.ndarray]):
         camera: CameraConfig | Mapping[str, Any] | None = None,
         randomization: RandomizationConfig | Mapping[str, Any] | None = None,
         task: TaskConfig | Mapping[str, Any] | None = None,
+        webcam: WebcamConfig | Mapping[str, Any] | None = None,
         **task_fields: Any,
     ) -> None:
         unknown = sorted(set(task_fields) - set(TaskConfig.field_names()))
         if unknown:
-            own = "render_mode obs_type action_type robot camera randomization task"
+            own = "render_mode obs_type action_type robot camera randomization task webcam"
             allowed = [*own.split(), *TaskConfig.field_names()]
             raise TypeError(
                 f"unknown VisualPathFollowEnv argument(s) {unknown}; allowed: {', '.join(allowed)}"
@@ -178,6 +185,7 @@ class VisualPathFollowEnv(gym.Env[Observation, np.ndarray]):
         self.robot_config = RobotConfig.coerce(robot)
         self.camera_config = CameraConfig.coerce(camera)
         self.randomization = RandomizationConfig.coerce(randomization)
+        self.webcam_config = WebcamConfig.coerce(webcam)
         self.render_mode = render_mode
         self.metadata = {**self.metadata, "render_fps": 1.0 / self.task.dt}
 
@@ -191,6 +199,7 @@ class VisualPathFollowEnv(gym.Env[Observation, np.ndarray]):
             self.randomization,
             batched=False,
             pictures=True,
+            webcam=self.webcam_config,
         )
         self._core = TaskCore(
             self.task,
@@ -218,7 +227,9 @@ class VisualPathFollowEnv(gym.Env[Observation, np.ndarray]):
 
     @property
     def floor(self) -> Floor:
-        """The floor raster of the current path, drawn when an image first needs it."""
+        """The top-down floor raster of the current path, for the human view of
+        :meth:`render` (drawn when first asked for; the camera images are drawn from
+        ``scene.tape``, the path's geometry)."""
         return self.scene.floor
 
     # ------------------------------------------------------------------ gym API

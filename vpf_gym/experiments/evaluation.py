@@ -70,12 +70,12 @@ def run_cell(
     platform: str | PlatformModel | Mapping[str, Any] | None = None,
     max_steps: int | None = None,
 ) -> tuple[Trace, Any]:
-    """One seeded episode of the agent named ``agent`` in a new ``VisualPathFollow-v0``
+    """One seeded episode of the agent named ``agent`` in a new ``VisualPathFollow-v1``
     made with ``env_kwargs`` (closed after): its trace and the agent (for its solver
     counters). ``agent_kwargs`` go to the agent, ``platform`` to :func:`run_episode`."""
     import vpf_gym  # noqa: F401  (registers the env, in worker processes too)
 
-    env = gym.make("VisualPathFollow-v0", **env_kwargs)
+    env = gym.make("VisualPathFollow-v1", **env_kwargs)
     try:
         bot = make_agent(agent, env, **dict(agent_kwargs or {}))
         trace = run_episode(env, bot, seed=seed, max_steps=max_steps, platform=platform)

@@ -103,7 +103,7 @@ class PaperSetup:
         return dataclasses.replace(self, **changes)
 
     def env_kwargs(self, speed: float) -> dict[str, Any]:
-        """Keyword arguments of ``gym.make("VisualPathFollow-v0", **...)`` for one speed."""
+        """Keyword arguments of ``gym.make("VisualPathFollow-v1", **...)`` for one speed."""
         return {
             "speed": float(speed),
             "path": "paper",

@@ -86,10 +86,10 @@ def open_source(
 
 def _synthetic(model: Camera, link: Link, task: TaskConfig) -> tuple[FrameSource, Path]:
     """``source="sim"``: the SimLink robot's view of the simulator's floor of ``task.path``
-    (the same raster, mottling seed and tape width as ``VisualPathFollow-v0``)."""
-    from vpf_gym.envs.ground import Floor
+    (the same tape, mottling seed and tape width as ``VisualPathFollow-v1``)."""
     from vpf_gym.paths import make_path
     from vpf_gym.real.camera_source import SyntheticSource
+    from vpf_gym.vision.tape_render import TapeScene
 
     if not isinstance(link, SimLink):
         raise ValueError(
@@ -98,5 +98,8 @@ def _synthetic(model: Camera, link: Link, task: TaskConfig) -> tuple[FrameSource
         )
     path = make_path(task.path, np.random.default_rng(0), task.path_options)
     width = path.line_width or task.line_width
-    floor = Floor(path, width, np.random.default_rng(0))
+    floor = TapeScene.from_path(path, width, seed=0)  # the env's fixed floor (seed 0)
+    # One image now: the renderer's first call after an install compiles it (30-45 s),
+    # which must not happen in the camera's thread, on the clock of the frame timeout.
+    floor.camera_image(model, (0.0, 0.0, 0.0))
     return SyntheticSource(link.drive, model, floor), path

@@ -18,9 +18,9 @@ Images are RGB uint8 (H, W, 3).
   and a different aspect ratio is a :class:`CameraError` naming both sizes.
 * :class:`VideoFileSource` -- replays a file at its frame rate (for offline dry runs).
 * :class:`SyntheticSource` -- renders the view of the simulated robot
-  (:class:`~vpf_gym.real.sim_robot.SimDrive`, the simulator's pymunk robot) on a floor
-  raster by warping it through the :class:`~vpf_gym.vision.camera.Camera` homography
-  (``vpf_gym.envs.ground.Floor``);
+  (:class:`~vpf_gym.real.sim_robot.SimDrive`, the simulator's pymunk robot) through the
+  :class:`~vpf_gym.vision.camera.Camera` (the sim env's renderer,
+  :class:`vpf_gym.vision.tape_render.TapeScene`);
   :meth:`SyntheticSource.stall` makes it stop delivering (fault injection).
 """
 
@@ -310,10 +310,11 @@ class VideoFileSource(FrameSource):
 
 
 class SyntheticSource(FrameSource):
-    """A camera on a simulated robot: renders its view of a floor raster at ``fps``.
+    """A camera on a simulated robot: renders its view of a floor at ``fps``.
 
     ``floor`` is anything with ``camera_image(camera, pose) -> RGB image`` (the sim
-    env's :class:`vpf_gym.envs.ground.Floor`); the pose comes from ``drive`` at the
+    env's :class:`vpf_gym.vision.tape_render.TapeScene`, or the raster
+    :class:`vpf_gym.envs.ground.Floor`); the pose comes from ``drive`` at the
     capture instant (the drive is advanced to the source's clock first).
     ``latency`` [s] delays publication like a real USB camera's exposure + transfer.
     """

@@ -1,6 +1,6 @@
 """Recordings of runs: every camera frame with the state, the action and the timings.
 
-:class:`Recorder` wraps either env (``VisualPathFollow-v0`` or ``vpf_gym/RealRobot-v0``)
+:class:`Recorder` wraps either env (``VisualPathFollow-v1`` or ``vpf_gym/RealRobot-v0``)
 and, on :meth:`~Recorder.close`, writes one compressed ``.npz`` file:
 
 * ``images`` (N, H, W, 3) uint8: the camera frame of each row, row 0 from ``reset``;

@@ -34,7 +34,7 @@ class RealRobotEnv(gym.Env):
     """
     ## Description
 
-    The task of ``VisualPathFollow-v0`` on hardware: the paper's LEGO EV3 robot with a
+    The task of ``VisualPathFollow-v1`` on hardware: the paper's LEGO EV3 robot with a
     webcam. Each :meth:`step` sends the action's wheel speed references over the link
     (``EV3DirectLink``, ``BridgeLink`` or ``SimLink``), waits for the control period
     ``dt`` on the monotonic clock, then takes the **newest** camera frame and the newest
@@ -44,13 +44,13 @@ class RealRobotEnv(gym.Env):
 
     ## Action Space
 
-    Identical to ``VisualPathFollow-v0`` (``vpf_gym.envs.actions``): ``omega``
+    Identical to ``VisualPathFollow-v1`` (``vpf_gym.envs.actions``): ``omega``
     (default, v fixed at ``speed``), ``unicycle`` or ``wheels``; a ``Box(-1, 1)``;
     out-of-range values are clipped, NaN/inf raise ``ValueError``.
 
     ## Observation Space
 
-    Identical to ``VisualPathFollow-v0`` (``vpf_gym.envs.observations``): ``rgb``,
+    Identical to ``VisualPathFollow-v1`` (``vpf_gym.envs.observations``): ``rgb``,
     ``gray``, ``features`` or ``dict``, with the image size of the calibration. The
     ``features`` mean what they mean on the simulator: ``[Z, theta_r, c]`` from
     ``vision.features.extract`` (the last visible values are held while the path is not
@@ -154,7 +154,7 @@ class RealRobotEnv(gym.Env):
     ## Version History
 
     * v0 (vpf_gym 0.2.0, the first release): the robot env as released; its spaces,
-      reward and episode end are those of ``VisualPathFollow-v0``, and a change to them
+      reward and episode end are those of ``VisualPathFollow-v1``, and a change to them
       that alters results bumps both ids. ``link="sim"`` without ``camera`` now
       defaults to the simulated camera (before the release: webcam 0).
     """

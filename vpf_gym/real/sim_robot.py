@@ -1,7 +1,7 @@
 """The simulator's pymunk robot as a thread-safe drive for the links, devices and cameras.
 
 :class:`SimDrive` puts a lock around :class:`vpf_gym.envs.world.DiffDriveRobot` -- the
-robot of ``VisualPathFollow-v0``, with its motors, PID inner loop, tyre friction and
+robot of ``VisualPathFollow-v1``, with its motors, PID inner loop, tyre friction and
 1-count encoders -- and advances it on demand to a time, so that a device thread can
 command the wheels while a camera thread reads the pose. :class:`SimLink` (``link="sim"``),
 the simulated EV3 brick and bridge firmware, and the synthetic camera all drive it.

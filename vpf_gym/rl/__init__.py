@@ -1,4 +1,4 @@
-"""Stable-Baselines3 baselines on VisualPathFollow-v0: env factories, training, model I/O.
+"""Stable-Baselines3 baselines on VisualPathFollow-v1: env factories, training, model I/O.
 
 Importing this package is cheap: Stable-Baselines3 and torch are imported inside the
 functions that need them (the ``rl`` extra: ``pip install vpf_gym[rl]``), so

@@ -79,19 +79,19 @@ class EnvSpec:
         return self.obs_type in IMAGE_OBS_TYPES
 
     def make(self, path: Any = "paper", **kwargs: Any) -> gym.Env:
-        """``gymnasium.make("VisualPathFollow-v0", ...)`` with these settings; ``kwargs``
+        """``gymnasium.make("VisualPathFollow-v1", ...)`` with these settings; ``kwargs``
         go to the env (``path_options``, ``randomization``, ``reward``, ...)."""
         import vpf_gym  # noqa: F401  (registers the env)
 
-        return gym.make("VisualPathFollow-v0", **self._env_kwargs(path), **kwargs)
+        return gym.make("VisualPathFollow-v1", **self._env_kwargs(path), **kwargs)
 
     def make_vec(self, num_envs: int, path: Any = "paper", **kwargs: Any) -> Any:
-        """``gymnasium.make_vec("VisualPathFollow-v0", num_envs, ...)`` with these settings:
+        """``gymnasium.make_vec("VisualPathFollow-v1", num_envs, ...)`` with these settings:
         the native :class:`~vpf_gym.envs.vector.VisualPathFollowVectorEnv`."""
         import vpf_gym  # noqa: F401  (registers the env)
 
         return gym.make_vec(
-            "VisualPathFollow-v0",
+            "VisualPathFollow-v1",
             num_envs=num_envs,
             vectorization_mode="vector_entry_point",
             **self._env_kwargs(path),

@@ -13,7 +13,7 @@ from vpf_gym.rl.config import EnvSpec, TrainConfig
 class RandomPathEnv(gym.Env):
     """Random paths like ``path="random"``, each one kept for ``resample_steps`` env steps.
 
-    ``VisualPathFollow-v0`` with ``path="random"`` draws a path *and rasterises its
+    ``VisualPathFollow-v1`` with ``path="random"`` draws a path *and rasterises its
     floor* at every reset (~0.1 s, 10 MB); early in training, when episodes last a few
     steps, that dominates the run time. This env draws a path from the same generator
     (:func:`vpf_gym.paths.make_path` with ``path_options``) and keeps it, in an inner env

@@ -27,7 +27,7 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices
 class GymnasiumVecEnv(VecEnv):
     """SB3 ``VecEnv`` over a Gymnasium ``VectorEnv`` in next-step autoreset mode.
 
-    ``venv`` e.g. ``gym.make_vec("VisualPathFollow-v0", num_envs=16, obs_type="state")``.
+    ``venv`` e.g. ``gym.make_vec("VisualPathFollow-v1", num_envs=16, obs_type="state")``.
     Seeds follow SB3: ``seed(s)`` then ``reset()`` seeds sub-env i with ``s + i`` (as
     ``DummyVecEnv`` does, and as the native vector env does with ``reset(seed=s)``).
     Attribute access (``get_attr``, ``env_method``) reaches the vector env itself, the

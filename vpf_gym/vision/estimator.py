@@ -36,10 +36,36 @@ class FeatureEstimator:
         """Run the vision module on ``image``; returns its ``PathFeatures``."""
         from vpf_gym.vision.features import extract  # compiled front end, loaded on use
 
-        f = extract(image, self.camera, window=self.window)
+        return self.absorb(extract(image, self.camera, window=self.window))
+
+    def absorb(self, f: Any) -> Any:
+        """Take the ``PathFeatures`` ``f`` of this camera's newest image; returns it."""
         self.last = f
         self.visible = bool(f.visible and math.isfinite(f.Z) and math.isfinite(f.theta_r))
         if self.visible:
             c = f.curvature if math.isfinite(f.curvature) else self.held[2]
             self.held = np.array([f.Z, f.theta_r, c])
         return f
+
+
+def update_all(
+    estimators: list[FeatureEstimator], images: dict[int, np.ndarray], num_threads: int
+) -> None:
+    """``estimators[i].update(image)`` for each ``i: image`` of ``images``, the images
+    of more than one camera in one ``extract_batch`` over ``num_threads`` threads (the
+    same estimates to the last bit: :func:`vpf_gym.vision.features.extract_batch`)."""
+    if len(images) <= 1:
+        for i, image in images.items():
+            estimators[i].update(image)
+        return
+    from vpf_gym.vision.features import extract_batch
+
+    first = estimators[next(iter(images))]
+    batch = extract_batch(
+        np.stack(list(images.values())),
+        first.camera,
+        window=first.window,
+        num_threads=num_threads,
+    )
+    for k, i in enumerate(images):
+        estimators[i].absorb(batch[k])

@@ -86,21 +86,6 @@ class TexelMap:
         return self.matrix @ robot_to_plane @ camera.inverse
 
 
-def image_to_texel_batch(
-    plane_to_texel: np.ndarray, camera: Camera, poses: np.ndarray
-) -> np.ndarray:
-    """:meth:`TexelMap.image_to_texel` of N robots at once: ``plane_to_texel`` (N, 3, 3)
-    (each :attr:`TexelMap.matrix`), ``poses`` (N, 3); the same products in the same
-    order, so the same maps bit for bit (``tests/test_vector_env.py``)."""
-    n = len(poses)
-    c, s = np.cos(poses[:, 2]), np.sin(poses[:, 2])
-    robot_to_plane = np.zeros((n, 3, 3))
-    robot_to_plane[:, 0, 0], robot_to_plane[:, 0, 1], robot_to_plane[:, 0, 2] = c, -s, poses[:, 0]
-    robot_to_plane[:, 1, 0], robot_to_plane[:, 1, 1], robot_to_plane[:, 1, 2] = s, c, poses[:, 1]
-    robot_to_plane[:, 2, 2] = 1.0
-    return np.matmul(np.matmul(plane_to_texel, robot_to_plane), camera.inverse)
-
-
 def draw_polyline(
     raster: np.ndarray, texels: TexelMap, xy: np.ndarray, line_width: float, color: Color
 ) -> None:

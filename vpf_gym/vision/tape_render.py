@@ -164,6 +164,12 @@ class TapeScene:
         """The scene's numbers for the compiled renderer (``_N_PARAMS`` floats, read-only)."""
         return self._packed  # type: ignore[attr-defined, no-any-return]
 
+    def camera_image(
+        self, camera: Camera, pose: tuple[float, float, float] | np.ndarray, gray: bool = False
+    ) -> np.ndarray:
+        """:func:`render` of this scene (the floor protocol of the synthetic camera)."""
+        return render(self, pose, camera, gray=gray)
+
 
 class SceneBatch:
     """N scenes in packed arrays, for :func:`render_batch` (one slot per sub-env).
@@ -467,6 +473,7 @@ def render_batch(
     out: np.ndarray | None = None,
     num_threads: int | None = 1,
     edge: float = EDGE,
+    rows: np.ndarray | None = None,
 ) -> np.ndarray:
     """Camera images of N robots, robot i at ``poses[i]`` (x [m], y [m], heading [rad]
     in {W}) over scene i: uint8 (N, H, W, 3) RGB, or (N, H, W, 1) grey with ``gray``.
@@ -475,19 +482,25 @@ def render_batch(
     sequence of N :class:`TapeScene`; ``out`` an array to draw into (the vector env's
     observation batch), else a new one; ``num_threads`` [-] threads the images are
     split over (1: the calling thread, None: one per CPU), the result the same for
-    any; ``edge`` [m] the anti-aliased edge width added to each pixel's footprint.
+    any; ``edge`` [m] the anti-aliased edge width added to each pixel's footprint;
+    ``rows`` (K,) int: draw only these robots, image k of the result being robot
+    ``rows[k]``'s (``poses`` still holds all N).
     """
     batch = scenes if isinstance(scenes, SceneBatch) else SceneBatch(len(scenes), scenes)
     poses = np.ascontiguousarray(poses, dtype=np.float64)
     if poses.ndim != 2 or poses.shape[1] != 3 or len(poses) != batch.num:
         raise ValueError(f"poses must be ({batch.num}, 3) [m, m, rad], got {poses.shape}")
-    if not np.all(np.isfinite(poses)):
+    index = np.arange(batch.num) if rows is None else np.asarray(rows, dtype=np.int64)
+    if index.ndim != 1 or (len(index) and (index.min() < 0 or index.max() >= batch.num)):
+        raise ValueError(f"rows must be indices in [0, {batch.num}), got {rows!r}")
+    if not np.all(np.isfinite(poses[index])):
         raise ValueError("poses must be finite")
-    if np.any(batch.count < 2):
-        raise ValueError(f"scene slots {np.nonzero(batch.count < 2)[0].tolist()} have no scene")
+    if np.any(batch.count[index] < 2):
+        empty = index[batch.count[index] < 2]
+        raise ValueError(f"scene slots {empty.tolist()} have no scene")
     threads = check_num_threads("render_batch", num_threads)
     tables = _camera_tables(camera, edge)
-    shape = (batch.num, camera.height, camera.width, 1 if gray else 3)
+    shape = (len(index), camera.height, camera.width, 1 if gray else 3)
     if out is None:
         out = np.empty(shape, np.uint8)
     elif out.shape != shape or out.dtype != np.uint8 or not out.flags.c_contiguous:
@@ -496,15 +509,16 @@ def render_batch(
     def chunk(part: slice) -> None:
         # grey: drawn in RGB on a scratch image, channel 0 (the grey) copied out
         scratch = np.empty((camera.height, camera.width, 3), np.uint8) if gray else None
-        for n in range(part.start, part.stop):
-            image = out[n] if scratch is None else scratch
+        for k in range(part.start, part.stop):
+            n = index[k]
+            image = out[k] if scratch is None else scratch
             _render_one(
                 batch.xy[n], int(batch.count[n]), batch.params[n], poses[n], tables, image, gray
             )
             if scratch is not None:
-                out[n, :, :, 0] = scratch[:, :, 0]
+                out[k, :, :, 0] = scratch[:, :, 0]
 
-    run_split(chunk, batch.num, threads)
+    run_split(chunk, len(index), threads)
     return out
 
 
