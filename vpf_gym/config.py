@@ -385,6 +385,11 @@ class WebcamConfig(Config):
       seconds before capture (motion blur: the robot moves v x exposure meanwhile).
     * Lag: the capture happens ``lag`` seconds before the frame is used (USB transfer
       and the driver's buffer): the image shows the robot's pose of then.
+    * Rolling shutter: the sensor's rows are read out one after the other over
+      ``readout`` seconds, top row first, each row exposed for ``exposure`` before its
+      readout; the image is drawn in ``shutter_bands`` bands of rows, each at its own
+      time (the robot's pose and the mast's angles then). A turning or shaking camera
+      bends straight lines.
     * Sensor noise: Gaussian, std ``noise`` grey levels at the nominal exposure and
       ``noise * sqrt(exposure / e)`` at exposure e (auto exposure: the same mean level
       from fewer photons, shot-noise limited).
@@ -403,7 +408,9 @@ class WebcamConfig(Config):
 
     exposure: float = 0.0  # [s] exposure time; 0: an instantaneous image
     blur_samples: int = 4  # [-] views averaged over the exposure
-    lag: float = 0.0  # [s] capture to use
+    lag: float = 0.0  # [s] capture to use (from the readout of the last row)
+    readout: float = 0.0  # [s] rolling shutter: top to bottom row readout time; 0: global
+    shutter_bands: int = 8  # [-] bands of rows drawn at their own time
     noise: float = 0.0  # [grey levels] sensor noise std at the nominal exposure
     distortion: float = 0.0  # [-] radial k1, normalised coordinates (x / f)
     mount_pitch: float = 0.0  # [rad] true tilt minus calibrated (> 0: looks lower)
@@ -417,6 +424,7 @@ class WebcamConfig(Config):
     _ranges = {
         "exposure": field_range(0.0, 0.2, "s"),
         "lag": field_range(0.0, 1.0, "s"),
+        "readout": field_range(0.0, 0.2, "s"),
         "noise": field_range(0.0, 64.0, "grey levels"),
         "distortion": field_range(-0.5, 0.5, ""),
         "mount_pitch": field_range(-0.3, 0.3, "rad"),
@@ -429,9 +437,10 @@ class WebcamConfig(Config):
     }
 
     def _validate(self) -> None:
-        n = self.blur_samples
-        if isinstance(n, bool) or not isinstance(n, numbers.Integral) or not 1 <= n <= 32:
-            raise ValueError(f"WebcamConfig.blur_samples must be an int in [1, 32], got {n!r}")
+        for name in ("blur_samples", "shutter_bands"):
+            n = getattr(self, name)
+            if isinstance(n, bool) or not isinstance(n, numbers.Integral) or not 1 <= int(n) <= 32:
+                raise ValueError(f"WebcamConfig.{name} must be an int in [1, 32], got {n!r}")
 
     @property
     def enabled(self) -> bool:
@@ -441,6 +450,7 @@ class WebcamConfig(Config):
             for name in (
                 "exposure",
                 "lag",
+                "readout",
                 "noise",
                 "distortion",
                 "mount_pitch",

@@ -23,8 +23,8 @@ import cv2
 import numpy as np
 
 from vpf_gym.config import CameraConfig, RandomizationConfig, WebcamConfig
-from vpf_gym.vision.camera import Camera, intrinsic_matrix, pose_rotation
-from vpf_gym.vision.tape_render import TapeScene, render
+from vpf_gym.vision.camera import Camera, intrinsic_matrix
+from vpf_gym.vision.tape_render import GRID, TapeScene, render_view
 
 GRAY_WEIGHTS = np.array([0.299, 0.587, 0.114], np.float32)  # OpenCV's RGB -> grey
 
@@ -43,6 +43,11 @@ class Webcam:
         self._transition = _oscillator_transition(wn, zeta, dt)
         self._wn = wn
         self._margin, self._maps = _lens_maps(camera_config, config.distortion)
+        self._canvas = Camera(  # the calibrated camera on the lens' canvas
+            camera_config.width + 2 * self._margin,
+            camera_config.height + 2 * self._margin,
+            mounted_homography(camera_config, 0.0, 0.0, 0.0, self._margin),
+        )
 
     # ------------------------------------------------------------------ per run
     def start(self, rng: np.random.Generator, rnd: RandomizationConfig) -> None:
@@ -81,13 +86,18 @@ class Webcam:
             self.mast += rng.standard_normal((2, 2)) @ chol.T
 
     # ------------------------------------------------------------------ per frame
-    def camera(self) -> Camera:
-        """The true camera now (mount error and mast angles), on the lens' canvas."""
+    def homography(self, age: float = 0.0) -> np.ndarray:
+        """The true camera's ground {R} -> pixel homography ``age`` [s] ago (mount error,
+        mast angles then), on the lens' canvas."""
         pitch, roll, height = self.mount
-        return mounted_camera(
+        mast = self.mast[:, 0]
+        if age > 0 and self.mast.any():  # the mast's free motion, backwards in time
+            back = _oscillator_transition(self._wn, self.config.mast_damping, -age)
+            mast = self.mast @ back[0]
+        return mounted_homography(
             self.camera_config,
-            pitch + self.mast[0, 0],
-            roll + self.mast[1, 0],
+            pitch + float(mast[0]),
+            roll + float(mast[1]),
             height,
             self._margin,
         )
@@ -104,15 +114,28 @@ class Webcam:
         """The frame used now of a robot at ``pose`` (x [m], y [m], heading [rad]) moving
         at ``v`` [m/s], ``omega`` [rad/s]: uint8 (H, W, 3) RGB or (H, W) grey."""
         cfg = self.config
-        camera = self.camera()
-        if self.exposure > 0:
-            ages = cfg.lag + self.exposure * (np.arange(cfg.blur_samples) + 0.5) / cfg.blur_samples
-        else:
-            ages = np.array([cfg.lag])
-        total = np.zeros((camera.height, camera.width, 3), np.float32)
-        for age in ages:
-            total += render(tape, pose_before(pose, v, omega, float(age)), camera)
-        image = total * np.float32(1.0 / len(ages))
+        canvas = self._canvas
+        h, w = canvas.height, canvas.width
+        samples = cfg.blur_samples if self.exposure > 0 else 1
+        bands = cfg.shutter_bands if cfg.readout > 0 else 1
+        edges = np.linspace(0, h, bands + 1).round().astype(int)
+        image: np.ndarray = np.zeros((h, w, 3), np.float32)
+        for b in range(bands):
+            top, bottom = int(edges[b]), int(edges[b + 1])
+            # the band's readout: the last row is read `lag` before use, the top one
+            # `readout` earlier
+            read = cfg.lag + cfg.readout * (1.0 - (top + bottom) / (2.0 * h))
+            # drawn from a GRID-aligned row at least GRID above to one at least GRID
+            # below, a whole number of GRID rows: the floor's mottle is interpolated on
+            # a grid of GRID px, which then sits where the whole image's does
+            lo = max((top // GRID - 1) * GRID, 0)
+            hi = h if bands == 1 else lo + -(-(bottom + GRID - lo) // GRID) * GRID
+            for j in range(samples):
+                age = read + self.exposure * (j + 0.5) / samples
+                at = pose_before(pose, v, omega, age)
+                band = render_view(tape, at, self.homography(age), canvas, (lo, hi))
+                image[top:bottom] += band[top - lo : bottom - lo]
+        image *= np.float32(1.0 / samples)
         if self._maps is not None:
             image = cv2.remap(image, *self._maps, interpolation=cv2.INTER_LINEAR)
         if gray:
@@ -140,20 +163,27 @@ def pose_before(pose: np.ndarray, v: float, omega: float, age: float) -> np.ndar
     return np.array([x - v * age * math.cos(theta), y - v * age * math.sin(theta), before])
 
 
-def mounted_camera(
+def mounted_homography(
     cfg: CameraConfig, pitch: float, roll: float, height: float, margin: int = 0
-) -> Camera:
-    """The camera of ``cfg`` pitched down by ``pitch`` [rad] more, rolled by ``roll``
-    [rad] about its optical axis and ``height`` [m] higher, its image widened by
-    ``margin`` [px] on every side (the same pixels, shifted by ``margin``)."""
+) -> np.ndarray:
+    """The ground {R} -> pixel homography of the camera of ``cfg`` pitched down by
+    ``pitch`` [rad] more, rolled by ``roll`` [rad] about its optical axis and ``height``
+    [m] higher, its image widened by ``margin`` [px] on every side (the same pixels,
+    shifted by ``margin``)."""
     k = intrinsic_matrix(cfg.width, cfg.height, cfg.hfov)
     k[0, 2] += margin
     k[1, 2] += margin
-    c, s = math.cos(roll), math.sin(roll)
-    rot = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]) @ pose_rotation(cfg.tilt + pitch)
+    # vision.camera.pose_rotation(tilt) in closed form (rows: right, down, optical),
+    # then the roll about the optical axis
+    st, ct = math.sin(cfg.tilt + pitch), math.cos(cfg.tilt + pitch)
+    cr, sr = math.cos(roll), math.sin(roll)
+    rot = np.array(
+        [[sr * st, -cr, sr * ct], [-cr * st, -sr, -cr * ct], [ct, 0.0, -st]]
+    )  # [[cr, -sr, 0], [sr, cr, 0], [0, 0, 1]] @ [[0, -1, 0], [-st, 0, -ct], [ct, 0, -st]]
     t = np.array([cfg.x, cfg.y, cfg.z + height])
-    g = k @ np.column_stack([rot[:, 0], rot[:, 1], -rot @ t])
-    return Camera(cfg.width + 2 * margin, cfg.height + 2 * margin, g)
+    g = np.empty((3, 3))
+    g[:, 0], g[:, 1], g[:, 2] = rot[:, 0], rot[:, 1], -(rot @ t)
+    return k @ g
 
 
 def _oscillator_transition(wn: float, zeta: float, dt: float) -> np.ndarray:

@@ -47,6 +47,33 @@ from typing import Any
 from vpf_gym.config import PAPER_VIEW_WINDOW
 from vpf_gym.paper_fit import fitted_paper_values
 
+# The Microsoft LifeCam HD-3000 on the LEGO EV3 of section 4, as WebcamConfig fields.
+# The paper gives none of these numbers: each is set by hand to a physically plausible
+# value for such a camera and robot (docs/paper.md, "The webcam and the runs").
+WEBCAM: dict[str, Any] = {
+    "exposure": 0.02,  # [s] indoor auto exposure at 30 fps (10-30 ms with RUN_VARIATION)
+    "blur_samples": 3,
+    "lag": 0.05,  # [s] capture to use: 1.5 frames of a UVC webcam at 30 fps
+    "readout": 0.03,  # [s] rolling shutter: a 30 fps CMOS sensor reads its rows in ~30 ms
+    "shutter_bands": 6,
+    "noise": 2.0,  # [grey levels] sensor noise at 20 ms
+    "distortion": -0.08,  # [-] mild barrel of a 68.5 deg webcam lens, not corrected
+    "mast_frequency": 6.0,  # [Hz] a 0.2 m LEGO Technic camera mast
+    "mast_damping": 0.1,  # [-]
+    "mast_lean": 0.02,  # [rad per m/s^2] 1.1 deg of lean per m/s^2
+    "roughness": 0.02,  # [rad per sqrt(m/s)] 0.5 deg rms at 0.2 m/s, 0.25 deg at 0.05
+}
+# What differs between two runs of the platform (RandomizationConfig fields, drawn per
+# seed); set by hand, the same at every speed.
+RUN_VARIATION: dict[str, Any] = {
+    "mount_pitch": 0.02,  # [rad] +-1.1 deg: the camera re-seated on its LEGO mount
+    "mount_roll": 0.015,  # [rad] +-0.9 deg
+    "mount_height": 0.003,  # [m] +-3 mm
+    "exposure": 0.5,  # [-] exposure x (1 +- 0.5): the room's lighting, auto exposure
+    "line_width": 0.05,  # [-] tape width 19 mm +- 5 %: another roll, stretched when laid
+    "floor_texture": 4.0,  # [grey levels] extra floor mottling: another floor patch
+}
+
 VARIANTS = ("NC", "SC", "FC")
 SPEEDS = (0.05, 0.1, 0.2)  # [m/s] the paper's Tables 1-3
 REFERENCES = ("zero", "equilibrium")
@@ -63,10 +90,17 @@ class PaperSetup:
     platform: Mapping[str, Any] | str | None  # compute model spec for vpf_gym.experiments.platform
     obs: str = "rgb"  # what the agents see: the camera image, through the vision module
     on_failure: str = "saturate"  # NC/SC when infeasible: the paper's, or "fallback"
-    start_offset: float = 0.003  # [m] start Z drawn uniformly in +- this per seed
-    start_heading: float = 0.005  # [rad] start theta_r drawn uniformly in +- this per seed
+    start_offset: float = 0.01  # [m] start Z drawn uniformly in +- this per seed (by hand)
+    start_heading: float = 0.05  # [rad] start theta_r uniformly in +- this per seed (by hand)
     view_window: tuple[float, float] | None = PAPER_VIEW_WINDOW  # [m, rad] see TaskConfig
     vision_method: str = "three_point"  # the paper's curvature estimate (Fig 3), or "lsq"
+    # The webcam on the moving robot (WebcamConfig fields) and what differs between two
+    # runs (RandomizationConfig fields, per seed); both set by hand (module docstring).
+    # None / {}: the ideal, rigidly mounted camera and identical runs but the start.
+    webcam: Mapping[str, Any] | None = dataclasses.field(default_factory=lambda: dict(WEBCAM))
+    run_variation: Mapping[str, Any] = dataclasses.field(
+        default_factory=lambda: dict(RUN_VARIATION)
+    )
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.curvature_scale) and 0.0 <= self.curvature_scale <= 2.0):
@@ -115,7 +149,9 @@ class PaperSetup:
                 "image_noise": self.image_noise,
                 "start_offset": self.start_offset,
                 "start_heading": self.start_heading,
+                **self.run_variation,
             },
+            "webcam": dict(self.webcam or {}),
         }
 
     def agent_kwargs(self, variant: str, reference: str) -> dict[str, Any]:
@@ -135,4 +171,6 @@ class PaperSetup:
         out["platform"] = (
             dict(self.platform) if isinstance(self.platform, Mapping) else self.platform
         )
+        out["webcam"] = dict(self.webcam or {})
+        out["run_variation"] = dict(self.run_variation)
         return out

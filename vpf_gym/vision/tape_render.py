@@ -68,6 +68,7 @@ __all__ = [
     "TapeScene",
     "render",
     "render_batch",
+    "render_view",
 ]
 
 FLOOR_RGB = (206, 200, 188)  # light grey-beige floor (the env's ground.FLOOR_RGB)
@@ -543,3 +544,30 @@ def render(
         scene.xy, len(scene.xy), scene.params(), p, _camera_tables(camera, edge), image, gray
     )
     return image[:, :, 0].copy() if gray else image
+
+
+def render_view(
+    scene: TapeScene,
+    pose: np.ndarray,
+    to_image: np.ndarray,
+    reference: Camera,
+    rows: tuple[int, int],
+    *,
+    edge: float = EDGE,
+) -> np.ndarray:
+    """Rows ``rows[0]`` to ``rows[1]`` (excluded) of the RGB uint8 image of a camera
+    that is ``reference`` perturbed (the webcam's true pose): ``to_image`` its 3x3
+    ground {R} -> pixel homography of a ``reference.width`` wide image. The per-row
+    antialiasing ramp is ``reference``'s (a pixel's footprint moves by a few per cent
+    for a perturbation of a degree), so no camera is built per call."""
+    lo, hi = rows
+    shift = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, -float(lo)], [0.0, 0.0, 1.0]])
+    g = shift @ to_image
+    _, _, ramp, f_max = _camera_tables(reference, edge)
+    band = np.ascontiguousarray(ramp[min(lo, len(ramp) - 1) : hi])
+    if len(band) < hi - lo:  # rows past the reference's: its last row's ramp
+        band = np.concatenate([band, np.full(hi - lo - len(band), ramp[-1])])
+    image = np.empty((hi - lo, reference.width, 3), np.uint8)
+    tables = (np.linalg.inv(g), g, band, f_max)
+    _render_one(scene.xy, len(scene.xy), scene.params(), pose, tables, image, False)
+    return image
