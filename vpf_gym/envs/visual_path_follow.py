@@ -140,8 +140,20 @@ class VisualPathFollowEnv(gym.Env[Observation, np.ndarray]):
     ## Version History
 
     Gymnasium's rule applies from the first release on: a change that alters results
-    registers the next version (``VisualPathFollow-v1``), and ``tests/test_env_version.py``
-    pins seeded rollouts of each version so that no such change goes in unnoticed.
+    registers the next version, and ``tests/test_env_version.py`` pins seeded rollouts
+    of each version so that no such change goes in unnoticed. Every version stays
+    registered with its release's behaviour.
+
+    * v1 (vpf_gym 0.3.0): the camera images are drawn from the tape's geometry
+      (:mod:`vpf_gym.vision.tape_render`: the tape exactly ``line_width`` wide with
+      edges antialiased over each pixel's footprint, the floor's mottling a hashed
+      random field of the same scale and strength) instead of warped from a 2 mm floor
+      raster, so a random path costs ~3 kB instead of ~20 MB. ``state`` observations,
+      the dynamics, rewards and episode ends are v0's; images and so ``features``
+      differ slightly (``benchmarks/results/tape_render.md``). New, off by default:
+      ``webcam`` (:class:`~vpf_gym.config.WebcamConfig`) and the per-run mount and
+      exposure draws of :class:`~vpf_gym.config.RandomizationConfig`.
+      ``gym.make("VisualPathFollow-v0")`` is ``renderer="raster"``.
 
     * v0 (vpf_gym 0.2.0, the first release): the behaviour every committed result was
       produced with. Its pre-release history did not bump the id, because nothing was

@@ -30,11 +30,27 @@ becomes infeasible. Every input rests on a sentence of the paper:
 * **NC and SC when infeasible**: "the feasibility will be lost holding the control
   actions to the limits specified in U causing instability" (section 3.2):
   ``on_failure="saturate"``.
-* **Start**: a seeded start pose within a few mm and mrad of the path (the paper gives
-  none), so that outcomes are rates over seeds, not single runs.
+* **The webcam** (:data:`WEBCAM`): "a webcam Microsoft LifeCam HD-3000 [...] was
+  installed on a robot [...] built with Lego Mindstorms EV3" (section 4); "a
+  perturbation on robot structure tends to be amplified in the images" and
+  "imperfections of surface, camera and mobile robots" (section 5). The paper gives no
+  number for any of these: exposure, lag, rolling shutter, sensor noise, lens
+  distortion and the camera mast's mode, lean and floor roughness are **set by hand**
+  to values plausible for such a camera on such a robot (each commented below).
+* **What differs between runs** (:data:`RUN_VARIATION`, drawn per seed): the robot
+  placed on the tape by hand (``start_offset``, ``start_heading``), the camera
+  re-seated on its mount (pitch, roll, height), the room's lighting through the auto
+  exposure, the tape's width and the floor's texture. **Set by hand**, the same at
+  every speed: so that outcomes are rates over runs that differ as real ones do.
 
-The fitted values live in ``vpf_gym/paper_fit.json``, written by
-``benchmarks/fit_paper.py`` from the paper's Table 1 only; nothing here is tuned by hand.
+How each input is labelled: ``curvature_scale``, ``speed_window`` and
+``per_iteration`` are **fitted** to Table 1 where the fit's objective pins them and
+**unidentified** where it is flat along their grid (``benchmarks/results/fit.md`` says
+which; an unidentified input keeps its simplest value); ``image_noise`` likewise; the
+platform's ``failed_iterations`` (the solver's iteration limit), the view window (the
+paper's), the vision method (the paper's) and everything of the webcam and the runs
+are set by hand or taken from the paper's text. The fitted values live in
+``vpf_gym/paper_fit.json``, written by ``benchmarks/fit_paper.py`` from Table 1 only.
 """
 
 from __future__ import annotations
