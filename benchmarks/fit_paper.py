@@ -183,6 +183,26 @@ def main() -> None:
     print(f"best J = {best['J']:.4f} at {current} ({len(cache)} candidates, {elapsed:.0f} s)")
 
 
+def identification(report: dict[str, Any], name: str, min_gain: float) -> str:
+    """How Table 1 pins the unknown ``name``: *fitted* where J along its grid (the
+    others at their values) rises by at least ``min_gain`` from the value kept to each
+    neighbouring grid value (*at the grid's edge* where the value kept is an end of
+    the grid, which then may not hold the best value); *unidentified* where J stays
+    within ``min_gain`` of the value kept at a neighbour (the simplest value is kept)."""
+    best = report["best"]
+    grid = report["grids"][name]
+    js = []
+    for value in grid:
+        key = {**best["values"], name: value}
+        match = [c["J"] for c in report["candidates"] if c["values"] == key]
+        js.append(match[0] if match else math.nan)
+    i = grid.index(best["values"][name])
+    sides = [js[k] for k in (i - 1, i + 1) if 0 <= k < len(js) and math.isfinite(js[k])]
+    if not sides or any(j - js[i] < min_gain for j in sides):
+        return "unidentified (J within the min-gain of a neighbour)"
+    return "fitted, at the grid's edge" if i in (0, len(grid) - 1) else "fitted"
+
+
 def fit_markdown(report: dict[str, Any], args: argparse.Namespace) -> str:
     best = report["best"]
     flags = f"--seeds {args.seeds} --rounds {args.rounds} --min-gain {args.min_gain}"
@@ -195,11 +215,14 @@ def fit_markdown(report: dict[str, Any], args: argparse.Namespace) -> str:
         "",
         "## Fitted values",
         "",
-        "| unknown | grid | fitted |",
-        "|---|---|---|",
+        "| unknown | grid | value | label |",
+        "|---|---|---|---|",
     ]
     for name, grid in report["grids"].items():
-        out.append(f"| {name} | {grid} | {best['values'][name]} |")
+        out.append(
+            f"| {name} | {grid} | {best['values'][name]} | "
+            f"{identification(report, name, args.min_gain)} |"
+        )
     out += ["", f"J = {best['J']:.4f}.", "", "## Table 1 at the fitted values", ""]
     out += ["| agent | completed | " + " | ".join(f"{k} (sim / paper)" for k in METRICS) + " |"]
     out += ["|---|---|" + "---|" * len(METRICS)]

@@ -3,7 +3,9 @@
 Starts from the fitted setup (vpf_gym.experiments.paper_setup.PaperSetup.fitted()) and changes a
 single input per variant: no computer in the loop, the safe NMPC fallback instead of
 the paper's saturated input, no view window, more vision noise, the slowest computer
-that Table 1 still admits (from fit.json), every action 0.19 s late, the sharp path.
+that Table 1 still admits (from fit.json), every action 0.19 s late, the sharp path,
+the ideal camera instead of the webcam, a rigid camera mast, identical runs (no
+per-run variation but the start).
 Each variant runs NC, SC and FC with the paper's stage cost over ``--seeds`` seeds at
 each of ``--speeds``.
 The table shows which input produces which part of the paper's pattern, and what the
@@ -68,8 +70,18 @@ def variants(base: PaperSetup, fit: dict[str, Any]) -> list[tuple[str, PaperSetu
         ("no view window (whole image)", base.replace(view_window=None)),
         ("vision noise 16 grey levels", base.replace(image_noise=16.0)),
         ("sharp path (curvature scale 1)", base.replace(curvature_scale=1.0)),
+        ("ideal camera (no webcam model)", base.replace(webcam=None)),
+        ("rigid camera mast", base.replace(webcam=_rigid(base.webcam))),
+        ("identical runs (only the start varies)", base.replace(run_variation={})),
     ]
     return out
+
+
+def _rigid(webcam: Any) -> dict[str, Any] | None:
+    """The webcam with a mast that neither leans nor shakes."""
+    if not webcam:
+        return None
+    return {**webcam, "mast_lean": 0.0, "roughness": 0.0}
 
 
 def main() -> None:
