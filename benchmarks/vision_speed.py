@@ -94,7 +94,7 @@ def worker(frames: int, repeats: int, batch: int, seed: int) -> dict[str, float]
     try:
         from vpf_gym.agents.registry import make_agent
     except ImportError:  # a baseline from before the package's layout (189be00)
-        from vpf_gym.experiments.evaluation import make_agent  # type: ignore[no-redef]
+        from vpf_gym.evaluation import make_agent  # type: ignore[no-redef]
     from vpf_gym.vision.features import extract
 
     images, poses, env = _frames(frames, seed)

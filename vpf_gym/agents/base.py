@@ -103,6 +103,7 @@ class FeatureReader:
         self.preview = preview
         self.preview_step = preview_step
         self.window = check_view_window("FeatureReader", "window", window)
+        self._extract: Any = None  # vision.features.extract, imported on the first image
 
     def __call__(self, obs: Any) -> Observation:
         if isinstance(obs, dict):
@@ -132,8 +133,11 @@ class FeatureReader:
                 "image observations need the camera: build the agent with "
                 "from_env(env) or pass camera="
             )
-        from vpf_gym.vision.features import extract  # vision is optional for feature obs
+        extract = self._extract
+        if extract is None:  # vision is optional for feature obs: imported on first use
+            from vpf_gym.vision.features import extract
 
+            self._extract = extract
         if self.preview > 0:
             f = extract(
                 image,
@@ -248,7 +252,16 @@ class FrameAgent:
             self.counters["not_visible"] += 1
             self.hold()
             return self._last_omega
-        om = float(np.clip(self.decide(o), -self.robot.omega_max, self.robot.omega_max))
+        om = self.decide(o)
+        om_max = self.robot.omega_max
+        if type(om) is float:  # eq 41 in scalar math: np.clip's min(max(.)), NaN stays NaN
+            if om > om_max:
+                om = om_max
+            elif om < -om_max:
+                om = -om_max
+            om = float(om)
+        else:  # NumPy scalars keep NumPy's own rules (a float32 clips in float32)
+            om = float(np.clip(om, -om_max, om_max))
         self._last_omega = om
         return om
 

@@ -157,11 +157,53 @@ class NMPCController:
             self._o_om,
         ) = (self._out[s] for s in lay.outputs)
         self._xb_nom = np.array(cfg.x_max)
+        self._hot_path(lay)
         self._plan: np.ndarray | None = None  # last successful plan
         self._plan_age = 0  # samples since that plan was computed
         self._branch: tuple[float, float] | None = None  # SC terminal-region branch
         self._rescue: ca.Function | None = None  # FC's IPOPT last resort, built lazily
         self.last_report: SolveReport | None = None
+
+    def _hot_path(self, lay: Layout) -> None:
+        """Offsets, memoryviews and index arrays of the per-sample work.
+
+        A sample reads and writes a few dozen doubles; through NumPy each tiny
+        operation costs a microsecond or more, so scalars go through memoryviews of
+        the solver's flat buffers (the same doubles, bit for bit) and the warm-start
+        shift is one gather-scatter.
+        """
+        cfg = self.config
+        # The step's flat input and output as memoryviews (items are Python floats).
+        self._zv: Any = self._z.data
+        self._ov: Any = self._out.data
+        p0 = lay.inputs[1].start
+        self._c_idx = range(p0 + N_PARAM_FIXED, p0 + N_PARAM_FIXED + cfg.horizon)
+        self._p_idx = p0
+        self._relax_idx = lay.inputs[7].start
+        w_o, f_o, lx_o, lg_o, pr_o, du_o, xb_o, xp_o, om_o = lay.outputs
+        self._w_sl, self._xb_sl, self._xp_sl = w_o, xb_o, xp_o
+        self._f_idx, self._pr_idx, self._du_idx, self._om_idx = (
+            f_o.start,
+            pr_o.start,
+            du_o.start,
+            om_o.start,
+        )
+        self._nom0, self._nom1 = cfg.x_max
+        self._kkt0, self._kkt1 = cfg.kkt_tol
+        self._omax = cfg.omega_max
+        # Warm start of the next sample (see _solve): the plan and its bound multipliers
+        # shifted by one sample, the state-constraint multipliers by one state (2 rows).
+        n_u, n_g, ns = lay.n_u, lay.n_g, 2 * cfg.horizon
+        shift_u = [min(i + 1, n_u - 1) for i in range(n_u)]
+        shift_g = [i + 2 if i < ns - 2 else i for i in range(n_g)]
+        dst = [lay.inputs[0].start + i for i in range(n_u)]
+        dst += [lay.inputs[8].start + i for i in range(n_u)]
+        dst += [lay.inputs[9].start + i for i in range(n_g)]
+        src = [w_o.start + i for i in shift_u]
+        src += [lx_o.start + i for i in shift_u]
+        src += [lg_o.start + i for i in shift_g]
+        self._warm_dst = np.array(dst, dtype=np.intp)
+        self._warm_src = np.array(src, dtype=np.intp)
 
     # ------------------------------------------------------------------ backends
     def _make_backend(self) -> None:
@@ -234,32 +276,54 @@ class NMPCController:
         if not report.success:
             self.counters.failures += 1
             self._apply_fallback(report, x0, c, v)
-        report.omega = (
-            float(np.clip(report.omega_raw, -cfg.omega_max, cfg.omega_max))
-            if math.isfinite(report.omega_raw)
-            else 0.0
-        )
+        om, om_max = report.omega_raw, self._omax
+        # eq 41, np.clip's result on a finite float (min(max(om, lo), hi))
+        if not math.isfinite(om):
+            om = 0.0
+        elif om > om_max:
+            om = om_max
+        elif om < -om_max:
+            om = -om_max
+        report.omega = float(om)
         self.last_report = report
         return report
 
     # ------------------------------------------------------------------ internals
     def _set_params(self, x0: Any, c: Any, v: float, H: float) -> None:
-        p = self._p
-        p[0], p[1] = x0[0], x0[1]
-        p[2], p[3] = v, H
-        cs = p[N_PARAM_FIXED : N_PARAM_FIXED + self.config.horizon]
-        cs[:] = c
-        np.clip(cs, -self.config.c_max, self.config.c_max, out=cs)
-        if not np.all(np.isfinite(p)):
+        if not isinstance(c, (float, int)):  # a preview (or a NumPy scalar of another type)
+            p = self._p
+            p[0], p[1] = x0[0], x0[1]
+            p[2], p[3] = v, H
+            cs = p[N_PARAM_FIXED : N_PARAM_FIXED + self.config.horizon]
+            cs[:] = c
+            np.clip(cs, -self.config.c_max, self.config.c_max, out=cs)
+            if not np.all(np.isfinite(p)):
+                raise ValueError(f"non-finite NMPC input: x0={x0!r}, c={c!r}, v={v!r}, H={H!r}")
+            return
+        # A scalar curvature (the paper's case): the same values through scalar math.
+        # float() is the conversion NumPy applies when storing into a float64 array.
+        z, th, vf, hf, cf = float(x0[0]), float(x0[1]), float(v), float(H), float(c)
+        c_max = self.config.c_max
+        if cf > c_max:  # np.clip: min(max(c, -c_max), c_max); NaN stays NaN
+            cf = c_max
+        elif cf < -c_max:
+            cf = -c_max
+        zv, i = self._zv, self._p_idx
+        zv[i], zv[i + 1], zv[i + 2], zv[i + 3] = z, th, vf, hf
+        for k in self._c_idx:
+            zv[k] = cf
+        isfinite = math.isfinite
+        if not (isfinite(z) and isfinite(th) and isfinite(vf) and isfinite(hf) and isfinite(cf)):
             raise ValueError(f"non-finite NMPC input: x0={x0!r}, c={c!r}, v={v!r}, H={H!r}")
 
     def _solve_stage(self, relax: float) -> tuple[int, bool, str]:
         """One bounds + solve + KKT pass; returns (iterations, success, status)."""
         cfg = self.config
         self._stages += 1
-        self._relax[0] = relax
+        self._zv[self._relax_idx] = relax
         ret = self._step()
-        pr_inf, du_inf = float(self._o_pr[0]), float(self._o_du[0])
+        ov = self._ov
+        pr_inf, du_inf = ov[self._pr_idx], ov[self._du_idx]
         if self._stats_fn is not None:
             stats = self._stats_fn.stats()
             iters = int(stats.get("iter_count", -1))
@@ -269,14 +333,19 @@ class NMPCController:
             status = "Maximum_Iterations_Exceeded" if iters >= cfg.max_iter else "KKT_Not_Met"
             if ret != 0:
                 status = f"Error_{ret}"
+        isfinite = math.isfinite
         ok = (
             ret == 0
-            and math.isfinite(pr_inf)
-            and math.isfinite(du_inf)
-            and pr_inf <= cfg.kkt_tol[0]
-            and du_inf <= cfg.kkt_tol[1]
-            and bool(np.all(np.isfinite(self._o_w)))
+            and isfinite(pr_inf)
+            and isfinite(du_inf)
+            and pr_inf <= self._kkt0
+            and du_inf <= self._kkt1
         )
+        if ok:  # and the plan is finite
+            for u in ov[self._w_sl]:
+                if not isfinite(u):
+                    ok = False
+                    break
         if ok and self._stats_fn is None:
             status = "Solve_Succeeded"
         return iters, ok, status
@@ -385,41 +454,44 @@ class NMPCController:
                 ok, status, it3 = self._rescue_with_ipopt()
                 iters = it3 if iters < 0 or it3 < 0 else iters + it3
         solve_time = time.perf_counter() - t0
-        w = self._o_w.copy()
-        x_bound = self._o_xb.copy()
-        relaxation = np.maximum(x_bound - self._xb_nom, 0.0)
-        if fc and np.any(relaxation > 0):
+        out = self._out.copy()  # the report's arrays are views of this private copy
+        ov = self._ov
+        w = out[self._w_sl]
+        x_bound = out[self._xb_sl]
+        xb0, xb1 = ov[self._xb_sl.start], ov[self._xb_sl.start + 1]
+        # np.maximum(x_bound - nominal, 0.0), element by element (NaN stays NaN)
+        r0, r1 = xb0 - self._nom0, xb1 - self._nom1
+        r0 = r0 if r0 >= 0.0 or r0 != r0 else 0.0
+        r1 = r1 if r1 >= 0.0 or r1 != r1 else 0.0
+        if fc and (r0 > 0 or r1 > 0):
             self.counters.relaxed += 1
+        # Positional: a dataclass takes keywords several times slower, once per sample.
         report = SolveReport(
-            status=status,
-            success=ok,
-            iterations=iters,
-            solve_time=solve_time,
-            constraint_violation=float(self._o_pr[0]),
-            dual_residual=float(self._o_du[0]),
-            cost=float(self._o_f[0]) if ok else math.nan,
-            u_plan=w,
-            x_pred=self._o_xpred.reshape(-1, 2).copy(),
-            x_bound=x_bound,
-            relaxation=relaxation,
-            second_stage=second,
-            u=float(w[0]),
-            omega_raw=float(self._o_om[0]),
-            omega=0.0,
-            backend=self.backend,
-            stages=self._stages,
+            status,
+            ok,  # success
+            iters,  # iterations
+            solve_time,
+            ov[self._pr_idx],  # constraint_violation
+            ov[self._du_idx],  # dual_residual
+            ov[self._f_idx] if ok else math.nan,  # cost
+            w,  # u_plan
+            out[self._xp_sl].reshape(-1, 2),  # x_pred
+            x_bound,
+            np.array((r0, r1)),  # relaxation
+            second,  # second_stage
+            ov[self._w_sl.start],  # u
+            ov[self._om_idx],  # omega_raw
+            0.0,  # omega, set by solve()
+            None,  # fallback
+            self.backend,
+            self._stages,
         )
         if ok:
             self._plan = w.copy()
             self._plan_age = 0
             # Warm start of the next sample: the plan and its bound multipliers shifted by
             # one sample; the state-constraint multipliers shift by one state (2 rows).
-            self._w0[:-1], self._w0[-1] = w[1:], w[-1]
-            lam_x, lam_g = self._o_lam_x, self._o_lam_g
-            self._lam_x[:-1], self._lam_x[-1] = lam_x[1:], lam_x[-1]
-            ns = 2 * cfg.horizon
-            self._lam_g[:] = lam_g
-            self._lam_g[: ns - 2] = lam_g[2:ns]
+            self._z[self._warm_dst] = out[self._warm_src]
         return report
 
     def _apply_fallback(self, report: SolveReport, x0: Any, c: Any, v: float) -> None:
