@@ -80,6 +80,28 @@ def test_unicycle_and_wheels_actions() -> None:
         FeasibleNMPC(TaskSpec.create(0.1, "torque"))
 
 
+@pytest.mark.parametrize("omega_max", [2.0, 1.5, 0.7, 3])
+def test_action_mapper_equals_the_action_types_inverse_bit_for_bit(omega_max) -> None:
+    """ActionMapper's scalar path for the omega action is OmegaAction.to_action's value."""
+    from vpf_gym.agents import ActionMapper
+    from vpf_gym.envs.actions import make_action_type
+
+    robot = RobotConfig(omega_max=omega_max)
+    mapper = ActionMapper("omega", robot, 0.1)
+    inverse = make_action_type("omega", robot, 0.1).to_action
+    rng = np.random.default_rng(0)
+    omegas = [0.0, -0.0, 1e-320, -1e-320, math.inf, -math.inf, math.nan, 1e300]
+    omegas += [omega_max, -omega_max, np.nextafter(omega_max, 9.0), 1.0 / 3.0]
+    omegas += rng.uniform(-2 * omega_max, 2 * omega_max, 2000).tolist()
+    omegas += (rng.standard_normal(500) * 1e-6).tolist()
+    for om in omegas:
+        a, b = mapper(float(om)), inverse(0.1, float(om))
+        assert a.dtype == b.dtype and a.shape == b.shape
+        assert a.tobytes() == b.tobytes(), om
+    for om in (np.float32(0.3), np.float64(2.5), 1):  # other types: the inverse itself
+        assert mapper(om).tobytes() == inverse(0.1, om).tobytes()  # type: ignore[arg-type]
+
+
 def test_invisible_path_holds_the_last_command() -> None:
     for agent in (FeasibleNMPC(SPEC), PIDController(SPEC), PurePursuit(SPEC)):
         a1, _ = agent.predict(np.array([0.04, 0.2, 0.5, 0.1, 0.0]))

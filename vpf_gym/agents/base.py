@@ -37,7 +37,7 @@ import numpy as np
 
 from vpf_gym.config import PAPER_VIEW_WINDOW, RobotConfig, check_view_window
 from vpf_gym.envs.actions import ACTION_TYPES as _ACTION_CLASSES
-from vpf_gym.envs.actions import make_action_type
+from vpf_gym.envs.actions import OmegaAction, make_action_type
 from vpf_gym.envs.task import TaskSpec
 
 LOG = logging.getLogger(__name__)
@@ -60,7 +60,13 @@ class Observation:
 
 
 class ActionMapper:
-    """(v, omega) -> the env's normalised action: the action type's own inverse."""
+    """(v, omega) -> the env's normalised action: the action type's own inverse.
+
+    For the paper's ``"omega"`` action and a float omega the inverse,
+    ``clip(omega / omega_max, -1, 1)`` as float32, is computed here in scalar math
+    (its ``np.clip`` of one value costs more than the rest of the mapping); the result
+    is the action type's own bit for bit (``tests/test_agents.py`` checks it).
+    """
 
     def __init__(self, action_type: str, robot: RobotConfig, speed: float) -> None:
         if action_type not in ACTION_TYPES:
@@ -68,10 +74,20 @@ class ActionMapper:
         self.action_type = action_type
         self.robot = robot
         self.speed = speed
-        self._inverse = make_action_type(action_type, robot, speed).to_action
+        kind = make_action_type(action_type, robot, speed)
+        self._inverse = kind.to_action
+        self._omega_max = robot.omega_max if type(kind) is OmegaAction else None
 
     def __call__(self, omega: float) -> np.ndarray:
-        return self._inverse(self.speed, omega)
+        om_max = self._omega_max
+        if om_max is None or type(omega) is not float:
+            return self._inverse(self.speed, omega)
+        a = omega / om_max
+        if a > 1.0:  # np.clip's min(max(a, -1), 1); NaN stays NaN
+            a = 1.0
+        elif a < -1.0:
+            a = -1.0
+        return np.array((a,), dtype=np.float32)
 
 
 class FeatureReader:
@@ -292,6 +308,8 @@ def _unbatch(observation: Any) -> tuple[Any, bool]:
             if img.shape[0] != 1:
                 raise ValueError(f"one agent drives one env; got a batch of {img.shape[0]}")
             return {k: np.asarray(v)[0] for k, v in observation.items()}, True
+        return observation, False
+    if type(observation) is np.ndarray and observation.ndim == 3:  # one image
         return observation, False
     arr = np.asarray(observation)
     if arr.ndim == 4 or (arr.ndim == 2 and arr.dtype != np.uint8 and arr.shape[0] == 1):
