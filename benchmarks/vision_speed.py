@@ -2,9 +2,11 @@
 
 Runs a worker process per side, alternately (A B A B ...), each importing ``vpf_gym``
 from its own source tree: side B is a checkout of the baseline commit (``--baseline``,
-e.g. ``git worktree add /tmp/base 189be00``), side A this tree. Each worker measures,
-on the same frames (rgb observations of the paper path driven by ``throughput.py``'s
-noisy P-controller, seeded):
+e.g. ``git worktree add /tmp/base 189be00``), side A this tree. The frames are made
+once, by this tree (rgb observations of the paper path in its newest simulator,
+``VisualPathFollow-v1``, driven by ``throughput.py``'s noisy P-controller, seeded), and
+handed to both sides in a temporary file; each side builds its own env of the same
+camera (the baseline has only ``VisualPathFollow-v0``) and measures, on those frames:
 
 * ``extract``: median time per frame of ``vpf_gym.vision.features.extract``;
 * ``fc``: median per frame of FC's ``make_agent("fc", env).predict`` on those frames
@@ -42,20 +44,30 @@ import os
 import platform
 import subprocess
 import sys
+import tempfile
 import time
 
 import numpy as np
 
+ENV_IDS = ("VisualPathFollow-v1", "VisualPathFollow-v0")  # the newest this side has first
 
-def _frames(n: int, seed: int):
-    """n rgb frames of the paper path, their poses, and the env."""
+
+def _env(seed: int):
+    """This side's newest simulator env of the paper path, reset with ``seed``."""
     import gymnasium as gym
+    from gymnasium.envs.registration import registry
 
     import vpf_gym  # noqa: F401
 
-    env = gym.make("VisualPathFollow-v1")
-    rng = np.random.default_rng(seed)
+    env = gym.make(next(i for i in ENV_IDS if i in registry))
     obs, info = env.reset(seed=seed)
+    return env, obs, info
+
+
+def _frames(n: int, seed: int):
+    """n rgb frames of the paper path, their poses, and the env."""
+    env, obs, info = _env(seed)
+    rng = np.random.default_rng(seed)
     images, poses = [], []
     for _ in range(n):
         images.append(obs)
@@ -89,17 +101,30 @@ def _best_batch_us(fn, n_items: int, repeats: int) -> float:
     return best / n_items * 1e6
 
 
-def worker(frames: int, repeats: int, batch: int, seed: int) -> dict[str, float]:
-    """The measurements of one side, in this process's ``vpf_gym``."""
+def make_frames(path: str, frames: int, seed: int) -> None:
+    """Write the frames, their poses and the camera's homography to ``path`` (.npz)."""
+    images, poses, env = _frames(frames, seed)
+    homography = env.unwrapped.camera.homography
+    np.savez(path, images=np.stack(images), poses=np.asarray(poses), homography=homography)
+
+
+def worker(path: str, repeats: int, batch: int, seed: int) -> dict[str, float]:
+    """The measurements of one side, in this process's ``vpf_gym``, on the frames of
+    :func:`make_frames` in ``path``."""
     try:
         from vpf_gym.agents.registry import make_agent
     except ImportError:  # a baseline from before the package's layout (189be00)
         from vpf_gym.evaluation import make_agent  # type: ignore[no-redef]
     from vpf_gym.vision.features import extract
 
-    images, poses, env = _frames(frames, seed)
+    data = np.load(path)
+    images = list(data["images"])
+    poses = [tuple(p) for p in data["poses"].tolist()]
+    env, _, _ = _env(seed)
     u = env.unwrapped
     camera, floor = u.camera, u.floor
+    if not np.array_equal(camera.homography, data["homography"]):
+        raise RuntimeError("this side's camera is not the one that took the frames")
     for image in images[:20]:  # warm-up: per-camera tables, compiled loops
         extract(image, camera)
     out = {"extract": _median_us(lambda im: extract(im, camera), images, repeats)}
@@ -137,12 +162,14 @@ def worker(frames: int, repeats: int, batch: int, seed: int) -> dict[str, float]
     return out
 
 
-def _run_side(src: str, args: argparse.Namespace) -> dict[str, float]:
+def _run_side(src: str, args: argparse.Namespace, *flags: str) -> str:
+    """Run this script with ``flags`` in a process importing ``vpf_gym`` from ``src``;
+    its last line of output."""
     env = {**os.environ, "PYTHONPATH": src + os.pathsep + os.environ.get("PYTHONPATH", "")}
     cmd = [
         sys.executable,
         os.path.abspath(__file__),
-        "--worker",
+        *flags,
         f"--frames={args.frames}",
         f"--repeats={args.repeats}",
         f"--batch={args.batch}",
@@ -151,7 +178,7 @@ def _run_side(src: str, args: argparse.Namespace) -> dict[str, float]:
     done = subprocess.run(cmd, env=env, capture_output=True, text=True, check=False, cwd=src)
     if done.returncode != 0:
         raise RuntimeError(f"worker for {src} failed:\n{done.stderr[-3000:]}")
-    return json.loads(done.stdout.strip().splitlines()[-1])
+    return done.stdout.strip().splitlines()[-1] if done.stdout.strip() else ""
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -163,10 +190,14 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--batch", type=int, default=64, help="frames per batch")
     p.add_argument("--seed", type=int, default=0, help="seed of the frames")
     p.add_argument("--out", default="benchmarks/results/vision_speed.md", help="Markdown file")
-    p.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
+    p.add_argument("--worker", metavar="FILE", help=argparse.SUPPRESS)
+    p.add_argument("--make-frames", metavar="FILE", help=argparse.SUPPRESS)
     args = p.parse_args(argv)
+    if args.make_frames:
+        make_frames(args.make_frames, args.frames, args.seed)
+        return 0
     if args.worker:
-        print(json.dumps(worker(args.frames, args.repeats, args.batch, args.seed)))
+        print(json.dumps(worker(args.worker, args.repeats, args.batch, args.seed)))
         return 0
     if not args.baseline:
         p.error("--baseline (a checkout of the baseline commit) is required")
@@ -174,10 +205,13 @@ def main(argv: list[str] | None = None) -> int:
     sides = {"A": here, "B": os.path.abspath(args.baseline)}
     best: dict[str, dict[str, float]] = {"A": {}, "B": {}}
     load_start = os.getloadavg()
-    for _ in range(args.rounds):
-        for side, src in sides.items():
-            for key, us in _run_side(src, args).items():
-                best[side][key] = min(us, best[side].get(key, np.inf))
+    with tempfile.TemporaryDirectory(prefix="vision_speed_") as tmp:
+        frames = os.path.join(tmp, "frames.npz")
+        _run_side(here, args, f"--make-frames={frames}")  # this tree's frames, for both sides
+        for _ in range(args.rounds):
+            for side, src in sides.items():
+                for key, us in json.loads(_run_side(src, args, f"--worker={frames}")).items():
+                    best[side][key] = min(us, best[side].get(key, np.inf))
     a, b = best["A"], best["B"]
 
     def commit(src: str) -> str:
@@ -197,8 +231,9 @@ def main(argv: list[str] | None = None) -> int:
         f"Command: `{cmd}`  ",
         f"A = this tree ({commit(sides['A'])}), B = baseline ({commit(sides['B'])}); "
         f"{args.rounds} alternating worker runs per side, each number the best of them "
-        f"(per-frame medians over {args.frames} rgb frames of the paper path x "
-        f"{args.repeats} passes; batches of {args.batch}). Load average (1, 5, 15 min) "
+        f"(per-frame medians over {args.frames} rgb frames of the paper path, made by "
+        f"A's {ENV_IDS[0]} and the same for both sides, x {args.repeats} passes; "
+        f"batches of {args.batch}). Load average (1, 5, 15 min) "
         f"{', '.join(f'{x:.2f}' for x in load_start)} at the start, "
         f"{', '.join(f'{x:.2f}' for x in os.getloadavg())} at the end, {os.cpu_count()} "
         f"cores; Python {platform.python_version()}.",
