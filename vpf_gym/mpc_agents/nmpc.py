@@ -156,7 +156,6 @@ class NMPCController:
             self._o_xpred,
             self._o_om,
         ) = (self._out[s] for s in lay.outputs)
-        self._xb_nom = np.array(cfg.x_max)
         self._hot_path(lay)
         self._plan: np.ndarray | None = None  # last successful plan
         self._plan_age = 0  # samples since that plan was computed
