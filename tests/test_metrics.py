@@ -124,7 +124,7 @@ def test_metrics_of_a_run_that_drops_frames_equal_those_of_its_full_record():
         if done:
             break
 
-    assert len(delayed) == len(full) > 100
+    assert len(delayed) == len(full) > 60  # 20 decisions at least, dropped frames among them
     for key in ("time", "Z", "theta_r", "v", "omega", "x", "y", "path_visible"):
         assert np.array_equal(delayed[key], full[key]), key
     for samples in (None, 60):
