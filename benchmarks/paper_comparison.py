@@ -14,10 +14,13 @@ Usage:
 from __future__ import annotations
 
 import argparse
+import csv
 import json
 import math
 import os
 from typing import Any
+
+import numpy as np
 
 from vpf_gym.experiments.paper import (
     PAPER_LOSS,
@@ -74,7 +77,8 @@ def pattern_section(rows: list[dict[str, Any]]) -> tuple[list[str], list[bool]]:
 
 
 def magnitude_section(rows: list[dict[str, Any]]) -> tuple[list[str], list[bool]]:
-    """Medians against the paper's numbers, for the rows the paper reports as completed."""
+    """Medians against the paper's numbers: every row of Tables 1-3 (Table 3's over the
+    first 60 samples, before the paper's NC and SC lost the path) and Table 4's 0.2 m/s."""
     out = [
         "| table | agent | "
         + " | ".join(f"{k} sim / paper (ratio)" for k in METRICS)
@@ -84,7 +88,9 @@ def magnitude_section(rows: list[dict[str, Any]]) -> tuple[list[str], list[bool]
     oks = []
     cases = [("Table 1", 0.05, a, "", PAPER_TABLES[0.05][a]) for a in ("NC", "SC", "FC")]
     cases += [("Table 2", 0.1, a, "", PAPER_TABLES[0.1][a]) for a in ("NC", "SC", "FC")]
-    cases += [("Table 3 (60 samples)", 0.2, "FC", "cut60_", PAPER_TABLES[0.2]["FC"])]
+    cases += [
+        ("Table 3 (60 samples)", 0.2, a, "cut60_", PAPER_TABLES[0.2][a]) for a in ("NC", "SC", "FC")
+    ]
     cases += [("Table 4 (whole run)", 0.2, "FC", "", PAPER_TABLE4[0.2])]
     for table, v, agent, prefix, paper in cases:
         r = _row(rows, agent, v)
@@ -172,12 +178,14 @@ def main() -> None:
         "",
         f"## Magnitudes: {sum(magnitude_ok)} of {len(magnitude_ok)} rows agree",
         "",
-        "Medians over the seeds against the paper's numbers, for every row the paper "
-        "reports as completed. Criterion: Z_IAE and theta_IAE within 1.5x, v_TV and "
+        "Medians over the seeds against the paper's numbers, for every row of Tables 1-3 "
+        "(Table 3: the first 60 samples, before the paper's NC and SC lost the path) and "
+        "Table 4's 0.2 m/s row. Criterion: Z_IAE and theta_IAE within 1.5x, v_TV and "
         "omega_TV within 2x (✗ marks a ratio outside).",
         "",
         *magnitude,
         "",
+        *fidelity_section(read_runs(os.path.join(args.results, "paper_runs.csv"))),
     ]
     if ablation:
         text += ablation_section(ablation)
@@ -270,6 +278,70 @@ def why_section(rows: list[dict[str, Any]], ablation: dict[str, Any]) -> list[st
         "text gives eq 21 with a zero reference, which is what the tables above use.",
         "",
     ]
+
+
+def read_runs(path: str) -> list[dict[str, Any]]:
+    """The per-run rows of ``paper_runs.csv`` (numbers as floats)."""
+    with open(path, encoding="utf-8", newline="") as f:
+        rows = list(csv.DictReader(f))
+    for row in rows:
+        for key, value in row.items():
+            if key not in ("agent", "reference"):
+                row[key] = float(value)
+    return rows
+
+
+def fidelity_section(runs: list[dict[str, Any]]) -> list[str]:
+    """What the review of the paper's central finding asks, per speed: do the seeds
+    differ, do constraints bind, does FC's relaxation change anything."""
+    out = [
+        "## Do the runs differ, do the constraints bind, does FC differ from NC?",
+        "",
+        "Over the seeds with the paper's stage cost. *CV*: the coefficient of variation of "
+        "Z_IAE over the seeds. *Violating runs*: runs with a sample beyond the NMPC's "
+        "state bounds (abs(Z) > 0.05 m or abs(theta_r) > 0.3 rad). *Relaxed*: the share "
+        "of FC's decisions whose state bounds it moved beyond the nominal ones (eq 38: "
+        "its shifted plan's prediction left them); they change FC's action only where "
+        "NC's optimum would sit on a nominal bound. *FC = NC*: seeds on which FC's "
+        "Z_IAE equals NC's to the last digit.",
+        "",
+        "| v [m/s] | agent | CV of Z_IAE | violating runs | violating samples (median) | "
+        "relaxed | FC = NC |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for v in (0.05, 0.1, 0.2):
+        by_agent = {
+            a: sorted(
+                (
+                    r
+                    for r in runs
+                    if r["agent"] == a and r["speed"] == v and r["reference"] == "zero"
+                ),
+                key=lambda r: r["seed"],
+            )
+            for a in ("NC", "SC", "FC")
+        }
+        nc = {r["seed"]: r["Z_IAE"] for r in by_agent["NC"]}
+        for agent, rs in by_agent.items():
+            if not rs:
+                continue
+            z = np.array([r["Z_IAE"] for r in rs])
+            cv = float(np.std(z) / np.mean(z)) if np.mean(z) > 0 else math.nan
+            violating = [r["Z_violations"] + r["theta_violations"] for r in rs]
+            share = sum(r["solver_relaxed"] for r in rs) / max(
+                1.0, sum(r["solver_solves"] for r in rs)
+            )
+            relaxed = f"{share:.3f}" if agent == "FC" else "-"
+            same = (
+                f"{sum(nc.get(r['seed']) == r['Z_IAE'] for r in rs)}/{len(rs)}"
+                if agent == "FC"
+                else "-"
+            )
+            out.append(
+                f"| {v:g} | {agent} | {cv:.3f} | {sum(n > 0 for n in violating)}/{len(rs)} | "
+                f"{np.median(violating):.0f} | {relaxed} | {same} |"
+            )
+    return [*out, ""]
 
 
 def ablation_section(ablation: dict[str, Any]) -> list[str]:
