@@ -214,7 +214,10 @@ def _variant(ablation: dict[str, Any], label: str, speed: float, agent: str) -> 
 
 
 def why_section(rows: list[dict[str, Any]], ablation: dict[str, Any]) -> list[str]:
-    """The remaining disagreements, each with the numbers of the experiment behind it."""
+    """The remaining disagreements, each with the numbers of the experiment behind it.
+
+    Each item's claim is chosen from the numbers (an item whose outcome agrees with the
+    paper says so), so the text cannot outlive the results it describes."""
     fc05, fc2 = _row(rows, "FC", 0.05), _row(rows, "FC", 0.2)
     sim_scale = fc2["Z_IAE_median"] / fc05["Z_IAE_median"]
     paper_scale = PAPER_TABLE4[0.2][0] / PAPER_TABLE4[0.05][0]
@@ -233,51 +236,83 @@ def why_section(rows: list[dict[str, Any]], ablation: dict[str, Any]) -> list[st
         for a in ("NC", "FC")
         for i, k in enumerate(("Z_IAE", "theta_IAE"))
     )
+    items = []
+    if nc2["completion_rate"] > 0.2:
+        items.append(
+            f"**NC does not lose the path at 0.2 m/s** (completes {format_rate(nc2)}). "
+            "With the paper's failure mode NC fails only through an infeasible problem: "
+            f"{nc2['solver_failure_share']:.1%} of its solves fail (SC: "
+            f"{sc2['solver_failure_share']:.1%}), a median of "
+            f"{nc2['frames_dropped_median']:.0f} frames dropped. The sharp path, which the "
+            "paper's 0.05 m/s result rules out, leaves NC at 0.2 m/s completing "
+            f"{format_rate(sharp_nc2)}."
+        )
+    else:
+        items.append(f"NC loses the path at 0.2 m/s as in the paper ({format_rate(nc2)}).")
     ttl = slow_sc2["time_to_loss_median"]
-    return [
-        "## Why the rest disagrees",
-        "",
-        "1. **NC does not lose the path at 0.2 m/s.** With the paper's failure mode NC can "
-        "only fail through an infeasible problem, and on a path where NC is feasible at "
-        "0.05 m/s (the paper's evidence) its problem stays feasible at 0.2 m/s: "
-        f"{nc2['solver_failure_share']:.1%} of its solves fail (SC: "
-        f"{sc2['solver_failure_share']:.1%}), no frame is dropped. Even the sharp path, "
-        "which the paper's 0.05 m/s result rules out, leaves NC at 0.2 m/s completing "
-        f"{format_rate(sharp_nc2)}. The paper blames NC's loss on 'the lack of stability'; "
-        "no input changed here makes NC lose the path at 0.2 m/s.",
-        "2. **SC loses the path at 0.2 m/s only on a computer slower than the fit "
-        "picked.** Table 1 cannot tell the cost of one solver iteration apart between "
-        f"1 ms and {slow_label.split('(')[1].split(' ms')[0]} ms (fit.md); the fit takes "
-        "the cheapest. On the slowest admitted one, SC at 0.2 m/s drops "
-        f"{slow_sc2['frames_dropped_median']:.0f} frames per run and completes "
-        f"{format_rate(slow_sc2)}"
-        + (f", losing the path after {ttl:.0f} s (the paper: ~21 s)" if math.isfinite(ttl) else "")
-        + f", the paper's mechanism; at 0.05 m/s it then completes {format_rate(slow_sc05)}. "
-        "A rate <= 0.2 at 0.2 m/s would need a computer slow enough to cost SC runs "
-        "at 0.05 m/s too.",
-        "3. **The errors shrink with speed in the simulation, not on the paper's "
-        "robot.** FC's Z_IAE at 0.2 m/s (whole run) is "
-        f"{sim_scale:.2f} times its value at 0.05 m/s here, {paper_scale:.2f} times in the "
-        "paper (Table 4): the simulated errors follow the path's geometry (the same "
-        "path in a quarter of the time), the paper's 'were not reduced by half (ideal "
-        "scenario)' (section 4.4). Latency is not the missing piece: with every action "
-        "0.19 s late, FC's Z_IAE over the first 60 samples at 0.2 m/s is "
-        f"{late_fc2['cut60_Z_IAE_median']:.3g} against {base_fc2['cut60_Z_IAE_median']:.3g} "
-        "without (the paper: 0.3106). The paper puts its degradation on 'imperfections of "
-        "experimental platform and the navigation environment', which it does not "
-        "quantify, so this simulation does not model them.",
-        "4. **NC and FC trade lateral for heading error unlike the paper at 0.05 m/s.** "
-        "The paper's stage cost pulls theta_r to 0 while a curve needs theta_r = "
-        "-asin(H c), so the optimiser keeps theta_r small and pays in Z. Regulating "
-        "theta_r to the curve's equilibrium instead gives Z_IAE "
-        f"{eq['NC']['Z_IAE_median']:.3g} / {eq['FC']['Z_IAE_median']:.3g} and theta_IAE "
-        f"{eq['NC']['theta_IAE_median']:.3g} / {eq['FC']['theta_IAE_median']:.3g} (NC / FC; "
-        f"the paper: {paper1['NC'][0]:.4g} / {paper1['FC'][0]:.4g} and "
-        f"{paper1['NC'][1]:.4g} / {paper1['FC'][1]:.4g}), "
-        f"{'within' if eq_ok else 'outside'} the 1.5x criterion; the paper's "
-        "text gives eq 21 with a zero reference, which is what the tables above use.",
-        "",
-    ]
+    lost = f", losing the path after {ttl:.0f} s (the paper: ~21 s)" if math.isfinite(ttl) else ""
+    if sc2["completion_rate"] > 0.2:
+        if slow_sc2["completion_rate"] <= 0.2:
+            verb = "loses the path"
+        elif slow_sc2["completion_rate"] < sc2["completion_rate"]:
+            verb = "loses the path in some runs"
+        else:
+            verb = "does not lose the path"
+        items.append(
+            f"**SC {verb} at 0.2 m/s, on the slowest computer Table 1 admits** "
+            f"(here it completes {format_rate(sc2)}). Table 1 cannot tell the cost of one "
+            "solver iteration apart between 1 ms and "
+            f"{slow_label.split('(')[1].split(' ms')[0]} ms (fit.md); the fit keeps the "
+            f"cheapest. On the slowest, SC at 0.2 m/s drops "
+            f"{slow_sc2['frames_dropped_median']:.0f} frames per run and completes "
+            f"{format_rate(slow_sc2)}{lost}; at 0.05 m/s it then completes "
+            f"{format_rate(slow_sc05)}."
+        )
+    else:
+        items.append(f"SC loses the path at 0.2 m/s as in the paper ({format_rate(sc2)}).")
+    grows = sim_scale >= paper_scale / TOLERANCE["Z_IAE"]
+    late = (
+        f"With every action 0.19 s late FC's Z_IAE over the first 60 samples at 0.2 m/s "
+        f"is {late_fc2['cut60_Z_IAE_median']:.3g} against {base_fc2['cut60_Z_IAE_median']:.3g} "
+        "without (the paper: 0.3106)."
+    )
+    camera = ""
+    try:
+        ideal_fc2 = _variant(ablation, "ideal camera", 0.2, "FC")
+        ideal_fc05 = _variant(ablation, "ideal camera", 0.05, "FC")
+        base_fc05 = _variant(ablation, "fitted setup", 0.05, "FC")
+        camera = (
+            " The webcam model's share: FC's Z_IAE at 0.2 m/s over its value at 0.05 m/s "
+            f"is {base_fc2['Z_IAE_median'] / base_fc05['Z_IAE_median']:.2f} with it and "
+            f"{ideal_fc2['Z_IAE_median'] / ideal_fc05['Z_IAE_median']:.2f} with the ideal "
+            "camera (the ablation's seeds)."
+        )
+    except (KeyError, StopIteration):
+        pass
+    items.append(
+        (
+            "**The errors shrink with speed in the simulation, not on the paper's robot.** "
+            if not grows
+            else "The errors grow with speed as on the paper's robot. "
+        )
+        + f"FC's Z_IAE at 0.2 m/s (whole run) is {sim_scale:.2f} times its value at "
+        f"0.05 m/s here, {paper_scale:.2f} times in the paper (Table 4; the paper: the "
+        "metrics 'were not reduced by half (ideal scenario)', section 4.4). " + late + camera
+    )
+    items.append(
+        "**The stage cost's trade of lateral for heading error.** The paper's stage cost "
+        "pulls theta_r to 0 while a curve needs theta_r = -asin(H c), so the optimiser "
+        "keeps theta_r small and pays in Z. Regulating theta_r to the curve's equilibrium "
+        f"instead gives Z_IAE {eq['NC']['Z_IAE_median']:.3g} / {eq['FC']['Z_IAE_median']:.3g} "
+        f"and theta_IAE {eq['NC']['theta_IAE_median']:.3g} / "
+        f"{eq['FC']['theta_IAE_median']:.3g} at 0.05 m/s (NC / FC; the paper: "
+        f"{paper1['NC'][0]:.4g} / {paper1['FC'][0]:.4g} and {paper1['NC'][1]:.4g} / "
+        f"{paper1['FC'][1]:.4g}), {'within' if eq_ok else 'outside'} the 1.5x criterion; "
+        "the paper gives eq 21 with a zero reference, which the tables above use."
+    )
+    out = ["## Why the rest disagrees", ""]
+    out += [f"{k}. {item}" for k, item in enumerate(items, 1)]
+    return [*out, ""]
 
 
 def read_runs(path: str) -> list[dict[str, Any]]:
