@@ -124,3 +124,42 @@ def test_make_path_specs_and_errors():
         make_path(np.zeros((3, 3)))
     with pytest.raises(ValueError, match="NaN"):
         Path.from_waypoints([[0, 0], [float("nan"), 1]])
+
+
+def test_the_tape_laid_by_hand_deviates_by_its_rms_and_wiggles_between_its_wavelengths():
+    from vpf_gym.paths import paper_path
+    from vpf_gym.paths.laid import WAVELENGTHS, laid_by_hand
+
+    design = paper_path(0.4)
+    assert laid_by_hand(design, np.random.default_rng(0), 0.0) is design
+    laid = laid_by_hand(design, np.random.default_rng(0), 0.002)
+    again = laid_by_hand(design, np.random.default_rng(0), 0.002)
+    other = laid_by_hand(design, np.random.default_rng(1), 0.002)
+    assert np.array_equal(laid.xy, again.xy) and not np.array_equal(laid.xy, other.xy)
+    assert laid.length == design.length
+    # the lateral distance of the laid tape from the design: its rms is the deviation
+    dist = [np.min(np.hypot(*(design.xy - xy).T)) for xy in laid.xy[::5]]
+    assert np.sqrt(np.mean(np.square(dist))) == pytest.approx(0.002, rel=0.25)
+    assert max(dist) < 0.01
+    # the curvature's change has no wiggle shorter or longer than the band
+    dc = laid.kappa - design.kappa
+    spectrum = np.abs(np.fft.rfft(dc))
+    wavelength = design.length / np.maximum(np.arange(len(spectrum)), 1e-9)
+    inside = (wavelength >= WAVELENGTHS[0] * 0.95) & (wavelength <= WAVELENGTHS[1] * 1.05)
+    assert spectrum[~inside].max() < 0.05 * spectrum[inside].max()
+    with pytest.raises(ValueError, match=r"deviation must be in \[0, 0.05\] m"):
+        laid_by_hand(design, np.random.default_rng(0), 0.1)
+
+
+def test_the_env_lays_the_tape_anew_per_reset_and_its_truth_follows_the_laid_tape():
+    import gymnasium as gym
+
+    env = gym.make("VisualPathFollow-v1", obs_type="state", randomization={"tape_deviation": 0.002})
+    env.reset(seed=0)
+    scene = env.unwrapped.scene
+    first = scene.path
+    assert scene.design is not first and first.name == "paper"
+    env.reset(seed=1)
+    assert not np.array_equal(scene.path.xy, first.xy)
+    env.reset(seed=0)
+    assert np.array_equal(scene.path.xy, first.xy)

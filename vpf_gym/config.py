@@ -352,6 +352,9 @@ class RandomizationConfig(Config):
     mount_roll: float = 0.0  # [rad]
     mount_height: float = 0.0  # [m]
     exposure: float = 0.0  # [-]
+    # [m] rms lateral deviation of the tape as laid by hand from the designed path,
+    # drawn per reset (vpf_gym.paths.laid): wiggles 0.2-1 m long
+    tape_deviation: float = 0.0
 
     _ranges = {
         "image_noise": field_range(0.0, 128.0, "grey levels"),
@@ -367,6 +370,7 @@ class RandomizationConfig(Config):
         "mount_roll": field_range(0.0, 0.2, "rad"),
         "mount_height": field_range(0.0, 0.05, "m"),
         "exposure": field_range(0.0, 0.9, ""),
+        "tape_deviation": field_range(0.0, 0.05, "m"),
     }
 
     @property

@@ -22,6 +22,7 @@ from vpf_gym.config import CameraConfig, RandomizationConfig, TaskConfig, Webcam
 from vpf_gym.envs.ground import Floor, floor_recipe, perturb_image
 from vpf_gym.envs.webcam import Webcam
 from vpf_gym.paths import Path, make_path
+from vpf_gym.paths.laid import laid_by_hand
 from vpf_gym.vision.camera import Camera
 from vpf_gym.vision.tape_render import TapeScene, render
 
@@ -50,6 +51,7 @@ class Scene:
         # the webcam's image formation, when it differs from the ideal camera's
         self.webcam = Webcam(webcam, camera_config, task.dt) if webcam and webcam.enabled else None
         self.random_path = isinstance(task.path, str) and task.path == "random"
+        self.design = path  # the path as designed; `path` is the tape as laid
         self.path = path
         self.np_random: np.random.Generator | None = None
         self.recipe: tuple[float, float, int] | None = None  # tape width, texture, seed
@@ -64,7 +66,12 @@ class Scene:
     def floor_varies(self) -> bool:
         """Whether resets draw new floors (random paths, tape width or texture)."""
         rnd = self.randomization
-        return self.random_path or rnd.floor_texture > 0 or rnd.line_width > 0
+        return (
+            self.random_path
+            or rnd.floor_texture > 0
+            or rnd.line_width > 0
+            or rnd.tape_deviation > 0
+        )
 
     def reset(self, seeded: bool, options: dict[str, Any] | None) -> tuple[float, float, float]:
         """A new episode's path and floor as the task asks; returns the start (s [m],
@@ -87,8 +94,11 @@ class Scene:
         new_path = self.random_path and (seeded or not kept)
         varies = new_path or rnd.floor_texture > 0 or rnd.line_width > 0
         if new_path:
-            self.path = make_path("random", rng, self.task.path_options)
+            self.design = self.path = make_path("random", rng, self.task.path_options)
             self.path_steps_used = 0
+        if rnd.tape_deviation > 0:  # the tape laid anew along the design
+            self.path = laid_by_hand(self.design, rng, rnd.tape_deviation)
+            varies = True
         if self.recipe is None or varies:
             self.new_floor_recipe(rng if varies else None)
         z0 = start["start_offset"] + rng.uniform(-rnd.start_offset, rnd.start_offset)

@@ -41,7 +41,11 @@ becomes infeasible. Every input rests on a sentence of the paper:
   placed on the tape by hand (``start_offset``, ``start_heading``), the camera
   re-seated on its mount (pitch, roll, height), the room's lighting through the auto
   exposure, the tape's width and the floor's texture. **Set by hand**, the same at
-  every speed: so that outcomes are rates over runs that differ as real ones do.
+  every speed: so that outcomes are rates over runs that differ as real ones do. One
+  of them is not a difference between the paper's runs but an unknown of its floor:
+  the tape as laid by hand along the drawn path (``tape_deviation``,
+  :mod:`vpf_gym.paths.laid`), laid anew per seed, so that the rates also cover how
+  the one tape of the paper may have deviated.
 
 How each input is labelled: ``curvature_scale``, ``speed_window`` and
 ``per_iteration`` are **fitted** to Table 1 where the fit's objective pins them and
@@ -88,6 +92,7 @@ RUN_VARIATION: dict[str, Any] = {
     "exposure": 0.5,  # [-] exposure x (1 +- 0.5): the room's lighting, auto exposure
     "line_width": 0.05,  # [-] tape width 19 mm +- 5 %: another roll, stretched when laid
     "floor_texture": 4.0,  # [grey levels] extra floor mottling: another floor patch
+    "tape_deviation": 0.0015,  # [m] rms: the tape laid by hand along the drawn path
 }
 
 VARIANTS = ("NC", "SC", "FC")
