@@ -55,7 +55,11 @@ def test_a_policy_against_fc_on_the_leaderboard_protocol(tmp_path):
     out = run_example("policy_vs_fc.py", "--random-paths", "2", cwd=tmp_path)
     rows = {line.split("|")[1].strip(): line for line in out.splitlines()[2:]}
     # FC's paper row is the leaderboard's (benchmarks/results/leaderboard.md)
-    assert "| fc | rgb | True | 0.862 | 6.149 |" in rows["fc"], out
+    board = os.path.join(EXAMPLES, "..", "benchmarks", "results", "leaderboard.md")
+    with open(board, encoding="utf-8") as f:
+        fc = next(line for line in f if line.startswith("| fc |")).split("|")
+    z_iae, omega_tv = fc[4].strip(), fc[6].strip()  # agent, obs, completed, Z_IAE, theta, omega
+    assert f"| fc | rgb | True | {z_iae} | {omega_tv} |" in rows["fc"], out
     assert "| ppo:features_best | features | True |" in rows["ppo:features_best"], out
     assert re.search(r"\| \d/2 \[0\.\d\d, \d\.\d\d\] \|", rows["ppo:features_best"]), out
 
