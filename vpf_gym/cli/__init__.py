@@ -71,6 +71,8 @@ def _bench(args: argparse.Namespace) -> int:
     overrides = {"obs": args.obs} if args.obs else {}
     if args.on_failure:
         overrides["on_failure"] = args.on_failure
+    if args.ideal_camera:
+        overrides.update(webcam=None, run_variation={})
     setup = PaperSetup.fitted(**overrides)
     seeds = list(range(args.first_seed, args.first_seed + args.seeds))
     if args.which == "paper":
@@ -196,6 +198,12 @@ def build_parser() -> argparse.ArgumentParser:
         choices=["saturate", "fallback"],
         help="NC/SC when infeasible (default: the paper setup's, saturate: hold u at the "
         "bound of U, section 3.2); fallback: shifted plan, then the terminal law",
+    )
+    bench.add_argument(
+        "--ideal-camera",
+        action="store_true",
+        help="the ideal, rigidly mounted camera, and runs that differ only in their start "
+        "(no webcam model, no per-run variation)",
     )
     bench.add_argument(
         "--speeds",
