@@ -80,6 +80,85 @@ def test_batched_ground_truth_matches_horizon_truth():
     assert 0 < visible < 8 * num  # both cases were exercised
 
 
+def test_batched_truth_out_of_view_is_the_scalar_nearest_point_bit_for_bit():
+    """Where the horizon line meets no path, HorizonBatch searches only the blocks that
+    can hold the nearest path point, in bulk, and reports what horizon_truth reports
+    (Path.project's point) bit for bit, path ends included (the recorded rollouts of
+    tests/test_step_reference.py hash these values); rows left out are not searched."""
+    camera = Camera.from_config(CameraConfig())
+    rng = np.random.default_rng(5)
+    paths = [make_path("random", rng, {}) for _ in range(3)]
+    paths += [make_path(name, rng, {}) for name in ("figure_eight", "paper", "line")]
+    num, lost = 24, 0
+    batch = HorizonBatch(num, camera, PAPER_VIEW_WINDOW)
+    for _ in range(10):
+        poses = []
+        for i in range(num):
+            path = paths[rng.integers(len(paths))]
+            batch.set_path(i, path)
+            if i % 5 == 0:  # behind one end, looking away from the path
+                end = path.xy[-1] if i % 2 else path.xy[0]
+                poses.append((end[0] + rng.uniform(0.3, 0.6), end[1], rng.uniform(-0.5, 0.5)))
+            else:
+                lo, hi = path.bounds
+                poses.append((*rng.uniform(lo - 0.5, hi + 0.5), rng.uniform(-np.pi, np.pi)))
+        out = batch.compute(np.array(poses))
+        for i in range(num):
+            truth = horizon_truth(batch.paths[i], poses[i], camera, PAPER_VIEW_WINDOW)
+            assert out["visible"][i] == truth["visible"]
+            if not truth["visible"] and not batch.paths[i].line_crossings(
+                np.array(poses[i][:2])
+                + camera.H * np.array([np.cos(poses[i][2]), np.sin(poses[i][2])]),
+                np.array([-np.sin(poses[i][2]), np.cos(poses[i][2])]),
+                max(abs(v) for v in camera.horizon_y_range),
+            ):
+                lost += 1
+                for key in ("Z", "theta_r", "curvature", "s"):
+                    assert out[key][i] == truth[key], (key, i)
+        rows = np.zeros(num, dtype=bool)
+        part = batch.compute(np.array(poses), rows)
+        assert not part["visible"][~out["visible"]].any()
+    assert lost > 50
+
+
+def test_batched_placement_equals_pose_on_path_and_robot_reset_bit_for_bit():
+    """poses_on_paths places M robots on mixed paths exactly where pose_on_path puts
+    each, and RobotBatch.reset_rows leaves them as per-robot resets do (same ticks)."""
+    from vpf_gym.envs.task import poses_on_paths
+
+    rng = np.random.default_rng(2)
+    paths = [make_path("random", rng, {}) for _ in range(3)]
+    paths += [make_path("paper", rng, {}), make_path([[0, 0], [1, 0.3], [2, -0.2]], rng)]
+    m = 60
+    chosen = [paths[j] for j in rng.integers(len(paths), size=m)]
+    s = np.array([rng.uniform(-0.2, p.length + 0.2) for p in chosen])
+    s[::9] = 0.0
+    z, theta_r = rng.uniform(-0.1, 0.1, m), rng.uniform(-1.0, 1.0, m)
+    poses = poses_on_paths(chosen, s, 0.25, z, theta_r)
+    for k, path in enumerate(chosen):
+        assert tuple(poses[k]) == pose_on_path(path, float(s[k]), 0.25, z[k], theta_r[k])
+    num = 6
+    batch, singles = RobotBatch(num), [DiffDriveRobot() for _ in range(num)]
+    refs = rng.uniform(-10.0, 10.0, (2, num))
+    for sign in (1.0, -1.0):  # a mid-run reset of every other robot, then ticks
+        batch.set_wheel_refs(sign * refs)
+        for i, single in enumerate(singles):
+            single.set_wheel_refs(*(sign * refs[:, i]))
+        for _ in range(30):
+            batch.tick()
+            for single in singles:
+                single._step_tick()
+        if sign > 0:
+            rows = np.arange(0, num, 2)
+            batch.reset_rows(rows, poses[rows])
+            for k in rows:
+                singles[k].reset(*poses[k])
+    for i, single in enumerate(singles):
+        assert tuple(batch.poses()[i]) == single.pose
+        assert tuple(batch.tacho_counts[:, i]) == single.tacho_counts
+        assert tuple(batch.wheel_speeds[:, i]) == single.wheel_speeds
+
+
 EQUALITY_CASES = [
     *(
         (kwargs, tick)

@@ -14,14 +14,17 @@ report the path point nearest the horizon line's centre instead.
 operations, searching the same candidate segments as :meth:`Path.line_crossings` (its
 coarse pre-filter of 32-sample blocks), so it finds the same crossings; the values agree
 to rounding (~1e-15 m), not bit for bit, since NumPy may sum the dot products in a
-different order.
+different order. Where nothing is in view, the nearest path point is found the same way
+in bulk: only the blocks that can hold it (a block's samples lie within 17 spacings of
+its middle sample) are searched, and the same segment as :meth:`Path.project`'s wins.
+:meth:`HorizonBatch.compute` takes the rows that need the truth (the others' values
+are not computed where they see nothing).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from vpf_gym.envs.ground_truth import horizon_truth
 from vpf_gym.paths import Path
 from vpf_gym.paths.geometry import BLOCK
 from vpf_gym.vision.camera import Camera
@@ -52,6 +55,7 @@ class HorizonBatch:
         self._centres = np.zeros((num, 0, 2))  # [m] block centres
         self._alloc(1)
         self._n = np.full(num, 2, dtype=np.int64)  # samples per slot
+        self._nblocks = np.zeros(num, dtype=np.int64)  # blocks in use per slot
         self._length = np.ones(num)  # [m]
         self._spacing = np.ones(num)  # [m]
         self._block_reach2 = np.zeros(num)  # [m^2]
@@ -94,13 +98,23 @@ class HorizonBatch:
         self._tables[:, i] = 0.0
         self._tables[:, i, :n] = (path.s, path.psi, path.kappa)
         self._n[i], self._length[i], self._spacing[i] = n, path.length, path.spacing
+        self._nblocks[i] = blocks
         reach = self._reach + 0.5 * BLOCK * path.spacing
         self._block_reach2[i] = reach * reach
         self._block_radius[i] = (BLOCK // 2 + 1) * path.spacing * (1.0 + 1e-9) + 1e-12
 
-    def compute(self, poses: np.ndarray) -> dict[str, np.ndarray]:
+    def set_paths(self, rows: np.ndarray, paths: list[Path]) -> None:
+        """:meth:`set_path` of each of ``rows`` (M,) int with ``paths`` (M,)."""
+        for i, path in zip(rows.tolist(), paths, strict=True):
+            self.set_path(i, path)
+
+    def compute(self, poses: np.ndarray, rows: np.ndarray | None = None) -> dict[str, np.ndarray]:
         """Truth of every slot for ``poses`` (N, 3) [m, m, rad]: arrays ``Z`` [m],
-        ``theta_r`` [rad], ``curvature`` [1/m], ``s`` [m], ``visible`` (bool), (N,)."""
+        ``theta_r`` [rad], ``curvature`` [1/m], ``s`` [m], ``visible`` (bool), (N,).
+
+        ``rows`` (N,) bool: the slots whose values are used (None: all). A slot outside
+        them that sees no crossing reports ``visible`` False and Z = s = 0 instead of its
+        nearest path point (which costs a search of its path)."""
         num = self.num
         x, y, theta = poses[:, 0], poses[:, 1], poses[:, 2]
         cos, sin = np.cos(theta), np.sin(theta)
@@ -150,14 +164,73 @@ class HorizonBatch:
         visible = found.copy()
         if self.window is not None:
             visible &= (np.abs(z) <= self.window[0]) & (np.abs(theta_r) <= self.window[1])
-        out = {"Z": z, "theta_r": theta_r, "curvature": curvature, "s": s, "visible": visible}
-        for i in np.nonzero(~found)[0]:  # nothing in view (rare: it ends the episode)
-            path = self.paths[i]
-            assert path is not None, "set_path() for every slot before compute()"
-            truth = horizon_truth(path, tuple(poses[i]), self.camera, self.window)
-            for name in out:
-                out[name][i] = truth[name]
-        return out
+        lost = ~found if rows is None else ~found & rows
+        if lost.any():  # nothing in view (it ends the episode): the nearest path point
+            lost_rows = np.nonzero(lost)[0]
+            assert all(self.paths[i] is not None for i in lost_rows), "set_path() first"
+            s_near, z_near = self._nearest(lost_rows, ox, oy, dx, dy)
+            s[lost_rows], z[lost_rows] = s_near, z_near
+            heading = self._interp(1, s)
+            theta_r = np.arctan2(np.sin(theta - heading), np.cos(theta - heading))
+            curvature = self._interp(2, s)
+        visible = found.copy()
+        if self.window is not None:
+            visible &= (np.abs(z) <= self.window[0]) & (np.abs(theta_r) <= self.window[1])
+        return {"Z": z, "theta_r": theta_r, "curvature": curvature, "s": s, "visible": visible}
+
+    def _nearest(
+        self, rows: np.ndarray, ox: np.ndarray, oy: np.ndarray, dx: np.ndarray, dy: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Arc length ``s`` [m] of the path point nearest to each row's horizon centre
+        (ox, oy) [m] (as :meth:`Path.project`: the first of the nearest segments), and
+        ``Z`` [m] of that point along the horizon line's direction (dx, dy)."""
+        px, py = ox[rows], oy[rows]
+        # A block's samples lie within 17 spacings (its radius) of its middle sample,
+        # sample 17 of its 34: blocks whose middle is farther than the nearest middle
+        # plus that radius cannot hold the nearest point.
+        middle = self._xy[rows, :, BLOCK // 2 + 1]  # (M, blocks, 2)
+        d_mid = np.hypot(middle[..., 0] - px[:, None], middle[..., 1] - py[:, None])
+        d_mid[np.arange(self._blocks)[None, :] >= self._nblocks[rows][:, None]] = np.inf
+        radius = self._block_radius[rows][:, None]
+        near = d_mid - radius <= d_mid.min(axis=1, keepdims=True)
+        m, block = np.nonzero(near)
+        xy = self._xy[rows[m], block]  # (K, 34, 2)
+        a, seg = xy[:, :-1], xy[:, 1:] - xy[:, :-1]  # segments 32 b - 1 + j, j < 33
+        seg_len2 = seg[..., 0] * seg[..., 0] + seg[..., 1] * seg[..., 1]
+        rel_x, rel_y = px[m][:, None] - a[..., 0], py[m][:, None] - a[..., 1]
+        with np.errstate(divide="ignore", invalid="ignore"):  # the padding's 0-length ones
+            t = np.clip((rel_x * seg[..., 0] + rel_y * seg[..., 1]) / seg_len2, 0.0, 1.0)
+        near_x = a[..., 0] + t * seg[..., 0]
+        near_y = a[..., 1] + t * seg[..., 1]
+        d2 = (px[m][:, None] - near_x) ** 2 + (py[m][:, None] - near_y) ** 2
+        d2[seg_len2 == 0.0] = np.inf
+        k = block[:, None] * BLOCK - 1 + np.arange(BLOCK + 1)  # each segment's first sample
+        # Per row the least d2, the lowest segment among equal ones (argmin's first).
+        order = np.lexsort((k.ravel(), d2.ravel(), np.repeat(m, BLOCK + 1)))
+        rows_sorted = np.repeat(m, BLOCK + 1)[order]
+        first = order[np.r_[True, rows_sorted[1:] != rows_sorted[:-1]]]
+        seg_k, t_k = k.ravel()[first], t.ravel()[first]
+        s_tab = self._tables[0, rows]
+        lo, ids = s_tab[np.arange(len(rows)), seg_k], np.arange(len(rows))
+        s = lo + t_k * (s_tab[ids, seg_k + 1] - lo)
+        # Path.position(s), np.interp's arithmetic: the segment [s_j, s_j+1) holding s
+        # (s_j <= s < s_j+1, as its binary search finds), its slope times (s - s_j) plus
+        # the sample; s_j itself and the path's end give the sample.
+        n = self._n[rows]
+        s_c = np.minimum(np.maximum(s, 0.0), self._length[rows])
+        j = np.minimum(np.maximum((s_c / self._spacing[rows]).astype(np.int64), 0), n - 2)
+        j -= s_tab[ids, j] > s_c
+        j += (s_tab[ids, j + 1] <= s_c) & (j < n - 2)
+        s_j, s_j1 = s_tab[ids, j], s_tab[ids, j + 1]
+        b, col = j // BLOCK, j % BLOCK + 1  # samples j, j + 1 both in block j // 32
+        p0, p1 = self._xy[rows, b, col], self._xy[rows, b, col + 1]
+        slope = (p1 - p0) / (s_j1 - s_j)[:, None]
+        point = slope * (s_c - s_j)[:, None] + p0
+        at_sample = (s_c == s_j)[:, None]
+        point = np.where(at_sample, p0, point)
+        point = np.where((s_c == s_j1)[:, None] & (j == n - 2)[:, None], p1, point)
+        z = -((point[:, 0] - px) * dx[rows] + (point[:, 1] - py) * dy[rows])
+        return s, z
 
     def _interp(self, table: int, s: np.ndarray) -> np.ndarray:
         """``Path._interp`` on uniform samples, per slot: table 1 heading, 2 curvature."""

@@ -32,6 +32,8 @@ _WRITE = pb.BodyFields.FORCE | pb.BodyFields.TORQUE
 # pymunk.batch's get/set_space_bodies without their per-call Python (a new C struct,
 # enum lookups): the same C iterators, called with structs built once per batch.
 _each_body = lib.cpSpaceEachBody
+_set_position, _set_angle = lib.cpBodySetPosition, lib.cpBodySetAngle
+_set_velocity, _set_angular_velocity = lib.cpBodySetVelocity, lib.cpBodySetAngularVelocity
 _space_step = lib.cpSpaceStep
 _GET_FN = ffi.addressof(lib, "pmSpaceBodyGetIteratorFuncBatched")
 _SET_FN = ffi.addressof(lib, "pmSpaceBodySetIteratorFuncBatched")
@@ -129,11 +131,19 @@ class RobotBatch:
     def reset(self, i: int, x: float, y: float, theta: float) -> None:
         """Place robot ``i`` at rest at (x, y) [m] heading ``theta`` [rad], as
         :meth:`DiffDriveRobot.reset` does (wheel angles, counts and history zeroed)."""
-        body = self.bodies[i]
-        body.position = (x, y)
-        body.angle = theta
-        body.velocity = (0.0, 0.0)
-        body.angular_velocity = 0.0
+        self.reset_rows(np.array([i]), np.array([[x, y, theta]]))
+
+    def reset_rows(self, rows: np.ndarray, poses: np.ndarray) -> None:
+        """Place robots ``rows`` (M,) int at rest at ``poses`` (M, 3) (x [m], y [m],
+        theta [rad]): :meth:`reset` of each, their state zeroed in one operation per
+        array and their bodies set by the C setters pymunk's properties call."""
+        zero = (0.0, 0.0)
+        for i, (x, y, theta) in zip(rows.tolist(), poses.tolist(), strict=True):
+            body = self.bodies[i]._body  # the setters of Body.position, angle, ...
+            _set_position(body, (x, y))
+            _set_angle(body, theta)
+            _set_velocity(body, zero)
+            _set_angular_velocity(body, 0.0)
         for array in (
             self.wheel_speeds,
             self.measured_wheel_speeds,
@@ -144,9 +154,9 @@ class RobotBatch:
             self._integral,
             self._prev_error,
         ):
-            array[:, i] = 0
-        self._count_history[:, :, i] = 0
-        self._count_index[i] = 0
+            array[:, rows] = 0
+        self._count_history[:, :, rows] = 0
+        self._count_index[rows] = 0
 
     def set_wheel_refs(self, refs: np.ndarray, mask: np.ndarray | None = None) -> None:
         """Set the wheel speed references [rad/s] (2, N), clipped to ``wheel_speed_limit``;
@@ -306,6 +316,10 @@ class ScalarRobots:
 
     def reset(self, i: int, x: float, y: float, theta: float) -> None:
         self.robots[i].reset(x, y, theta)
+
+    def reset_rows(self, rows: np.ndarray, poses: np.ndarray) -> None:
+        for i, (x, y, theta) in zip(rows.tolist(), poses.tolist(), strict=True):
+            self.robots[i].reset(x, y, theta)
 
     def set_wheel_refs(self, refs: np.ndarray, mask: np.ndarray | None = None) -> None:
         for i, robot in enumerate(self.robots):

@@ -29,7 +29,7 @@ from vpf_gym.envs.batch_truth import HorizonBatch
 from vpf_gym.envs.batch_world import RobotBatch, ScalarRobots
 from vpf_gym.envs.ground_truth import horizon_truth
 from vpf_gym.envs.scene import Scene
-from vpf_gym.envs.task import pose_on_path
+from vpf_gym.envs.task import poses_on_paths
 from vpf_gym.paths import Path, make_path
 from vpf_gym.vision.camera import Camera
 from vpf_gym.vision.tape_render import SceneBatch, render_batch
@@ -52,13 +52,18 @@ class ScalarTruth:
     def set_path(self, i: int, path: Path) -> None:
         self.paths[i] = path
 
-    def compute(self, poses: np.ndarray) -> dict[str, np.ndarray]:
-        rows = []
+    def set_paths(self, rows: np.ndarray, paths: list[Path]) -> None:
+        for i, path in zip(rows.tolist(), paths, strict=True):
+            self.paths[i] = path
+
+    def compute(self, poses: np.ndarray, rows: np.ndarray | None = None) -> dict[str, np.ndarray]:
+        del rows  # (the single env's one robot: its truth is always used)
+        truths = []
         for i, path in enumerate(self.paths):
             assert path is not None, "set_path() for every slot before compute()"
             x, y, theta = (float(v) for v in poses[i])
-            rows.append(horizon_truth(path, (x, y, theta), self.camera, self.window))
-        return {key: np.array([row[key] for row in rows]) for key in TRUTH_KEYS}
+            truths.append(horizon_truth(path, (x, y, theta), self.camera, self.window))
+        return {key: np.array([row[key] for row in truths]) for key in TRUTH_KEYS}
 
 
 class SimBackend:
@@ -134,13 +139,25 @@ class SimBackend:
     ) -> None:
         """Scene ``i``'s new episode drawn from ``rng``: its path and floor, the robot at
         its start (``options``: the reset options overriding the task's start)."""
-        scene = self.scenes[i]
-        scene.np_random = rng
-        scene.path_steps_used = int(self.path_steps[i])
-        s, z, theta_r = scene.reset(seeded, options)
-        self.path_steps[i] = scene.path_steps_used
-        self.place(i, s, z, theta_r)
-        self._tape_stale[i] = True  # the tape is built when an image first needs it
+        self.scenes[i].np_random = rng
+        self.reset_rows(np.array([i]), np.array([seeded]), options)
+
+    def reset_rows(
+        self, rows: np.ndarray, seeded: np.ndarray, options: dict[str, Any] | None
+    ) -> None:
+        """New episodes of scenes ``rows`` (M,) int, each drawn from its scene's own
+        random stream in the single env's order (its path and floor, then its start;
+        ``seeded`` (M,) bool: that reset was given a seed), then all robots placed at
+        once (:meth:`place_rows`). ``options``: the reset options of every row."""
+        starts = np.empty((len(rows), 3))  # s [m], Z [m], theta_r [rad]
+        steps = self.path_steps
+        for k, i in enumerate(rows.tolist()):
+            scene = self.scenes[i]
+            scene.path_steps_used = int(steps[i])
+            starts[k] = scene.reset(bool(seeded[k]), options)
+            steps[i] = scene.path_steps_used
+        self.place_rows(rows, starts[:, 0], starts[:, 1], starts[:, 2])
+        self._tape_stale[rows] = True  # a tape is built when an image first needs it
 
     def share_floor(self, i: int) -> None:
         """Scene ``i`` uses scene 0's tape and raster (a fixed floor is drawn once)."""
@@ -150,16 +167,27 @@ class SimBackend:
     def place(self, i: int, s: float, offset: float, heading: float) -> None:
         """Robot ``i`` at rest where the horizon crosses its path at arc length ``s`` [m]
         with Z = ``offset`` [m] and theta_r = ``heading`` [rad] (eq 4 solved for P)."""
-        scene = self.scenes[i]
-        path = scene.path
-        s0 = min(max(float(s), 0.0), path.length - self.task.end_tolerance)
-        x, y, theta = pose_on_path(path, s0, self.camera.H, offset, heading)
-        self.robots.reset(i, x, y, theta)
-        self._motion[i] = 0.0
-        self.truth.set_path(i, path)
-        self._lengths[i] = path.length
+        self.place_rows(np.array([i]), np.array([s]), np.array([offset]), np.array([heading]))
+
+    def place_rows(
+        self, rows: np.ndarray, s: np.ndarray, offset: np.ndarray, heading: np.ndarray
+    ) -> None:
+        """:meth:`place` of robots ``rows`` (M,) int at ``s``, ``offset``, ``heading``
+        (M,) [m, m, rad], in one batch: the poses by :func:`poses_on_paths`, the bodies
+        by ``reset_rows``, the paths into the ground truth's tables."""
+        scenes = [self.scenes[i] for i in rows.tolist()]
+        paths = [scene.path for scene in scenes]
+        lengths = np.array([path.length for path in paths])
+        end = lengths - self.task.end_tolerance
+        s0 = np.minimum(np.maximum(np.asarray(s, dtype=float), 0.0), end)
+        poses = poses_on_paths(paths, s0, self.camera.H, offset, heading)
+        self.robots.reset_rows(rows, poses)
+        self._motion[rows] = 0.0
+        self.truth.set_paths(rows, paths)
+        self._lengths[rows] = lengths
         if self.pictures:
-            scene.start_episode((x, y))
+            for scene, (x, y) in zip(scenes, poses[:, :2].tolist(), strict=True):
+                scene.start_episode((x, y))
 
     def count_steps(self, rows: np.ndarray) -> None:
         """An env step of ``rows`` (for ``path_steps``)."""
@@ -192,7 +220,7 @@ class SimBackend:
             for i in np.nonzero(rows)[0]:
                 self.scenes[i].moved((poses[i, 0], poses[i, 1]))
         self._moved = False
-        truth = self.truth.compute(poses)
+        truth = self.truth.compute(poses, rows)
         truth["length"] = self._lengths
         return Measurement(
             angles=self.robots.measured_angles,

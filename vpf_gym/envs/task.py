@@ -6,14 +6,15 @@
   (``env.get_wrapper_attr("task_spec")``), never the envs' internals.
 * :func:`reward_terms`: the per-step reward terms, written once, on floats or arrays.
 * :func:`pose_on_path`: where to put the robot so that the horizon line crosses the path
-  with given errors (eq 4 solved for the robot's position).
+  with given errors (eq 4 solved for the robot's position); :func:`poses_on_paths` the
+  same for many robots at once, bit for bit.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 import numpy as np
@@ -139,3 +140,38 @@ def pose_on_path(
     y_r = np.array([-x_r[1], x_r[0]])
     p = path.position(s) - H * x_r + Z * y_r
     return float(p[0]), float(p[1]), heading
+
+
+def poses_on_paths(
+    paths: Sequence[Any], s: np.ndarray, H: float, Z: np.ndarray, theta_r: np.ndarray
+) -> np.ndarray:
+    """(M, 3) poses (x [m], y [m], heading [rad]): row k :func:`pose_on_path` of
+    ``paths[k]`` at ``s[k]`` [m] with ``Z[k]`` [m] and ``theta_r[k]`` [rad], bit for bit.
+
+    Robots on the same path object are placed with one interpolation call each; the
+    arithmetic is :func:`pose_on_path`'s, element by element (its heading formula, the
+    same ``np.interp`` of the position, ``math`` cosines).
+    """
+    s, Z, theta_r = (np.asarray(a, dtype=np.float64) for a in (s, Z, theta_r))
+    out = np.empty((len(paths), 3))
+    groups: dict[int, list[int]] = {}
+    for k, path in enumerate(paths):
+        groups.setdefault(id(path), []).append(k)
+    for members in groups.values():
+        rows = np.array(members)
+        path, s_k = paths[members[0]], s[rows]
+        if path._uniform:  # Path._interp's formula for a float s, on an array
+            x = np.minimum(np.maximum(s_k, 0.0), path.length) / path.spacing
+            i = np.minimum(x.astype(np.int64), len(path.psi) - 2)
+            psi = path.psi[i] + (x - i) * (path.psi[i + 1] - path.psi[i])
+        else:
+            psi = np.interp(np.clip(s_k, 0.0, path.length), path.s, path.psi)
+        out[rows, 2] = psi + theta_r[rows]
+        out[rows, :2] = path.position(s_k)
+    heading = out[:, 2].tolist()
+    cos = np.array([math.cos(h) for h in heading])
+    sin = np.array([math.sin(h) for h in heading])
+    # p = position - H x_R + Z y_R with y_R = (-sin, cos), in pose_on_path's order
+    out[:, 0] = (out[:, 0] - H * cos) + Z * -sin
+    out[:, 1] = (out[:, 1] - H * sin) + Z * cos
+    return out

@@ -345,13 +345,15 @@ class VisualPathFollowVectorEnv(VectorEnv):
         """Start new episodes in ``rows``: each scene's own path, floor and start drawn
         from its random stream (reseeded with ``seeds[i]`` where given), as the single
         env's reset; then their first observations and infos into ``obs`` and ``cols``."""
-        for i in np.nonzero(rows)[0]:
+        indices = np.nonzero(rows)[0]
+        seeded = np.array([seeds[i] is not None for i in indices.tolist()], dtype=bool)
+        for i in indices.tolist():
             scene, seed = self.scenes[i], seeds[i]
             if seed is not None or scene.np_random is None:
                 scene.np_random, _ = seeding.np_random(seed)
             if self._drawn:
-                self.backend.share_floor(int(i))  # one raster for every fixed floor
-            self.backend.reset(int(i), scene.rng, seed is not None, options)
+                self.backend.share_floor(i)  # one raster for every fixed floor
+        self.backend.reset_rows(indices, seeded, options)
         self._elapsed[rows] = 0
         self._core.begin(rows, obs, cols)
 
