@@ -19,6 +19,7 @@ curvatures a camera-guided robot can follow.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -28,6 +29,17 @@ from scipy.interpolate import CubicSpline
 
 DEFAULT_SPACING = 0.002  # [m] arc length between stored samples
 BLOCK = 32  # samples per block of the coarse pre-filter of line_crossings
+
+
+@functools.lru_cache(maxsize=16)
+def _grid(length: float, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """``n`` arc lengths from 0 to ``length`` [m] and their steps, read-only: shared by
+    the paths of one length (a random path per reset)."""
+    s = np.linspace(0.0, length, n)
+    ds = np.diff(s)
+    s.setflags(write=False)
+    ds.setflags(write=False)
+    return s, ds
 
 
 @dataclass(frozen=True)
@@ -74,11 +86,13 @@ class Path:
                 raise ValueError(f"Path.{name} contains NaN or infinite values")
             arr.setflags(write=False)
             object.__setattr__(self, name, arr)
-        if np.any(np.diff(self.s) <= 0):
+        steps = np.diff(self.s)
+        if not (steps > 0).all():
             raise ValueError("Path.s must be strictly increasing")
         object.__setattr__(self, "_seg", np.diff(self.xy, axis=0))
-        steps = np.diff(self.s)
-        object.__setattr__(self, "_uniform", bool(np.allclose(steps, steps[0], rtol=1e-9)))
+        # np.allclose(steps, steps[0], rtol=1e-9) written out (a tenth of its time)
+        bound = 1e-8 + 1e-9 * abs(float(steps[0]))
+        object.__setattr__(self, "_uniform", bool((np.abs(steps - steps[0]) <= bound).all()))
 
     # ------------------------------------------------------------------ builders
     @classmethod
@@ -99,7 +113,7 @@ class Path:
         if not (math.isfinite(length) and length > 0):
             raise ValueError(f"path length must be a positive number of metres, got {length}")
         n = max(2, math.ceil(length / spacing) + 1)
-        s = np.linspace(0.0, length, n)
+        s, ds = _grid(float(length), n)
         if callable(curvature):
             kappa = np.broadcast_to(np.asarray(curvature(s), dtype=float), s.shape).copy()
         else:
@@ -110,12 +124,18 @@ class Path:
                     "with strictly increasing s"
                 )
             kappa = np.interp(s, sk, ck)
-        ds = np.diff(s)
-        psi = heading + np.concatenate([[0.0], np.cumsum(0.5 * (kappa[1:] + kappa[:-1]) * ds)])
+        # (each array written once, in place: a random path is built at every reset)
+        psi = np.empty(n)
+        psi[0] = 0.0
+        np.cumsum(0.5 * (kappa[1:] + kappa[:-1]) * ds, out=psi[1:])
+        psi = heading + psi
         # Midpoint heading per segment: second-order accurate positions.
         mid = 0.5 * (psi[1:] + psi[:-1])
-        steps = np.column_stack([np.cos(mid), np.sin(mid)]) * ds[:, None]
-        xy = np.asarray(start, dtype=float) + np.vstack([[0.0, 0.0], np.cumsum(steps, axis=0)])
+        xy = np.empty((n, 2))
+        xy[0] = 0.0
+        np.cumsum(np.cos(mid) * ds, out=xy[1:, 0])
+        np.cumsum(np.sin(mid) * ds, out=xy[1:, 1])
+        xy = np.asarray(start, dtype=float) + xy
         return cls(s, xy, psi, kappa, name=name)
 
     @classmethod
