@@ -112,25 +112,36 @@ class HorizonBatch:
         """Truth of every slot for ``poses`` (N, 3) [m, m, rad]: arrays ``Z`` [m],
         ``theta_r`` [rad], ``curvature`` [1/m], ``s`` [m], ``visible`` (bool), (N,).
 
-        ``rows`` (N,) bool: the slots whose values are used (None: all). A slot outside
-        them that sees no crossing reports ``visible`` False and Z = s = 0 instead of its
-        nearest path point (which costs a search of its path)."""
-        num = self.num
+        ``rows`` (N,) bool: the slots whose values are used (None: all); the others are
+        not computed (0, not visible): a reset measures only the robots it placed."""
+        if rows is None or rows.all():
+            return self._compute(poses, np.arange(self.num))
+        slots = np.nonzero(rows)[0]
+        part = self._compute(poses[slots], slots)
+        out = {key: np.zeros(self.num, dtype=values.dtype) for key, values in part.items()}
+        for key, values in part.items():
+            out[key][slots] = values
+        return out
+
+    def _compute(self, poses: np.ndarray, slots: np.ndarray) -> dict[str, np.ndarray]:
+        """:meth:`compute` of the slots ``slots`` (M,) int at ``poses`` (M, 3): (M,) arrays."""
+        num = len(slots)
         x, y, theta = poses[:, 0], poses[:, 1], poses[:, 2]
         cos, sin = np.cos(theta), np.sin(theta)
         H = self.camera.H
         ox, oy = x + H * cos, y + H * sin  # [m] horizon centre
         dx, dy = -sin, cos  # y_R, the line's direction; its normal is (-dy, dx)
         # Coarse pre-filter: blocks whose centre is within reach (Path._near).
-        cx = self._centres[..., 0] - ox[:, None]
-        cy = self._centres[..., 1] - oy[:, None]
-        env, block = np.nonzero(cx * cx + cy * cy <= self._block_reach2[:, None])
+        centres = self._centres if num == self.num else self._centres[slots]
+        cx = centres[..., 0] - ox[:, None]
+        cy = centres[..., 1] - oy[:, None]
+        env, block = np.nonzero(cx * cx + cy * cy <= self._block_reach2[slots][:, None])
         # Of those, only blocks whose samples can lie on both sides of the line (as
         # Path._near with a normal: a centre farther than 17 spacings has none).
         fc = cx[env, block] * -dy[env] + cy[env, block] * dx[env]
-        keep = np.abs(fc) <= self._block_radius[env]
+        keep = np.abs(fc) <= self._block_radius[slots][env]
         env, block = env[keep], block[keep]
-        xy = self._xy[env, block]  # (M, 34, 2)
+        xy = self._xy[slots[env], block]  # (M, 34, 2)
         ex, ey = ox[env][:, None], oy[env][:, None]
         f = (xy[..., 0] - ex) * -dy[env][:, None] + (xy[..., 1] - ey) * dx[env][:, None]
         pos = f > 0
@@ -155,36 +166,28 @@ class HorizonBatch:
         s = np.zeros(num)
         z[e[first]] = -t[first]
         k = block[m[first]] * BLOCK - 1 + j[first]  # the segment's first sample
-        s_tab, robots = self._tables[0], e[first]
+        s_tab, robots = self._tables[0], slots[e[first]]
         s_k = s_tab[robots, k]
-        s[robots] = s_k + alpha[first] * (s_tab[robots, k + 1] - s_k)
-        heading = self._interp(1, s)
+        s[e[first]] = s_k + alpha[first] * (s_tab[robots, k + 1] - s_k)
+        if not found.all():  # nothing in view (it ends the episode): the nearest point
+            lost = np.nonzero(~found)[0]
+            assert all(self.paths[i] is not None for i in slots[lost]), "set_path() first"
+            s[lost], z[lost] = self._nearest(slots[lost], ox[lost], oy[lost], dx[lost], dy[lost])
+        heading = self._interp(1, s, slots)
         theta_r = np.arctan2(np.sin(theta - heading), np.cos(theta - heading))
-        curvature = self._interp(2, s)
-        visible = found.copy()
-        if self.window is not None:
-            visible &= (np.abs(z) <= self.window[0]) & (np.abs(theta_r) <= self.window[1])
-        lost = ~found if rows is None else ~found & rows
-        if lost.any():  # nothing in view (it ends the episode): the nearest path point
-            lost_rows = np.nonzero(lost)[0]
-            assert all(self.paths[i] is not None for i in lost_rows), "set_path() first"
-            s_near, z_near = self._nearest(lost_rows, ox, oy, dx, dy)
-            s[lost_rows], z[lost_rows] = s_near, z_near
-            heading = self._interp(1, s)
-            theta_r = np.arctan2(np.sin(theta - heading), np.cos(theta - heading))
-            curvature = self._interp(2, s)
-        visible = found.copy()
+        curvature = self._interp(2, s, slots)
+        visible = found
         if self.window is not None:
             visible &= (np.abs(z) <= self.window[0]) & (np.abs(theta_r) <= self.window[1])
         return {"Z": z, "theta_r": theta_r, "curvature": curvature, "s": s, "visible": visible}
 
     def _nearest(
-        self, rows: np.ndarray, ox: np.ndarray, oy: np.ndarray, dx: np.ndarray, dy: np.ndarray
+        self, rows: np.ndarray, px: np.ndarray, py: np.ndarray, dx: np.ndarray, dy: np.ndarray
     ) -> tuple[np.ndarray, np.ndarray]:
-        """Arc length ``s`` [m] of the path point nearest to each row's horizon centre
-        (ox, oy) [m] (as :meth:`Path.project`: the first of the nearest segments), and
-        ``Z`` [m] of that point along the horizon line's direction (dx, dy)."""
-        px, py = ox[rows], oy[rows]
+        """Arc length ``s`` [m] of the path point nearest to the horizon centre (px, py)
+        [m] of each slot of ``rows`` (M,) int (as :meth:`Path.project`: the first of the
+        nearest segments), and ``Z`` [m] of that point along the horizon line's
+        direction (dx, dy) (M,)."""
         # A block's samples lie within 17 spacings (its radius) of its middle sample,
         # sample 17 of its 34: blocks whose middle is farther than the nearest middle
         # plus that radius cannot hold the nearest point.
@@ -229,13 +232,14 @@ class HorizonBatch:
         at_sample = (s_c == s_j)[:, None]
         point = np.where(at_sample, p0, point)
         point = np.where((s_c == s_j1)[:, None] & (j == n - 2)[:, None], p1, point)
-        z = -((point[:, 0] - px) * dx[rows] + (point[:, 1] - py) * dy[rows])
+        z = -((point[:, 0] - px) * dx + (point[:, 1] - py) * dy)
         return s, z
 
-    def _interp(self, table: int, s: np.ndarray) -> np.ndarray:
-        """``Path._interp`` on uniform samples, per slot: table 1 heading, 2 curvature."""
-        x = np.clip(s, 0.0, self._length) / self._spacing
-        i = np.minimum(x.astype(np.int64), self._n - 2)
-        values, rows = self._tables[table], np.arange(self.num)
-        lo = values[rows, i]
-        return lo + (x - i) * (values[rows, i + 1] - lo)
+    def _interp(self, table: int, s: np.ndarray, slots: np.ndarray) -> np.ndarray:
+        """``Path._interp`` on uniform samples of ``slots`` (M,) at ``s`` (M,): table 1
+        heading, 2 curvature."""
+        x = np.clip(s, 0.0, self._length[slots]) / self._spacing[slots]
+        i = np.minimum(x.astype(np.int64), self._n[slots] - 2)
+        values = self._tables[table]
+        lo = values[slots, i]
+        return lo + (x - i) * (values[slots, i + 1] - lo)
