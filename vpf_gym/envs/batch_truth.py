@@ -23,11 +23,23 @@ are not computed where they see nothing).
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 from vpf_gym.paths import Path
 from vpf_gym.paths.geometry import BLOCK
 from vpf_gym.vision.camera import Camera
+
+
+@functools.lru_cache(maxsize=16)
+def _block_index(n: int) -> np.ndarray:
+    """Sample indices of each block of a path of ``n`` samples: block b holds samples
+    32 b - 1 ... 32 b + 32, clipped to the path (read-only, shared)."""
+    blocks = -(-n // BLOCK)
+    index = np.clip(np.arange(blocks)[:, None] * BLOCK + np.arange(-1, BLOCK + 1), 0, n - 1)
+    index.setflags(write=False)
+    return index
 
 
 class HorizonBatch:
@@ -84,7 +96,7 @@ class HorizonBatch:
         blocks = -(-n // BLOCK)
         if blocks > self._blocks:
             self._alloc(blocks)
-        index = np.clip(np.arange(blocks)[:, None] * BLOCK + np.arange(-1, BLOCK + 1), 0, n - 1)
+        index = _block_index(n)
         self._xy[i] = 0.0
         self._xy[i, :blocks] = path.xy[index]
         centres = path.xy[BLOCK // 2 :: BLOCK]
@@ -95,8 +107,9 @@ class HorizonBatch:
             grown = np.zeros((3, self.num, n))
             grown[:, :, : self._tables.shape[2]] = self._tables
             self._tables = grown
-        self._tables[:, i] = 0.0
-        self._tables[:, i, :n] = (path.s, path.psi, path.kappa)
+        for table, values in zip(self._tables, (path.s, path.psi, path.kappa), strict=True):
+            table[i, :n] = values
+            table[i, n:] = 0.0
         self._n[i], self._length[i], self._spacing[i] = n, path.length, path.spacing
         self._nblocks[i] = blocks
         reach = self._reach + 0.5 * BLOCK * path.spacing

@@ -158,20 +158,26 @@ def poses_on_paths(
     for k, path in enumerate(paths):
         groups.setdefault(id(path), []).append(k)
     for members in groups.values():
+        path = paths[members[0]]
+        if len(members) == 1:  # a path of its own (random paths): the scalar function
+            k = members[0]
+            x, y, h = pose_on_path(path, float(s[k]), H, float(Z[k]), float(theta_r[k]))
+            out[k] = x, y, h
+            continue
         rows = np.array(members)
-        path, s_k = paths[members[0]], s[rows]
+        s_k = s[rows]
         if path._uniform:  # Path._interp's formula for a float s, on an array
             x = np.minimum(np.maximum(s_k, 0.0), path.length) / path.spacing
             i = np.minimum(x.astype(np.int64), len(path.psi) - 2)
             psi = path.psi[i] + (x - i) * (path.psi[i + 1] - path.psi[i])
         else:
             psi = np.interp(np.clip(s_k, 0.0, path.length), path.s, path.psi)
-        out[rows, 2] = psi + theta_r[rows]
-        out[rows, :2] = path.position(s_k)
-    heading = out[:, 2].tolist()
-    cos = np.array([math.cos(h) for h in heading])
-    sin = np.array([math.sin(h) for h in heading])
-    # p = position - H x_R + Z y_R with y_R = (-sin, cos), in pose_on_path's order
-    out[:, 0] = (out[:, 0] - H * cos) + Z * -sin
-    out[:, 1] = (out[:, 1] - H * sin) + Z * cos
+        heading = psi + theta_r[rows]
+        cos = np.array([math.cos(h) for h in heading.tolist()])
+        sin = np.array([math.sin(h) for h in heading.tolist()])
+        position = path.position(s_k)
+        # p = position - H x_R + Z y_R with y_R = (-sin, cos), in pose_on_path's order
+        out[rows, 0] = (position[:, 0] - H * cos) + Z[rows] * -sin
+        out[rows, 1] = (position[:, 1] - H * sin) + Z[rows] * cos
+        out[rows, 2] = heading
     return out

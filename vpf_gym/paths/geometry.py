@@ -82,7 +82,7 @@ class Path:
                 raise ValueError(f"Path.{name} must have shape {shape}, got {np.shape(arr)}")
         for name in ("s", "xy", "psi", "kappa"):
             arr = np.ascontiguousarray(getattr(self, name), dtype=np.float64)
-            if not np.all(np.isfinite(arr)):
+            if not np.isfinite(arr).all():
                 raise ValueError(f"Path.{name} contains NaN or infinite values")
             arr.setflags(write=False)
             object.__setattr__(self, name, arr)
