@@ -41,26 +41,29 @@ class VisualPathFollowVectorEnv(VectorEnv):
     ## Description
 
     ``num_envs`` robots of :class:`~vpf_gym.envs.visual_path_follow.VisualPathFollowEnv`'s
-    task (read its docstring for the task, spaces, reward and episode end) stepped
-    together by the same task core (:class:`~vpf_gym.envs.core.TaskCore`, over N rows)
-    on the batched simulator (:class:`~vpf_gym.envs.sim_backend.SimBackend`): the N
-    robots are N bodies of one ``pymunk.Space`` (no shapes, so they never collide)
-    whose inner-loop tick (PID, motors, tyre forces, encoders) runs in NumPy over all
-    of them (:class:`~vpf_gym.envs.batch_world.RobotBatch`, bit-identical to the single
-    env's tick; up to ``SCALAR_TICK_MAX`` = 12 robots the scalar tick runs per robot
-    instead, which is faster there), and the ground truth at the horizon line
-    (:class:`~vpf_gym.envs.batch_truth.HorizonBatch`), odometry, commands and reward
-    are array operations too. The images of a step are drawn in one batch from each
-    sub-env's tape geometry (:func:`vpf_gym.vision.tape_render.render_batch`, a few kB
-    per sub-env whatever the path) and ``features`` runs the vision module on them in
-    one batch (:func:`vpf_gym.vision.features.extract_batch`), both split over
-    ``num_threads`` threads (the same images and estimates for any number). Each
-    sub-env's path, floor and random stream are its public
-    :class:`~vpf_gym.envs.scene.Scene`, ``env.scenes[i]``. Sub-env i behaves exactly
-    like a single env reset with seed ``seed + i``: its own path (``path="random"``), randomization,
-    random stream and episode (``tests/test_vector_env.py`` checks it step by step);
-    with ``path="random", path_steps=k`` each sub-env keeps its path (and its tape)
-    until k of its env steps were spent on it, as the single env does.
+    task (read its docstring for the task, spaces, reward and episode end) stepped together
+    by the same task core (:class:`~vpf_gym.envs.core.TaskCore`, over N rows) on the batched
+    simulator (:class:`~vpf_gym.envs.sim_backend.SimBackend`): the N robots are N bodies of
+    one ``pymunk.Space`` (no shapes, so they never collide) whose inner-loop tick (PID,
+    motors, tyre forces, encoders) runs in NumPy over all of them
+    (:class:`~vpf_gym.envs.batch_world.RobotBatch`, bit-identical to the single env's tick;
+    up to ``SCALAR_TICK_MAX`` = 12 robots the scalar tick runs per robot instead, which is
+    faster there), and the ground truth at the horizon line
+    (:class:`~vpf_gym.envs.batch_truth.HorizonBatch`), odometry, commands and reward are
+    array operations too; so are resets: the sub-envs that start an episode draw their paths
+    and starts each from its own random stream, then are placed, zeroed and observed
+    together (:meth:`~vpf_gym.envs.sim_backend.SimBackend.reset_rows`). The images of a step
+    are drawn in one batch from each sub-env's tape geometry
+    (:func:`vpf_gym.vision.tape_render.render_batch`, a few kB per sub-env whatever the
+    path) and ``features`` runs the vision module on them in one batch
+    (:func:`vpf_gym.vision.features.extract_batch`), both split over ``num_threads`` threads
+    (the same images and estimates for any number). Each sub-env's path, floor and random
+    stream are its public :class:`~vpf_gym.envs.scene.Scene`, ``env.scenes[i]``. Sub-env i
+    behaves exactly like a single env reset with seed ``seed + i``: its own path
+    (``path="random"``), randomization, random stream and episode
+    (``tests/test_vector_env.py`` checks it step by step); with ``path="random",
+    path_steps=k`` each sub-env keeps its path (and its tape) until k of its env steps were
+    spent on it, as the single env does.
 
     The compute delay d = :attr:`compute_delay` [s] is the single env's, one value for
     all sub-envs: each action takes effect d after its frame, and with d >= Ts every
