@@ -52,8 +52,9 @@ def laid_by_hand(path: Path, rng: np.random.Generator, deviation: float) -> Path
         float(path.xy[0, 0]) - d0 * math.sin(psi0),
         float(path.xy[0, 1]) + d0 * math.cos(psi0),
     )
+    kappa = path.kappa + d2
     laid = Path.from_curvature(
-        (s, path.kappa + d2),
+        lambda q: np.interp(q, s, kappa),
         length,
         start=start,
         heading=psi0 + d1,
