@@ -472,3 +472,15 @@ def test_a_dry_run_of_the_robot_stack_completes_the_path_like_the_simulator(tmp_
     )
     assert result.returncode == 0, result.stdout + result.stderr
     assert "completed the path" in result.stdout
+
+
+def test_bench_runs_the_webcam_setup_unless_asked_for_the_ideal_camera():
+    from vpf_gym.cli import bench_setup, build_parser
+    from vpf_gym.experiments.paper_setup import RUN_VARIATION, WEBCAM
+
+    parser = build_parser()
+    setup = bench_setup(parser.parse_args(["bench", "paper"]))
+    assert setup.webcam == WEBCAM and setup.run_variation == RUN_VARIATION
+    ideal = bench_setup(parser.parse_args(["bench", "paper", "--ideal-camera"]))
+    assert ideal.webcam is None and ideal.run_variation == {}
+    assert ideal.env_kwargs(0.1)["webcam"] == {}

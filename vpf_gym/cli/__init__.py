@@ -13,7 +13,7 @@ import logging
 import os
 import sys
 from collections.abc import Sequence
-from typing import NoReturn
+from typing import Any, NoReturn
 
 from vpf_gym.cli.arguments import (
     HelpFormatter,
@@ -55,9 +55,19 @@ LATENCY_AGENTS = ["nc", "sc", "fc", "pid", "pure_pursuit"]
 LATENCY_DELAYS = [0.0, 0.1, 0.2, 0.3, 0.4, 0.6]  # [s]
 
 
-def _bench(args: argparse.Namespace) -> int:
+def bench_setup(args: argparse.Namespace) -> Any:
+    """The :class:`~vpf_gym.experiments.paper_setup.PaperSetup` that ``bench`` runs."""
     from vpf_gym.experiments.paper_setup import PaperSetup
 
+    overrides: dict[str, Any] = {"obs": args.obs} if args.obs else {}
+    if args.on_failure:
+        overrides["on_failure"] = args.on_failure
+    if args.ideal_camera:
+        overrides.update(webcam=None, run_variation={})
+    return PaperSetup.fitted(**overrides)
+
+
+def _bench(args: argparse.Namespace) -> int:
     check_speeds(args.speeds)
     if args.which == "paper":  # the paper's experiment has its agents (NC, SC, FC)
         given = [f for f, v in (("--agents", args.agents), ("--delays", args.delays)) if v]
@@ -68,12 +78,7 @@ def _bench(args: argparse.Namespace) -> int:
                 "the paper's NC, SC and FC without delay (vpf-gym sweep runs other agents)"
             )
 
-    overrides = {"obs": args.obs} if args.obs else {}
-    if args.on_failure:
-        overrides["on_failure"] = args.on_failure
-    if args.ideal_camera:
-        overrides.update(webcam=None, run_variation={})
-    setup = PaperSetup.fitted(**overrides)
+    setup = bench_setup(args)
     seeds = list(range(args.first_seed, args.first_seed + args.seeds))
     if args.which == "paper":
         from vpf_gym.experiments.paper import run_paper
