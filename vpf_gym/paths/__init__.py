@@ -4,9 +4,12 @@
 projection, line crossings) and its sign conventions; :mod:`~vpf_gym.paths.generators`
 the named paths (``paper``, ``paper_sharp``, ``line``, ``circle``, ``s_curve``,
 ``figure_eight``), the seeded ``random`` generator and :func:`make_path`, which turns a
-name, a :class:`Path` or (N, 2) waypoints [m] into a :class:`Path`.
+name, a :class:`Path` or (N, 2) waypoints [m] into a :class:`Path`;
+:mod:`~vpf_gym.paths.family` the ``paper_family`` generator (seeded 5.5 m paths with a
+given peak curvature and curvature rate).
 """
 
+from vpf_gym.paths.family import C_PEAK_RANGE, CURVATURE_RATE_RANGE, paper_family_path
 from vpf_gym.paths.generators import (
     GENERATORS,
     SHAPE_CURVATURE_KNOTS,
@@ -22,6 +25,8 @@ from vpf_gym.paths.generators import (
 from vpf_gym.paths.geometry import DEFAULT_SPACING, Crossing, Path
 
 __all__ = [
+    "CURVATURE_RATE_RANGE",
+    "C_PEAK_RANGE",
     "DEFAULT_SPACING",
     "GENERATORS",
     "SHAPE_CURVATURE_KNOTS",
@@ -31,6 +36,7 @@ __all__ = [
     "figure_eight_path",
     "line_path",
     "make_path",
+    "paper_family_path",
     "paper_path",
     "paper_sharp_path",
     "random_path",

@@ -1,5 +1,6 @@
 """Named paths (the paper's, line, circle, s-curve, figure eight), the seeded random
-path generator, and :func:`make_path`, which resolves a path spec to a :class:`Path`."""
+path generator, the ``paper_family`` generator (:mod:`vpf_gym.paths.family`), and
+:func:`make_path`, which resolves a path spec to a :class:`Path`."""
 
 from __future__ import annotations
 
@@ -10,6 +11,7 @@ from typing import Any
 import numpy as np
 
 from vpf_gym.paper_fit import fitted_paper_values
+from vpf_gym.paths.family import paper_family_path
 from vpf_gym.paths.geometry import DEFAULT_SPACING, Path
 
 # The paper's experiment (Fig 5b) used an "arbitrary path" of "variable curvature" whose
@@ -191,6 +193,7 @@ def random_path(
 GENERATORS: dict[str, Callable[..., Path]] = {
     "paper": paper_path,
     "paper_sharp": paper_sharp_path,
+    "paper_family": paper_family_path,
     "line": line_path,
     "circle": circle_path,
     "s_curve": s_curve_path,
@@ -205,6 +208,8 @@ def make_path(
     """Resolve a path spec: a generator name, a :class:`Path` or (N, 2) waypoints [m].
 
     ``options`` are keyword arguments of the generator; ``"random"`` draws from ``rng``.
+    ``"paper_family"`` draws its shape from its own ``seed`` option, not from ``rng``: the
+    same options give the same path.
     """
     options = dict(options or {})
     if isinstance(spec, Path):
