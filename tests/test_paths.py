@@ -5,12 +5,15 @@ import pytest
 
 from vpf_gym.paper_fit import fitted_paper_values
 from vpf_gym.paths import (
+    C_PEAK_RANGE,
+    CURVATURE_RATE_RANGE,
     SHAPE_CURVATURE_KNOTS,
     Path,
     circle_path,
     figure_eight_path,
     line_path,
     make_path,
+    paper_family_path,
     paper_path,
     paper_sharp_path,
     random_path,
@@ -124,3 +127,133 @@ def test_make_path_specs_and_errors():
         make_path(np.zeros((3, 3)))
     with pytest.raises(ValueError, match="NaN"):
         Path.from_waypoints([[0, 0], [float("nan"), 1]])
+
+
+FAMILY_GRID = [(c, r) for c in (*C_PEAK_RANGE, 1.3) for r in (*CURVATURE_RATE_RANGE, 4.0)]
+
+
+def _bends(path):
+    """(sign, start s [m]) of each bend: each run of non-zero curvature."""
+    on = np.abs(path.kappa) > 1e-12
+    starts = np.flatnonzero(on[1:] & ~on[:-1]) + 1
+    return [(float(np.sign(path.kappa[i + 5])), float(path.s[i])) for i in starts]
+
+
+@pytest.mark.parametrize(("c_peak", "rate"), FAMILY_GRID)
+def test_paper_family_length_peak_and_rate(c_peak, rate):
+    for seed in range(8):
+        path = paper_family_path(c_peak, rate, seed)
+        assert path.name == "paper_family"
+        assert path.length == pytest.approx(5.5)  # 550 samples of 0.2 s at 0.05 m/s
+        k, ds = path.kappa, path.spacing
+        assert np.all(k[path.s <= 0.4] == 0.0) and np.all(k[path.s >= 5.1] == 0.0)
+        # Every member reaches c_peak, over a plateau of at least 0.3 m, and no more.
+        assert np.abs(k).max() == pytest.approx(c_peak, abs=1e-12)
+        assert np.count_nonzero(np.abs(k) > c_peak - 1e-12) * ds >= 0.3 - 2 * ds
+        # Every ramp is at the rate: the steepest |dc/ds| is the rate, never more.
+        slope = np.abs(np.diff(k)) / np.diff(path.s)
+        assert slope.max() <= rate * (1 + 1e-9)
+        assert slope.max() >= rate * (1 - 1e-6)
+        # Continuous curvature: no step larger than one ramp sample.
+        assert np.abs(np.diff(k)).max() <= rate * ds * (1 + 1e-6)
+        # "Variable curvature": bends of different sharpness.
+        assert len({round(float(abs(c)), 6) for c in k if abs(c) > 0}) > 10
+
+
+def test_paper_family_is_seeded_and_the_seed_picks_the_shape():
+    a = paper_family_path(1.0, 4.0, seed=7)
+    b = paper_family_path(1.0, 4.0, seed=7)
+    c = paper_family_path(1.0, 4.0, seed=8)
+    assert np.array_equal(a.xy, b.xy) and np.array_equal(a.kappa, b.kappa)
+    assert not np.array_equal(a.kappa, c.kappa)
+    # One seed, one sign pattern: the first bend turns the same way at every
+    # (c_peak, rate), since the signs are the first draws of the seed's stream.
+    for seed in range(10):
+        firsts = {_bends(paper_family_path(cp, r, seed))[0][0] for cp, r in FAMILY_GRID}
+        assert len(firsts) == 1
+    # Over seeds, both signs and different bend positions occur.
+    shapes = [_bends(paper_family_path(1.0, 4.0, seed)) for seed in range(10)]
+    assert {b[0][0] for b in shapes} == {-1.0, 1.0}
+    assert len({round(b[1][1], 3) for b in shapes}) == 10
+    # Gentle ramps take length: fewer bends fit in the 5.5 m.
+    many = np.mean([len(_bends(paper_family_path(1.1, 8.0, s))) for s in range(10)])
+    few = np.mean([len(_bends(paper_family_path(1.1, 2.0, s))) for s in range(10)])
+    assert few < many <= 6
+
+
+def test_paper_family_keeps_clear_of_itself():
+    for seed in range(10):
+        path = paper_family_path(2.0, 8.0, seed)
+        s, xy = path.s[::10], path.xy[::10]
+        far = np.abs(s[:, None] - s[None, :]) >= 2.0
+        dist = np.linalg.norm(xy[:, None] - xy[None, :], axis=-1)
+        assert dist[far].min() >= 0.6
+
+
+def test_paper_family_defaults_rest_on_the_papers_bounds():
+    from vpf_gym.config import PAPER_BOUNDS, PAPER_VIEW_WINDOW, CameraConfig
+    from vpf_gym.vision.camera import Camera
+
+    H = Camera.from_config(CameraConfig()).H
+    assert H == pytest.approx(0.25, abs=1e-3)
+    theta = [math.asin(H * c) for c in C_PEAK_RANGE]  # equilibrium theta_r (eq 14)
+    # NC can satisfy |theta_r| <= 0.3 on a steady curve, and is close to that limit.
+    assert 0.6 * PAPER_BOUNDS[1] < theta[0] < theta[1] < PAPER_BOUNDS[1]
+    assert math.asin(H * 1.0) < PAPER_BOUNDS[1]  # the default c_peak
+    assert C_PEAK_RANGE[1] < math.sin(PAPER_VIEW_WINDOW[1]) / H  # the view holds it
+    # At 0.05 m/s the equilibrium moves at H v rate, within NC's |u| <= 0.2 rad/s.
+    assert H * 0.05 * CURVATURE_RATE_RANGE[1] <= 0.2 / 2
+    # The fitted paper path lies inside both ranges.
+    paper = paper_path()
+    assert C_PEAK_RANGE[0] <= np.abs(paper.kappa).max() <= C_PEAK_RANGE[1]
+    slope = np.abs(np.diff(paper.kappa)) / paper.spacing
+    assert slope.max() <= CURVATURE_RATE_RANGE[1]
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "match"),
+    [
+        ({"c_peak": 0.0}, r"c_peak must be a number in \(0, 5\] 1/m, got 0.0"),
+        ({"c_peak": -1.0}, "c_peak must be a number in"),
+        ({"c_peak": float("nan")}, "c_peak must be a number in"),
+        ({"c_peak": 6.0}, "c_peak must be a number in"),
+        ({"c_peak": True}, "c_peak must be a number in"),
+        ({"c_peak": "1"}, "c_peak must be a number in"),
+        ({"curvature_rate": 0.0}, r"curvature_rate must be a number in \(0, 100\] 1/m\^2"),
+        ({"curvature_rate": math.inf}, "curvature_rate must be a number in"),
+        ({"seed": -1}, "seed must be an int >= 0, got -1"),
+        ({"seed": 1.5}, "seed must be an int >= 0"),
+        ({"seed": True}, "seed must be an int >= 0"),
+        ({"bends": 0}, r"bends must be an int in \[1, 12\], got 0"),
+        ({"bends": 13}, r"bends must be an int in \[1, 12\]"),
+        (
+            {"c_peak": 5.0, "curvature_rate": 1.0},
+            r"needs 10.300 m.*use curvature_rate >= 2.273 1/m\^2 or a smaller c_peak",
+        ),
+    ],
+)
+def test_paper_family_bad_inputs_name_what_is_allowed(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        paper_family_path(**kwargs)
+
+
+def test_paper_family_through_make_path_and_the_env():
+    import gymnasium as gym
+
+    import vpf_gym  # noqa: F401
+
+    options = {"c_peak": 0.9, "curvature_rate": 3.0, "seed": 2}
+    path = make_path("paper_family", np.random.default_rng(5), options)
+    assert np.array_equal(path.kappa, paper_family_path(0.9, 3.0, 2).kappa)  # rng unused
+    with pytest.raises(TypeError, match=r"unknown path_options \['c_max'\].*c_peak"):
+        make_path("paper_family", options={"c_max": 1.0})
+    env = gym.make(
+        "VisualPathFollow-v0", obs_type="state", path="paper_family", path_options=options
+    )
+    try:
+        env.reset(seed=0)
+        assert np.array_equal(env.unwrapped.path.kappa, path.kappa)
+        _, _, terminated, _, info = env.step(np.zeros(1, dtype=np.float32))
+        assert not terminated and info["path_visible"]
+    finally:
+        env.close()

@@ -193,12 +193,12 @@ def random_path(
 GENERATORS: dict[str, Callable[..., Path]] = {
     "paper": paper_path,
     "paper_sharp": paper_sharp_path,
-    "paper_family": paper_family_path,
     "line": line_path,
     "circle": circle_path,
     "s_curve": s_curve_path,
     "figure_eight": figure_eight_path,
     "random": random_path,
+    "paper_family": paper_family_path,
 }
 
 
