@@ -1,3 +1,4 @@
+import inspect
 import math
 
 import numpy as np
@@ -196,13 +197,14 @@ def test_paper_family_defaults_rest_on_the_papers_bounds():
 
     H = Camera.from_config(CameraConfig()).H
     assert H == pytest.approx(0.25, abs=1e-3)
-    theta = [math.asin(H * c) for c in C_PEAK_RANGE]  # equilibrium theta_r (eq 14)
-    # NC can satisfy |theta_r| <= 0.3 on a steady curve, and is close to that limit.
-    assert 0.6 * PAPER_BOUNDS[1] < theta[0] < theta[1] < PAPER_BOUNDS[1]
-    assert math.asin(H * 1.0) < PAPER_BOUNDS[1]  # the default c_peak
-    assert C_PEAK_RANGE[1] < math.sin(PAPER_VIEW_WINDOW[1]) / H  # the view holds it
-    # At 0.05 m/s the equilibrium moves at H v rate, within NC's |u| <= 0.2 rad/s.
-    assert H * 0.05 * CURVATURE_RATE_RANGE[1] <= 0.2 / 2
+    # Below the geometric ceilings: a steady curve keeps theta_r = asin(H c) (eq 14)
+    # within NC's |theta_r| <= 0.3 rad and within the calibrated view.
+    assert C_PEAK_RANGE[1] < math.sin(PAPER_BOUNDS[1]) / H < math.sin(PAPER_VIEW_WINDOW[1]) / H
+    assert C_PEAK_RANGE[0] <= inspect.signature(paper_family_path).parameters["c_peak"].default
+    # At 0.05 m/s the equilibrium moves at H v rate, at most half NC's |u| <= 0.2 rad/s;
+    # the fastest ramps reach the bound at 0.1 m/s.
+    assert H * 0.05 * CURVATURE_RATE_RANGE[1] <= 0.2 / 2 + 1e-3
+    assert H * 0.1 * CURVATURE_RATE_RANGE[1] == pytest.approx(0.2, abs=1e-3)
     # The fitted paper path lies inside both ranges.
     paper = paper_path()
     assert C_PEAK_RANGE[0] <= np.abs(paper.kappa).max() <= C_PEAK_RANGE[1]

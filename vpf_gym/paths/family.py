@@ -17,24 +17,33 @@ A robot at speed v on a ramp sees its curvature change at ``curvature_rate * v``
 the equilibrium heading error asin(H c) (eq 14) moves at about ``H v curvature_rate``
 [rad/s], which the NMPC's input bound |u| <= 0.2 rad/s has to follow.
 
-**Defaults, set by hand** (the paper publishes neither number):
-:data:`C_PEAK_RANGE` = (0.8, 1.1) 1/m. With the paper's camera (H = 0.25 m) the
-equilibrium heading error on a curve is asin(H c): the constraint |theta_r| <= 0.3 rad
-can hold on a steady curve only for |c| <= sin(0.3)/H = 1.18 1/m (NC "satisfied" its
-constraints at 0.05 m/s), and "close to the platform's limits" asks for a peak near it:
-c = 0.8 1/m is 0.20 rad (67 % of the bound), 1.1 1/m is 0.28 rad (93 %). The camera's
-calibrated view (|theta_r| <= 0.8 rad) could hold curves up to sin(0.8)/H = 2.87 1/m,
-so the view never limits this range. :data:`CURVATURE_RATE_RANGE` = (2, 8) 1/m^2: the
-rate at which the equilibrium moves, H v rate, is then 0.025-0.1 rad/s at 0.05 m/s
-(an eighth to a half of NC's |u| <= 0.2 rad/s: the curves "demand" the control
-actions but do not saturate them), up to 0.2 rad/s (the bound) at 0.1 m/s and up to
-twice the bound at 0.2 m/s. The fitted ``paper`` path (hand-made knots times 0.4) has
-c_peak = 0.8 1/m and ramps of up to 3.2 1/m^2, inside both ranges. The defaults of
-:func:`paper_family_path` are the middle of the ranges' spirit: c_peak = 1.0 1/m
-(theta_r equilibrium 0.25 rad, 84 % of the bound) and 4 1/m^2. The shape constants
-below (bend count, plateau and share ranges, clearance) are set by hand too, after the
-``paper`` path's knots; ``benchmarks/path_family.py`` shows how NC and FC fare over the
-ranges.
+**Defaults, set by hand** (the paper publishes neither number; the evidence is NC's
+behaviour at 0.05 m/s, section 4.1):
+
+* :data:`C_PEAK_RANGE` = (0.6, 0.8) 1/m. A ceiling from geometry alone: with the
+  paper's camera (H = 0.25 m) the equilibrium heading error on a curve is asin(H c)
+  (eq 14), so |theta_r| <= 0.3 rad can hold on a steady curve only where
+  |c| <= sin(0.3)/H = 1.18 1/m, and the calibrated view (|theta_r| <= 0.8 rad) only
+  where |c| <= sin(0.8)/H = 2.87 1/m. The simulated NC, with the paper's stage cost
+  pulling theta_r to 0, meets its |Z| <= 0.05 m bound before theta_r's: over the
+  seeds of ``benchmarks/path_family.py`` at 0.05 m/s it keeps both constraints on
+  almost every shape up to c_peak = 0.7 1/m, violates them on some shapes at 0.8 and
+  on most at 0.9, while its largest |Z| is a large fraction of the bound
+  from 0.6 on ("in despite of the constraints have been satisfied, the states reached
+  values close to the platform's limits"). The range is where both halves of that
+  sentence hold; the fitted ``paper`` path's peak (0.8 1/m) is its top. It rests on
+  the simulation's NC as it is (vision, camera and robot models): refit it when they
+  change.
+* :data:`CURVATURE_RATE_RANGE` = (2, 8) 1/m^2, from NC's input bound alone: the
+  equilibrium heading error moves at about H v rate, 0.025-0.1 rad/s at 0.05 m/s
+  (an eighth to a half of |u| <= 0.2 rad/s: the curves "demand" the control actions,
+  section 4, but cannot saturate them, as NC stayed feasible), reaching the bound at
+  0.1 m/s and twice it at 0.2 m/s for the fastest ramps. The ``paper`` path's ramps
+  (up to 3.2 1/m^2 after its fitted scale) lie inside.
+
+The defaults of :func:`paper_family_path` are the middles: c_peak = 0.7 1/m and
+4 1/m^2 (the rate's geometric middle). The shape constants below (bend count, plateau
+and share ranges, clearance) are set by hand after the ``paper`` path's knots.
 """
 
 from __future__ import annotations
@@ -50,7 +59,7 @@ from vpf_gym.paths.geometry import DEFAULT_SPACING, Path
 FAMILY_LENGTH = 5.5  # [m] the whole path, lead-in and tail included (Table 1: 550 x 0.01 m)
 FAMILY_LEAD = 0.4  # [m] straight lead-in, as the ``paper`` path's (the robot starts on it)
 FAMILY_TAIL = 0.4  # [m] shortest straight at the end
-C_PEAK_RANGE = (0.8, 1.1)  # [1/m] set by hand: equilibrium theta_r 67-93 % of 0.3 rad
+C_PEAK_RANGE = (0.6, 0.8)  # [1/m] set by hand: NC at 0.05 m/s near, not past, its bounds
 CURVATURE_RATE_RANGE = (2.0, 8.0)  # [1/m^2] set by hand: H v rate <= u bound at 0.1 m/s
 C_PEAK_MAX = 5.0  # [1/m] largest c_peak accepted (the NMPC agents clip curvature here)
 CURVATURE_RATE_MAX = 100.0  # [1/m^2] largest curvature_rate accepted
@@ -64,7 +73,7 @@ MAX_DRAWS = 200  # [-] shapes drawn before giving up on the clearance
 
 
 def paper_family_path(
-    c_peak: float = 1.0,
+    c_peak: float = 0.7,
     curvature_rate: float = 4.0,
     seed: int = 0,
     bends: int = 6,
