@@ -13,7 +13,9 @@ to loss, the medians of max |Z| / 0.05 m and max |theta_r| / 0.3 rad (the NMPC s
 constraints; above 1 is a violation, the camera's view ends at 2 and 2.67), the median
 count of samples violating a constraint, the share of decisions in which FC relaxed
 its state bounds (eqs 38-39; NC never relaxes) and the share of solves that failed
-(NC then holds the input at its bound, the paper's "feasibility will be lost").
+(NC then holds the input at its bound, the paper's "feasibility will be lost"), and on
+FC's rows the median over seeds of FC's Z_IAE and theta_IAE over NC's on the same path,
+speed and seed (1.000: FC ran exactly as NC did).
 The seeds and the command are written with the table.
 
 Writes benchmarks/results/path_family.md and path_family.json.
@@ -97,8 +99,20 @@ def family_cell(
     }
 
 
+def pair_fc_with_nc(runs: Sequence[dict[str, Any]]) -> None:
+    """Give each FC run its Z_IAE and theta_IAE over NC's on the same path, speed and
+    seed (``fc_nc_Z``, ``fc_nc_theta``; 1: FC ran as NC did); NaN on NC runs."""
+    nc = {(r["c_peak"], r["rate"], r["speed"], r["seed"]): r for r in runs if r["agent"] == "NC"}
+    for r in runs:
+        twin = nc.get((r["c_peak"], r["rate"], r["speed"], r["seed"]))
+        for key, metric in (("fc_nc_Z", "Z_IAE"), ("fc_nc_theta", "theta_IAE")):
+            ok = r["agent"] == "FC" and twin is not None and twin[metric] > 0
+            r[key] = r[metric] / twin[metric] if ok else math.nan
+
+
 def summarise(runs: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
     """One row per (path, speed, agent): completions and medians over the seeds."""
+    pair_fc_with_nc(runs)
     groups: dict[tuple[Any, ...], list[dict[str, Any]]] = {}
     for r in runs:
         groups.setdefault((r["c_peak"], r["rate"], r["speed"], r["agent"]), []).append(r)
@@ -108,7 +122,15 @@ def summarise(runs: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
         row = {"c_peak": c_peak, "rate": rate, "speed": speed, "agent": agent, "runs": len(rs)}
         row["completed"] = sum(r["completed"] for r in rs)
         row["time_to_loss"] = float(np.median(losses)) if losses else math.nan
-        for key in ("z_ratio", "theta_ratio", "violations", "relaxed_share", "failed_share"):
+        for key in (
+            "z_ratio",
+            "theta_ratio",
+            "violations",
+            "relaxed_share",
+            "failed_share",
+            "fc_nc_Z",
+            "fc_nc_theta",
+        ):
             row[key] = float(np.median([r[key] for r in rs]))
         row["violating_runs"] = sum(r["violations"] > 0 for r in rs)
         rows.append(row)
@@ -147,8 +169,9 @@ def markdown(
         "",
         "| v [m/s] | agent | completed | runs violating a constraint | "
         "median max Z / 0.05 m (range) | median max theta_r / 0.3 rad (range) | "
-        "relaxed decisions (median share) | failed solves (median share) |",
-        "|---|---|---|---|---|---|---|---|",
+        "relaxed decisions (median share) | failed solves (median share) | "
+        "FC / NC Z_IAE (range) |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for speed in sorted({r["speed"] for r in rows}):
         for agent in AGENTS:
@@ -159,11 +182,13 @@ def markdown(
             done = sum(r["completed"] for r in sel)
             viol = sum(r["violating_runs"] for r in sel)
             zs, ths = [r["z_ratio"] for r in sel], [r["theta_ratio"] for r in sel]
+            twins = [r["fc_nc_Z"] for r in sel if math.isfinite(r["fc_nc_Z"])]
+            twin = f"{min(twins):.2f}-{max(twins):.2f}" if twins else "-"
             lines.append(
                 f"| {speed:g} | {agent} | {done}/{n} | {viol}/{n} | "
                 f"{min(zs):.2f}-{max(zs):.2f} | {min(ths):.2f}-{max(ths):.2f} | "
                 f"{np.median([r['relaxed_share'] for r in sel]):.3f} | "
-                f"{np.median([r['failed_share'] for r in sel]):.3f} |"
+                f"{np.median([r['failed_share'] for r in sel]):.3f} | {twin} |"
             )
     lines += [
         "",
@@ -177,8 +202,8 @@ def markdown(
         "",
         "| c_peak [1/m] / rate [1/m^2] | v [m/s] | agent | completed | lost at [s] | "
         "max Z / 0.05 | max theta_r / 0.3 | violating samples | relaxed share | "
-        "failed-solve share |",
-        "|---|---|---|---|---|---|---|---|---|---|",
+        "failed-solve share | FC / NC Z_IAE | FC / NC theta_IAE |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
 
     def order(row: dict[str, Any]) -> tuple[float, float, float, int]:
@@ -191,9 +216,14 @@ def markdown(
         lines.append(
             f"| {name(r)} | {r['speed']:g} | {r['agent']} | {r['completed']}/{r['runs']} | "
             f"{ttl} | {r['z_ratio']:.2f} | {r['theta_ratio']:.2f} | {r['violations']:.0f} | "
-            f"{r['relaxed_share']:.3f} | {r['failed_share']:.3f} |"
+            f"{r['relaxed_share']:.3f} | {r['failed_share']:.3f} | "
+            f"{_ratio(r['fc_nc_Z'])} | {_ratio(r['fc_nc_theta'])} |"
         )
     return "\n".join(lines) + "\n"
+
+
+def _ratio(value: float) -> str:
+    return "-" if not math.isfinite(value) else f"{value:.3f}"
 
 
 def _no_nan(value: Any) -> Any:
