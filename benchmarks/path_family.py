@@ -137,8 +137,31 @@ def summarise(runs: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
     return rows
 
 
+def by_peak(runs: Sequence[dict[str, Any]]) -> list[str]:
+    """Markdown lines: per speed and agent, for each c_peak over all rates and seeds,
+    the runs violating a constraint and the largest max |Z| / 0.05 m."""
+    peaks = sorted({r["c_peak"] for r in runs if r["c_peak"] is not None})
+    lines = [
+        "| v [m/s] | agent | " + " | ".join(f"c_peak {c:g}" for c in peaks) + " |",
+        "|---|---|" + "---|" * len(peaks),
+    ]
+    for speed in sorted({r["speed"] for r in runs}):
+        for agent in AGENTS:
+            cells = []
+            for c in peaks:
+                rs = [r for r in runs if (r["speed"], r["agent"], r["c_peak"]) == (speed, agent, c)]
+                bad = sum(r["violations"] > 0 for r in rs)
+                cells.append(f"{bad}/{len(rs)} ({max(r['z_ratio'] for r in rs):.2f})")
+            lines.append(f"| {speed:g} | {agent} | " + " | ".join(cells) + " |")
+    return lines
+
+
 def markdown(
-    rows: Sequence[dict[str, Any]], command: str, seeds: Sequence[int], secs: float
+    rows: Sequence[dict[str, Any]],
+    runs: Sequence[dict[str, Any]],
+    command: str,
+    seeds: Sequence[int],
+    secs: float,
 ) -> str:
     """The results page: the command and seeds, the key facts, then every row."""
 
@@ -194,6 +217,14 @@ def markdown(
         "",
         "(ranges: the smallest and largest of the per-grid-point medians inside the default "
         "ranges)",
+        "",
+        "## Constraint violations by peak curvature",
+        "",
+        "Runs with at least one sample beyond |Z| <= 0.05 m or |theta_r| <= 0.3 rad, of all "
+        "runs at that c_peak (every rate and seed), and in brackets the largest max |Z| / "
+        "0.05 m among them.",
+        "",
+        *by_peak(runs),
         "",
         "## Every grid point",
         "",
@@ -266,10 +297,10 @@ def main() -> None:
     )
     os.makedirs(args.out, exist_ok=True)
     with open(os.path.join(args.out, "path_family.json"), "w", encoding="utf-8") as f:
-        report = {"command": command, "seeds": seeds, "rows": rows, "runs": runs}
+        report = {"command": command, "seeds": seeds, "seconds": secs, "rows": rows, "runs": runs}
         json.dump(_no_nan(report), f, indent=1)
     with open(os.path.join(args.out, "path_family.md"), "w", encoding="utf-8") as f:
-        f.write(markdown(rows, command, seeds, secs))
+        f.write(markdown(rows, runs, command, seeds, secs))
     print(f"wrote {os.path.join(args.out, 'path_family.md')} ({secs:.0f} s)")
 
 
