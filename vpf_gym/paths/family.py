@@ -26,14 +26,15 @@ behaviour at 0.05 m/s, section 4.1):
   |c| <= sin(0.3)/H = 1.18 1/m, and the calibrated view (|theta_r| <= 0.8 rad) only
   where |c| <= sin(0.8)/H = 2.87 1/m. The simulated NC, with the paper's stage cost
   pulling theta_r to 0, meets its |Z| <= 0.05 m bound before theta_r's: over the
-  seeds of ``benchmarks/path_family.py`` at 0.05 m/s it keeps both constraints on
-  almost every shape up to c_peak = 0.7 1/m, violates them on some shapes at 0.8 and
-  on most at 0.9, while its largest |Z| is a large fraction of the bound
-  from 0.6 on ("in despite of the constraints have been satisfied, the states reached
-  values close to the platform's limits"). The range is where both halves of that
-  sentence hold; the fitted ``paper`` path's peak (0.8 1/m) is its top. It rests on
-  the simulation's NC as it is (vision, camera and robot models): refit it when they
-  change.
+  rates and seeds of ``benchmarks/path_family.py`` at 0.05 m/s
+  (``benchmarks/results/path_family.md``) it keeps both constraints on almost every
+  shape up to c_peak = 0.7 1/m, violates them on about half the shapes at 0.8 and on
+  most at 0.9, while its largest |Z| is a large fraction of the bound from 0.6 on ("in
+  despite of the constraints have been satisfied, the states reached values close to
+  the platform's limits"). The range is where both halves of that sentence hold for
+  most shapes; its top is the fitted ``paper`` path's peak (0.8 1/m), the edge. It
+  rests on the simulation's NC as it is (vision, camera and robot models): refit it
+  when they change.
 * :data:`CURVATURE_RATE_RANGE` = (2, 8) 1/m^2, from NC's input bound alone: the
   equilibrium heading error moves at about H v rate, 0.025-0.1 rad/s at 0.05 m/s
   (an eighth to a half of |u| <= 0.2 rad/s: the curves "demand" the control actions,
