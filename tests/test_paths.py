@@ -250,7 +250,7 @@ def test_paper_family_through_make_path_and_the_env():
     with pytest.raises(TypeError, match=r"unknown path_options \['c_max'\].*c_peak"):
         make_path("paper_family", options={"c_max": 1.0})
     env = gym.make(
-        "VisualPathFollow-v0", obs_type="state", path="paper_family", path_options=options
+        "VisualPathFollow-v1", obs_type="state", path="paper_family", path_options=options
     )
     try:
         env.reset(seed=0)
