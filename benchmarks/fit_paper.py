@@ -183,24 +183,41 @@ def main() -> None:
     print(f"best J = {best['J']:.4f} at {current} ({len(cache)} candidates, {elapsed:.0f} s)")
 
 
+def profile(report: dict[str, Any], name: str) -> tuple[list[float], bool]:
+    """J along the grid of ``name`` [one value per grid point, NaN where not run] with
+    the other unknowns held: at their fitted values where that pass was run, else at
+    the values of the pass that set ``name`` (the one with the most grid points run
+    through the fitted value); and whether it is the fitted values' pass."""
+    best = report["best"]["values"]
+    grid = report["grids"][name]
+    passes: dict[tuple[Any, ...], dict[Any, float]] = {}
+    for c in report["candidates"]:
+        others = tuple(sorted((k, v) for k, v in c["values"].items() if k != name))
+        passes.setdefault(others, {})[c["values"][name]] = c["J"]
+    final = tuple(sorted((k, v) for k, v in best.items() if k != name))
+    through = [o for o, js in passes.items() if best[name] in js]
+    chosen = max(through, key=lambda o: (len(passes[o]), o == final))
+    if len(passes.get(final, {})) > 1:
+        chosen = final
+    return [passes[chosen].get(v, math.nan) for v in grid], chosen == final
+
+
 def identification(report: dict[str, Any], name: str, min_gain: float) -> str:
-    """How Table 1 pins the unknown ``name``: *fitted* where J along its grid (the
-    others at their values) rises by at least ``min_gain`` from the value kept to each
+    """How Table 1 pins the unknown ``name``, from J along its grid (:func:`profile`):
+    *fitted* where J rises by at least ``min_gain`` from the value kept to each
     neighbouring grid value (*at the grid's edge* where the value kept is an end of
     the grid, which then may not hold the best value); *unidentified* where J stays
     within ``min_gain`` of the value kept at a neighbour (the simplest value is kept)."""
-    best = report["best"]
+    js, final = profile(report, name)
     grid = report["grids"][name]
-    js = []
-    for value in grid:
-        key = {**best["values"], name: value}
-        match = [c["J"] for c in report["candidates"] if c["values"] == key]
-        js.append(match[0] if match else math.nan)
-    i = grid.index(best["values"][name])
+    i = grid.index(report["best"]["values"][name])
     sides = [js[k] for k in (i - 1, i + 1) if 0 <= k < len(js) and math.isfinite(js[k])]
-    if not sides or any(j - js[i] < min_gain for j in sides):
-        return "unidentified (J within the min-gain of a neighbour)"
-    return "fitted, at the grid's edge" if i in (0, len(grid) - 1) else "fitted"
+    where = "" if final else " (J along it in the pass that set it)"
+    if not sides:
+        return "not evaluated beside its value"
+    if any(j - js[i] < min_gain for j in sides):
+        return "unidentified: J within the min-gain of a neighbour" + where
+    return ("fitted, at the grid's edge" if i in (0, len(grid) - 1) else "fitted") + where
 
 
 def fit_markdown(report: dict[str, Any], args: argparse.Namespace) -> str:
@@ -232,14 +249,21 @@ def fit_markdown(report: dict[str, Any], args: argparse.Namespace) -> str:
             f"{med[k]:.3g} / {p:.4g}" for k, p in zip(METRICS, PAPER_TABLES[SPEED][a], strict=True)
         ]
         out.append(f"| {a} | {best['completion'][a]:.2f} | " + " | ".join(cells) + " |")
-    out += ["", "## How J varies along each unknown (others at the fitted values)", ""]
+    out += [
+        "",
+        "## How J varies along each unknown",
+        "",
+        "With the others at the fitted values where that was run, else at their values "
+        "in the coordinate pass that set it ('-': not run).",
+        "",
+    ]
     for name, grid in report["grids"].items():
-        row = []
-        for value in grid:
-            key = {**best["values"], name: value}
-            match = [c for c in report["candidates"] if c["values"] == key]
-            row.append(f"{value}: {match[0]['J']:.3f}" if match else f"{value}: -")
-        out.append(f"* `{name}`: " + ", ".join(row))
+        js, final = profile(report, name)
+        row = [
+            f"{v}: {j:.3f}" if math.isfinite(j) else f"{v}: -"
+            for v, j in zip(grid, js, strict=True)
+        ]
+        out.append(f"* `{name}`{'' if final else ' (the pass that set it)'}: " + ", ".join(row))
     out += [
         "",
         "An unknown whose J changes by less than the min-gain along its grid is not "
