@@ -348,8 +348,8 @@ def add_run_parser(
     run.add_argument(
         "--path",
         default="paper",
-        help="paper, paper_sharp, line, circle, s_curve, figure_eight or random (a new "
-        "random path per seed)",
+        help="paper, paper_sharp, paper_family (its default member), line, circle, "
+        "s_curve, figure_eight or random (a new random path per seed)",
     )
     run.add_argument(
         "--obs",

@@ -118,12 +118,14 @@ class VisualPathFollowEnv(gym.Env[Observation, np.ndarray]):
 
     ``gymnasium.make("VisualPathFollow-v1", speed=0.1, path="paper", obs_type="rgb",
     action_type="omega", render_mode=None, robot=None, camera=None,
-    randomization=None, task=None, **task_fields)``: ``path`` is a name (``"paper"``,
-    ``"line"``, ``"circle"``, ``"s_curve"``, ``"figure_eight"``, ``"random"`` - a new
-    random path per reset, or with ``path_steps=k > 0`` one kept (with its floor raster)
-    for the resets until k env steps were spent on it; a seeded reset always draws a new
-    one), a :class:`vpf_gym.paths.Path` or (N, 2) waypoints [m];
-    ``robot``, ``camera``, ``randomization`` and ``task`` take the dataclasses of
+    randomization=None, task=None, webcam=None, **task_fields)``: ``path`` is a name
+    (``"paper"``, ``"paper_sharp"``, ``"paper_family"`` - a seeded member of a family
+    of paper-like paths, ``path_options={"c_peak": ..., "curvature_rate": ...,
+    "seed": ...}`` -, ``"line"``, ``"circle"``, ``"s_curve"``, ``"figure_eight"``,
+    ``"random"`` - a new random path per reset, or with ``path_steps=k > 0`` one kept
+    for the resets until k env steps were spent on it; a seeded reset always draws a
+    new one), a :class:`vpf_gym.paths.Path` or (N, 2) waypoints [m];
+    ``robot``, ``camera``, ``randomization``, ``task`` and ``webcam`` take the dataclasses of
     :mod:`vpf_gym.config` or dicts of their fields; any :class:`TaskConfig` field may
     also be given directly (``speed``, ``dt``, ``path_options``, ``line_width``, ...).
     Unknown keys and out-of-range values raise errors naming them.
