@@ -275,29 +275,103 @@ def _floor_nodes(params, pose, to_ground, to_image, out) -> None:
 
 
 @compiled_ieee
-def _fill(params, out) -> None:
-    """``out`` (H, W, 3) uint8 set to the floor colour (NumPy's broadcast of the three
-    float64 colours costs ~50x more)."""
-    flat = out.reshape(out.size)
-    r, g, b = (
-        np.uint8(params[_P_FLOOR]),
-        np.uint8(params[_P_FLOOR + 1]),
-        np.uint8(params[_P_FLOOR + 2]),
-    )
-    for i in range(out.size // 3):
-        flat[3 * i], flat[3 * i + 1], flat[3 * i + 2] = r, g, b
+def _floor_grid(params, m, out) -> None:
+    """:func:`_floor_nodes` for the homography ``m`` (image -> {W}): the same
+    arithmetic, with the four lattice values of a cell reused while consecutive nodes
+    of a grid row stay in it or step one cell right (the hash is exact integer code)."""
+    std, seed = params[_P_STD], np.int64(params[_P_SEED])
+    for j in range(out.shape[0]):
+        v = (j + 0.5) * GRID - 0.5
+        px = py = np.int64(0)
+        n00 = n10 = n01 = n11 = 0.0
+        have = False
+        for i in range(out.shape[1]):
+            u = (i + 0.5) * GRID - 0.5
+            d = 1.0 / (m[2, 0] * u + m[2, 1] * v + m[2, 2])
+            x = (m[0, 0] * u + m[0, 1] * v + m[0, 2]) * d
+            y = (m[1, 0] * u + m[1, 1] * v + m[1, 2]) * d
+            gx, gy = x * (1.0 / CELL), y * (1.0 / CELL)
+            ix, iy = math.floor(gx), math.floor(gy)
+            fx, fy = gx - ix, gy - iy
+            if not (have and ix == px and iy == py):
+                if have and ix == px + 1 and iy == py:
+                    n00, n01 = n10, n11
+                else:
+                    n00, n01 = _hash_noise(ix, iy, seed), _hash_noise(ix, iy + 1, seed)
+                n10, n11 = _hash_noise(ix + 1, iy, seed), _hash_noise(ix + 1, iy + 1, seed)
+                px, py, have = ix, iy, True
+            top = n00 + fx * (n10 - n00)
+            bot = n01 + fx * (n11 - n01)
+            mottle = std * (top + fy * (bot - top))
+            for k in range(3):
+                out[j, i, k] = np.uint8(min(max(params[_P_FLOOR + k] + mottle, 0.0), 255.0) + 0.5)
 
 
 @compiled_ieee
-def _draw_tape(xy, count, params, pose, to_ground, to_image, edge_width, f_max, out, gray):
-    """Blend the tape into ``out`` (H, W, 3) holding the floor: over the segments of the
-    centreline near the view, each over the pixels of its bounding box in the image."""
+def _upsample_columns(nodes, width, out) -> None:
+    """The horizontal pass of OpenCV's ``INTER_LINEAR`` resize of uint8 ``nodes``
+    (gh, gw, 3) to ``width`` = GRID gw columns in its fixed point (11-bit weights, here
+    all multiples of 128: a scale of exactly GRID), divided by 128: exact integers
+    (at most 16 * 255) in ``out`` (gh, 3 width) float32."""
+    gh, gw = nodes.shape[0], nodes.shape[1]
+    # column x = GRID i + 4 + r (r = 0..7) lies between nodes i and i + 1 at weight
+    # (2 r + 1) / 16 on node i + 1; the first and last 4 columns replicate the border
+    sixteen = np.float32(16.0)
+    for j in range(gh):
+        o = out[j]
+        for k in range(3):
+            first = sixteen * np.float32(nodes[j, 0, k])
+            end = sixteen * np.float32(nodes[j, gw - 1, k])
+            for x in range(4):
+                o[3 * x + k] = first
+                o[3 * (width - 1 - x) + k] = end
+        for i in range(gw - 1):
+            at = np.uint64(3 * (GRID * i + 4))
+            for k in range(3):
+                s0, s1 = np.float32(nodes[j, i, k]), np.float32(nodes[j, i + 1, k])
+                for r in range(8):
+                    a = np.float32(2 * r + 1)
+                    o[at + np.uint64(3 * r + k)] = s0 * (sixteen - a) + s1 * a
+
+
+@compiled_ieee
+def _upsample_row(cols, v, out, at) -> None:
+    """Row ``v`` of OpenCV's ``INTER_LINEAR`` resize to GRID times the grid's height,
+    from :func:`_upsample_columns`' ``cols``, into ``out`` uint8 from index ``at`` on:
+    its vertical SIMD pass, ((b0 (D0 >> 4)) >> 16 + (b1 (D1 >> 4)) >> 16 + 2) >> 2 for
+    its weights b = 128 c (border rows replicated, weights not clamped), which for
+    D = 128 e is (floor(c0 e0 / 64) + floor(c1 e1 / 64) + 2) >> 2: exact in float32
+    (integers below 2^17), eight lanes a vector."""
+    gh, n = cols.shape[0], cols.shape[1]
+    fy = (v + 0.5) * (1.0 / GRID) - 0.5
+    sy = math.floor(fy)
+    c1 = np.float32((fy - sy) * 16.0)
+    k0, k1 = (np.float32(16.0) - c1) * np.float32(1 / 64), c1 * np.float32(1 / 64)
+    r0, r1 = cols[min(max(sy, 0), gh - 1)], cols[min(max(sy + 1, 0), gh - 1)]
+    # unsigned indices: no negative-index wrap-around, so the loop is vectorised
+    for x in range(np.uint64(n)):
+        s = np.floor(r0[x] * k0) + np.floor(r1[x] * k1) + np.float32(2.0)
+        out[at + x] = np.uint8(s * np.float32(0.25))
+
+
+@compiled_ieee
+def _upsample(nodes, out) -> None:
+    """``out`` (GRID gh, GRID gw, 3) uint8 = :func:`_upsample_columns` then
+    :func:`_upsample_row` of ``nodes`` (checked against ``cv2.resize`` per image size)."""
     h, w = out.shape[0], out.shape[1]
-    half = params[_P_HALF]
-    m, q = _homographies(pose, to_ground, to_image)
-    # [m] beyond it the floor is bare: coverage is 0 past w / 2 + f / 2 (1 um spare)
-    reach = half + 0.5 * f_max + 1e-6
-    # the footprint's bounding box, for culling segments
+    cols = np.empty((nodes.shape[0], 3 * w), np.float32)
+    _upsample_columns(nodes, w, cols)
+    flat = out.reshape(h * w * 3)
+    for v in range(h):
+        _upsample_row(cols, v, flat, np.uint64(v * w * 3))
+
+
+@compiled_ieee
+def _near_segments(xy, count, m, q, reach, h, w, seg, seg_v0, seg_v1, seg_all):
+    """The segments near the view (culled by the footprint's bounding box widened by
+    ``reach``) into ``seg`` (their index), ``seg_v0``/``seg_v1`` (the rows their
+    rectangle widened by ``reach`` spans in the image) and ``seg_all`` (beyond the
+    vanishing line: all rows, whole rows); returns how many."""
     x_lo = y_lo = np.inf
     x_hi = y_hi = -np.inf
     for cu, cv in ((-0.5, -0.5), (w - 0.5, -0.5), (-0.5, h - 0.5), (w - 0.5, h - 0.5)):
@@ -306,12 +380,7 @@ def _draw_tape(xy, count, params, pose, to_ground, to_image, edge_width, f_max, 
         y = (m[1, 0] * cu + m[1, 1] * cv + m[1, 2]) * d
         x_lo, x_hi = min(x_lo, x), max(x_hi, x)
         y_lo, y_hi = min(y_lo, y), max(y_hi, y)
-    affine = m[2, 0] == 0.0  # rows are ground lines mapped affinely in u (no camera roll)
-    far2 = reach * reach
-    dist2 = np.full(h * w, far2)
-    row_lo = np.full(h, w)  # per row, the first and last pixel a segment visited
-    row_hi = np.full(h, -1)
-    pu = np.empty(4)
+    n_seg = 0
     pv = np.empty(4)
     for k in range(count - 1):
         ax, ay, bx, by = xy[k, 0], xy[k, 1], xy[k + 1, 0], xy[k + 1, 1]
@@ -324,10 +393,6 @@ def _draw_tape(xy, count, params, pose, to_ground, to_image, edge_width, f_max, 
             continue
         ex, ey = bx - ax, by - ay
         length2 = ex * ex + ey * ey
-        inv_len2 = 1.0 / length2 if length2 > 0 else 0.0
-        # The segment's rectangle widened by reach (it holds every ground point within
-        # reach), corners in cyclic order, through the homography: a convex
-        # quadrilateral in the image, visited row by row.
         norm = math.sqrt(length2) if length2 > 0 else 1.0
         tx, ty = ex / norm * reach, ey / norm * reach
         behind = False
@@ -342,67 +407,258 @@ def _draw_tape(xy, count, params, pose, to_ground, to_image, edge_width, f_max, 
             if dw <= 1e-9:
                 behind = True
             else:
-                pu[n] = (q[0, 0] * cx + q[0, 1] * cy + q[0, 2]) / dw
                 pv[n] = (q[1, 0] * cx + q[1, 1] * cy + q[1, 2]) / dw
             n += 1
         if behind:  # beyond the vanishing line (never for a floor view): whole rows
             v0, v1 = 0, h - 1
-        else:
+        elif length2 > 0:
             v0 = max(math.ceil(pv.min()), 0)
             v1 = min(math.floor(pv.max()), h - 1)
-        for v in range(v0, v1 + 1):
-            if behind:
+        else:  # a point: its quadrilateral has no pixel
+            continue
+        if v1 < v0:
+            continue
+        seg[n_seg], seg_v0[n_seg], seg_v1[n_seg], seg_all[n_seg] = k, v0, v1, behind
+        n_seg += 1
+    return n_seg
+
+
+@compiled_ieee
+def _draw(xy, count, params, pose, to_ground, to_image, edge_width, f_max, floor, base, out):
+    """One image into ``out`` (H, W, 3) RGB or (H, W, 1) grey, row by row: the floor
+    (``floor`` 0: uniform; 1: the mottle grid upsampled as ``cv2.resize`` does; 2: read
+    from ``base`` (H, W, 3), the floor drawn by the caller), then the tape blended in,
+    then (grey) OpenCV's RGB -> grey.
+
+    The tape: the segments near the view (:func:`_near_segments`), each over the rows
+    its rectangle widened by ``reach`` spans, on a row only over the pixels whose ground
+    point lies in its rectangle widened by the row's own reach (w / 2 + f / 2 for the
+    row's edge width f, 2 um spare), a superset of the pixels it can shade; per pixel
+    the smallest point-to-segment distance, then the coverage blend. A pixel farther
+    than that reach from every segment keeps its floor (coverage 0), so only segments
+    within it set a shaded pixel's minimum, and those are all visited: the image is
+    the one of visiting every segment's whole quadrilateral (the distances, their
+    minimum and the blend are the same floating-point operations)."""
+    h, w = out.shape[0], out.shape[1]
+    gray = out.shape[2] == 1
+    half = params[_P_HALF]
+    m, q = _homographies(pose, to_ground, to_image)
+    # [m] beyond it the floor is bare: coverage is 0 past w / 2 + f / 2 (1 um spare)
+    reach = half + 0.5 * f_max + 1e-6
+    far2 = reach * reach
+    n_max = max(count - 1, 0)
+    seg = np.empty(n_max, np.int64)
+    seg_v0 = np.empty(n_max, np.int64)
+    seg_v1 = np.empty(n_max, np.int64)
+    seg_all = np.empty(n_max, np.bool_)
+    n_seg = _near_segments(xy, count, m, q, reach, h, w, seg, seg_v0, seg_v1, seg_all)
+    affine = m[2, 0] == 0.0  # rows are ground lines mapped affinely in u (no camera roll)
+    # Rows without roll whose W = m21 v + m22 (the homogeneous ground point's scale) is
+    # positive at both ends, so on every row: each segment's pixel interval on row v is
+    # from coefficients linear in v, precomputed per segment ("lin").
+    lin = affine and m[2, 2] > 0 and m[2, 1] * (h - 1) + m[2, 2] > 0
+    sg = np.empty((n_seg, 13))  # per segment: ax ay ex ey inv_len2 len2 norm pa pn qa qn
+    for c in range(n_seg):
+        k = seg[c]
+        ax, ay = xy[k, 0], xy[k, 1]
+        ex, ey = xy[k + 1, 0] - ax, xy[k + 1, 1] - ay
+        length2 = ex * ex + ey * ey
+        sg[c, 0], sg[c, 1], sg[c, 2], sg[c, 3] = ax, ay, ex, ey
+        sg[c, 4] = 1.0 / length2 if length2 > 0 else 0.0
+        sg[c, 5], sg[c, 6] = length2, math.sqrt(length2)
+        # (G - A) W along e and across it, as p u + q1 v + q0 (exact algebra; only
+        # the interval's bounds use it, with their spare)
+        xu, xv, x0 = m[0, 0], m[0, 1] - ax * m[2, 1], m[0, 2] - ax * m[2, 2]
+        yu, yv, y0 = m[1, 0], m[1, 1] - ay * m[2, 1], m[1, 2] - ay * m[2, 2]
+        sg[c, 7], sg[c, 8] = xu * ex + yu * ey, yu * ex - xu * ey
+        sg[c, 9], sg[c, 10] = xv * ex + yv * ey, x0 * ex + y0 * ey
+        sg[c, 11], sg[c, 12] = yv * ex - xv * ey, y0 * ex - x0 * ey
+    act = np.empty(n_seg, np.int64)
+    act_u0 = np.empty(n_seg, np.int64)
+    act_u1 = np.empty(n_seg, np.int64)
+    tape = (params[_P_TAPE], params[_P_TAPE + 1], params[_P_TAPE + 2])
+    flat = out.reshape(h * w * out.shape[2])
+    row = np.empty(3 * w, np.uint8)  # the grey image's RGB row
+    plain = np.empty(3 * w, np.uint8)  # the uniform floor's row
+    if floor == 0:
+        for u in range(w):
+            for k in range(3):
+                plain[3 * u + k] = np.uint8(params[_P_FLOOR + k])
+    cols = np.empty((0, 0), np.float32)
+    if floor == 1:
+        nodes = np.empty((-(-h // GRID), -(-w // GRID), 3), np.uint8)
+        _floor_grid(params, m, nodes)
+        cols = np.empty((nodes.shape[0], 3 * w), np.float32)
+        _upsample_columns(nodes, w, cols)
+    base_flat = base.reshape(base.size)
+    dist2 = np.full(w, far2)
+    gxs = np.empty(w)
+    gys = np.empty(w)
+    last = w - 1.0
+    w3 = np.uint64(3 * w)
+    for v in range(h):
+        # the row's RGB: px[at:at + 3 w] (unsigned indices: vectorised copies)
+        px, at = (row, np.uint64(0)) if gray else (flat, np.uint64(v) * w3)
+        if floor == 1:
+            _upsample_row(cols, v, px, at)
+        elif floor == 2:
+            b_at = np.uint64(v) * w3
+            for x in range(w3):
+                px[at + x] = base_flat[b_at + x]
+        else:
+            for x in range(w3):
+                px[at + x] = plain[x]
+        bx_, by_, bd = m[0, 1] * v + m[0, 2], m[1, 1] * v + m[1, 2], m[2, 1] * v + m[2, 2]
+        row_d = 1.0 / bd  # the denominator when it does not depend on u (no roll)
+        # [m] this row's reach (2 um spare)
+        row_reach = half + 0.5 * edge_width[v] + 2e-6
+        # generic rows: the homogeneous ground line (X, Y, W)(u) signed so that W > 0
+        w_lo, w_hi = bd, m[2, 0] * last + bd
+        sign = 1.0 if (w_lo > 0 and w_hi > 0) else (-1.0 if (w_lo < 0 and w_hi < 0) else 0.0)
+        mx, my, mw = sign * m[0, 0], sign * m[1, 0], sign * m[2, 0]
+        cx, cy, cw = sign * bx_, sign * by_, sign * bd
+        tw = row_reach * bd
+        span_lo, span_hi = w, -1
+        n_act = 0
+        for c in range(n_seg):
+            if v < seg_v0[c] or v > seg_v1[c]:
+                continue
+            length2 = sg[c, 5]
+            if seg_all[c] or length2 == 0.0:
                 u0, u1 = 0, w - 1
-            else:
-                lo, hi = np.inf, -np.inf
-                for e in range(4):
-                    f = (e + 1) % 4
-                    if (pv[e] - v) * (pv[f] - v) <= 0 and pv[e] != pv[f]:
-                        uc = pu[e] + (v - pv[e]) * (pu[f] - pu[e]) / (pv[f] - pv[e])
-                        lo, hi = min(lo, uc), max(hi, uc)
+            elif lin:
+                # the ground point's along / across components (times the length and
+                # W): pa u + qa in [-tl, len^2 W + tl], pn u + qn in [-tl, tl]
+                tl = tw * sg[c, 6]
+                qa = sg[c, 9] * v + sg[c, 10]
+                qn = sg[c, 11] * v + sg[c, 12]
+                lo, hi = 0.0, last
+                pa, pn = sg[c, 7], sg[c, 8]
+                a_lo, a_hi = -qa - tl, length2 * bd + tl - qa
+                if pa > 0:
+                    lo, hi = max(lo, a_lo / pa), min(hi, a_hi / pa)
+                elif pa < 0:
+                    lo, hi = max(lo, a_hi / pa), min(hi, a_lo / pa)
+                elif a_lo > 0 or a_hi < 0:
+                    continue
+                n_lo, n_hi = -qn - tl, tl - qn
+                if pn > 0:
+                    lo, hi = max(lo, n_lo / pn), min(hi, n_hi / pn)
+                elif pn < 0:
+                    lo, hi = max(lo, n_hi / pn), min(hi, n_lo / pn)
+                elif n_lo > 0 or n_hi < 0:
+                    continue
                 if hi < lo:
                     continue
-                u0 = max(math.ceil(lo), 0)
-                u1 = min(math.floor(hi), w - 1)
-                if u1 < u0:
+                u0, u1 = math.ceil(lo), math.floor(hi)
+            elif sign == 0.0:
+                u0, u1 = 0, w - 1
+            else:
+                # (G(u) - A) W(u) = (ru u + rc) = the point relative to A, times W > 0;
+                # its component along the segment (times the length) in
+                # [-reach len, len^2 + reach len] and across it in [-reach len, reach len]
+                ax, ay, ex, ey = sg[c, 0], sg[c, 1], sg[c, 2], sg[c, 3]
+                rxu, rxc = mx - ax * mw, cx - ax * cw
+                ryu, ryc = my - ay * mw, cy - ay * cw
+                pa, qa = rxu * ex + ryu * ey, rxc * ex + ryc * ey
+                pn, qn = ryu * ex - rxu * ey, ryc * ex - rxc * ey
+                tl = row_reach * sg[c, 6]
+                lo, hi = 0.0, last
+                for s, r in (
+                    (pa + tl * mw, qa + tl * cw),
+                    ((length2 + tl) * mw - pa, (length2 + tl) * cw - qa),
+                    (pn + tl * mw, qn + tl * cw),
+                    (tl * mw - pn, tl * cw - qn),
+                ):  # s u + r >= 0
+                    if s > 0:
+                        lo = max(lo, -r / s)
+                    elif s < 0:
+                        hi = min(hi, -r / s)
+                    elif r < 0:
+                        hi = -1.0
+                if hi < lo:
                     continue
-            row_lo[v], row_hi[v] = min(row_lo[v], u0), max(row_hi[v], u1)
-            bx_, by_, bd = m[0, 1] * v + m[0, 2], m[1, 1] * v + m[1, 2], m[2, 1] * v + m[2, 2]
-            row_d = 1.0 / bd  # the denominator when it does not depend on u (no roll)
-            for u in range(u0, u1 + 1):
-                dd = row_d if affine else 1.0 / (m[2, 0] * u + bd)
-                dx = (m[0, 0] * u + bx_) * dd - ax
-                dy = (m[1, 0] * u + by_) * dd - ay
+                u0, u1 = math.ceil(lo), math.floor(hi)
+            if u1 < u0:
+                continue
+            act[n_act], act_u0[n_act], act_u1[n_act] = c, u0, u1
+            n_act += 1
+            span_lo, span_hi = min(span_lo, u0), max(span_hi, u1)
+        if n_act == 0:
+            if gray:
+                _gray_row(row, flat, np.uint64(v * w), w)
+            continue
+        # the ground points of the span's pixels (the same products as per segment)
+        for u in range(span_lo, span_hi + 1):
+            dd = row_d if affine else 1.0 / (m[2, 0] * u + bd)
+            gxs[u] = (m[0, 0] * u + bx_) * dd
+            gys[u] = (m[1, 0] * u + by_) * dd
+        for a in range(n_act):
+            c = act[a]
+            ax, ay, ex, ey, inv_len2 = sg[c, 0], sg[c, 1], sg[c, 2], sg[c, 3], sg[c, 4]
+            for u in range(np.uint64(act_u0[a]), np.uint64(act_u1[a] + 1)):
+                dx = gxs[u] - ax
+                dy = gys[u] - ay
                 t = min(max((dx * ex + dy * ey) * inv_len2, 0.0), 1.0)
                 rx, ry = dx - t * ex, dy - t * ey
                 d2 = rx * rx + ry * ry
-                i = v * w + u
-                if d2 < dist2[i]:
-                    dist2[i] = d2
-    tape = (params[_P_TAPE], params[_P_TAPE + 1], params[_P_TAPE + 2])
-    flat = out.reshape(h * w * 3)
-    for v in range(h):
+                old = dist2[u]
+                dist2[u] = d2 if d2 < old else old
         inv_f = 1.0 / edge_width[v]
-        for u in range(row_lo[v], row_hi[v] + 1):
-            i = v * w + u
-            if dist2[i] >= far2:
+        for u in range(span_lo, span_hi + 1):
+            d2 = dist2[u]
+            if d2 >= far2:
                 continue
-            cov = min(max((half - math.sqrt(dist2[i])) * inv_f + 0.5, 0.0), 1.0)
+            dist2[u] = far2
+            cov = min(max((half - math.sqrt(d2)) * inv_f + 0.5, 0.0), 1.0)
+            i = at + np.uint64(3 * u)
             for k in range(3):
-                f = np.float64(flat[3 * i + k])
-                flat[3 * i + k] = np.uint8(f + (tape[k] - f) * cov + 0.5)
-    if gray:
-        for i in range(h * w):
-            # OpenCV's RGB -> grey in 15-bit fixed point (kernels.blurred_gray's)
-            flat[3 * i] = np.uint8(
-                (
-                    np.int64(flat[3 * i]) * 9798
-                    + np.int64(flat[3 * i + 1]) * 19235
-                    + np.int64(flat[3 * i + 2]) * 3735
-                    + 16384
-                )
-                >> 15
+                f = np.float64(px[i + k])
+                px[i + k] = np.uint8(f + (tape[k] - f) * cov + 0.5)
+        if gray:
+            _gray_row(row, flat, np.uint64(v * w), w)
+
+
+@compiled_ieee
+def _gray_row(row, flat, at, w) -> None:
+    """OpenCV's RGB -> grey of the RGB ``row`` (3 w) into ``flat[at:at + w]``, in its
+    15-bit fixed point (kernels.blurred_gray's)."""
+    for u in range(np.uint64(w)):
+        j = np.uint64(3) * u
+        flat[at + u] = np.uint8(
+            (
+                np.int64(row[j]) * 9798
+                + np.int64(row[j + np.uint64(1)]) * 19235
+                + np.int64(row[j + np.uint64(2)]) * 3735
+                + 16384
             )
+            >> 15
+        )
+
+
+_NO_BASE = np.zeros((1, 1, 3), np.uint8)  # the floor image argument when none is needed
+
+
+@functools.lru_cache(maxsize=64)
+def _upsample_is_opencvs(height: int, width: int) -> bool:
+    """Whether :func:`_upsample` equals ``cv2.resize(..., INTER_LINEAR)`` of the mottle
+    grid at this image size (a scale of exactly GRID; checked on random grids, as this
+    OpenCV build rounds)."""
+    if height % GRID or width % GRID or height < GRID or width < GRID:
+        return False
+    rng = np.random.default_rng(0)
+    shape = (height // GRID, width // GRID, 3)
+    got = np.empty((height, width, 3), np.uint8)
+    for trial in range(6):
+        if trial % 2:
+            nodes = rng.integers(0, 256, shape, dtype=np.uint8)
+        else:
+            nodes = np.clip(rng.normal(200, 3 + 10 * trial, shape), 0, 255).astype(np.uint8)
+        _upsample(nodes, got)
+        want = cv2.resize(nodes, (width, height), interpolation=cv2.INTER_LINEAR)
+        if not np.array_equal(got, want):
+            return False
+    return True
 
 
 def _render_one(
@@ -410,29 +666,30 @@ def _render_one(
     count: int,
     params: np.ndarray,
     pose: np.ndarray,
-    tables: tuple[np.ndarray, np.ndarray, np.ndarray, float],
+    tables: tuple[np.ndarray, np.ndarray, np.ndarray, float, bool],
     out: np.ndarray,
-    gray: bool,
 ) -> None:
-    """One image into ``out`` (H, W, 3) uint8 (the grey image in channel 0 with
-    ``gray``): the floor (uniform, or its grid of colours bilinear through one
-    ``cv2.resize``: OpenCV's SIMD loop costs less than half of a compiled per-pixel
-    one here), then the tape blended in (compiled)."""
-    to_ground, to_image, ramp, f_max = tables
-    h, w = out.shape[0], out.shape[1]
-    if params[_P_STD] > 0:
+    """One image into ``out`` (H, W, 3) RGB or (H, W, 1) grey uint8: the floor (uniform,
+    or its grid of colours bilinear as one ``cv2.resize`` of it, compiled when that
+    equals OpenCV's at this size, else through OpenCV), then the tape (compiled)."""
+    to_ground, to_image, ramp, f_max, exact = tables
+    base: np.ndarray = _NO_BASE
+    if params[_P_STD] <= 0:
+        floor = 0
+    elif exact:
+        floor = 1
+    else:
+        h, w = out.shape[0], out.shape[1]
         nodes = np.empty((-(-h // GRID), -(-w // GRID), 3), np.uint8)
         _floor_nodes(params, pose, to_ground, to_image, nodes)
-        cv2.resize(nodes, (w, h), dst=out, interpolation=cv2.INTER_LINEAR)
-    else:
-        _fill(params, out)
-    _draw_tape(xy, count, params, pose, to_ground, to_image, ramp, f_max, out, gray)
+        floor, base = 2, cv2.resize(nodes, (w, h), interpolation=cv2.INTER_LINEAR)
+    _draw(xy, count, params, pose, to_ground, to_image, ramp, f_max, floor, base, out)
 
 
 @functools.lru_cache(maxsize=16)
 def _tables_cached(
     width: int, height: int, g_bytes: bytes, edge: float
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, float, bool]:
     g = np.frombuffer(g_bytes, dtype=np.float64).reshape(3, 3)
     camera = Camera(width, height, g.copy())
     v = np.arange(height, dtype=np.float64)
@@ -445,14 +702,15 @@ def _tables_cached(
         arr.setflags(write=False)
     # [m] beyond this ground distance from the centreline a pixel is bare floor
     # (coverage 0 past w / 2 + f / 2; the half width is added per scene)
-    return (*arrays, float(ramp.max()))
+    return (*arrays, float(ramp.max()), _upsample_is_opencvs(height, width))
 
 
 def _camera_tables(
     camera: Camera, edge: object
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, float, bool]:
     """(image -> {R}, {R} -> image, (H,) [m] coverage ramp f per row: hypot(ground
-    width of a pixel on the row, ``edge``), the largest f [m]), cached per camera and
+    width of a pixel on the row, ``edge``), the largest f [m], whether the compiled
+    upsampling of the mottle grid is OpenCV's at this size), cached per camera and
     edge."""
     if not isinstance(camera, Camera):
         raise TypeError(
@@ -508,16 +766,9 @@ def render_batch(
         raise ValueError(f"out must be a C-contiguous uint8 array of shape {shape}")
 
     def chunk(part: slice) -> None:
-        # grey: drawn in RGB on a scratch image, channel 0 (the grey) copied out
-        scratch = np.empty((camera.height, camera.width, 3), np.uint8) if gray else None
         for k in range(part.start, part.stop):
             n = index[k]
-            image = out[k] if scratch is None else scratch
-            _render_one(
-                batch.xy[n], int(batch.count[n]), batch.params[n], poses[n], tables, image, gray
-            )
-            if scratch is not None:
-                out[k, :, :, 0] = scratch[:, :, 0]
+            _render_one(batch.xy[n], int(batch.count[n]), batch.params[n], poses[n], tables, out[k])
 
     run_split(chunk, len(index), threads)
     return out
@@ -539,11 +790,14 @@ def render(
     p = np.asarray(pose, dtype=np.float64)
     if p.shape != (3,) or not math.isfinite(p[0] + p[1] + p[2]):
         raise ValueError(f"pose must be finite (x, y, heading) [m, m, rad], got {pose!r}")
+    tables = _camera_tables(camera, edge)
+    if gray:
+        image = np.empty((camera.height, camera.width), np.uint8)
+        _render_one(scene.xy, len(scene.xy), scene.params(), p, tables, image[:, :, None])
+        return image
     image = np.empty((camera.height, camera.width, 3), np.uint8)
-    _render_one(
-        scene.xy, len(scene.xy), scene.params(), p, _camera_tables(camera, edge), image, gray
-    )
-    return image[:, :, 0].copy() if gray else image
+    _render_one(scene.xy, len(scene.xy), scene.params(), p, tables, image)
+    return image
 
 
 def render_view(
@@ -563,11 +817,11 @@ def render_view(
     lo, hi = rows
     shift = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, -float(lo)], [0.0, 0.0, 1.0]])
     g = shift @ to_image
-    _, _, ramp, f_max = _camera_tables(reference, edge)
+    _, _, ramp, f_max, _ = _camera_tables(reference, edge)
     band = np.ascontiguousarray(ramp[min(lo, len(ramp) - 1) : hi])
     if len(band) < hi - lo:  # rows past the reference's: its last row's ramp
         band = np.concatenate([band, np.full(hi - lo - len(band), ramp[-1])])
     image = np.empty((hi - lo, reference.width, 3), np.uint8)
-    tables = (np.linalg.inv(g), g, band, f_max)
-    _render_one(scene.xy, len(scene.xy), scene.params(), pose, tables, image, False)
+    tables = (np.linalg.inv(g), g, band, f_max, _upsample_is_opencvs(hi - lo, reference.width))
+    _render_one(scene.xy, len(scene.xy), scene.params(), pose, tables, image)
     return image
