@@ -20,17 +20,21 @@ centreline near the robot, and from those the pixel's shade:
 * shade = floor colour + mottle, blended with the tape colour by the coverage,
   rounded and saturated to uint8 (grey images: OpenCV's RGB -> grey of that colour).
 
-Only the segments of the centreline near the camera's footprint are visited, each only
-over the pixels inside the image of its rectangle widened by the coverage's reach, and
-the floor is one small compiled grid plus one ``cv2.resize``. A :class:`TapeScene`
+Each image is one compiled pass, row by row: the floor's row (the mottle grid upsampled
+with OpenCV's ``INTER_LINEAR`` fixed-point arithmetic, reproduced in float32 where it is
+exact and checked against ``cv2.resize`` once per image size, else ``cv2.resize``
+itself), then the tape: only the segments of the centreline near the camera's
+footprint, each on a row only over the pixels whose ground point lies in its rectangle
+widened by that row's coverage reach (a superset of the pixels it can shade, found from
+coefficients linear in the row), the point-to-segment distance per pixel, the coverage
+blend, and for grey images OpenCV's RGB -> grey. A :class:`TapeScene`
 holds the centreline resampled to segments whose chord error is below 0.1 mm (10-30 mm
 long): ~3 kB for a 5 m random path (built in ~0.1 ms), whatever the floor's area.
 :func:`render` draws one image, :func:`render_batch` N images (N poses, each with its
 scene), split over ``num_threads`` threads (the compiled parts and OpenCV release the
 GIL); each image is computed alone by the same calls, so row i of a batch equals
 :func:`render` of it to the bit, for any number of threads. Speed, A/B against the
-raster warp in the same run (``benchmarks/vision_speed.py``): about 1.4x faster with
-the mottling, 2.5x with a uniform floor (``texture_std=0``), on a loaded 2-core machine.
+raster warp in the same run: ``benchmarks/results/vision_speed.md``.
 
 How the env uses it (not wired in yet): at reset, ``TapeScene.from_path(path,
 line_width, texture_std=..., seed=...)`` from the floor recipe (``ground.floor_recipe``:
@@ -477,6 +481,7 @@ def _draw(xy, count, params, pose, to_ground, to_image, edge_width, f_max, floor
     act_u0 = np.empty(n_seg, np.int64)
     act_u1 = np.empty(n_seg, np.int64)
     tape = (params[_P_TAPE], params[_P_TAPE + 1], params[_P_TAPE + 2])
+    solid = (np.uint8(tape[0] + 0.5), np.uint8(tape[1] + 0.5), np.uint8(tape[2] + 0.5))
     flat = out.reshape(h * w * out.shape[2])
     row = np.empty(3 * w, np.uint8)  # the grey image's RGB row
     plain = np.empty(3 * w, np.uint8)  # the uniform floor's row
@@ -605,13 +610,20 @@ def _draw(xy, count, params, pose, to_ground, to_image, edge_width, f_max, floor
                 old = dist2[u]
                 dist2[u] = d2 if d2 < old else old
         inv_f = 1.0 / edge_width[v]
+        # [m] nearer (1 nm spare) the coverage is 1: the blend gives the tape's colour
+        # exactly (f + (t - f) 1 + 1/2 truncated is t, for integer colours f and t)
+        inner = half - 0.5 * edge_width[v] - 1e-9
+        inner2 = inner * inner if inner > 0 else -1.0
         for u in range(span_lo, span_hi + 1):
             d2 = dist2[u]
             if d2 >= far2:
                 continue
             dist2[u] = far2
-            cov = min(max((half - math.sqrt(d2)) * inv_f + 0.5, 0.0), 1.0)
             i = at + np.uint64(3 * u)
+            if d2 < inner2:
+                px[i], px[i + 1], px[i + 2] = solid
+                continue
+            cov = min(max((half - math.sqrt(d2)) * inv_f + 0.5, 0.0), 1.0)
             for k in range(3):
                 f = np.float64(px[i + k])
                 px[i + k] = np.uint8(f + (tape[k] - f) * cov + 0.5)
@@ -712,15 +724,29 @@ def _camera_tables(
     width of a pixel on the row, ``edge``), the largest f [m], whether the compiled
     upsampling of the mottle grid is OpenCV's at this size), cached per camera and
     edge."""
+    hit = _RECENT_TABLES.get(id(camera))
+    if hit is not None and hit[0] is camera and hit[1] == edge and type(edge) is float:
+        return hit[2]  # a (frozen) camera seen before: no key to build
     if not isinstance(camera, Camera):
         raise TypeError(
             f"camera must be a vpf_gym.vision.camera.Camera, got {type(camera).__name__}"
         )
     if isinstance(edge, bool) or not (isinstance(edge, (int, float)) and 0 < edge < 0.1):
         raise ValueError(f"edge must be in (0, 0.1) m, got {edge!r}")
-    return _tables_cached(
+    tables = _tables_cached(
         camera.width, camera.height, np.ascontiguousarray(camera.homography).tobytes(), float(edge)
     )
+    if len(_RECENT_TABLES) >= 8:
+        _RECENT_TABLES.clear()
+    _RECENT_TABLES[id(camera)] = (camera, float(edge), tables)
+    return tables
+
+
+# id(camera) -> (camera, edge, its tables): the cameras of recent calls, each kept alive
+# while it is here so that its id is not reused
+_RECENT_TABLES: dict[
+    int, tuple[Camera, float, tuple[np.ndarray, np.ndarray, np.ndarray, float, bool]]
+] = {}
 
 
 def render_batch(
