@@ -192,3 +192,25 @@ def test_bad_batches_raise():
         render_batch([scene], np.zeros((1, 3)), CAM, num_threads=0)
     with pytest.raises(ValueError, match="pose"):
         render(scene, (0.0, math.nan, 0.0), CAM)
+
+
+@pytest.mark.parametrize("gray", [False, True])
+def test_the_compiled_floor_is_opencvs_resize_of_the_mottle_grid(gray):
+    # The mottled floor is upsampled inside the compiled pass where that reproduces
+    # cv2.resize (checked per image size); drawing through cv2.resize itself (the
+    # fallback) must give the same image to the bit, tape in view or not.
+    from vpf_gym.vision import tape_render
+
+    path = make_path("paper")
+    scene = TapeScene.from_path(path, 0.019, texture_std=8.0, seed=3)
+    tables = tape_render._camera_tables(CAM, tape_render.EDGE)
+    through_opencv = (*tables[:4], False)
+    rng = np.random.default_rng(1)
+    for s in rng.uniform(0.2, path.length - 0.6, 8):
+        (x, y), psi = path.position(s), float(path.heading(s))
+        pose = np.array([x + rng.uniform(-0.2, 0.2), y, psi + rng.uniform(-1, 1)])
+        a = np.empty((CAM.height, CAM.width, 1 if gray else 3), np.uint8)
+        b = np.empty_like(a)
+        tape_render._render_one(scene.xy, len(scene.xy), scene.params(), pose, tables, a)
+        tape_render._render_one(scene.xy, len(scene.xy), scene.params(), pose, through_opencv, b)
+        np.testing.assert_array_equal(a, b)
