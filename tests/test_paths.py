@@ -4,7 +4,6 @@ import math
 import numpy as np
 import pytest
 
-from vpf_gym.paper_fit import fitted_paper_values
 from vpf_gym.paths import (
     C_PEAK_RANGE,
     CURVATURE_RATE_RANGE,
@@ -85,8 +84,11 @@ def test_paper_path_scale_and_the_sharp_stress_path():
     assert 0.5 < np.mean(np.abs(sharp.kappa) <= limit) < 0.9
     half = paper_path(curvature_scale=0.5)
     np.testing.assert_allclose(half.kappa, 0.5 * sharp.kappa, atol=1e-12)
-    fitted = fitted_paper_values()["path"]["curvature_scale"]
-    np.testing.assert_allclose(paper_path().kappa, fitted * sharp.kappa, atol=1e-12)
+    # the env's paper path keeps release 0.2's scale whatever the paper experiment's fit
+    from vpf_gym.paths.generators import ENV_CURVATURE_SCALE
+
+    assert ENV_CURVATURE_SCALE == 0.4
+    np.testing.assert_allclose(paper_path().kappa, 0.4 * sharp.kappa, atol=1e-12)
     with pytest.raises(ValueError, match="curvature_scale must be in"):
         paper_path(curvature_scale=-0.1)
 

@@ -10,7 +10,6 @@ from typing import Any
 
 import numpy as np
 
-from vpf_gym.paper_fit import fitted_paper_values
 from vpf_gym.paths.family import paper_family_path
 from vpf_gym.paths.geometry import DEFAULT_SPACING, Path
 
@@ -50,14 +49,22 @@ SHAPE_CURVATURE_KNOTS = (
 )
 
 
+# The env's `paper` path (VisualPathFollow-v0 and -v1): the curvature scale fitted to
+# Table 1 for release 0.2. A constant, so that the env's results do not move when the
+# paper experiment is re-fitted; the experiment passes its own fitted value
+# (vpf_gym.experiments.paper_setup.PaperSetup.curvature_scale, vpf_gym/paper_fit.json).
+ENV_CURVATURE_SCALE = 0.4
+
+
 def paper_path(curvature_scale: float | None = None, spacing: float = DEFAULT_SPACING) -> Path:
     """The 5.5 m variable-curvature path of the paper's experiments.
 
     ``curvature_scale`` [-] multiplies the curvature of SHAPE_CURVATURE_KNOTS; ``None``
-    takes the value fitted to Table 1 (``fitted_paper_values()["path"]``).
+    takes the env's, :data:`ENV_CURVATURE_SCALE` (the paper experiment's fitted value is
+    ``fitted_paper_values()["path"]["curvature_scale"]``).
     """
     if curvature_scale is None:
-        curvature_scale = float(fitted_paper_values()["path"]["curvature_scale"])
+        curvature_scale = ENV_CURVATURE_SCALE
     if not (math.isfinite(curvature_scale) and 0.0 <= curvature_scale <= 2.0):
         raise ValueError(f"curvature_scale must be in [0, 2], got {curvature_scale!r}")
     sk, ck = zip(*SHAPE_CURVATURE_KNOTS, strict=True)
