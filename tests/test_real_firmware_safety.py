@@ -1,10 +1,12 @@
 """The firmware's safety in the C core (max lease, the hardware watchdog's path, the
 slew limit, the latched e-stop), its constants against RobotConfig, and its ATmega328P
-build (flash under 80 %)."""
+build (flash under 80 %): that test skips without gcc-avr, avr-libc and
+arduino-core-avr, except with ``VPF_REQUIRE_AVR=1`` (CI, ``.ci/run``, installs them)."""
 
 from __future__ import annotations
 
 import math
+import os
 import re
 import shutil
 import subprocess
@@ -139,7 +141,10 @@ def test_the_sketch_constants_match_robot_config() -> None:
 def test_the_sketch_builds_for_the_atmega328p_under_80_percent_flash(tmp_path: Path) -> None:
     core = Path("/usr/share/arduino/hardware/arduino/avr")
     if shutil.which("avr-gcc") is None or not core.is_dir():
-        pytest.skip("needs gcc-avr, avr-libc and arduino-core-avr (apt-get install ...)")
+        why = "needs gcc-avr, avr-libc and arduino-core-avr (apt-get install ...)"
+        if os.environ.get("VPF_REQUIRE_AVR") == "1":
+            pytest.fail(f"VPF_REQUIRE_AVR=1 but the AVR toolchain is missing: {why}")
+        pytest.skip(why)
     result = subprocess.run(
         ["make", "-s", "-C", str(FIRMWARE), "avr", f"AVR_BUILD={tmp_path / 'avr'}"],
         capture_output=True,
