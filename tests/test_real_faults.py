@@ -1,7 +1,8 @@
 """Every injected fault against RealRobotEnv on both simulated devices.
 
 Each case runs one short episode (``vpf_gym.real.testing.fault_suite.run_fault``): the env must
-never block a step beyond its timeouts, raise nothing, report the fault in ``info``, and
+never block a step beyond its timeouts (the time the operating system kept the thread
+waiting to run aside), raise nothing, report the fault in ``info``, and
 after the host stops commanding (silence, unplug, a hung agent) the simulated motors
 must be commanded to zero within the lease and be at rest within 0.5 s.
 """
@@ -20,7 +21,9 @@ def test_fault_is_survived(fault: str, backend: str) -> None:
     transport = "socket" if fault == "replug" else "pty"
     r = run_fault(fault, backend, transport)
     assert not r.error, r.error
-    assert r.max_step_time <= r.step_bound, (r.max_step_time, r.step_bound)
+    # the env's part of its longest step (less the OS's run-queue wait: the load's)
+    assert r.max_env_time <= r.step_bound, (r.max_env_time, r.max_os_wait, r.step_bound)
+    assert r.max_env_time <= r.max_step_time
     assert r.reported, r
     if fault != "none":
         assert r.injected >= 1

@@ -79,3 +79,35 @@ def test_a_starved_io_thread_does_not_send_its_stale_command_after_a_stop() -> N
         assert "refs 2 2" not in link.sent[link.sent.index("stop") :], link.sent
     finally:
         worker.close()
+
+
+class SlowStop(Recorder):
+    """A device that acknowledges a STOP only when the test lets it."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.stopping = threading.Event()  # the thread is sending a STOP
+        self.answer = threading.Event()  # the device answers it
+
+    def stop(self) -> bool:
+        self.stopping.set()
+        self.answer.wait(5.0)
+        return super().stop()
+
+
+def test_request_stop_sends_the_stop_without_waiting_for_its_acknowledgement() -> None:
+    # the end of an episode inside a step: the STOP goes out at once, the step goes on
+    link = SlowStop()
+    worker = LinkWorker(link)
+    try:
+        worker.command(1.0, 1.0)
+        assert worker.fresh_state(1.0) is not None
+        worker.request_stop()  # returns although the device has not answered
+        assert link.stopping.wait(2.0)  # the I/O thread is sending the STOP
+        assert "stop" not in link.sent  # not acknowledged yet
+        link.answer.set()
+        assert worker.stop()  # the confirmed STOP of reset() and close()
+        assert link.sent[-1] == "stop" and worker.command_expiries == 0
+    finally:
+        link.answer.set()
+        worker.close()

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import signal
 import sys
 import time
@@ -120,7 +121,26 @@ def test_path_lost_terminates_and_stops() -> None:
                 break
         assert terminated and not truncated and k < 30
         assert info["lost_count"] == 2 and info["reward_terms"]["path_lost"] < 0
-        assert dev.drive.snapshot().ref1 == 0.0
+        # the I/O thread sends the STOP at once; the step does not wait for its reply
+        assert dev.wait_until(lambda: dev.drive.snapshot().ref1 == 0.0, timeout=2.0)
+        assert env.backend.io.stop()  # reset() / close() confirm it: acknowledged
+
+
+def test_a_link_silent_from_the_start_is_a_fault_only_after_link_timeout() -> None:
+    # no wheel state at all since the reset (a slow first reply on a loaded machine):
+    # that is not yet a dead link; the episode is cut after link_timeout, not at step 1
+    with rig(link_timeout=0.6) as (env, dev, _):
+        dev.faults.mute_until = math.inf  # the device ignores the host from now on
+        env.reset()
+        start = time.monotonic()
+        for k in range(40):
+            _, _, terminated, truncated, info = env.step(np.array([0.0], np.float32))
+            if terminated or truncated:
+                break
+        elapsed = time.monotonic() - start
+        assert truncated and info["fault"] == "link", info["fault"]
+        assert k >= 2 and elapsed >= 0.5, (k, elapsed)  # link_timeout, from the reset
+        dev.faults.mute_until = -math.inf
 
 
 def test_sigint_and_atexit_send_stop() -> None:

@@ -107,6 +107,7 @@ class RobotBackend:
         self._overrun = 0.0
         self._deadline = time.monotonic()
         self._last_fresh = time.monotonic()
+        self._started = self._last_fresh  # [s] when the episode's steps began
         self._frame_timeouts = 0
         self._angles = np.zeros((2, 1))  # [rad] at the last measurement
         self._stamp = math.nan  # [s] the link's time of the last wheel state used
@@ -129,12 +130,13 @@ class RobotBackend:
             features = estimator.update(self._resized(frame.image))
             if estimator.visible:
                 break
+        self._state = self.io.fresh_state()
+        # the schedule (and the link's and camera's timeouts) start after that read
         now = time.monotonic()
-        self._deadline = self._last_fresh = now
+        self._deadline = self._last_fresh = self._started = now
         self._fresh, self._overrun = self.frame is not None, 0.0
         self.loop_stats.start()
         self._last_command, self._steps = math.nan, 0
-        self._state = self.io.fresh_state()
         return features
 
     # ------------------------------------------------------------------ the protocol
@@ -172,7 +174,9 @@ class RobotBackend:
         self._state = state = measured or self.io.latest_state()
         now = time.monotonic()
         fault = ""
-        if state is None or now - state.t > self.link_timeout:
+        # no valid wheel state for link_timeout: counted from the episode's start while
+        # none has come yet (a slow first reply under load is not yet a dead link)
+        if now - (state.t if state is not None else self._started) > self.link_timeout:
             fault = "link"
         elif now - self._last_fresh > self.camera_timeout:
             fault = "camera"
@@ -257,7 +261,9 @@ class RobotBackend:
         return {0: cv2.cvtColor(image, cv2.COLOR_RGB2GRAY) if gray else image}
 
     def end_episode(self, rows: np.ndarray) -> None:
-        self.io.stop()
+        # inside the last step: the I/O thread sends the STOP at once, but the step does
+        # not wait for its acknowledgement (up to stop_wait); reset() and close() do
+        self.io.request_stop()
 
     def _resized(self, image: np.ndarray) -> np.ndarray:
         """``image`` at the calibration's size (a webcam may deliver another mode)."""

@@ -6,6 +6,7 @@ from __future__ import annotations
 import abc
 import logging
 import math
+import select
 import threading
 import time
 from collections.abc import Callable
@@ -185,7 +186,25 @@ class SerialLink(Link):
             if remaining <= 0:
                 return False
             if not data:
-                time.sleep(min(0.002, remaining))  # poll: pyserial URLs lack a common select
+                self._wait_readable(remaining)
+
+    def _wait_readable(self, timeout: float) -> None:
+        """Block until the port has bytes to read or ``timeout`` [s] passed.
+
+        A port with a file descriptor (a serial device, a pty) is waited on with
+        ``select``: the I/O thread sleeps until the reply's first bytes arrive, instead
+        of waking every 2 ms to look (each wake-up asks a loaded machine for the CPU
+        and the interpreter lock, which the control loop needs at the same moments).
+        Other pyserial URLs (``socket://``, ``loop://``) have no common descriptor and
+        are polled every 2 ms."""
+        fileno = getattr(self._port, "fileno", None)
+        if fileno is not None:
+            try:
+                select.select([fileno()], [], [], timeout)
+                return
+            except (OSError, ValueError, AttributeError):
+                pass  # not a real descriptor (or gone): the next read reports it
+        time.sleep(min(0.002, timeout))
 
     # ------------------------------------------------------------ stopping
     @abc.abstractmethod

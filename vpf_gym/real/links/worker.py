@@ -113,6 +113,23 @@ class LinkWorker:
         with self._cond:
             return self._state
 
+    def request_stop(self) -> None:
+        """Drop the command and have the thread STOP at once (after anything already on
+        the wire), without waiting for the device: what the end of an episode inside a
+        control step does, so that the step is not held up by the acknowledgement.
+        :meth:`stop` (reset, close) waits for it. Never raises; a thread that is gone
+        leaves the STOP to the link's own ``stop()``, called from here."""
+        try:
+            with self._cond:
+                self._command = None
+                self._generation += 1
+                self._stop_requests += 1
+                self._cond.notify_all()
+            if not self._thread.is_alive():
+                self.link.stop()
+        except Exception:  # stop must never raise
+            logger.exception("link worker: stop request failed")
+
     def stop(self) -> bool:
         """Drop the command and STOP (after anything already on the wire); whether the
         device acknowledged it. Never raises; bounded by ``stop_wait`` [s], after which

@@ -177,7 +177,7 @@ class SimDevice:
     def _run(self) -> None:
         try:
             while not self._stop.is_set():
-                data = self._endpoint.read(0.002)
+                data = self._endpoint.read(self._idle_wait())
                 now = self.clock()
                 if self._endpoint.connections != self._connections:
                     self._connections = self._endpoint.connections
@@ -208,6 +208,17 @@ class SimDevice:
         finally:
             with self._progress:  # waiters see the thread gone and give up at once
                 self._progress.notify_all()
+
+    def _idle_wait(self) -> float:
+        """[s] how long the loop may wait for host bytes: until the next control tick or
+        the next reply chunk falls due (at most one tick, at least 0). Waking only then,
+        not every 2 ms, keeps the device thread from competing with the host's threads
+        (same process) for the CPU and the interpreter lock on a loaded machine."""
+        due = self._next_tick
+        if self._outbox:  # a muted device sends nothing before the silence ends
+            first = min(at for at, _ in self._outbox)
+            due = min(due, max(first, self.faults.mute_until))
+        return min(max(due - self.clock(), 0.0), self.tick_period)
 
     def _maybe_corrupt_input(self, data: bytes) -> bytes:
         if self.faults.corrupt_input_prob and self._rng.random() < self.faults.corrupt_input_prob:

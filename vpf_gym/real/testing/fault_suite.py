@@ -5,7 +5,10 @@ or a socket, a synthetic camera on the same simulated robot, and a
 :class:`~vpf_gym.real.robot_env.RealRobotEnv` driven by the PID baseline along a
 straight tape, injects one fault in the middle of the episode and checks that
 
-* the env never blocks a step longer than its own timeouts allow (``step_bound``),
+* the env never blocks a step longer than its own timeouts allow (``step_bound``): the
+  step's time less the time the operating system kept the stepping thread runnable
+  but off the CPU (its run-queue wait, ``/proc/thread-self/schedstat``; 0 where that
+  does not exist), which is the machine's load, not the env (both are reported),
 * nothing but a documented error is raised (none is expected here),
 * the fault shows up in ``info`` (counters or ``info["fault"]``),
 * after the host stops commanding (silence, unplug, a hung agent) the simulated motors
@@ -33,6 +36,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import time
 from dataclasses import dataclass, field
 from typing import Any
@@ -61,6 +65,18 @@ FAULTS = (
     "host_silent",
 )
 BACKENDS = ("bridge", "ev3")
+INJECTED = {  # what each fault does, for the summary table
+    "none": "—",
+    "garbage": "1–8 random bytes before 50 % of the replies, for 12 steps",
+    "crc": "one byte changed in 30 % of the replies and of the host's commands, for 12 steps",
+    "split": "each reply written in 1–3 byte pieces, 1 ms apart",
+    "merge": "a stale duplicate reply merged in front of each reply",
+    "silence": "the device ignores the host for 1 s",
+    "unplug": "the cable is pulled mid-episode (pty closed)",
+    "replug": "the socket is dropped and the host reconnects",
+    "camera": "the camera stops delivering",
+    "host_silent": "the agent hangs 1 s between two steps",
+}
 STANDSTILL_LIMIT = 0.5  # [s] motors must be at rest this long after the host went silent
 
 
@@ -74,7 +90,9 @@ class FaultResult:
     steps: int = 0
     injected: int = 0  # fault events injected (bytes/replies/frames/unplugs)
     injected_kinds: dict[str, int] = field(default_factory=dict)  # device events by kind
-    max_step_time: float = 0.0  # [s]
+    max_step_time: float = 0.0  # [s] wall time of the longest step
+    max_env_time: float = 0.0  # [s] the longest step less its run-queue wait (the check)
+    max_os_wait: float = 0.0  # [s] the longest run-queue wait of the thread in one step
     max_overrun: float = 0.0  # [s] largest info["overrun"]
     detected: int = 0  # corrupted replies the host noticed (counters in info / stats)
     step_bound: float = 0.0  # [s] the longest a step may take with these settings
@@ -89,10 +107,20 @@ class FaultResult:
 
     @property
     def survived(self) -> bool:
-        ok = not self.error and self.max_step_time <= self.step_bound and self.reported
+        ok = not self.error and self.max_env_time <= self.step_bound and self.reported
         if not math.isnan(self.standstill_latency):
             ok = ok and self.standstill_latency <= STANDSTILL_LIMIT
         return ok and self.rest_after_close <= STANDSTILL_LIMIT
+
+
+def run_queue_wait() -> float:
+    """[s] how long the calling thread has been runnable but not running, in total
+    (Linux: ``/proc/thread-self/schedstat``); 0.0 where the system does not say."""
+    try:
+        with open("/proc/thread-self/schedstat", encoding="ascii") as f:
+            return int(f.read().split()[1]) / 1e9
+    except (OSError, IndexError, ValueError):
+        return 0.0
 
 
 def _device(backend: str, drive: SimDrive, transport: str, faults: Faults, seed: int) -> SimDevice:
@@ -156,9 +184,12 @@ def run_fault(
                 result.fault_at = time.monotonic()
                 time.sleep(1.0)  # the agent hangs: nobody calls step()
             action, _ = agent.predict(obs)
-            t0 = time.monotonic()
+            t0, w0 = time.monotonic(), run_queue_wait()
             obs, _, terminated, truncated, info = env.step(action)
-            result.max_step_time = max(result.max_step_time, time.monotonic() - t0)
+            took, waited = time.monotonic() - t0, run_queue_wait() - w0
+            result.max_step_time = max(result.max_step_time, took)
+            result.max_env_time = max(result.max_env_time, took - waited)
+            result.max_os_wait = max(result.max_os_wait, waited)
             result.max_overrun = max(result.max_overrun, info["overrun"])
             result.steps += 1
             if k == at + 12 and fault in ("garbage", "crc", "split", "merge"):
@@ -274,9 +305,9 @@ def table(results: list[FaultResult]) -> str:
     """Markdown table of results."""
     lines = [
         "| fault | backend | transport | steps | injected | detected | max step [s] | "
-        "bound [s] | reported | stop [s] | standstill [s] | rest after close [s] | "
-        "ended by | survived |",
-        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+        "OS wait [s] | env step [s] | bound [s] | reported | stop [s] | standstill [s] | "
+        "rest after close [s] | ended by | survived |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for r in results:
 
@@ -286,7 +317,8 @@ def table(results: list[FaultResult]) -> str:
         lines.append(
             f"| {r.fault} | {r.backend} | {r.transport} | {r.steps} | {r.injected} | "
             f"{r.detected} | "
-            f"{r.max_step_time:.3f} | {r.step_bound:.3f} | {r.reported} | "
+            f"{r.max_step_time:.3f} | {r.max_os_wait:.3f} | {r.max_env_time:.3f} | "
+            f"{r.step_bound:.3f} | {r.reported} | "
             f"{f(r.stop_latency)} | {f(r.standstill_latency)} | {f(r.rest_after_close)} | "
             f"{r.truncated_by or '-'} | {'yes' if r.survived else 'NO ' + r.error} |"
         )
@@ -294,17 +326,30 @@ def table(results: list[FaultResult]) -> str:
 
 
 def summary(results: list[FaultResult]) -> str:
-    """Markdown table per fault kind: runs, fault events injected, detected, survived."""
+    """Markdown table per fault kind (what is injected, runs, fault events injected,
+    detected, the longest step, its OS wait and the env's part, survived), then one line
+    with the totals."""
     lines = [
-        "| fault | runs | events injected | detected by the host | runs survived |",
-        "|---|---|---|---|---|",
+        "| fault | what is injected | runs | events injected | detected by the host | "
+        "max step [s] | max OS wait [s] | max env step [s] | runs survived |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for fault in dict.fromkeys(r.fault for r in results):
         rs = [r for r in results if r.fault == fault]
         lines.append(
-            f"| {fault} | {len(rs)} | {sum(r.injected for r in rs)} | "
-            f"{sum(r.detected for r in rs)} | {sum(r.survived for r in rs)}/{len(rs)} |"
+            f"| {fault} | {INJECTED[fault]} | {len(rs)} | {sum(r.injected for r in rs)} | "
+            f"{sum(r.detected for r in rs)} | {max(r.max_step_time for r in rs):.3f} | "
+            f"{max(r.max_os_wait for r in rs):.3f} | {max(r.max_env_time for r in rs):.3f} | "
+            f"{sum(r.survived for r in rs)}/{len(rs)} |"
         )
+    raw = sum(r.max_step_time <= r.step_bound for r in results)
+    lines += [
+        "",
+        f"{sum(r.survived for r in results)}/{len(results)} runs survived; "
+        f"{raw}/{len(results)} had every step within its bound counting the OS's "
+        f"run-queue wait too; longest step {max(r.max_step_time for r in results):.3f} s, "
+        f"longest OS wait in a step {max(r.max_os_wait for r in results):.3f} s.",
+    ]
     return "\n".join(lines)
 
 
@@ -321,6 +366,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     args = parser.parse_args(argv)
     results = []
+    load0 = os.getloadavg() if hasattr(os, "getloadavg") else (math.nan,) * 3
     for seed in args.seeds:
         for backend in args.backends:
             for fault in args.faults:
@@ -329,6 +375,11 @@ def main(argv: list[str] | None = None) -> int:
     print(table(results))
     print()
     print(summary(results))
+    load1 = os.getloadavg() if hasattr(os, "getloadavg") else (math.nan,) * 3
+    print(
+        f"\nseeds {' '.join(map(str, args.seeds))}; load average (1 min) "
+        f"{load0[0]:.1f} at the start, {load1[0]:.1f} at the end, on {os.cpu_count()} cores"
+    )
     return 0 if all(r.survived for r in results) else 1
 
 
