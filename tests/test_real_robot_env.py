@@ -97,7 +97,10 @@ def test_nmpc_rollout_converges_and_reports(backend: str) -> None:
         for _ in range(30):
             action, _ = agent.predict(obs)
             obs, reward, terminated, truncated, info = env.step(action)
-            assert not (terminated or truncated)
+            assert not (terminated or truncated), {
+                k: info[k]
+                for k in ("fault", "overruns", "max_period", "link_timeouts", "frame_timeouts")
+            }
             assert np.isfinite(reward)
         assert abs(info["Z"]) < 0.6 * abs(z0)  # ~0.42 z0 after 3 s in both set-ups
         assert info["v"] == pytest.approx(env.task.speed, rel=0.15)
@@ -107,7 +110,7 @@ def test_nmpc_rollout_converges_and_reports(backend: str) -> None:
         # no corrupted frame, and every answered request came back within the timeout.
         assert info["fault"] == "" and info["crc_errors"] == 0
         assert 0.0 < info["rtt"] < env.link.reply_timeout and info["frame_age"] >= 0.0
-        assert dev.drive.snapshot().ref1 != 0.0
+        assert dev.wait_until(lambda: dev.drive.snapshot().ref1 != 0.0)
     assert dev.drive.snapshot().ref1 == 0.0  # close() sent STOP
 
 
@@ -161,14 +164,16 @@ def _sigint_and_atexit_send_stop() -> None:
     with rig(handle_sigint=True, link_options=options) as (env, dev, _):
         env.reset()
         env.step(np.array([0.0], np.float32))
-        assert dev.drive.snapshot().ref1 != 0.0
+        # the I/O thread has sent the command (synchronised on the device, not on time)
+        assert dev.wait_until(lambda: dev.drive.snapshot().ref1 != 0.0)
         acks = env.link.stats.stop_acks
         with pytest.raises(KeyboardInterrupt):
             signal.raise_signal(signal.SIGINT)  # the handler has run when this returns
         assert env.link.stats.stop_acks == acks + 1
         assert dev.drive.snapshot().ref1 == 0.0
         env.step(np.array([0.0], np.float32))
-        assert dev.drive.snapshot().ref1 != 0.0
+        # the I/O thread has sent the command (synchronised on the device, not on time)
+        assert dev.wait_until(lambda: dev.drive.snapshot().ref1 != 0.0)
         env._guard._at_exit()  # what the interpreter runs at exit
         assert env.link.stats.stop_acks == acks + 2
         assert dev.drive.snapshot().ref1 == 0.0
@@ -192,7 +197,8 @@ def test_sigterm_and_sighup_send_stop_then_chain(signum: int) -> None:
         with rig("ev3", handle_sigint=True, link_options=options) as (env, dev, _):
             env.reset()
             env.step(np.array([0.0], np.float32))
-            assert dev.drive.snapshot().ref1 != 0.0
+            # the I/O thread has sent the command (synchronised on the device)
+            assert dev.wait_until(lambda: dev.drive.snapshot().ref1 != 0.0)
             acks = env.link.stats.stop_acks
             signal.raise_signal(signum)  # the handlers have run when this returns
             assert env.link.stats.stop_acks == acks + 1  # acknowledged by the brick

@@ -5,7 +5,6 @@ stalled agent, persistent overruns, fresh odometry, pty writes."""
 from __future__ import annotations
 
 import os
-import statistics
 import threading
 import time
 import tty
@@ -249,16 +248,21 @@ def test_persistent_overruns_stop_the_run() -> None:
 def test_the_odometry_is_read_at_the_end_of_the_step(backend: str) -> None:
     # ros_control's read -> update -> write: the wheels are read after the step's
     # deadline and the frame, not at its start (then they were one period, 0.1 s, old)
+    # Checked by order, not by time (a loaded machine may starve any read): a fresh
+    # read is an exchange begun after the step's frame was taken, so the wheels were
+    # measured after the frame (to the bridge clock's 1 ms). Reads that got no answer
+    # in time are counted by the I/O thread (stale_reads) and are not fresh.
     with rig(backend) as (env, dev):
         env.reset()
-        ages = []
+        io = env.backend.io
+        fresh = []
         for _ in range(12):
+            stale = io.stale_reads
             _, _, _, _, info = env.step(FORWARD)
-            ages.append(info["odometry_age"])
-        tick = dev.tick_period
-        assert statistics.median(ages) <= tick, ages
-        # most are far younger than a period (a loaded machine may starve a few reads)
-        assert sum(age < 0.5 * env.task.dt for age in ages) >= 0.75 * len(ages), ages
+            if io.stale_reads == stale:
+                fresh.append((info["odometry_age"], info["frame_age"]))
+        assert fresh, "no fresh wheel read in 12 steps"
+        assert all(odo <= frame + 0.002 for odo, frame in fresh), fresh
 
 
 def test_the_recording_has_the_health_columns(tmp_path) -> None:

@@ -37,7 +37,9 @@ class LinkWorker:
     to the link's ``lease``. Counters: ``exchanges`` (requests the thread made),
     ``command_expiries`` (commands not renewed within ``command_lease``, stopped),
     ``max_refresh_gap`` [s] (the longest time between two exchanges while a command was
-    valid: what a stalled agent would otherwise have cost the lease).
+    valid: what a stalled agent would otherwise have cost the lease), ``stale_reads``
+    (:meth:`fresh_state` calls that got no fresh measurement: timed out, or the
+    exchange failed).
     """
 
     def __init__(
@@ -60,6 +62,7 @@ class LinkWorker:
         self.exchanges = 0
         self.command_expiries = 0
         self.max_refresh_gap = 0.0
+        self.stale_reads = 0
         self._cond = threading.Condition(threading.RLock())  # RLock: signal handlers stop too
         self._command: tuple[float, float] | None = None
         self._command_t = -math.inf  # [s] when the agent gave the current command
@@ -104,8 +107,11 @@ class LinkWorker:
             while self._reads_done < mine:
                 remaining = deadline - time.monotonic()
                 if remaining <= 0.0 or not self._thread.is_alive():
+                    self.stale_reads += 1
                     return None
                 self._cond.wait(remaining)
+            if self._answer is None:
+                self.stale_reads += 1
             return self._answer
 
     def latest_state(self) -> WheelState | None:
