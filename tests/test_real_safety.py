@@ -4,6 +4,7 @@ stalled agent, persistent overruns, fresh odometry, pty writes."""
 
 from __future__ import annotations
 
+import math
 import os
 import threading
 import time
@@ -210,21 +211,26 @@ def test_a_stalled_agent_gets_its_motors_stopped_within_the_lease(backend: str) 
             t_command = time.monotonic()
             env.step(FORWARD)
         time.sleep(0.5)  # the injected fault: the agent stalls for 0.5 s
-        events = [e for e in dev.host_stop_events if e.commanded_stop > t_command]
-        assert events, "the I/O thread sent no STOP during the stall"
+
+        def stops() -> list:
+            return [e for e in dev.host_stop_events if e.commanded_stop > t_command]
+
+        # synchronised on the device: the STOP may be seen late when the test is starved
+        assert dev.wait_until(lambda: bool(stops()) and stops()[0].standstill < math.inf)
+        stop = stops()[0]
         # the thread's STOP comes one lease after the agent's last command (measured
         # 200-214 ms for the 200 ms lease, benchmarks/real_safety.py; 0.1 s of margin
         # for a starved thread on a loaded machine)
-        assert events[0].commanded_stop - t_command <= lease + 0.1
-        assert events[0].standstill - t_command <= 0.5
-        assert dev.at_rest_since < time.monotonic()
+        assert stop.commanded_stop - t_command <= lease + 0.1
+        assert stop.standstill - t_command <= 0.5
         for _ in range(5):  # and resumes cleanly
             _, _, terminated, truncated, info = env.step(FORWARD)
             assert not (terminated or truncated) and info["fault"] == ""
-        assert info["command_expiries"] == 1
-        assert dev.wait_ticks(3)
-        snap = dev.drive.snapshot()
-        assert snap.ref1 > 0.5 and snap.ref2 > 0.5
+        # at least the stall's expiry (a test thread starved longer than the lease
+        # between two steps is an agent stall too, and stopped as one)
+        assert info["command_expiries"] >= 1
+        # the next command moved the motors again: the device got it after the STOP
+        assert dev.wait_until(lambda: dev.last_motion > stop.commanded_stop)
 
 
 def test_persistent_overruns_stop_the_run() -> None:

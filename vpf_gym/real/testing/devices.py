@@ -128,6 +128,11 @@ class SimDevice:
         """What the host passes to ``serial.serial_for_url``."""
         return self._endpoint.url
 
+    @property
+    def last_motion(self) -> float:
+        """[s] the device time of the last motion command from the host (-inf: none)."""
+        return self._last_motion
+
     # ------------------------------------------------------------ lifecycle
     def unplug(self, replug: bool = False) -> None:
         """Pull the cable: the transport closes; a pty path disappears for good.
