@@ -102,7 +102,7 @@ class FaultResult:
     standstill_latency: float = math.nan  # [s] host silent -> wheels at rest
     rest_after_close: float = math.nan  # [s] env.close() returned -> wheels at rest
     truncated_by: str = ""
-    fault_at: float = -math.inf  # [s] monotonic time the fault began (host_silent)
+    fault_at: float = -math.inf  # [s] monotonic time the fault was injected
     info_tail: dict[str, float] = field(default_factory=dict)
 
     @property
@@ -179,9 +179,9 @@ def run_fault(
         at = steps // 3
         for k in range(steps):
             if k == at:
+                result.fault_at = time.monotonic()
                 _inject(fault, device, source, faults, result)
             if k == at and fault == "host_silent":
-                result.fault_at = time.monotonic()
                 time.sleep(1.0)  # the agent hangs: nobody calls step()
             action, _ = agent.predict(obs)
             t0, w0 = time.monotonic(), run_queue_wait()
@@ -232,9 +232,11 @@ def run_fault(
     )
     # the first stop after the fault: the device's lease, or the host's I/O thread (which
     # stops the motors itself when the agent gives no new command within the lease)
+    # (only stops after the injection: a loaded machine may starve the I/O thread past
+    # a lease earlier in the episode, and that stop's standstill is never recorded when
+    # the next command comes first)
     events = sorted(device.stop_events + device.host_stop_events, key=lambda e: e.commanded_stop)
-    if fault == "host_silent":
-        events = [e for e in events if e.commanded_stop >= result.fault_at]
+    events = [e for e in events if e.commanded_stop >= result.fault_at]
     if fault in ("silence", "unplug", "host_silent") and events:
         ev = events[0]
         # host_silent: from the agent's stall (its last command), not the I/O thread's
