@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import signal
 import sys
 import time
@@ -96,7 +97,10 @@ def test_nmpc_rollout_converges_and_reports(backend: str) -> None:
         for _ in range(30):
             action, _ = agent.predict(obs)
             obs, reward, terminated, truncated, info = env.step(action)
-            assert not (terminated or truncated)
+            assert not (terminated or truncated), {
+                k: info[k]
+                for k in ("fault", "overruns", "max_period", "link_timeouts", "frame_timeouts")
+            }
             assert np.isfinite(reward)
         assert abs(info["Z"]) < 0.6 * abs(z0)  # ~0.42 z0 after 3 s in both set-ups
         assert info["v"] == pytest.approx(env.task.speed, rel=0.15)
@@ -106,7 +110,7 @@ def test_nmpc_rollout_converges_and_reports(backend: str) -> None:
         # no corrupted frame, and every answered request came back within the timeout.
         assert info["fault"] == "" and info["crc_errors"] == 0
         assert 0.0 < info["rtt"] < env.link.reply_timeout and info["frame_age"] >= 0.0
-        assert dev.drive.snapshot().ref1 != 0.0
+        assert dev.wait_until(lambda: dev.drive.snapshot().ref1 != 0.0)
     assert dev.drive.snapshot().ref1 == 0.0  # close() sent STOP
 
 
@@ -120,7 +124,26 @@ def test_path_lost_terminates_and_stops() -> None:
                 break
         assert terminated and not truncated and k < 30
         assert info["lost_count"] == 2 and info["reward_terms"]["path_lost"] < 0
-        assert dev.drive.snapshot().ref1 == 0.0
+        # the I/O thread sends the STOP at once; the step does not wait for its reply
+        assert dev.wait_until(lambda: dev.drive.snapshot().ref1 == 0.0, timeout=2.0)
+        assert env.backend.io.stop()  # reset() / close() confirm it: acknowledged
+
+
+def test_a_link_silent_from_the_start_is_a_fault_only_after_link_timeout() -> None:
+    # no wheel state at all since the reset (a slow first reply on a loaded machine):
+    # that is not yet a dead link; the episode is cut after link_timeout, not at step 1
+    with rig(link_timeout=0.6) as (env, dev, _):
+        dev.faults.mute_until = math.inf  # the device ignores the host from now on
+        env.reset()
+        start = time.monotonic()
+        for k in range(40):
+            _, _, terminated, truncated, info = env.step(np.array([0.0], np.float32))
+            if terminated or truncated:
+                break
+        elapsed = time.monotonic() - start
+        assert truncated and info["fault"] == "link", info["fault"]
+        assert k >= 2 and elapsed >= 0.5, (k, elapsed)  # link_timeout, from the reset
+        dev.faults.mute_until = -math.inf
 
 
 def test_sigint_and_atexit_send_stop() -> None:
@@ -141,14 +164,16 @@ def _sigint_and_atexit_send_stop() -> None:
     with rig(handle_sigint=True, link_options=options) as (env, dev, _):
         env.reset()
         env.step(np.array([0.0], np.float32))
-        assert dev.drive.snapshot().ref1 != 0.0
+        # the I/O thread has sent the command (synchronised on the device, not on time)
+        assert dev.wait_until(lambda: dev.drive.snapshot().ref1 != 0.0)
         acks = env.link.stats.stop_acks
         with pytest.raises(KeyboardInterrupt):
             signal.raise_signal(signal.SIGINT)  # the handler has run when this returns
         assert env.link.stats.stop_acks == acks + 1
         assert dev.drive.snapshot().ref1 == 0.0
         env.step(np.array([0.0], np.float32))
-        assert dev.drive.snapshot().ref1 != 0.0
+        # the I/O thread has sent the command (synchronised on the device, not on time)
+        assert dev.wait_until(lambda: dev.drive.snapshot().ref1 != 0.0)
         env._guard._at_exit()  # what the interpreter runs at exit
         assert env.link.stats.stop_acks == acks + 2
         assert dev.drive.snapshot().ref1 == 0.0
@@ -172,7 +197,8 @@ def test_sigterm_and_sighup_send_stop_then_chain(signum: int) -> None:
         with rig("ev3", handle_sigint=True, link_options=options) as (env, dev, _):
             env.reset()
             env.step(np.array([0.0], np.float32))
-            assert dev.drive.snapshot().ref1 != 0.0
+            # the I/O thread has sent the command (synchronised on the device)
+            assert dev.wait_until(lambda: dev.drive.snapshot().ref1 != 0.0)
             acks = env.link.stats.stop_acks
             signal.raise_signal(signum)  # the handlers have run when this returns
             assert env.link.stats.stop_acks == acks + 1  # acknowledged by the brick
