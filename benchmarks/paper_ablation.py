@@ -61,10 +61,10 @@ def variants(base: PaperSetup, fit: dict[str, Any]) -> list[tuple[str, PaperSetu
                 base.replace(platform=platform),
             )
         )
-        # The longest fixed delay that still drops no frame: does latency alone
-        # degrade the errors at speed?
+        # A fixed delay just under Ts on top of the solver's time: does latency
+        # degrade the errors at speed? (frames drop where the sum exceeds Ts)
         late = {**base.platform, "per_frame": 0.19}
-        out.append(("every frame 0.19 s late (no frame dropped)", base.replace(platform=late)))
+        out.append(("every frame 0.19 s late", base.replace(platform=late)))
     out += [
         ("NC/SC fall back to shifted plan / terminal law", base.replace(on_failure="fallback")),
         ("no view window (whole image)", base.replace(view_window=None)),
