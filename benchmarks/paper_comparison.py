@@ -21,6 +21,7 @@ import os
 from typing import Any
 
 import numpy as np
+from fit_paper import identification  # benchmarks/fit_paper.py, beside this script
 
 from vpf_gym.experiments.paper import (
     PAPER_LOSS,
@@ -125,6 +126,10 @@ def main() -> None:
     pattern, pattern_ok = pattern_section(rows)
     magnitude, magnitude_ok = magnitude_section(rows)
     best = fit["best"]["values"]
+
+    def label(name: str) -> str:
+        return identification(fit, name, fit["min_gain"])
+
     text = [
         "# Simulation against the paper: where it agrees, where it does not, and why",
         "",
@@ -146,26 +151,32 @@ def main() -> None:
         "calibrated considering the following limiting values to state errors (limits of "
         "camera's field of view): Z = +-0.1 m; Theta_r = +-0.8 rad\" (section 4) |",
         f"| path | 5.5 m, shape of `vpf_gym.paths`, curvature scale {best['curvature_scale']} "
-        '(fitted) | "550 samples" at 0.05 m/s and Ts = 0.2 s (Table 1); "variable '
+        f"({label('curvature_scale')}), laid by hand anew per seed | "
+        '"550 samples" at 0.05 m/s and Ts = 0.2 s (Table 1); "variable '
         'curvature" (section 4); NC satisfied its constraints at 0.05 m/s (section 4.1), '
-        "so abs(c) <= sin(0.3)/H |",
+        "so abs(c) <= sin(0.3)/H; the tape laid by hand: set by hand (docs/paper.md) |",
         f"| encoders | 1 degree tacho counts, speed over {best['speed_window']} inner-loop "
-        "ticks (window fitted) | v_TV of 0.8-1.3 m/s at a constant commanded v (Tables 1-4): "
-        "measured, noisy signals; the EV3's tacho resolution is 1 degree |",
-        f"| vision noise | pixel noise std {best['image_noise']} grey levels (fitted) | "
+        f"ticks ({label('speed_window')}) | v_TV of 0.8-1.3 m/s at a constant commanded v "
+        "(Tables 1-4): measured, noisy signals; the EV3's tacho resolution is 1 degree |",
+        f"| vision noise | pixel noise std {best['image_noise']} grey levels "
+        f"({label('image_noise')}) on top of the webcam's | "
         '"peaks in processing time that are related to the low accuracy of curvature data '
         'processed on line" (section 4.1) |',
         f"| computer | `paper_pc`: {best['per_iteration'] * 1e3:g} ms per SQP iteration "
-        '(fitted), a failed solve runs to the iteration limit | "not allowing the '
-        'calculation of control actions by only Ts, not capturing new reference images" '
-        "(section 4.4), Figs 11-12 |",
+        f'({label("per_iteration")}), a failed solve runs to the iteration limit | "not '
+        "allowing the calculation of control actions by only Ts, not capturing new reference "
+        'images" (section 4.4), Figs 11-12 |',
+        "| webcam and runs | exposure, lag, rolling shutter, noise, lens, mount, mast; per "
+        "seed the mount, the lighting, the tape and the floor (set by hand, docs/paper.md) "
+        '| a "Microsoft LifeCam HD-3000" on a "Lego Mindstorms EV3" (section 4); "a '
+        'perturbation on robot structure tends to be amplified in the images" (section 5) |',
         '| NC/SC when infeasible | input held at the bound of U | "the feasibility will be '
         'lost holding the control actions to the limits specified in U causing instability" '
         "(section 3.2) |",
         "",
-        "The four unknowns were fitted to Table 1 (0.05 m/s) only; the 0.1 and 0.2 m/s "
-        "results below are predictions. The fit, its objective and how flat it is along "
-        "each unknown: `benchmarks/results/fit.md`.",
+        "The four unknowns were fitted to Table 1 (0.05 m/s) only, and each is labelled by "
+        "how Table 1 pins it; the 0.1 and 0.2 m/s results below are predictions. The fit, "
+        "its objective and how flat it is along each unknown: `benchmarks/results/fit.md`.",
         "",
         f"## The pattern: {sum(pattern_ok)} of {len(pattern_ok)} outcomes agree",
         "",
@@ -189,7 +200,7 @@ def main() -> None:
     ]
     if ablation:
         text += ablation_section(ablation)
-        text += why_section(rows, ablation)
+        text += why_section(rows, ablation, fit)
     text += [
         "## Slips of the paper",
         "",
@@ -213,7 +224,9 @@ def _variant(ablation: dict[str, Any], label: str, speed: float, agent: str) -> 
     raise KeyError(f"no ablation variant {label!r} at {speed} m/s")
 
 
-def why_section(rows: list[dict[str, Any]], ablation: dict[str, Any]) -> list[str]:
+def why_section(
+    rows: list[dict[str, Any]], ablation: dict[str, Any], fit: dict[str, Any]
+) -> list[str]:
     """The remaining disagreements, each with the numbers of the experiment behind it.
 
     Each item's claim is chosen from the numbers (an item whose outcome agrees with the
@@ -262,8 +275,9 @@ def why_section(rows: list[dict[str, Any]], ablation: dict[str, Any]) -> list[st
             f"**SC {verb} at 0.2 m/s, on the slowest computer Table 1 admits** "
             f"(here it completes {format_rate(sc2)}). Table 1 cannot tell the cost of one "
             "solver iteration apart between 1 ms and "
-            f"{slow_label.split('(')[1].split(' ms')[0]} ms (fit.md); the fit keeps the "
-            f"cheapest. On the slowest, SC at 0.2 m/s drops "
+            f"{slow_label.split('(')[1].split(' ms')[0]} ms (fit.md); the fit keeps "
+            f"{fit['best']['values']['per_iteration'] * 1e3:g} ms. On the slowest, SC at "
+            "0.2 m/s drops "
             f"{slow_sc2['frames_dropped_median']:.0f} frames per run and completes "
             f"{format_rate(slow_sc2)}{lost}; at 0.05 m/s it then completes "
             f"{format_rate(slow_sc05)}."
