@@ -12,7 +12,7 @@ a policy the observation type in its JSON sidecar), on the ``paper`` path at 0.1
 seeds they never saw). Per agent: the paper run's Z_IAE and omega_TV, and over the
 random paths the completion rate with its Wilson 95 % interval and the mean Z_IAE of
 the completed ones. The policy is one shipped with the package (``ppo:features_best``,
-``ppo:features_smooth``, ``ppo:gray_best``) or a path to a trained ``.zip``. With
+``ppo:features_smooth``, ``ppo:gray``) or a path to a trained ``.zip``. With
 ``--random-paths 10`` the rows are the leaderboard's.
 """
 
