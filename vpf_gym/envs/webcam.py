@@ -91,7 +91,11 @@ class Webcam:
         mast angles then), on the lens' canvas."""
         pitch, roll, height = self.mount
         mast = self.mast[:, 0]
-        if age > 0 and self.mast.any():  # the mast's free motion, backwards in time
+        # The mast's free motion about zero, backwards in time. A simplification: the
+        # motion is about the leaning rest, so the angle then is off by up to the lean
+        # (mast_lean x the period's acceleration: about 1 mrad in the paper's turns,
+        # more in the first period's start-up).
+        if age > 0 and self.mast.any():
             back = _oscillator_transition(self._wn, self.config.mast_damping, -age)
             mast = self.mast @ back[0]
         return mounted_homography(
