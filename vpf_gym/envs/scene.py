@@ -64,14 +64,15 @@ class Scene:
 
     @property
     def floor_varies(self) -> bool:
-        """Whether resets draw new floors (random paths, tape width or texture)."""
+        """Whether resets draw new floors (random paths, tape width, texture or laying)."""
+        return self.random_path or self._randomized_floor
+
+    @property
+    def _randomized_floor(self) -> bool:
+        """Whether every reset draws the floor anew whatever the path (tape width,
+        texture, the tape laid by hand)."""
         rnd = self.randomization
-        return (
-            self.random_path
-            or rnd.floor_texture > 0
-            or rnd.line_width > 0
-            or rnd.tape_deviation > 0
-        )
+        return rnd.floor_texture > 0 or rnd.line_width > 0 or rnd.tape_deviation > 0
 
     def reset(self, seeded: bool, options: dict[str, Any] | None) -> tuple[float, float, float]:
         """A new episode's path and floor as the task asks; returns the start (s [m],
@@ -92,13 +93,12 @@ class Scene:
         # drawn now, so the random stream does not depend on whether images are used.
         kept = self.recipe is not None and self.path_steps_used < self.task.path_steps
         new_path = self.random_path and (seeded or not kept)
-        varies = new_path or rnd.floor_texture > 0 or rnd.line_width > 0
+        varies = new_path or self._randomized_floor
         if new_path:
             self.design = self.path = make_path("random", rng, self.task.path_options)
             self.path_steps_used = 0
         if rnd.tape_deviation > 0:  # the tape laid anew along the design
             self.path = laid_by_hand(self.design, rng, rnd.tape_deviation)
-            varies = True
         if self.recipe is None or varies:
             self.new_floor_recipe(rng if varies else None)
         z0 = start["start_offset"] + rng.uniform(-rnd.start_offset, rnd.start_offset)
