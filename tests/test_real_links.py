@@ -312,3 +312,30 @@ def test_ev3_link_does_not_promise_usb_serial() -> None:
     for doc in (links.__doc__, EV3DirectLink.__doc__):
         assert doc is not None and "USB serial" not in doc
     assert "HID" in (EV3DirectLink.__doc__ or "")
+
+
+def test_odometry_intervals_are_on_the_device_clock() -> None:
+    from vpf_gym.real import bridge_protocol as bp
+    from vpf_gym.real.backend import odometry_interval
+
+    # The bridge maps its firmware clock to the host's by the smallest host - device
+    # offset seen so far. A first reply that waited 60 ms for the loaded host, then a
+    # prompt one, move that offset by 58 ms between two states 200 ms apart on the
+    # firmware: intervals taken on the mapped time were 29 % short, so the odometry's
+    # speed 40 % high (v = 0.122 m/s at a commanded 0.1 was seen under load).
+    with SimBridgeFirmware() as dev, BridgeLink(dev.url) as link:
+        states = []
+        for device_ms, delay in ((10_000, 0.060), (10_200, 0.002)):
+            link._received = 100.0 + device_ms / 1000.0 + delay
+            states.append(link._to_state(bp.State(seq=0, time_ms=device_ms)))
+        first, second = states
+        assert second.t - first.t == pytest.approx(0.2 - 0.058)  # the mapping moved
+        assert (first.device_t, second.device_t) == (10.0, 10.2)
+        assert odometry_interval(first, second, 0.2) == pytest.approx(0.2, abs=1e-9)
+        assert odometry_interval(None, second, 0.2) == 0.2  # the first state of an episode
+        assert odometry_interval(second, second, 0.2) == 0.2  # no newer state
+    # links without a device clock (EV3, sim) keep the host's time
+    from vpf_gym.real.links import WheelState
+
+    a, b = (WheelState(t, 0.0, 0.0, 0.0, 0.0, 0.0) for t in (5.0, 5.25))
+    assert odometry_interval(a, b, 0.2) == 0.25

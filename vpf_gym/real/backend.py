@@ -63,6 +63,23 @@ EXTRA_INFO: dict[str, Any] = {
 }
 
 
+def odometry_interval(previous: WheelState | None, state: WheelState, default: float) -> float:
+    """The time [s] between two wheel states, over which their angles changed.
+
+    On the device's own clock where both have it (``device_t``): the host's mapping of
+    that clock (``t``) shifts whenever its offset estimate does, by tens of ms under
+    load, which would bias the odometry's speeds by as much. Else on ``t``; ``default``
+    for the first state or one not newer than ``previous``.
+    """
+    if previous is None:
+        return default
+    device = state.device_t - previous.device_t
+    if device > 0.0:  # NaN (no device clock) compares False
+        return device
+    host = state.t - previous.t
+    return host if host > 0.0 else default
+
+
 class RobotBackend:
     """One robot over ``link`` seen by ``source`` through the ``camera`` model.
 
@@ -110,7 +127,7 @@ class RobotBackend:
         self._started = self._last_fresh  # [s] when the episode's steps began
         self._frame_timeouts = 0
         self._angles = np.zeros((2, 1))  # [rad] at the last measurement
-        self._stamp = math.nan  # [s] the link's time of the last wheel state used
+        self._state_used: WheelState | None = None  # the last wheel state measured from
         self._state: WheelState | None = None  # read at the end of the last step
         self._last_command = math.nan  # [s] when the previous step's command went out
         self._steps = 0  # steps (commands sent) since the reset
@@ -185,9 +202,8 @@ class RobotBackend:
         elapsed = self.task.dt
         speeds = np.zeros((2, 1))
         if state is not None:
-            if math.isfinite(self._stamp) and state.t > self._stamp:
-                elapsed = state.t - self._stamp
-            self._stamp = state.t
+            elapsed = odometry_interval(self._state_used, state, elapsed)
+            self._state_used = state
             self._angles = np.array([[state.tacho1], [state.tacho2]])
             speeds = np.array([[state.speed1], [state.speed2]])
         pose = np.full((1, 3), np.nan)

@@ -33,6 +33,10 @@ class WheelState:
     rtt: float  # [s] request -> reply round-trip time
     flags: int = 0  # backend flags (bridge: bridge_protocol.FLAG_*)
     received: float = math.nan  # [s] host monotonic time when the reply arrived
+    # [s] the device's own clock at the measurement (bridge: time_ms / 1000); NaN where
+    # it has none. Intervals between two states are exact on it, whatever the host's
+    # mapping of it (``t``) did in between.
+    device_t: float = math.nan
 
 
 @dataclass

@@ -243,6 +243,7 @@ class BridgeLink(SerialLink):
             self.stats.last_rtt,
             m.flags,
             self._received,
+            device_s,
         )
 
     def send_wheel_refs(self, w1: float, w2: float) -> WheelState | None:
