@@ -1,8 +1,11 @@
-"""Fit the paper experiment's unknown inputs to the paper's Table 1 (v = 0.05 m/s) only.
+"""Fit the paper experiment's unknown inputs to Tables 1 and 2 (v = 0.05 and 0.1 m/s).
 
 The paper does not publish four inputs its results depend on. Each gets a grid of
-values the paper's evidence allows, and this script picks them against Table 1 alone,
-so that the 0.1 and 0.2 m/s results (Tables 2-4) are predictions:
+values the paper's evidence allows, and this script picks them against Tables 1 and 2
+(Table 4's first two rows are Table 1's FC row and a repeat of Table 2's SC row)
+and
+the paper's observations at those speeds, so that the 0.2 m/s results (Table 3 and
+Table 4's last row) are predictions:
 
 * ``curvature_scale`` of the ``paper`` path's shape (vpf_gym.paths): its peak |c| must
   stay below sin(0.3)/H = 1.18 1/m, since NC satisfied its constraints at 0.05 m/s
@@ -19,18 +22,28 @@ so that the 0.1 and 0.2 m/s results (Tables 2-4) are predictions:
   solver's iteration limit (NMPCConfig.max_iter), nothing else is charged.
 
 Objective (smaller is better), from NC, SC and FC with the paper's stage cost at
-0.05 m/s over ``--seeds`` seeds:
+0.05 and 0.1 m/s over ``--seeds`` seeds:
 
-    J = mean over the 3 agents x 4 metrics of log(median_sim / paper)^2
-        + 10 * sum over the agents of max(0, 0.9 - completion_rate)^2
+    J = mean over the 2 speeds x 3 agents x 4 metrics of log(median_sim / paper)^2
+        + 10 * sum over speeds and agents of max(0, 0.9 - completion_rate)^2
+        + 10 * (the observations' shortfalls, squared)
 
-(the paper completed the path with all three; the metrics are Z_IAE, theta_IAE, v_TV,
-omega_TV). Search: coordinate descent over the grids from the first grid value of
+(the paper completed the path with all three at both speeds; the metrics are Z_IAE,
+theta_IAE, v_TV, omega_TV). The observations, each a shortfall in [0, 1]:
+
+* 0.05 m/s, NC "in despite of the constraints have been satisfied, the states reached
+  values close to the platform's limits" (section 4.1): NC's median limit use (the
+  run's largest abs(Z) / 0.05 m or abs(theta_r) / 0.3 rad) in [0.8, 1];
+* 0.1 m/s, "the state error constraints were violated in some moments for the Nominal
+  and Stable Cases. The same can not be said for the Feasible Case" (section 4.4): NC
+  and SC each with a violating sample in at least half the runs, FC in none.
+
+Search: coordinate descent over the grids from the first grid value of
 each unknown (the simplest input: the least noise, the cheapest computer), one unknown
 at a time in the order above, ``--rounds`` rounds (until nothing moves). Along each
 unknown, with the others held, every grid value is tried and the *first* (simplest)
-value whose J is within ``--min-gain`` of the smallest is kept: where Table 1 cannot
-tell values apart, the simplest one is chosen (that is reported, not hidden).
+value whose J is within ``--min-gain`` of the smallest is kept: where Tables 1 and 2
+cannot tell values apart, the simplest one is chosen (that is reported, not hidden).
 
 Writes benchmarks/results/fit.md and fit.json (every candidate and its J) and the
 fitted values to vpf_gym/paper_fit.json, which vpf_gym.experiments.paper_setup.PaperSetup.fitted()
@@ -68,7 +81,7 @@ GRIDS: dict[str, list[Any]] = {
     "per_iteration": [0.001, 0.002, 0.005, 0.01, 0.02, 0.05],
 }
 METRICS = ("Z_IAE", "theta_IAE", "v_TV", "omega_TV")
-SPEED = 0.05  # [m/s] Table 1
+FIT_SPEEDS = (0.05, 0.1)  # [m/s] Tables 1 and 2
 FIT_FILE = os.path.join(os.path.dirname(__file__), "..", "vpf_gym", "paper_fit.json")
 
 
@@ -96,17 +109,38 @@ def make_setup(values: dict[str, Any]) -> PaperSetup:
 
 
 def objective(summary: list[dict[str, Any]]) -> tuple[float, dict[str, float]]:
-    """J and its terms (the log ratio of each agent's metric, the completion shortfall)."""
+    """J and its terms: the log ratio of each speed's and agent's metric, the completion
+    shortfalls and the observations' shortfalls (the module docstring)."""
     terms: dict[str, float] = {}
     penalty = 0.0
     for row in summary:
-        paper = dict(zip(METRICS, PAPER_TABLES[SPEED][row["agent"]], strict=True))
+        paper = dict(zip(METRICS, PAPER_TABLES[row["speed"]][row["agent"]], strict=True))
         for k in METRICS:
             med = row[f"{k}_median"]
-            terms[f"{row['agent']}_{k}"] = math.log(med / paper[k]) if med > 0 else math.inf
+            name = f"{row['speed']:g}_{row['agent']}_{k}"
+            terms[name] = math.log(med / paper[k]) if med > 0 else math.inf
         penalty += max(0.0, 0.9 - row["completion_rate"]) ** 2
+    observed = observations(summary)
     j = sum(t * t for t in terms.values()) / len(terms) + 10.0 * penalty
-    return j, terms
+    j += 10.0 * sum(v * v for v in observed.values())
+    return j, {**terms, **{f"shortfall {k}": v for k, v in observed.items()}}
+
+
+def observations(summary: list[dict[str, Any]]) -> dict[str, float]:
+    """The shortfall in [0, 1] of each of the paper's observations at 0.05 and 0.1 m/s."""
+    row = {(r["speed"], r["agent"]): r for r in summary}
+    use = row[0.05, "NC"]["limit_use_median"]
+
+    def share(agent: str) -> float:
+        r = row[0.1, agent]
+        return r["violating_runs"] / len(r["seeds"])
+
+    return {
+        "NC near its limits at 0.05 m/s": max(0.0, 0.8 - use) / 0.8 + max(0.0, use - 1.0),
+        "NC violating at 0.1 m/s": max(0.0, 0.5 - share("NC")) / 0.5,
+        "SC violating at 0.1 m/s": max(0.0, 0.5 - share("SC")) / 0.5,
+        "FC not violating at 0.1 m/s": share("FC"),
+    }
 
 
 def main() -> None:
@@ -126,7 +160,7 @@ def main() -> None:
         key = tuple(values[k] for k in GRIDS)
         if key not in cache:
             setup = make_setup(values)
-            cells = [(a, SPEED, "zero", s, setup) for a in VARIANTS for s in seeds]
+            cells = [(a, v, "zero", s, setup) for v in FIT_SPEEDS for a in VARIANTS for s in seeds]
             runs = run_cells(paper_cell, cells, args.workers, desc=f"fit {key}")
             summary = summarise(runs)
             j, terms = objective(summary)
@@ -134,8 +168,14 @@ def main() -> None:
                 "values": dict(values),
                 "J": j,
                 "terms": terms,
-                "completion": {r["agent"]: r["completion_rate"] for r in summary},
-                "medians": {r["agent"]: {k: r[f"{k}_median"] for k in METRICS} for r in summary},
+                "completion": {
+                    f"{r['speed']:g} {r['agent']}": r["completion_rate"] for r in summary
+                },
+                "medians": {
+                    f"{r['speed']:g} {r['agent']}": {k: r[f"{k}_median"] for k in METRICS}
+                    for r in summary
+                },
+                "observations": observations(summary),
             }
             print(f"J = {j:.4f} at {values}", flush=True)
         return cache[key]
@@ -171,7 +211,7 @@ def main() -> None:
     if not args.dry_run:
         fitted = {
             "comment": "Written by benchmarks/fit_paper.py (the values fitted to the paper's "
-            "Table 1); do not edit by hand.",
+            "Tables 1 and 2); do not edit by hand.",
             "path": {"curvature_scale": current["curvature_scale"]},
             "vision": {"image_noise": current["image_noise"]},
             "robot": {"speed_window": current["speed_window"]},
@@ -203,7 +243,7 @@ def profile(report: dict[str, Any], name: str) -> tuple[list[float], bool]:
 
 
 def identification(report: dict[str, Any], name: str, min_gain: float) -> str:
-    """How Table 1 pins the unknown ``name``, from J along its grid (:func:`profile`):
+    """How Tables 1 and 2 pin the unknown ``name``, from J along its grid (:func:`profile`):
     *fitted* where J rises by at least ``min_gain`` from the value kept to each
     neighbouring grid value (*at the grid's edge* where the value kept is an end of
     the grid, which then may not hold the best value); *unidentified* where J stays
@@ -224,7 +264,7 @@ def fit_markdown(report: dict[str, Any], args: argparse.Namespace) -> str:
     best = report["best"]
     flags = f"--seeds {args.seeds} --rounds {args.rounds} --min-gain {args.min_gain}"
     out = [
-        "# Fit of the paper experiment's unknown inputs to Table 1 (v = 0.05 m/s)",
+        "# Fit of the paper experiment's unknown inputs to Tables 1 and 2 (0.05, 0.1 m/s)",
         "",
         f"Command: `python benchmarks/fit_paper.py {flags}` ({report['elapsed_s']:.0f} s, "
         f"{len(report['candidates'])} candidates). Objective and search: the script's "
@@ -240,15 +280,24 @@ def fit_markdown(report: dict[str, Any], args: argparse.Namespace) -> str:
             f"| {name} | {grid} | {best['values'][name]} | "
             f"{identification(report, name, args.min_gain)} |"
         )
-    out += ["", f"J = {best['J']:.4f}.", "", "## Table 1 at the fitted values", ""]
-    out += ["| agent | completed | " + " | ".join(f"{k} (sim / paper)" for k in METRICS) + " |"]
-    out += ["|---|---|" + "---|" * len(METRICS)]
-    for a in VARIANTS:
-        med = best["medians"][a]
-        cells = [
-            f"{med[k]:.3g} / {p:.4g}" for k, p in zip(METRICS, PAPER_TABLES[SPEED][a], strict=True)
-        ]
-        out.append(f"| {a} | {best['completion'][a]:.2f} | " + " | ".join(cells) + " |")
+    out += ["", f"J = {best['J']:.4f}.", "", "## Tables 1 and 2 at the fitted values", ""]
+    out += [
+        "| v [m/s] | agent | completed | "
+        + " | ".join(f"{k} (sim / paper)" for k in METRICS)
+        + " |"
+    ]
+    out += ["|---|---|---|" + "---|" * len(METRICS)]
+    for v in FIT_SPEEDS:
+        for a in VARIANTS:
+            med, key = best["medians"][f"{v:g} {a}"], f"{v:g} {a}"
+            cells = [
+                f"{med[k]:.3g} / {p:.4g}" for k, p in zip(METRICS, PAPER_TABLES[v][a], strict=True)
+            ]
+            out.append(
+                f"| {v:g} | {a} | {best['completion'][key]:.2f} | " + " | ".join(cells) + " |"
+            )
+    out += ["", "The paper's observations at the fitted values (shortfall: 0 = as observed):", ""]
+    out += [f"* {k}: {v:.2f}" for k, v in best["observations"].items()]
     out += [
         "",
         "## How J varies along each unknown",
@@ -267,7 +316,7 @@ def fit_markdown(report: dict[str, Any], args: argparse.Namespace) -> str:
     out += [
         "",
         "An unknown whose J changes by less than the min-gain along its grid is not "
-        "identified by Table 1; it stays at its simplest value.",
+        "identified by Tables 1 and 2; it stays at its simplest value.",
     ]
     return "\n".join(out) + "\n"
 

@@ -3,7 +3,7 @@
 Starts from the fitted setup (vpf_gym.experiments.paper_setup.PaperSetup.fitted()) and changes a
 single input per variant: no computer in the loop, the safe NMPC fallback instead of
 the paper's saturated input, no view window, more vision noise, the slowest computer
-that Table 1 still admits (from fit.json), every action 0.19 s late, the sharp path,
+that Tables 1 and 2 still admit (from fit.json), every action 0.19 s late, the sharp path,
 the ideal camera instead of the webcam, a rigid camera mast, identical runs (no
 per-run variation but the start).
 Each variant runs NC, SC and FC with the paper's stage cost over ``--seeds`` seeds at
@@ -57,7 +57,7 @@ def variants(base: PaperSetup, fit: dict[str, Any]) -> list[tuple[str, PaperSetu
         platform = {**base.platform, "per_iteration": slow}
         out.append(
             (
-                f"slowest computer Table 1 admits ({slow * 1e3:g} ms/iteration)",
+                f"slowest computer the fit admits ({slow * 1e3:g} ms/iteration)",
                 base.replace(platform=platform),
             )
         )

@@ -121,10 +121,17 @@ def main() -> None:
     if os.path.exists(path):
         with open(path, encoding="utf-8") as f:
             ablation = json.load(f)
+    sensitivity = None
+    path = os.path.join(args.results, "sensitivity.json")
+    if os.path.exists(path):
+        with open(path, encoding="utf-8") as f:
+            sensitivity = json.load(f)
     rows = paper["rows"]
     seeds = rows[0]["seeds"]
     pattern, pattern_ok = pattern_section(rows)
     magnitude, magnitude_ok = magnitude_section(rows)
+    runs = read_runs(os.path.join(args.results, "paper_runs.csv"))
+    claims, claims_ok = claims_section(rows, runs)
     best = fit["best"]["values"]
 
     def label(name: str) -> str:
@@ -174,8 +181,9 @@ def main() -> None:
         'lost holding the control actions to the limits specified in U causing instability" '
         "(section 3.2) |",
         "",
-        "The four unknowns were fitted to Table 1 (0.05 m/s) only, and each is labelled by "
-        "how Table 1 pins it; the 0.1 and 0.2 m/s results below are predictions. The fit, "
+        "The four unknowns were fitted to Tables 1 and 2 (0.05 and 0.1 m/s) and the paper's "
+        "observations at those speeds, and each is labelled by how they pin it; the 0.2 m/s "
+        "results below are predictions. The fit, "
         "its objective and how flat it is along each unknown: `benchmarks/results/fit.md`.",
         "",
         f"## The pattern: {sum(pattern_ok)} of {len(pattern_ok)} outcomes agree",
@@ -196,10 +204,20 @@ def main() -> None:
         "",
         *magnitude,
         "",
-        *fidelity_section(read_runs(os.path.join(args.results, "paper_runs.csv"))),
+        f"## Beyond completion: {sum(claims_ok)} of {len(claims_ok)} claims agree",
+        "",
+        "Generated criteria for what the paper says about feasibility, constraints and "
+        "speed (sections 4.3-4.4), on the same runs.",
+        "",
+        *claims,
+        "",
+        *fidelity_section(rows, runs),
     ]
     if ablation:
         text += ablation_section(ablation)
+    if sensitivity:
+        text += sensitivity_section(sensitivity)
+    if ablation:
         text += why_section(rows, ablation, fit)
     text += [
         "## Slips of the paper",
@@ -272,8 +290,8 @@ def why_section(
         else:
             verb = "does not lose the path"
         items.append(
-            f"**SC {verb} at 0.2 m/s, on the slowest computer Table 1 admits** "
-            f"(here it completes {format_rate(sc2)}). Table 1 cannot tell the cost of one "
+            f"**SC {verb} at 0.2 m/s, on the slowest computer the fit admits** "
+            f"(here it completes {format_rate(sc2)}). Tables 1 and 2 cannot tell the cost of one "
             "solver iteration apart between 1 ms and "
             f"{slow_label.split('(')[1].split(' ms')[0]} ms (fit.md); the fit keeps "
             f"{fit['best']['values']['per_iteration'] * 1e3:g} ms. On the slowest, SC at "
@@ -340,57 +358,174 @@ def read_runs(path: str) -> list[dict[str, Any]]:
     return rows
 
 
-def fidelity_section(runs: list[dict[str, Any]]) -> list[str]:
-    """What the review of the paper's central finding asks, per speed: do the seeds
-    differ, do constraints bind, does FC's relaxation change anything."""
+def fidelity_section(rows: list[dict[str, Any]], runs: list[dict[str, Any]]) -> list[str]:
+    """Per speed and agent: do the seeds differ, do the constraints bind, does FC's
+    relaxation act, how well do the agents read the curvature (paper.json's rows;
+    FC = NC from the per-run rows)."""
     out = [
         "## Do the runs differ, do the constraints bind, does FC differ from NC?",
         "",
-        "Over the seeds with the paper's stage cost. *CV*: the coefficient of variation of "
-        "Z_IAE over the seeds. *Violating runs*: runs with a sample beyond the NMPC's "
-        "state bounds (abs(Z) > 0.05 m or abs(theta_r) > 0.3 rad). *Relaxed*: the share "
-        "of FC's decisions whose state bounds it moved beyond the nominal ones (eq 38: "
-        "its shifted plan's prediction left them); they change FC's action only where "
-        "NC's optimum would sit on a nominal bound. *FC = NC*: seeds on which FC's "
-        "Z_IAE equals NC's to the last digit.",
+        "Over the seeds with the paper's stage cost. *CV*: the coefficient of variation "
+        "over the seeds of Z_IAE / theta_IAE / v_TV / omega_TV. *Violating runs*: runs "
+        "with a sample beyond the NMPC's state bounds (abs(Z) > 0.05 m or abs(theta_r) "
+        "> 0.3 rad). *Relaxed*: the median share of FC's decisions whose state bounds it "
+        "moved beyond the nominal ones (eq 38). *FC = NC*: seeds on which FC's Z_IAE "
+        "equals NC's to the last digit. *Curvature error*: the median over the runs of "
+        "the rms error of the curvature the agent read (its three-point estimate from "
+        "the image against the truth of the frame it read).",
         "",
-        "| v [m/s] | agent | CV of Z_IAE | violating runs | violating samples (median) | "
-        "relaxed | FC = NC |",
-        "|---|---|---|---|---|---|---|",
+        "| v [m/s] | agent | CV (Z, theta, v, omega) | violating runs | violating samples "
+        "(median) | relaxed | FC = NC | curvature error [1/m] |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for v in (0.05, 0.1, 0.2):
-        by_agent = {
-            a: sorted(
-                (
-                    r
-                    for r in runs
-                    if r["agent"] == a and r["speed"] == v and r["reference"] == "zero"
-                ),
-                key=lambda r: r["seed"],
-            )
-            for a in ("NC", "SC", "FC")
-        }
-        nc = {r["seed"]: r["Z_IAE"] for r in by_agent["NC"]}
-        for agent, rs in by_agent.items():
-            if not rs:
-                continue
-            z = np.array([r["Z_IAE"] for r in rs])
-            cv = float(np.std(z) / np.mean(z)) if np.mean(z) > 0 else math.nan
-            violating = [r["Z_violations"] + r["theta_violations"] for r in rs]
-            share = sum(r["solver_relaxed"] for r in rs) / max(
-                1.0, sum(r["solver_solves"] for r in rs)
-            )
-            relaxed = f"{share:.3f}" if agent == "FC" else "-"
-            same = (
-                f"{sum(nc.get(r['seed']) == r['Z_IAE'] for r in rs)}/{len(rs)}"
-                if agent == "FC"
-                else "-"
-            )
+        nc = {r["seed"]: r["Z_IAE"] for r in _runs_of(runs, "NC", v)}
+        for agent in ("NC", "SC", "FC"):
+            row = _row(rows, agent, v)
+            cv = " / ".join(f"{row[f'{k}_cv']:.3f}" for k in METRICS)
+            fc = _runs_of(runs, "FC", v)
+            same = f"{sum(nc.get(r['seed']) == r['Z_IAE'] for r in fc)}/{len(fc)}"
             out.append(
-                f"| {v:g} | {agent} | {cv:.3f} | {sum(n > 0 for n in violating)}/{len(rs)} | "
-                f"{np.median(violating):.0f} | {relaxed} | {same} |"
+                f"| {v:g} | {agent} | {cv} | {row['violating_runs']}/{len(row['seeds'])} | "
+                f"{row['violation_samples_median']:.0f} | "
+                + (f"{row['relaxation_share_median']:.3f} | {same}" if agent == "FC" else "- | -")
+                + f" | {row['curvature_error_rms_median']:.2f} |"
             )
     return [*out, ""]
+
+
+def _runs_of(runs: list[dict[str, Any]], agent: str, speed: float) -> list[dict[str, Any]]:
+    return [
+        r for r in runs if r["agent"] == agent and r["speed"] == speed and r["reference"] == "zero"
+    ]
+
+
+def claims_section(
+    rows: list[dict[str, Any]], runs: list[dict[str, Any]]
+) -> tuple[list[str], list[bool]]:
+    """The paper's claims beyond completion, each with a criterion and a verdict."""
+    claims: list[tuple[str, str, str, bool]] = []  # claim, criterion, simulation, ok
+    for v in (0.1, 0.2):
+        fc = _row(rows, "FC", v)
+        share = fc["relaxation_share_median"]
+        claims.append(
+            (
+                f"FC relaxes its constraints at {v:g} m/s (eq 38)",
+                "median relaxed share > 0",
+                f"{share:.3f}",
+                share > 0,
+            )
+        )
+        nc = _row(rows, "NC", v)
+        gaps = []
+        for k in ("Z_IAE", "theta_IAE"):
+            q25, q75 = nc[f"{k}_iqr"]
+            gaps.append((k, abs(fc[f"{k}_median"] - nc[f"{k}_median"]), q75 - q25))
+        claims.append(
+            (
+                f"FC's errors differ from NC's at {v:g} m/s",
+                "median Z_IAE or theta_IAE apart by more than NC's interquartile range",
+                ", ".join(f"{k}: {d:.3g} vs IQR {w:.3g}" for k, d, w in gaps),
+                any(d > w for _, d, w in gaps),
+            )
+        )
+    by = {a: _row(rows, a, 0.1) for a in ("NC", "SC", "FC")}
+    n = len(by["NC"]["seeds"])
+    most = all(by[a]["violating_runs"] > n / 2 for a in ("NC", "SC"))
+    fewer = by["FC"]["violating_runs"] < min(by["NC"]["violating_runs"], by["SC"]["violating_runs"])
+    claims.append(
+        (
+            'NC and SC violate the state constraints "in some moments" at 0.1 m/s, FC not '
+            "(section 4.4)",
+            "NC and SC: a violating sample in most runs; FC in fewer runs",
+            ", ".join(f"{a} {by[a]['violating_runs']}/{n}" for a in by),
+            most and fewer,
+        )
+    )
+    lost = [r for r in runs if r["speed"] == 0.2 and r["agent"] in ("NC", "SC")]
+    lost = [r for r in lost if r["reference"] == "zero" and not r["completed"]]
+    dropped = float(np.median([r["frames_dropped"] for r in lost])) if lost else math.nan
+    claims.append(
+        (
+            "frames are dropped before NC and SC lose the path at 0.2 m/s (Fig 12b)",
+            "median frames dropped > 0 over the runs that lost the path",
+            f"{dropped:.0f} over {len(lost)} lost runs" if lost else "no run lost the path",
+            bool(lost) and dropped > 0,
+        )
+    )
+    fc05, fc2 = _row(rows, "FC", 0.05), _row(rows, "FC", 0.2)
+    trend = fc2["Z_IAE_median"] / fc05["Z_IAE_median"]
+    paper = PAPER_TABLE4[0.2][0] / PAPER_TABLE4[0.05][0]
+    claims.append(
+        (
+            f"FC's whole-run Z_IAE at 0.2 m/s over 0.05 m/s (Table 4: {paper:.2f})",
+            "at least 0.6",
+            f"{trend:.2f}",
+            trend >= 0.6,
+        )
+    )
+    out = [
+        "| the paper's claim | criterion | simulation | verdict |",
+        "|---|---|---|---|",
+        *(f"| {c} | {k} | {s} | {_verdict(ok)} |" for c, k, s, ok in claims),
+    ]
+    return out, [ok for *_, ok in claims]
+
+
+def sensitivity_section(sensitivity: dict[str, Any]) -> list[str]:
+    """How large each imperfection must be for the paper's loss at 0.2 m/s, and what
+    it then does at 0.05 m/s (benchmarks/paper_sensitivity.py)."""
+    from paper_sensitivity import FAST, SLOW, markdown  # beside this script
+
+    levels = sensitivity["levels"]
+    base = levels[0]["rows"][str(FAST)]
+    base_error = float(np.median([r["curvature_error_rms_median"] for r in base]))
+
+    def pattern(level: dict[str, Any]) -> bool:
+        fast = {r["agent"]: r for r in level["rows"][str(FAST)]}
+        slow = level["rows"].get(str(SLOW))
+        return (
+            fast["NC"]["completion_rate"] <= 0.2
+            and fast["SC"]["completion_rate"] <= 0.2
+            and fast["FC"]["completion_rate"] >= 0.95
+            and slow is not None
+            and all(r["completion_rate"] >= 0.9 for r in slow)
+        )
+
+    def losing(level: dict[str, Any]) -> bool:
+        return str(SLOW) in level["rows"]
+
+    physical = [lv for lv in levels[1:] if not lv["mechanism"].startswith("probe")]
+    named = [f"{lv['mechanism']} at {lv['value']}" for lv in physical if losing(lv)]
+    matched = [f"{lv['mechanism']} at {lv['value']}" for lv in levels[1:] if pattern(lv)]
+    out = [
+        "## How large must an imperfection be for the paper's loss?",
+        "",
+        f"Command: `{sensitivity['command']}`. Each input scaled above its value set by "
+        "hand, one at a time; NC, SC and FC at 0.2 m/s, and at 0.05 m/s where NC or SC "
+        "lost the path in at least half the seeds. The two probes are not inputs of the "
+        "model: they ask what the loop would need.",
+        "",
+        *markdown(sensitivity),
+        "",
+        f"With the setup as set, the agents read the curvature with an rms error of "
+        f"{base_error:.2f} 1/m at 0.2 m/s. "
+        + (
+            "Of the physical inputs, these made NC or SC lose the path at 0.2 m/s in at "
+            "least half the seeds: " + "; ".join(named) + ". "
+            if named
+            else "No physical input, at the levels tried, made NC or SC lose the path at "
+            "0.2 m/s in half the seeds. "
+        )
+        + (
+            "The paper's whole pattern (NC and SC lost at 0.2 m/s, FC complete, all three "
+            "complete at 0.05 m/s) appears with: " + "; ".join(matched) + "."
+            if matched
+            else "No level reproduced the paper's whole pattern."
+        ),
+        "",
+    ]
+    return out
 
 
 def ablation_section(ablation: dict[str, Any]) -> list[str]:

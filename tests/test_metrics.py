@@ -7,7 +7,7 @@ import pytest
 import vpf_gym  # noqa: F401
 from vpf_gym.agents.registry import make_agent
 from vpf_gym.experiments.evaluation import run_episode
-from vpf_gym.metrics import Trace, episode_metrics, iae, total_variation
+from vpf_gym.metrics import Trace, curvature_error, episode_metrics, iae, total_variation
 
 
 def test_iae_and_tv_against_hand_computed_series():
@@ -49,6 +49,7 @@ def test_episode_metrics_of_a_known_trace():
     assert m["v_TV"] == pytest.approx(0.1)
     assert m["omega_TV"] == pytest.approx(0.2 + 0.3 + 0.2)
     assert m["Z_violations"] == 1 and m["theta_violations"] == 1
+    assert m["violation_samples"] == 2  # one row beyond each bound
     assert m["max_abs_Z"] == pytest.approx(0.06)
     assert m["time_to_loss"] == pytest.approx(0.6)
     assert m["compute_median_ms"] == pytest.approx(2.0)
@@ -161,3 +162,29 @@ def test_trace_records_nmpc_reports():
     trace = run_episode(env, make_agent("sc", env), seed=0, max_steps=5)
     assert len(trace) == 6 and np.all(np.isfinite(trace["cost"][1:]))
     assert np.all(trace["solve_time"][1:] > 0)
+
+
+def test_curvature_error_compares_each_reading_with_the_frame_it_read():
+    trace = Trace(dt=0.2)
+    trace.record({"time": 0.0, "curvature": 1.0})  # the reset's frame
+    # decision 1 read the reset's frame (1.0) and saw 1.5; a frame is dropped while it
+    # computes; decision 2 read decision 1's frame (2.0) and saw 1.0
+    trace.record(
+        {"time": 0.4, "curvature": 2.0, "skipped_frames": [{"time": 0.2, "curvature": 9.0}]},
+        {"seen_curvature": 1.5},
+    )
+    trace.record({"time": 0.6, "curvature": 3.0}, {"seen_curvature": 1.0})
+    rms, mean = curvature_error(trace)
+    assert mean == pytest.approx((0.5 - 1.0) / 2)
+    assert rms == pytest.approx(math.sqrt((0.25 + 1.0) / 2))
+    assert all(math.isnan(x) for x in curvature_error(make_trace()))  # no readings
+
+
+def test_frame_agents_record_the_curvature_they_read():
+    env = gym.make("VisualPathFollow-v1", obs_type="state", path="paper")
+    agent = make_agent("pid", env)
+    trace = run_episode(env, agent, seed=0, max_steps=60)
+    rms, _ = curvature_error(trace)
+    assert np.ptp(trace["curvature"]) > 0.1  # the reading is compared on a curving path
+    # the state observation is the truth of its frame (in float32)
+    assert rms == pytest.approx(0.0, abs=1e-6)

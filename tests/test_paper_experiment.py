@@ -46,6 +46,13 @@ def test_run_paper_schema_and_same_numbers_on_one_or_two_workers(tmp_path):
             q25, q75 = r[f"{k}_iqr"]
             assert q25 <= r[f"{k}_median"] <= q75
         assert "time_to_loss_median" in r
+        for k in ("Z_IAE", "theta_IAE", "v_TV", "omega_TV"):
+            assert r[f"{k}_cv"] >= 0.0  # the spread over the seeds
+        assert r["violating_runs"] in (0, 1, 2) and r["violation_samples_median"] >= 0
+        assert 0.0 <= r["relaxation_share_median"] <= 1.0
+        assert r["agent"] == "FC" or r["relaxation_share_median"] == 0.0
+        assert r["frames_dropped_median"] >= 0 and r["curvature_error_rms_median"] > 0
+        assert 0.0 < r["limit_use_median"]
     assert (tmp_path / "two" / "paper_v0.2.png").stat().st_size > 10_000
     assert "Table 3" in (tmp_path / "two" / "paper.md").read_text()
 
@@ -104,3 +111,26 @@ def test_setup_rejects_bad_inputs():
         SETUP.replace(curvature_scale=math.inf)
     with pytest.raises(ValueError, match="variant must be one of"):
         SETUP.agent_kwargs("XC", "zero")
+
+
+class _Bias:
+    """A ``configure`` hook: the agent reads every curvature ``bias`` [1/m] too high."""
+
+    def __init__(self, bias: float) -> None:
+        self.bias = bias
+
+    def __call__(self, agent, seed):
+        import dataclasses
+
+        read = agent.reader
+        agent.reader = lambda obs: dataclasses.replace(
+            read(obs), curvature=read(obs).curvature + self.bias
+        )
+
+
+def test_configure_changes_what_the_agents_read_and_the_error_shows_it():
+    plain = paper_cell("FC", 0.2, "zero", 1, SETUP)
+    biased = paper_cell("FC", 0.2, "zero", 1, SETUP, _Bias(0.5))
+    shift = biased["curvature_error_mean"] - plain["curvature_error_mean"]
+    assert shift == pytest.approx(0.5, abs=0.1)  # the trajectories differ a little
+    assert biased["Z_IAE"] != plain["Z_IAE"]

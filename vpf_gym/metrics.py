@@ -131,7 +131,8 @@ def episode_metrics(
     excluded from the sums. IAE weighs each row by the env time since the previous row
     (``time`` column; Ts per row without one); TV, maxima and violation counts run over
     all rows (one per camera frame when the trace recorded skipped frames). ``steps`` is
-    the number of periods Ts, ``frames_dropped`` the frames the agent never saw (periods
+    the number of periods Ts, ``violation_samples`` the rows beyond either bound,
+    ``frames_dropped`` the frames the agent never saw (periods
     minus decisions), ``time_to_loss`` [s] the time of the first row where the path is
     not visible. ``z_bound`` [m] and ``theta_bound`` [rad] define the
     constraint-violation counts (the paper's |Z| <= 0.05 m, |theta_r| <= 0.3 rad).
@@ -162,6 +163,7 @@ def episode_metrics(
         "max_abs_Z": float(np.abs(z).max()) if z.size else 0.0,
         "max_abs_theta": float(np.abs(th).max()) if th.size else 0.0,
         "Z_violations": float(np.sum(np.abs(z) > z_bound)),
+        "violation_samples": float(np.sum((np.abs(z) > z_bound) | (np.abs(th) > theta_bound))),
         "theta_violations": float(np.sum(np.abs(th) > theta_bound)),
         "time_to_loss": float(t[1:stop][lost_at[0]]) if lost_at.size else float("nan"),
         "frames_dropped": float(max(periods - int(np.count_nonzero(decision)), 0)),
@@ -172,3 +174,23 @@ def episode_metrics(
         out["compute_median_ms"] = float(np.median(ct) * 1e3) if ct.size else float("nan")
         out["compute_p99_ms"] = float(np.percentile(ct, 99) * 1e3) if ct.size else float("nan")
     return out
+
+
+def curvature_error(trace: Trace) -> tuple[float, float]:
+    """(rms, mean) [1/m] of the agent's curvature reading minus the truth of the frame
+    it read, over its decisions where both are finite; (NaN, NaN) without readings.
+
+    The agent decides on the frame of the previous decision row (row 0: the reset's),
+    so decision k's ``seen_curvature`` is compared with decision k-1's ``curvature``:
+    the error includes what the image's age costs (the webcam's lag), not the
+    compute delay after it.
+    """
+    if "seen_curvature" not in trace or "curvature" not in trace:
+        return math.nan, math.nan
+    rows = np.nonzero(trace["decision"] > 0.5)[0] if "decision" in trace else np.arange(len(trace))
+    seen = trace["seen_curvature"][rows[1:]]
+    truth = trace["curvature"][rows[:-1]]
+    err = (seen - truth)[np.isfinite(seen) & np.isfinite(truth)]
+    if not err.size:
+        return math.nan, math.nan
+    return float(np.sqrt(np.mean(err * err))), float(np.mean(err))

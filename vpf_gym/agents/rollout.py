@@ -46,6 +46,13 @@ def _report_columns(agent: Any) -> dict[str, float]:
     }
 
 
+def _seen_columns(agent: Any) -> dict[str, float]:
+    """The curvature [1/m] the agent read from its observation (frame agents only):
+    beside the truth of the frame it read, it measures the vision's error."""
+    o = getattr(agent, "last_observation", None)
+    return {} if o is None else {"seen_curvature": float(o.curvature)}
+
+
 def run_episode(
     env: gym.Env,
     agent: Any,
@@ -57,7 +64,9 @@ def run_episode(
     """Run one episode of ``agent`` in ``env`` from ``reset(seed=seed)``.
 
     Stops at termination, truncation or ``max_steps`` decisions. ``compute_time`` [s] is
-    the wall time of each ``predict`` call (image to action for image observations).
+    the wall time of each ``predict`` call (image to action for image observations);
+    ``seen_curvature`` [1/m] what a frame agent read from the observation it was given
+    (the previous decision row's frame; see :func:`vpf_gym.metrics.curvature_error`).
     ``before_step(agent)``, if given, runs after each ``predict`` and before its
     ``env.step``; the columns it returns join the decision's row (``first``: their
     values in row 0, the reset's). The trace has one row per camera frame: frames
@@ -78,7 +87,7 @@ def run_episode(
         )
         compute = time.perf_counter() - t0
         start = False
-        extra = {"compute_time": compute, **_report_columns(agent)}
+        extra = {"compute_time": compute, **_report_columns(agent), **_seen_columns(agent)}
         if before_step is not None:
             extra.update(before_step(agent))
         obs, _, terminated, truncated, info = env.step(action)

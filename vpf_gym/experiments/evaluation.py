@@ -10,7 +10,7 @@ evaluation experiments and the sweeps all run their cells through it.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from typing import Any
 
 import gymnasium as gym
@@ -69,15 +69,20 @@ def run_cell(
     agent_kwargs: Mapping[str, Any] | None = None,
     platform: str | PlatformModel | Mapping[str, Any] | None = None,
     max_steps: int | None = None,
+    configure: Callable[[Any, int], None] | None = None,
 ) -> tuple[Trace, Any]:
     """One seeded episode of the agent named ``agent`` in a new ``VisualPathFollow-v1``
     made with ``env_kwargs`` (closed after): its trace and the agent (for its solver
-    counters). ``agent_kwargs`` go to the agent, ``platform`` to :func:`run_episode`."""
+    counters). ``agent_kwargs`` go to the agent, ``platform`` to :func:`run_episode`.
+    ``configure(agent, seed)``, if given, adjusts the agent before the episode (a probe
+    of what an experiment's agents see; picklable for worker processes)."""
     import vpf_gym  # noqa: F401  (registers the env, in worker processes too)
 
     env = gym.make("VisualPathFollow-v1", **env_kwargs)
     try:
         bot = make_agent(agent, env, **dict(agent_kwargs or {}))
+        if configure is not None:
+            configure(bot, seed)
         trace = run_episode(env, bot, seed=seed, max_steps=max_steps, platform=platform)
     finally:
         env.close()

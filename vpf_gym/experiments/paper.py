@@ -13,11 +13,12 @@ from __future__ import annotations
 import json
 import math
 import os
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
 
+from vpf_gym.config import PAPER_BOUNDS
 from vpf_gym.experiments.paper_setup import REFERENCES, SPEEDS, VARIANTS, PaperSetup
 from vpf_gym.experiments.sweep import run_cells, write_runs_csv
 from vpf_gym.stats import median_iqr, wilson_interval
@@ -61,12 +62,20 @@ TRACE_KEYS = ("time", "x", "y", "Z", "theta_r", "omega")  # kept per run for the
 
 
 def paper_cell(
-    variant: str, speed: float, reference: str, seed: int, setup: PaperSetup
+    variant: str,
+    speed: float,
+    reference: str,
+    seed: int,
+    setup: PaperSetup,
+    configure: Callable[[Any, int], None] | None = None,
 ) -> dict[str, Any]:
-    """Run one cell; returns its metrics, solver counts and a compact trace."""
+    """Run one cell; returns its metrics, solver counts and a compact trace.
+
+    ``configure(agent, seed)``: see :func:`vpf_gym.experiments.evaluation.run_cell`
+    (``benchmarks/paper_sensitivity.py`` perturbs what the agents read with it)."""
     from vpf_gym.experiments.evaluation import run_cell
     from vpf_gym.experiments.platform import make_platform
-    from vpf_gym.metrics import episode_metrics
+    from vpf_gym.metrics import curvature_error, episode_metrics
 
     trace, agent = run_cell(
         variant.lower(),
@@ -74,8 +83,10 @@ def paper_cell(
         seed,
         setup.agent_kwargs(variant, reference),
         make_platform(setup.platform),
+        configure=configure,
     )
     m = episode_metrics(trace)
+    c_rms, c_mean = curvature_error(trace)
     cut = {f"cut60_{k}": v for k, v in episode_metrics(trace, 60).items() if k in METRICS}
     solver = {f"solver_{k}": v for k, v in agent.controller.counters.as_dict().items()}
     delay = trace["compute_delay"] if "compute_delay" in trace else np.zeros(1)
@@ -87,6 +98,11 @@ def paper_cell(
         **m,
         **cut,
         **solver,
+        # how much of the state bounds the run used: 1 = reached the nearer bound
+        "limit_use": max(m["max_abs_Z"] / PAPER_BOUNDS[0], m["max_abs_theta"] / PAPER_BOUNDS[1]),
+        "curvature_error_rms": c_rms,
+        "curvature_error_mean": c_mean,
+        "relaxation_share": solver["solver_relaxed"] / max(1, solver["solver_solves"]),
         "platform_time_median_ms": float(np.nanmedian(delay) * 1e3),
         "platform_time_max_ms": float(np.nanmax(delay) * 1e3),
         "trace": {k: trace[k].tolist() for k in TRACE_KEYS if k in trace},
@@ -113,6 +129,11 @@ def summarise(runs: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
             "completion_ci": list(wilson_interval(done, len(rs))),
             "time_to_loss_median": median_iqr(losses)[0],
             "frames_dropped_median": median_iqr([r["frames_dropped"] for r in rs])[0],
+            "violation_samples_median": median_iqr([r["violation_samples"] for r in rs])[0],
+            "violating_runs": sum(r["violation_samples"] > 0 for r in rs),
+            "relaxation_share_median": median_iqr([r["relaxation_share"] for r in rs])[0],
+            "curvature_error_rms_median": median_iqr([r["curvature_error_rms"] for r in rs])[0],
+            "limit_use_median": median_iqr([r["limit_use"] for r in rs])[0],
             "platform_time_median_ms": median_iqr([r["platform_time_median_ms"] for r in rs])[0],
             "solver_failure_share": float(
                 np.sum([r["solver_failures"] for r in rs])
@@ -124,6 +145,10 @@ def summarise(runs: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
                 med, (q25, q75) = median_iqr([r[prefix + k] for r in rs])
                 row[f"{prefix}{k}_median"] = med
                 row[f"{prefix}{k}_iqr"] = [q25, q75]
+        for k in METRICS:  # the spread of the runs: coefficient of variation over seeds
+            values = np.array([r[k] for r in rs], dtype=float)
+            mean = float(np.mean(values))
+            row[f"{k}_cv"] = float(np.std(values) / mean) if mean else math.nan
         rows.append(row)
     return rows
 

@@ -48,13 +48,13 @@ becomes infeasible. Every input rests on a sentence of the paper:
   the one tape of the paper may have deviated.
 
 How each input is labelled: ``curvature_scale``, ``speed_window`` and
-``per_iteration`` are **fitted** to Table 1 where the fit's objective pins them and
+``per_iteration`` are **fitted** to Tables 1 and 2 where the fit's objective pins them and
 **unidentified** where it is flat along their grid (``benchmarks/results/fit.md`` says
 which; an unidentified input keeps its simplest value); ``image_noise`` likewise; the
 platform's ``failed_iterations`` (the solver's iteration limit), the view window (the
 paper's), the vision method (the paper's) and everything of the webcam and the runs
 are set by hand or taken from the paper's text. The fitted values live in
-``vpf_gym/paper_fit.json``, written by ``benchmarks/fit_paper.py`` from Table 1 only.
+``vpf_gym/paper_fit.json``, written by ``benchmarks/fit_paper.py`` from Tables 1 and 2.
 """
 
 from __future__ import annotations
@@ -143,7 +143,7 @@ class PaperSetup:
 
     @classmethod
     def fitted(cls, **overrides: Any) -> PaperSetup:
-        """The setup with the values fitted to Table 1, and any field overridden."""
+        """The setup with the values fitted to Tables 1 and 2, and any field overridden."""
         fit = fitted_paper_values()
         values: dict[str, Any] = {
             "curvature_scale": float(fit["path"]["curvature_scale"]),
