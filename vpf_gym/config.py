@@ -331,8 +331,8 @@ RENDERERS = ("tape", "raster")
 class RandomizationConfig(Config):
     """Seeded domain randomization; everything is off (zero) by default.
 
-    Image terms are drawn every step from the env's ``np_random``; floor, line width
-    and start-pose terms once per reset.
+    Image terms are drawn every step from the env's ``np_random``; floor, line width,
+    start-pose, mount, exposure and wheel-radius terms once per reset.
     """
 
     image_noise: float = 0.0  # [grey levels] std of additive Gaussian pixel noise (0-255 scale)
@@ -355,6 +355,12 @@ class RandomizationConfig(Config):
     # [m] rms lateral deviation of the tape as laid by hand from the designed path,
     # drawn per reset (vpf_gym.paths.laid): wiggles 0.2-1 m long
     tape_deviation: float = 0.0
+    # [-] relative tolerance of each tyre's rolling radius, per reset: the right and the
+    # left wheel each roll on RobotConfig.wheel_radius * (1 + u), u uniform in +- this,
+    # drawn independently (tyre compression, moulding). Only the simulated physics
+    # rolls on them; the host (odometry, agents, action mapping) keeps the nominal
+    # radius, so equal wheel speeds curve by (r1 - r2) w / track_width.
+    wheel_radius: float = 0.0
 
     _ranges = {
         "image_noise": field_range(0.0, 128.0, "grey levels"),
@@ -371,6 +377,7 @@ class RandomizationConfig(Config):
         "mount_height": field_range(0.0, 0.05, "m"),
         "exposure": field_range(0.0, 0.9, ""),
         "tape_deviation": field_range(0.0, 0.05, "m"),
+        "wheel_radius": field_range(0.0, 0.1, ""),
     }
 
     @property

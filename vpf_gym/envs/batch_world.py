@@ -13,7 +13,9 @@ operations of ``DiffDriveRobot._step_tick`` in the same order (each line below i
 scalar line with arrays), so robot i here and a ``DiffDriveRobot`` given the same
 references follow the same trajectory bit for bit (``tests/test_vector_env.py``).
 Arrays of wheel quantities have shape (2, N): row 0 the right wheel (wheel 1), row 1
-the left one.
+the left one. Each robot rolls on its own true wheel radii
+(:meth:`RobotBatch.set_wheel_radii`), its tyre-solve constants per row from
+:func:`vpf_gym.envs.world.tyre_solve`.
 """
 
 from __future__ import annotations
@@ -24,7 +26,7 @@ import pymunk.batch as pb
 from pymunk._chipmunk import ffi, lib
 
 from vpf_gym.config import RobotConfig
-from vpf_gym.envs.world import DiffDriveRobot, tick_constants
+from vpf_gym.envs.world import DiffDriveRobot, tick_constants, tyre_solve
 
 _READ = pb.BodyFields.ANGLE | pb.BodyFields.VELOCITY | pb.BodyFields.ANGULAR_VELOCITY
 _POSE = pb.BodyFields.ANGLE | pb.BodyFields.POSITION
@@ -54,6 +56,7 @@ class RobotBatch:
     ``wheel_angles`` [rad] (2, N) since the robot's last :meth:`reset`; ``tacho_counts``
     [counts] (2, N) int64; ``measured_wheel_speeds`` [rad/s] (2, N), the encoder
     estimate the PID acts on; ``wheel_refs`` [rad/s] (2, N); ``pwm`` [-] (2, N).
+    ``wheel_radii`` [m] (2, N): each robot's true rolling radii (:meth:`set_wheel_radii`).
     """
 
     def __init__(self, num: int, config: RobotConfig | None = None) -> None:
@@ -89,6 +92,13 @@ class RobotBatch:
         self._count_history = np.zeros((window, 2, num), dtype=np.int64)  # ring buffers
         self._count_index = np.zeros(num, dtype=np.int64)  # slot of each oldest count
         self._columns = np.arange(num)
+        # Per-wheel tyre solve (DiffDriveRobot.set_wheel_radii), all nominal until set:
+        # the true radii, dt r, K's diagonal of the other wheel (row 0: k2, row 1: k1,
+        # so that f = (K_other slip - k_off slip_other) / det) and det per robot.
+        self.wheel_radii: np.ndarray = np.full(shape, k.r)
+        self._dt_r = k.tick * self.wheel_radii
+        self._k_other = np.full(shape, k.k_diag)
+        self._det = np.full(num, k.det)
 
     # The C-side views (pymunk.batch buffers, cffi structs, the space pointer) do not
     # pickle: they are rebuilt from the unpickled space, whose bodies are self.bodies.
@@ -158,6 +168,22 @@ class RobotBatch:
         self._count_history[:, :, rows] = 0
         self._count_index[rows] = 0
 
+    def set_wheel_radii(self, rows: np.ndarray, radii: np.ndarray) -> None:
+        """Set the true rolling radii [m] (2, M) (right, left) of robots ``rows`` (M,) int,
+        as :meth:`DiffDriveRobot.set_wheel_radii` does for each (the same floats, from
+        :func:`~vpf_gym.envs.world.tyre_solve`); they stay through resets."""
+        k, radii = self.constants, np.asarray(radii, float)
+        bad = ~((radii > 0.0) & (radii < np.inf)).all(axis=0)
+        if bad.any():
+            right, left = radii[:, np.argmax(bad)]
+            raise ValueError(f"wheel radii must be finite and > 0 m, got ({right}, {left})")
+        for i, right, left in zip(rows.tolist(), *radii.tolist(), strict=True):
+            k1, k2, det = tyre_solve(k.tick, k.jw, k.a, k.k_off, right, left)
+            self.wheel_radii[:, i] = right, left
+            self._dt_r[:, i] = k.tick * right, k.tick * left
+            self._k_other[:, i] = k2, k1
+            self._det[i] = det
+
     def set_wheel_refs(self, refs: np.ndarray, mask: np.ndarray | None = None) -> None:
         """Set the wheel speed references [rad/s] (2, N), clipped to ``wheel_speed_limit``;
         with ``mask`` (N,) bool only the robots where it is True."""
@@ -185,7 +211,7 @@ class RobotBatch:
         clips as maximum/minimum (the same values as ``min(max(x, lo), hi)``).
         """
         k, t = self.constants, self._tmp
-        dt, r, jw = k.tick, k.r, k.jw
+        dt, jw = k.tick, k.jw
         self._read_arr.num = 0
         _each_body(self._space_ptr, _GET_FN, self._get_data)
         rec = self._rec if self._inverse is None else self._rec[self._inverse]
@@ -226,21 +252,21 @@ class RobotBatch:
         v_long = np.add(vc[0], vs[1], out=vc[0])  # vx c + vy s
         v_lat = np.subtract(vc[1], vs[0], out=vc[1])  # vy c - vx s
         om_half = np.multiply(om, k.half, out=vs[0])
-        slip, contact = w * r, self._contact
+        slip, contact = w * self.wheel_radii, self._contact
         np.add(v_long, om_half, out=contact[0])
         np.subtract(v_long, om_half, out=contact[1])
         np.subtract(slip, contact, out=slip)
         forces = self._wheel_forces  # rows: f right, f left, f_lat, f_long
         f = forces[:2]
-        np.multiply(slip, k.k_diag, out=f)
+        np.multiply(slip, self._k_other, out=f)
         np.multiply(slip[::-1], k.k_off, out=t)
         np.subtract(f, t, out=f)
-        np.divide(f, k.det, out=f)
+        np.divide(f, self._det, out=f)
         np.multiply(v_lat, -k.mass, out=forces[2])
         np.divide(forces[2], dt, out=forces[2])
         np.maximum(forces[:3], self._force_lo, out=forces[:3])
         np.minimum(forces[:3], self._force_hi, out=forces[:3])
-        np.multiply(f, dt * r, out=t)
+        np.multiply(f, self._dt_r, out=t)
         np.divide(t, jw, out=t)
         np.subtract(w, t, out=w)
         # Step 5: encoders.
@@ -316,6 +342,15 @@ class ScalarRobots:
 
     def reset(self, i: int, x: float, y: float, theta: float) -> None:
         self.robots[i].reset(x, y, theta)
+
+    def set_wheel_radii(self, rows: np.ndarray, radii: np.ndarray) -> None:
+        for i, right, left in zip(rows.tolist(), *np.asarray(radii, float).tolist(), strict=True):
+            self.robots[i].set_wheel_radii(right, left)
+
+    @property
+    def wheel_radii(self) -> np.ndarray:
+        """(2, N) true rolling radii [m], as RobotBatch's."""
+        return np.array([robot.wheel_radii for robot in self.robots]).T
 
     def reset_rows(self, rows: np.ndarray, poses: np.ndarray) -> None:
         for i, (x, y, theta) in zip(rows.tolist(), poses.tolist(), strict=True):

@@ -5,11 +5,12 @@ one, the vector env one per sub-env): the path on the floor (a new one per reset
 ``path="random"``), the floor's recipe (tape width, texture, mottling seed), the tape
 drawn from it (:attr:`tape`, a :class:`~vpf_gym.vision.tape_render.TapeScene` of a few
 kB that renders the camera images straight from the path's geometry), the seeded random
-stream every draw of the episode comes from (start noise, camera jitter, image noise),
-the trail of the robot's positions and the last image observed (for ``render``). The
-top-down floor raster (:attr:`floor`, ~20 MB for a 5 m path) is drawn only when a
-human view (``render``) asks for it. It is public: a user or a test reads
-``scene.path``, ``scene.tape`` and ``scene.np_random`` instead of an env's internals.
+stream every draw of the episode comes from (start noise, camera jitter, image noise,
+the wheels' true radii :attr:`wheel_radii`), the trail of the robot's positions and the
+last image observed (for ``render``). The top-down floor raster (:attr:`floor`, ~20 MB
+for a 5 m path) is drawn only when a human view (``render``) asks for it. It is
+public: a user or a test reads ``scene.path``, ``scene.tape`` and ``scene.np_random``
+instead of an env's internals.
 """
 
 from __future__ import annotations
@@ -18,7 +19,13 @@ from typing import Any
 
 import numpy as np
 
-from vpf_gym.config import CameraConfig, RandomizationConfig, TaskConfig, WebcamConfig
+from vpf_gym.config import (
+    CameraConfig,
+    RandomizationConfig,
+    RobotConfig,
+    TaskConfig,
+    WebcamConfig,
+)
 from vpf_gym.envs.ground import Floor, floor_recipe, perturb_image
 from vpf_gym.envs.webcam import Webcam
 from vpf_gym.paths import Path, make_path
@@ -36,7 +43,9 @@ class Scene:
     ``path`` is the task's fixed path (shared between scenes) or, for
     ``task.path == "random"``, replaced at :meth:`reset`. ``np_random`` is the
     episode's random stream: set by the env before :meth:`reset` (a seeded reset gives
-    a new one, as ``gymnasium.Env.reset(seed=...)`` does).
+    a new one, as ``gymnasium.Env.reset(seed=...)`` does). ``wheel_radii`` [m]
+    (right, left): the true rolling radii of the episode's robot, drawn at
+    :meth:`reset` with ``randomization.wheel_radius`` (else ``robot.wheel_radius``).
     """
 
     def __init__(
@@ -46,8 +55,11 @@ class Scene:
         camera_config: CameraConfig,
         path: Path,
         webcam: WebcamConfig | None = None,
+        robot: RobotConfig | None = None,
     ) -> None:
         self.task, self.randomization, self.camera_config = task, randomization, camera_config
+        self.nominal_wheel_radius = (robot or RobotConfig()).wheel_radius  # [m]
+        self.wheel_radii = (self.nominal_wheel_radius, self.nominal_wheel_radius)
         # the webcam's image formation, when it differs from the ideal camera's
         self.webcam = Webcam(webcam, camera_config, task.dt) if webcam and webcam.enabled else None
         self.random_path = isinstance(task.path, str) and task.path == "random"
@@ -105,6 +117,14 @@ class Scene:
         th0 = start["start_heading"] + rng.uniform(-rnd.start_heading, rnd.start_heading)
         if self.webcam is not None:
             self.webcam.start(rng, rnd)
+        # The tyres' true rolling radii, drawn last (and only when randomized), so every
+        # configuration without them keeps its random stream.
+        r = self.nominal_wheel_radius
+        if rnd.wheel_radius > 0:
+            u_right, u_left = rng.uniform(-rnd.wheel_radius, rnd.wheel_radius, 2).tolist()
+            self.wheel_radii = (r * (1.0 + u_right), r * (1.0 + u_left))
+        else:
+            self.wheel_radii = (r, r)
         return float(start["start_s"]), z0, th0
 
     @property

@@ -103,7 +103,9 @@ class SimBackend:
         self._tape_stale = np.ones(num, dtype=bool)  # a reset since the slot was set
         # A fixed path is built once and shared; "random" draws a new one each reset.
         path = make_path(task.path, np.random.default_rng(0), task.path_options)
-        self.scenes = [Scene(task, randomization, camera_config, path, webcam) for _ in range(num)]
+        self.scenes = [
+            Scene(task, randomization, camera_config, path, webcam, robot) for _ in range(num)
+        ]
         self.webcams = self.scenes[0].webcam is not None
         self._motion = np.zeros((num, 2))  # [m/s, rad/s] true v, omega at the last period's end
         scalar = not batched or num <= SCALAR_TICK_MAX
@@ -123,6 +125,7 @@ class SimBackend:
         self._fresh = _frozen(np.ones(num, dtype=bool))
         self._moved = False  # a period ran since the last measurement
         rnd = randomization
+        self._true_radii = rnd.wheel_radius > 0  # else every wheel rolls on the nominal r
         self._plain = not (
             self.webcams
             or task.renderer == "raster"
@@ -174,7 +177,8 @@ class SimBackend:
     ) -> None:
         """:meth:`place` of robots ``rows`` (M,) int at ``s``, ``offset``, ``heading``
         (M,) [m, m, rad], in one batch: the poses by :func:`poses_on_paths`, the bodies
-        by ``reset_rows``, the paths into the ground truth's tables."""
+        by ``reset_rows`` (with each scene's true wheel radii, drawn at its reset), the
+        paths into the ground truth's tables."""
         scenes = [self.scenes[i] for i in rows.tolist()]
         paths = [scene.path for scene in scenes]
         lengths = np.array([path.length for path in paths])
@@ -182,6 +186,8 @@ class SimBackend:
         s0 = np.minimum(np.maximum(np.asarray(s, dtype=float), 0.0), end)
         poses = poses_on_paths(paths, s0, self.camera.H, offset, heading)
         self.robots.reset_rows(rows, poses)
+        if self._true_radii:
+            self.robots.set_wheel_radii(rows, np.array([scene.wheel_radii for scene in scenes]).T)
         self._motion[rows] = 0.0
         self.truth.set_paths(rows, paths)
         self._lengths[rows] = lengths
@@ -207,8 +213,13 @@ class SimBackend:
         if self.webcams:  # the camera masts move with the robots
             r, track = self.robot_config.wheel_radius, self.robot_config.track_width
             right, left = np.asarray(robots.wheel_speeds)
-            self._motion[:, 0] = r * (right + left) / 2.0
-            self._motion[:, 1] = r * (right - left) / track
+            if self._true_radii:  # the body rolls on each wheel's true radius
+                rim_right, rim_left = np.asarray(robots.wheel_radii) * (right, left)
+                self._motion[:, 0] = (rim_right + rim_left) / 2.0
+                self._motion[:, 1] = (rim_right - rim_left) / track
+            else:
+                self._motion[:, 0] = r * (right + left) / 2.0
+                self._motion[:, 1] = r * (right - left) / track
             for i in np.nonzero(rows)[0]:
                 scene = self.scenes[i]
                 assert scene.webcam is not None

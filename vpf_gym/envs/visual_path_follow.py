@@ -153,8 +153,8 @@ class VisualPathFollowEnv(gym.Env[Observation, np.ndarray]):
       raster, so a random path costs ~3 kB instead of ~20 MB. ``state`` observations,
       the dynamics, rewards and episode ends are v0's; images and so ``features``
       differ slightly (``benchmarks/results/tape_render.md``). New, off by default:
-      ``webcam`` (:class:`~vpf_gym.config.WebcamConfig`) and the per-run mount and
-      exposure draws of :class:`~vpf_gym.config.RandomizationConfig`.
+      ``webcam`` (:class:`~vpf_gym.config.WebcamConfig`) and the per-run mount,
+      exposure and wheel-radius draws of :class:`~vpf_gym.config.RandomizationConfig`.
       ``gym.make("VisualPathFollow-v0")`` is ``renderer="raster"``.
 
     * v0 (vpf_gym 0.2.0, the first release): the behaviour every committed result was

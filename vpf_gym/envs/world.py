@@ -28,6 +28,13 @@ So the robot has inertia, motor lag, saturation and wheel slip under hard
 acceleration, not an instantaneous response. The drive axle passes through the
 centre of mass P. Wheel 1 is the right wheel, wheel 2 the left one (eqs 2-3, 42).
 
+Each wheel rolls on its own true radius (:meth:`DiffDriveRobot.set_wheel_radii`;
+``RobotConfig.wheel_radius`` both by default, a per-run draw with
+``RandomizationConfig.wheel_radius``): r_i enters the rim speed r_i w_i of the slip,
+the tyre force's torque on the wheel and K's diagonal (:func:`tyre_solve`). The host
+keeps the nominal radius, so with r1 != r2 equal wheel speeds make the robot turn at
+omega = (r1 w1 - r2 w2) / l while it reads omega = r (w1 - w2) / l = 0.
+
 Why model the encoders: the paper reports the total variation of the *measured* v and
 omega, e.g. v_TV of 0.8-1.3 m/s over a run at a constant commanded v, so its
 measurements are noisy; with exact wheel speeds v_TV would be just the start-up step.
@@ -74,7 +81,7 @@ class TickConstants(NamedTuple):
     """
 
     tick: float  # [s] tick length, 1 / control_rate
-    r: float  # [m] wheel radius
+    r: float  # [m] nominal wheel radius (the true radii: DiffDriveRobot.set_wheel_radii)
     jw: float  # [kg m^2] rotor + gear inertia at the wheel
     kp: float  # [PWM per rad/s] PID proportional gain
     ki: float  # [PWM per rad] PID integral gain
@@ -83,30 +90,32 @@ class TickConstants(NamedTuple):
     w_nl: float  # [rad/s] motor no-load speed
     mass: float  # [kg]
     half: float  # [m] half the track width
-    k_diag: float  # [s/kg] diagonal of the implicit tyre-solve matrix K
+    k_diag: float  # [s/kg] diagonal of the implicit tyre-solve matrix K, nominal radii
     k_off: float  # [s/kg] off-diagonal of K
-    det: float  # [(s/kg)^2] determinant of K
+    det: float  # [(s/kg)^2] determinant of K, nominal radii
     f_max: float  # [N] Coulomb limit of each wheel's longitudinal force, mu m g / 2
     f_lat_max: float  # [N] Coulomb limit of the lateral force at the axle, mu m g
     res: float  # [rad/count] encoder resolution; 0: ideal encoders
     window: int  # [ticks] count-difference window k of the speed estimate
     quantum: float  # [rad/s] speed of one count over the window, res / (k dt)
+    a: float  # [1/kg] 1/m + (l/2)^2/I, K's diagonal / dt without the wheel's r^2/Jw
 
 
 def tick_constants(cfg: RobotConfig) -> TickConstants:
     """The tick constants of ``cfg`` (see :class:`TickConstants` and the module docstring).
 
     The tyre solve (step 3): with a = 1/m + (l/2)^2/I and b = 1/m - (l/2)^2/I,
-    K = dt [[r^2/Jw + a, b], [b, r^2/Jw + a]] maps the wheel forces to the change of
-    slip over the tick.
+    K = dt [[r1^2/Jw + a, b], [b, r2^2/Jw + a]] maps the wheel forces to the change of
+    slip over the tick; here both wheels on the nominal radius r (per-wheel radii:
+    :func:`tyre_solve`).
     """
     dt = 1.0 / cfg.control_rate
     half = cfg.track_width / 2.0
     r, jw = cfg.wheel_radius, cfg.rotor_inertia
     a = 1.0 / cfg.mass + half * half / cfg.inertia
     b = 1.0 / cfg.mass - half * half / cfg.inertia
-    k_diag = dt * (r * r / jw + a)
     k_off = dt * b
+    k_diag, _, det = tyre_solve(dt, jw, a, k_off, r, r)
     res, k = cfg.encoder_resolution, cfg.speed_window
     return TickConstants(
         tick=dt,
@@ -121,13 +130,31 @@ def tick_constants(cfg: RobotConfig) -> TickConstants:
         half=half,
         k_diag=k_diag,
         k_off=k_off,
-        det=k_diag**2 - k_off**2,
+        det=det,
         f_max=cfg.friction * cfg.mass * GRAVITY / 2.0,
         f_lat_max=cfg.friction * cfg.mass * GRAVITY,
         res=res,
         window=k,
         quantum=res / (k * dt),
+        a=a,
     )
+
+
+def tyre_solve(
+    dt: float, jw: float, a: float, k_off: float, right: float, left: float
+) -> tuple[float, float, float]:
+    """K's diagonal (k1, k2) [s/kg] and determinant [(s/kg)^2] for wheels rolling on the
+    radii ``right``, ``left`` [m]: k_i = dt (r_i^2/Jw + a), det = k1 k2 - k_off^2.
+
+    The one definition both ticks use (plain floats, so the batched tick's per-row
+    values are the scalar tick's bit for bit). Equal radii keep the symmetric form
+    k1**2 - k_off**2 of the nominal solve: CPython's ``x**2`` (libm's pow) and ``x * x``
+    differ in the last bit for some x, and nominal runs stay what they were.
+    """
+    k1 = dt * (right * right / jw + a)
+    k2 = dt * (left * left / jw + a)
+    det = k1**2 - k_off**2 if k1 == k2 else k1 * k2 - k_off**2
+    return k1, k2, det
 
 
 class DiffDriveRobot:
@@ -145,6 +172,8 @@ class DiffDriveRobot:
     - ``measured_wheel_speeds`` [rad/s]: the count-difference speed estimate the PID
       acts on, a multiple of ``encoder_resolution / (speed_window * tick)``; equal to
       ``wheel_speeds`` with ideal encoders (``encoder_resolution = 0``).
+
+    ``wheel_radii`` [m] (right, left): the true rolling radii (:meth:`set_wheel_radii`).
     """
 
     def __init__(self, config: RobotConfig | None = None) -> None:
@@ -159,12 +188,26 @@ class DiffDriveRobot:
         k = self.constants = tick_constants(cfg)
         self.tick = k.tick  # [s]
         self._half = k.half
+        # r, k_diag and det here are the nominal ones; the tick rolls on _wheels.
         self._k_diag, self._k_off, self._det = k.k_diag, k.k_off, k.det
         self._f_max, self._f_lat_max = k.f_max, k.f_lat_max
         self._constants = (k.r, k.jw, k.kp, k.ki, k.kd, k.stall, k.w_nl, k.mass)
         # Encoder model: resolution [rad/count], window k [ticks], speed quantum [rad/s].
         self._encoder = (k.res, k.window, k.quantum)
+        self.set_wheel_radii(k.r, k.r)
         self.reset(0.0, 0.0, 0.0)
+
+    def set_wheel_radii(self, right: float, left: float) -> None:
+        """Set the true rolling radii [m] of the right and the left wheel (both
+        ``RobotConfig.wheel_radius`` until set): what the simulated tyres roll on. They
+        stay through :meth:`reset`; the host's kinematics keep the nominal radius."""
+        right, left = float(right), float(left)
+        if not (0.0 < right < math.inf and 0.0 < left < math.inf):
+            raise ValueError(f"wheel radii must be finite and > 0 m, got ({right}, {left})")
+        k = self.constants
+        k1, k2, det = tyre_solve(k.tick, k.jw, k.a, k.k_off, right, left)
+        self.wheel_radii = (right, left)  # [m] (right, left), true
+        self._wheels = (right, left, k1, k2, det)
 
     def reset(self, x: float, y: float, theta: float) -> None:
         """Place the robot at rest at (x, y) [m] with heading ``theta`` [rad].
@@ -210,7 +253,8 @@ class DiffDriveRobot:
     # The hot loop of the simulator: plain floats and local names on purpose.
     def _step_tick(self) -> None:
         dt, body = self.tick, self.body
-        r, jw, kp, ki, kd_pid, stall, w_nl, mass = self._constants
+        _, jw, kp, ki, kd_pid, stall, w_nl, mass = self._constants
+        r1, r2, k1, k2, det = self._wheels  # true radii, K's diagonal and determinant
         (w1, w2), (ref1, ref2) = self.wheel_speeds, self.wheel_refs
         (i1, i2), (p1, p2) = self._integral, self._prev_error
         m1, m2 = self.measured_wheel_speeds
@@ -248,18 +292,18 @@ class DiffDriveRobot:
         v_long = vx * c + vy * s
         v_lat = vy * c - vx * s
         # No-slip at both contacts after the tick: K [F1, F2] = r w - v_contact.
-        slip_r = r * w1 - (v_long + om_half)
-        slip_l = r * w2 - (v_long - om_half)
-        kd, ko, det, fmax = self._k_diag, self._k_off, self._det, self._f_max
-        f1 = (kd * slip_r - ko * slip_l) / det
+        slip_r = r1 * w1 - (v_long + om_half)
+        slip_l = r2 * w2 - (v_long - om_half)
+        ko, fmax = self._k_off, self._f_max
+        f1 = (k2 * slip_r - ko * slip_l) / det
         f1 = -fmax if f1 < -fmax else (fmax if f1 > fmax else f1)
-        f2 = (kd * slip_l - ko * slip_r) / det
+        f2 = (k1 * slip_l - ko * slip_r) / det
         f2 = -fmax if f2 < -fmax else (fmax if f2 > fmax else f2)
         f_lat, flmax = -mass * v_lat / dt, self._f_lat_max
         f_lat = -flmax if f_lat < -flmax else (flmax if f_lat > flmax else f_lat)
 
-        w1 -= dt * r * f1 / jw
-        w2 -= dt * r * f2 / jw
+        w1 -= dt * r1 * f1 / jw
+        w2 -= dt * r2 * f2 / jw
         self.wheel_speeds = (w1, w2)
         # Encoders (step 5): integer tacho counts, count-difference speed estimate.
         self.wheel_angles = (a1, a2)
