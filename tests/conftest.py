@@ -54,7 +54,7 @@ def make_any(request: pytest.FixtureRequest, monkeypatch: pytest.MonkeyPatch) ->
     batched tick, RobotBatch; ``vector1`` runs the scalar one). A test may take fewer:
     ``@pytest.mark.parametrize("make_any", ["single", "vector3"], indirect=True)``."""
     if request.param == "vector3":
-        from vpf_gym.envs import vector
+        from vpf_gym.envs import sim_backend  # where SimBackend reads it
 
-        monkeypatch.setattr(vector, "SCALAR_TICK_MAX", 0)
+        monkeypatch.setattr(sim_backend, "SCALAR_TICK_MAX", 0)
     return partial(make_kind, request.param)

@@ -202,9 +202,9 @@ def test_sub_env_i_equals_a_single_env_with_seed_plus_i(kwargs, tick, monkeypatc
     import gymnasium as gym
 
     import vpf_gym  # noqa: F401
-    from vpf_gym.envs import vector
+    from vpf_gym.envs import sim_backend
 
-    monkeypatch.setattr(vector, "SCALAR_TICK_MAX", 0 if tick == "batched" else 3)
+    monkeypatch.setattr(sim_backend, "SCALAR_TICK_MAX", 0 if tick == "batched" else 3)
 
     num, seed = 3, 11
     delay = kwargs.get("compute_delay", 0.0)
@@ -425,9 +425,9 @@ def test_single_env_checkers_pass_on_every_sub_env(monkeypatch):
     from stable_baselines3.common.env_checker import check_env as sb3_check_env
     from vector_views import SubEnvView
 
-    from vpf_gym.envs import vector
+    from vpf_gym.envs import sim_backend
 
-    monkeypatch.setattr(vector, "SCALAR_TICK_MAX", 0)  # the batched tick
+    monkeypatch.setattr(sim_backend, "SCALAR_TICK_MAX", 0)  # the batched tick
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         for i in range(3):
@@ -445,9 +445,9 @@ def test_vector_env_pickles_mid_episode_with_the_batched_tick(monkeypatch):
     import gymnasium as gym
 
     import vpf_gym  # noqa: F401
-    from vpf_gym.envs import vector
+    from vpf_gym.envs import sim_backend
 
-    monkeypatch.setattr(vector, "SCALAR_TICK_MAX", 0)
+    monkeypatch.setattr(sim_backend, "SCALAR_TICK_MAX", 0)
     vec = gym.make_vec("VisualPathFollow-v1", num_envs=3, path="s_curve", compute_delay=0.25)
     vec.reset(seed=3)
     vec.step(np.full((3, 1), 0.3, np.float32))

@@ -40,8 +40,9 @@ becomes infeasible. Every input rests on a sentence of the paper:
 * **What differs between runs** (:data:`RUN_VARIATION`, drawn per seed): the robot
   placed on the tape by hand (``start_offset``, ``start_heading``), the camera
   re-seated on its mount (pitch, roll, height), the room's lighting through the auto
-  exposure, the tape's width and the floor's texture. **Set by hand**, the same at
-  every speed: so that outcomes are rates over runs that differ as real ones do. One
+  exposure, the tape's width, the floor's texture and each tyre's rolling radius.
+  **Set by hand**, the same at every speed: so that outcomes are rates over runs that
+  differ as real ones do. One
   of them is not a difference between the paper's runs but an unknown of its floor:
   the tape as laid by hand along the drawn path (``tape_deviation``,
   :mod:`vpf_gym.paths.laid`), laid anew per seed, so that the rates also cover how
@@ -93,6 +94,9 @@ RUN_VARIATION: dict[str, Any] = {
     "line_width": 0.05,  # [-] tape width 19 mm +- 5 %: another roll, stretched when laid
     "floor_texture": 4.0,  # [grey levels] extra floor mottling: another floor patch
     "tape_deviation": 0.0015,  # [m] rms: the tape laid by hand along the drawn path
+    # [-] each tyre's rolling radius within +-0.5 % of the nominal 28 mm (moulding, seating
+    # on the hub, compression under the brick): the two differ by up to 1 %
+    "wheel_radius": 0.005,
 }
 
 VARIANTS = ("NC", "SC", "FC")
