@@ -29,14 +29,16 @@ Objective (smaller is better), from NC, SC and FC with the paper's stage cost at
         + 10 * (the observations' shortfalls, squared)
 
 (the paper completed the path with all three at both speeds; the metrics are Z_IAE,
-theta_IAE, v_TV, omega_TV). The observations, each a shortfall in [0, 1]:
+theta_IAE, v_TV, omega_TV). The observations, each a shortfall of the median *limit
+use* (a run's largest abs(Z) / 0.05 m or abs(theta_r) / 0.3 rad: above 1, a state
+constraint was violated), continuous so that J does not jump with how many of a few
+seeds violate:
 
 * 0.05 m/s, NC "in despite of the constraints have been satisfied, the states reached
-  values close to the platform's limits" (section 4.1): NC's median limit use (the
-  run's largest abs(Z) / 0.05 m or abs(theta_r) / 0.3 rad) in [0.8, 1];
+  values close to the platform's limits" (section 4.1): NC's limit use in [0.8, 1];
 * 0.1 m/s, "the state error constraints were violated in some moments for the Nominal
-  and Stable Cases. The same can not be said for the Feasible Case" (section 4.4): NC
-  and SC each with a violating sample in at least half the runs, FC in none.
+  and Stable Cases. The same can not be said for the Feasible Case" (section 4.4): NC's
+  and SC's limit use above 1, FC's at most 1.
 
 Search: coordinate descent over the grids from the first grid value of
 each unknown (the simplest input: the least noise, the cheapest computer), one unknown
@@ -127,19 +129,17 @@ def objective(summary: list[dict[str, Any]]) -> tuple[float, dict[str, float]]:
 
 
 def observations(summary: list[dict[str, Any]]) -> dict[str, float]:
-    """The shortfall in [0, 1] of each of the paper's observations at 0.05 and 0.1 m/s."""
-    row = {(r["speed"], r["agent"]): r for r in summary}
-    use = row[0.05, "NC"]["limit_use_median"]
-
-    def share(agent: str) -> float:
-        r = row[0.1, agent]
-        return r["violating_runs"] / len(r["seeds"])
-
+    """The shortfall of each of the paper's observations at 0.05 and 0.1 m/s, from the
+    median limit use (the run's largest abs(Z) / 0.05 m or abs(theta_r) / 0.3 rad;
+    above 1: a state constraint violated): continuous, so that J does not jump with
+    the count of violating runs among a few seeds."""
+    use = {(r["speed"], r["agent"]): r["limit_use_median"] for r in summary}
+    near = use[0.05, "NC"]
     return {
-        "NC near its limits at 0.05 m/s": max(0.0, 0.8 - use) / 0.8 + max(0.0, use - 1.0),
-        "NC violating at 0.1 m/s": max(0.0, 0.5 - share("NC")) / 0.5,
-        "SC violating at 0.1 m/s": max(0.0, 0.5 - share("SC")) / 0.5,
-        "FC not violating at 0.1 m/s": share("FC"),
+        "NC near its limits at 0.05 m/s": max(0.0, 0.8 - near) + max(0.0, near - 1.0),
+        "NC violating at 0.1 m/s": max(0.0, 1.0 - use[0.1, "NC"]),
+        "SC violating at 0.1 m/s": max(0.0, 1.0 - use[0.1, "SC"]),
+        "FC not violating at 0.1 m/s": max(0.0, use[0.1, "FC"] - 1.0),
     }
 
 
