@@ -61,6 +61,7 @@ Flags:
   --min-gain  smallest decrease of J that moves an unknown off its current value
   --out       folder for fit.md and fit.json (default benchmarks/results)
   --dry-run   do not write vpf_gym/paper_fit.json
+  --recheck   only re-evaluate the fit in --out on as many unused seeds (its seed noise)
 """
 
 from __future__ import annotations
@@ -143,6 +144,47 @@ def observations(summary: list[dict[str, Any]]) -> dict[str, float]:
     }
 
 
+def evaluate(values: dict[str, Any], seeds: list[int], workers: int | None) -> dict[str, Any]:
+    """J of one candidate over ``seeds``, with its terms, rates and medians."""
+    setup = make_setup(values)
+    cells = [(a, v, "zero", s, setup) for v in FIT_SPEEDS for a in VARIANTS for s in seeds]
+    summary = summarise(run_cells(paper_cell, cells, workers, desc=f"fit {values}"))
+    j, terms = objective(summary)
+    return {
+        "values": dict(values),
+        "seeds": list(seeds),
+        "J": j,
+        "terms": terms,
+        "completion": {f"{r['speed']:g} {r['agent']}": r["completion_rate"] for r in summary},
+        "medians": {
+            f"{r['speed']:g} {r['agent']}": {k: r[f"{k}_median"] for k in METRICS} for r in summary
+        },
+        "observations": observations(summary),
+    }
+
+
+def recheck_seeds(seeds: list[int]) -> list[int]:
+    """As many seeds after ``seeds``, not used by the search: J there is its seed noise."""
+    return list(range(max(seeds) + 1, max(seeds) + 1 + len(seeds)))
+
+
+def recheck(out: str, workers: int | None) -> None:
+    """Re-evaluate the fit in ``out``/fit.json on seeds its search did not use and
+    rewrite fit.json and fit.md with it (the fitted values stay as they are)."""
+    path = os.path.join(out, "fit.json")
+    with open(path, encoding="utf-8") as f:
+        report = json.load(f)
+    report["recheck"] = evaluate(report["best"]["values"], recheck_seeds(report["seeds"]), workers)
+    with open(path, "w", encoding="utf-8") as f:
+        json.dump(report, f, indent=1)
+    flags = argparse.Namespace(
+        seeds=len(report["seeds"]), rounds=report["rounds"], min_gain=report["min_gain"]
+    )
+    with open(os.path.join(out, "fit.md"), "w", encoding="utf-8") as f:
+        f.write(fit_markdown(report, flags))
+    print(f"J = {report['recheck']['J']:.4f} on seeds {report['recheck']['seeds']}")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--seeds", type=int, default=4)
@@ -151,47 +193,34 @@ def main() -> None:
     parser.add_argument("--min-gain", type=float, default=0.01)
     parser.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "results"))
     parser.add_argument("--dry-run", action="store_true")
+    parser.add_argument("--recheck", action="store_true")
     args = parser.parse_args()
+    if args.recheck:
+        recheck(args.out, args.workers)
+        return
     seeds = list(range(args.seeds))
     cache: dict[tuple[Any, ...], dict[str, Any]] = {}
     t0 = time.perf_counter()
 
-    def evaluate(values: dict[str, Any]) -> dict[str, Any]:
+    def cached(values: dict[str, Any]) -> dict[str, Any]:
         key = tuple(values[k] for k in GRIDS)
         if key not in cache:
-            setup = make_setup(values)
-            cells = [(a, v, "zero", s, setup) for v in FIT_SPEEDS for a in VARIANTS for s in seeds]
-            runs = run_cells(paper_cell, cells, args.workers, desc=f"fit {key}")
-            summary = summarise(runs)
-            j, terms = objective(summary)
-            cache[key] = {
-                "values": dict(values),
-                "J": j,
-                "terms": terms,
-                "completion": {
-                    f"{r['speed']:g} {r['agent']}": r["completion_rate"] for r in summary
-                },
-                "medians": {
-                    f"{r['speed']:g} {r['agent']}": {k: r[f"{k}_median"] for k in METRICS}
-                    for r in summary
-                },
-                "observations": observations(summary),
-            }
-            print(f"J = {j:.4f} at {values}", flush=True)
+            cache[key] = evaluate(values, seeds, args.workers)
+            print(f"J = {cache[key]['J']:.4f} at {values}", flush=True)
         return cache[key]
 
     current = {k: grid[0] for k, grid in GRIDS.items()}
     for _ in range(args.rounds):
         moved = False
         for name, grid in GRIDS.items():
-            trials = [evaluate({**current, name: value}) for value in grid]
+            trials = [cached({**current, name: value}) for value in grid]
             lowest = min(t["J"] for t in trials)
             chosen = next(t for t in trials if t["J"] <= lowest + args.min_gain)
             if chosen["values"][name] != current[name]:
                 current, moved = dict(chosen["values"]), True
         if not moved:
             break
-    best = evaluate(current)
+    best = cached(current)
     elapsed = time.perf_counter() - t0
 
     os.makedirs(args.out, exist_ok=True)
@@ -203,6 +232,7 @@ def main() -> None:
         "best": best,
         "candidates": list(cache.values()),
         "elapsed_s": elapsed,
+        "recheck": evaluate(current, recheck_seeds(seeds), args.workers),
     }
     with open(os.path.join(args.out, "fit.json"), "w", encoding="utf-8") as f:
         json.dump(report, f, indent=1)
@@ -242,21 +272,32 @@ def profile(report: dict[str, Any], name: str) -> tuple[list[float], bool]:
     return [passes[chosen].get(v, math.nan) for v in grid], chosen == final
 
 
+def seed_noise(report: dict[str, Any]) -> float:
+    """How much J moved when the fitted values were run on unused seeds (0 if not
+    rechecked): the resolution of J at this many seeds."""
+    again = report.get("recheck")
+    return abs(again["J"] - report["best"]["J"]) if again else 0.0
+
+
 def identification(report: dict[str, Any], name: str, min_gain: float) -> str:
-    """How Tables 1 and 2 pin the unknown ``name``, from J along its grid (:func:`profile`):
-    *fitted* where J rises by at least ``min_gain`` from the value kept to each
-    neighbouring grid value (*at the grid's edge* where the value kept is an end of
-    the grid, which then may not hold the best value); *unidentified* where J stays
-    within ``min_gain`` of the value kept at a neighbour (the simplest value is kept)."""
+    """How Tables 1 and 2 pin the unknown ``name``, from J along its grid
+    (:func:`profile`): *fitted* where J rises from the value kept to each neighbouring
+    grid value by at least ``min_gain`` and by more than the seed noise
+    (:func:`seed_noise`; *at the grid's edge* where the value kept is an end of the
+    grid, which then may not hold the best value); *unidentified* where it does not
+    (the search kept the simplest value within ``min_gain``)."""
     js, final = profile(report, name)
     grid = report["grids"][name]
     i = grid.index(report["best"]["values"][name])
     sides = [js[k] for k in (i - 1, i + 1) if 0 <= k < len(js) and math.isfinite(js[k])]
     where = "" if final else " (J along it in the pass that set it)"
+    noise = seed_noise(report)
     if not sides:
         return "not evaluated beside its value"
     if any(j - js[i] < min_gain for j in sides):
         return "unidentified: J within the min-gain of a neighbour" + where
+    if any(j - js[i] <= noise for j in sides):
+        return f"unidentified: J within the seed noise ({noise:.2g}) of a neighbour" + where
     return ("fitted, at the grid's edge" if i in (0, len(grid) - 1) else "fitted") + where
 
 
@@ -280,7 +321,18 @@ def fit_markdown(report: dict[str, Any], args: argparse.Namespace) -> str:
             f"| {name} | {grid} | {best['values'][name]} | "
             f"{identification(report, name, args.min_gain)} |"
         )
-    out += ["", f"J = {best['J']:.4f}.", "", "## Tables 1 and 2 at the fitted values", ""]
+    out += ["", f"J = {best['J']:.4f} (seeds {report['seeds']})."]
+    again = report.get("recheck")
+    if again:
+        out += [
+            "",
+            f"The seed noise: J at the fitted values on seeds {again['seeds']}, which the "
+            f"search did not use, is {again['J']:.4f} (`python benchmarks/fit_paper.py "
+            "--recheck`). A rise of J along a grid no larger than the difference is as "
+            "much the seeds' as the tables': the labels count such an unknown as "
+            "unidentified.",
+        ]
+    out += ["", "## Tables 1 and 2 at the fitted values", ""]
     out += [
         "| v [m/s] | agent | completed | "
         + " | ".join(f"{k} (sim / paper)" for k in METRICS)
@@ -316,7 +368,9 @@ def fit_markdown(report: dict[str, Any], args: argparse.Namespace) -> str:
     out += [
         "",
         "An unknown whose J changes by less than the min-gain along its grid is not "
-        "identified by Tables 1 and 2; it stays at its simplest value.",
+        "identified by Tables 1 and 2, and the search keeps its simplest value; one "
+        "whose J changes by no more than the seed noise is labelled unidentified too, at "
+        "the value the search kept.",
     ]
     return "\n".join(out) + "\n"
 
