@@ -1,32 +1,35 @@
-"""N differential-drive robots in one pymunk space, their inner-loop tick in NumPy.
+"""N differential-drive robots in one pymunk space, their inner-loop tick compiled.
 
 :class:`RobotBatch` is the vector env's robot: the model of
 :class:`vpf_gym.envs.world.DiffDriveRobot` (read its module docstring for the physics)
 for N robots at once. The robots are N bodies in one ``pymunk.Space`` without shapes,
 so they never collide; each tick reads their angles and velocities and writes their
 forces and torques in bulk with ``pymunk.batch`` (one call each, not 4 N attribute
-accesses), and runs the PID, motor, tyre and encoder equations as array operations.
+accesses), and runs the PID, motor, tyre and encoder equations of every robot in one
+compiled loop (:func:`_tick_wheels`) on arrays of state.
 
 One model, two speeds of code: both ticks take their constants from
-:func:`vpf_gym.envs.world.tick_constants`, and :meth:`RobotBatch.tick` repeats the
-operations of ``DiffDriveRobot._step_tick`` in the same order (each line below is the
-scalar line with arrays), so robot i here and a ``DiffDriveRobot`` given the same
-references follow the same trajectory bit for bit (``tests/test_vector_env.py``).
-Arrays of wheel quantities have shape (2, N): row 0 the right wheel (wheel 1), row 1
-the left one. Each robot rolls on its own true wheel radii
+:func:`vpf_gym.envs.world.tick_constants`, and :func:`_tick_wheels` repeats the
+expressions of ``DiffDriveRobot._step_tick`` operand for operand, so robot i here and a
+``DiffDriveRobot`` given the same references follow the same trajectory bit for bit
+(``tests/test_vector_env.py``). Arrays of wheel quantities have shape (2, N): row 0 the
+right wheel (wheel 1), row 1 the left one. Each robot rolls on its own true wheel radii
 (:meth:`RobotBatch.set_wheel_radii`), its tyre-solve constants per row from
 :func:`vpf_gym.envs.world.tyre_solve`.
 """
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pymunk
 import pymunk.batch as pb
 from pymunk._chipmunk import ffi, lib
 
+from vpf_gym.compiled import compiled_ieee
 from vpf_gym.config import RobotConfig
-from vpf_gym.envs.world import DiffDriveRobot, tick_constants, tyre_solve
+from vpf_gym.envs.world import DiffDriveRobot, TickConstants, tick_constants, tyre_solve
 
 _READ = pb.BodyFields.ANGLE | pb.BodyFields.VELOCITY | pb.BodyFields.ANGULAR_VELOCITY
 _POSE = pb.BodyFields.ANGLE | pb.BodyFields.POSITION
@@ -47,6 +50,94 @@ def _batched_data(fields: pb.BodyFields, buffer: pb.Buffer) -> object:
     data.floatArray = buffer._float_arr
     data.intArray = buffer._int_arr
     return data
+
+
+@compiled_ieee
+def _tick_wheels(
+    k: TickConstants,
+    slots: np.ndarray,
+    rec: np.ndarray,
+    refs: np.ndarray,
+    radii: np.ndarray,
+    dt_r: np.ndarray,
+    k_other: np.ndarray,
+    det: np.ndarray,
+    w: np.ndarray,
+    angles: np.ndarray,
+    measured: np.ndarray,
+    counts: np.ndarray,
+    history: np.ndarray,
+    index: np.ndarray,
+    pwm: np.ndarray,
+    integral: np.ndarray,
+    prev_error: np.ndarray,
+    forces: np.ndarray,
+) -> None:
+    """``DiffDriveRobot._step_tick`` of every robot i, in place, up to pymunk's step.
+
+    ``k`` the tick constants; ``slots`` (N,) int: robot i's row in the space's native
+    body order, of ``rec`` (N, 4) (angle [rad], vx, vy [m/s], omega [rad/s]) and of
+    ``forces`` (N, 3) (fx, fy [N], torque [N m]), written; ``refs`` (2, N) [rad/s];
+    the per-wheel tyre solve ``radii`` [m], ``dt_r`` [s m], ``k_other`` [s/kg] (row 0:
+    k2, row 1: k1), ``det`` (N,) [(s/kg)^2]; the state (2, N) ``w`` [rad/s],
+    ``angles`` [rad], ``measured`` [rad/s], ``counts`` int, the count ring buffers
+    ``history`` (window, 2, N) and ``index`` (N,) (each oldest slot), ``pwm`` [-],
+    ``integral`` [rad], ``prev_error`` [rad/s], updated. Each expression is the scalar
+    tick's with its operands in the same order (IEEE arithmetic, no contraction), so
+    the results are the same to the bit.
+    """
+    dt, jw, fmax, flmax = k.tick, k.jw, k.f_max, k.f_lat_max
+    for i in range(slots.shape[0]):
+        slot = slots[i]
+        for j in range(2):  # PID on the measured speed, then the DC motor
+            wj = w[j, i]
+            angles[j, i] += wj * dt  # with the start-of-tick speed
+            e = refs[j, i] - measured[j, i]
+            acc = integral[j, i] + e * dt
+            u = k.kp * e + k.ki * acc + k.kd * (e - prev_error[j, i]) / dt
+            if -1.0 < u < 1.0:  # conditional integration (anti-windup)
+                integral[j, i] = acc
+            u = -1.0 if u < -1.0 else (1.0 if u > 1.0 else u)
+            w[j, i] = wj + dt * k.stall * (u - wj / k.w_nl) / jw
+            pwm[j, i], prev_error[j, i] = u, e
+        # Tyre forces along the mid-tick heading.
+        om = rec[slot, 3]
+        angle = rec[slot, 0] + 0.5 * om * dt
+        c, s = math.cos(angle), math.sin(angle)
+        vx, vy = rec[slot, 1], rec[slot, 2]
+        om_half = om * k.half
+        v_long = vx * c + vy * s
+        v_lat = vy * c - vx * s
+        slip_r = radii[0, i] * w[0, i] - (v_long + om_half)
+        slip_l = radii[1, i] * w[1, i] - (v_long - om_half)
+        f1 = (k_other[0, i] * slip_r - k.k_off * slip_l) / det[i]
+        f1 = -fmax if f1 < -fmax else (fmax if f1 > fmax else f1)
+        f2 = (k_other[1, i] * slip_l - k.k_off * slip_r) / det[i]
+        f2 = -fmax if f2 < -fmax else (fmax if f2 > fmax else f2)
+        f_lat = -k.mass * v_lat / dt
+        f_lat = -flmax if f_lat < -flmax else (flmax if f_lat > flmax else f_lat)
+        w[0, i] -= dt_r[0, i] * f1 / jw
+        w[1, i] -= dt_r[1, i] * f2 / jw
+        # Encoders: integer tacho counts, the count-difference speed over the window.
+        if k.res > 0.0:
+            oldest = index[i]
+            for j in range(2):
+                n = np.int64(np.floor(angles[j, i] / k.res))
+                if k.window == 1:
+                    old = counts[j, i]
+                else:
+                    old = history[oldest, j, i]
+                    history[oldest, j, i] = n
+                counts[j, i] = n
+                measured[j, i] = (n - old) * k.quantum
+            if k.window > 1:
+                index[i] = oldest + 1 if oldest + 1 < k.window else 0
+        else:
+            measured[0, i], measured[1, i] = w[0, i], w[1, i]
+        f_long = f1 + f2
+        forces[slot, 0] = f_long * c - f_lat * s
+        forces[slot, 1] = f_long * s + f_lat * c
+        forces[slot, 2] = k.half * (f1 - f2)
 
 
 class RobotBatch:
@@ -72,13 +163,7 @@ class RobotBatch:
         self.space.add(*self.bodies)
         self.space.step(0.0)  # pymunk's checks of the new bodies; tick() steps in C
         self._bind()
-        self._tmp = np.zeros((2, num))  # scratch of tick()
-        self._mask = np.zeros((2, num), dtype=bool)
-        self._contact = np.zeros((2, num))  # [m/s] contact speeds v_long +- om l/2
-        self._wheel_forces = np.zeros((4, num))  # [N] f right, f left, f_lat, f_long
         k = self.constants
-        self._force_lo = np.array([[-k.f_max], [-k.f_max], [-k.f_lat_max]])
-        self._force_hi = -self._force_lo
         shape = (2, num)
         self.wheel_speeds: np.ndarray = np.zeros(shape)
         self.measured_wheel_speeds: np.ndarray = np.zeros(shape)
@@ -91,7 +176,6 @@ class RobotBatch:
         window = self.constants.window
         self._count_history = np.zeros((window, 2, num), dtype=np.int64)  # ring buffers
         self._count_index = np.zeros(num, dtype=np.int64)  # slot of each oldest count
-        self._columns = np.arange(num)
         # Per-wheel tyre solve (DiffDriveRobot.set_wheel_radii), all nominal until set:
         # the true radii, dt r, K's diagonal of the other wheel (row 0: k2, row 1: k1,
         # so that f = (K_other slip - k_off slip_other) / det) and det per robot.
@@ -104,7 +188,7 @@ class RobotBatch:
     # pickle: they are rebuilt from the unpickled space, whose bodies are self.bodies.
     _UNBOUND: tuple[str, ...] = (
         *("_order", "_inverse", "_read", "_forces", "_write", "_get_data", "_set_data"),
-        *("_read_arr", "_write_arr", "_space_ptr", "_rec"),
+        *("_read_arr", "_write_arr", "_space_ptr", "_rec", "_slots"),
     )
 
     def _bind(self) -> None:
@@ -118,6 +202,7 @@ class RobotBatch:
         order = np.array([position[int(b)] for b in native])
         self._order = None if np.array_equal(order, np.arange(num)) else order
         self._inverse = None if self._order is None else np.argsort(order)
+        self._slots = np.argsort(order)  # robot i's row in the native order
         self._read = pb.Buffer()
         self._forces = np.zeros((num, 3))  # [N, N, N m] (fx, fy, torque), native order
         self._write = pb.Buffer()
@@ -204,107 +289,40 @@ class RobotBatch:
         return round(duration / self.tick_length)
 
     def tick(self) -> None:
-        """One inner-loop tick of every robot: ``DiffDriveRobot._step_tick`` on arrays.
+        """One inner-loop tick of every robot: ``DiffDriveRobot._step_tick`` per robot.
 
-        The scalar tick's operations in its order, written into preallocated buffers
-        (``out=``) with few NumPy calls: rows of (2, N) arrays for both wheels, the
-        clips as maximum/minimum (the same values as ``min(max(x, lo), hi)``).
+        The bodies' angles and velocities are read in bulk, :func:`_tick_wheels` runs
+        the scalar tick's equations in its order on each robot (compiled: at N = 64 the
+        NumPy version's ~60 array calls cost ~1 us each, far more than the arithmetic),
+        and the forces are written back in bulk before pymunk steps the space.
         """
-        k, t = self.constants, self._tmp
-        dt, jw = k.tick, k.jw
+        k = self.constants
         self._read_arr.num = 0
         _each_body(self._space_ptr, _GET_FN, self._get_data)
-        rec = self._rec if self._inverse is None else self._rec[self._inverse]
-        body_angle, om = rec[:, 0], rec[:, 3]
-        w = self.wheel_speeds
-        # Step 5's true angles, integrated from the start-of-tick wheel speeds.
-        a = self.wheel_angles
-        np.multiply(w, dt, out=t)
-        np.add(a, t, out=a)
-        # Step 1: PID on the measured speed, conditional integration.
-        e = self.wheel_refs - self.measured_wheel_speeds
-        acc = e * dt
-        np.add(self._integral, acc, out=acc)  # integral + e dt
-        u = k.kp * e
-        np.multiply(acc, k.ki, out=t)
-        np.add(u, t, out=u)
-        np.subtract(e, self._prev_error, out=t)
-        np.multiply(t, k.kd, out=t)
-        np.divide(t, dt, out=t)
-        np.add(u, t, out=u)
-        np.less(np.abs(u, out=t), 1.0, out=self._mask)
-        np.copyto(self._integral, acc, where=self._mask)
-        np.maximum(u, -1.0, out=u)
-        np.minimum(u, 1.0, out=u)
-        # Step 2: DC motors.
-        np.divide(w, k.w_nl, out=t)
-        np.subtract(u, t, out=t)
-        np.multiply(t, dt * k.stall, out=t)
-        np.divide(t, jw, out=t)
-        np.add(w, t, out=w)
-        # Step 3: tyre forces along the mid-tick heading.
-        angle = om * 0.5
-        np.multiply(angle, dt, out=angle)
-        np.add(body_angle, angle, out=angle)
-        c, s = np.cos(angle), np.sin(angle)
-        vel = rec[:, 1:3].T  # (vx, vy)
-        vc, vs = vel * c, vel * s
-        v_long = np.add(vc[0], vs[1], out=vc[0])  # vx c + vy s
-        v_lat = np.subtract(vc[1], vs[0], out=vc[1])  # vy c - vx s
-        om_half = np.multiply(om, k.half, out=vs[0])
-        slip, contact = w * self.wheel_radii, self._contact
-        np.add(v_long, om_half, out=contact[0])
-        np.subtract(v_long, om_half, out=contact[1])
-        np.subtract(slip, contact, out=slip)
-        forces = self._wheel_forces  # rows: f right, f left, f_lat, f_long
-        f = forces[:2]
-        np.multiply(slip, self._k_other, out=f)
-        np.multiply(slip[::-1], k.k_off, out=t)
-        np.subtract(f, t, out=f)
-        np.divide(f, self._det, out=f)
-        np.multiply(v_lat, -k.mass, out=forces[2])
-        np.divide(forces[2], dt, out=forces[2])
-        np.maximum(forces[:3], self._force_lo, out=forces[:3])
-        np.minimum(forces[:3], self._force_hi, out=forces[:3])
-        np.multiply(f, self._dt_r, out=t)
-        np.divide(t, jw, out=t)
-        np.subtract(w, t, out=w)
-        # Step 5: encoders.
-        if k.res > 0.0:
-            np.divide(a, k.res, out=t)
-            np.floor(t, out=t)
-            n = t.astype(np.int64)
-            if k.window == 1:
-                old = self.tacho_counts
-            else:
-                idx, cols = self._count_index, self._columns
-                old = self._count_history[idx, :, cols].T
-                self._count_history[idx, :, cols] = n.T
-                idx += 1
-                idx[idx >= k.window] = 0
-            self.tacho_counts = n
-            self.measured_wheel_speeds = (n - old) * k.quantum
-        else:
-            self.measured_wheel_speeds = w.copy()
-        self.pwm = u
-        self._prev_error = e
-        np.add(f[0], f[1], out=forces[3])
-        lat_long = forces[2:]  # (f_lat, f_long)
-        pc, ps = lat_long * c, lat_long * s
-        out, order = self._forces, self._order
-        if order is None:
-            np.subtract(pc[1], ps[0], out=out[:, 0])  # f_long c - f_lat s
-            np.add(ps[1], pc[0], out=out[:, 1])  # f_long s + f_lat c
-            np.subtract(f[0], f[1], out=out[:, 2])
-            np.multiply(out[:, 2], k.half, out=out[:, 2])
-        else:
-            out[:, 0] = (pc[1] - ps[0])[order]
-            out[:, 1] = (ps[1] + pc[0])[order]
-            out[:, 2] = (k.half * (f[0] - f[1]))[order]
+        _tick_wheels(
+            k,
+            self._slots,
+            self._rec,
+            self.wheel_refs,
+            self.wheel_radii,
+            self._dt_r,
+            self._k_other,
+            self._det,
+            self.wheel_speeds,
+            self.wheel_angles,
+            self.measured_wheel_speeds,
+            self.tacho_counts,
+            self._count_history,
+            self._count_index,
+            self.pwm,
+            self._integral,
+            self._prev_error,
+            self._forces,
+        )
         self._write_arr.num = 0
         _each_body(self._space_ptr, _SET_FN, self._set_data)
         self._write_arr.num = 3 * self.num
-        _space_step(self._space_ptr, dt)
+        _space_step(self._space_ptr, k.tick)
 
     # ------------------------------------------------------------------ state
     def poses(self) -> np.ndarray:

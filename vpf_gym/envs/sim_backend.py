@@ -4,7 +4,7 @@
 stream) and the robots in array state: for the single env one
 :class:`~vpf_gym.envs.world.DiffDriveRobot` and the scalar ground truth
 (:func:`~vpf_gym.envs.ground_truth.horizon_truth`), the model's reference; for the
-vector env (``batched=True``) the inner-loop tick in NumPy over all robots
+vector env (``batched=True``) the inner-loop tick compiled over all robots
 (:class:`~vpf_gym.envs.batch_world.RobotBatch`, bit-identical to the scalar tick; up to
 ``SCALAR_TICK_MAX`` robots the scalar tick per robot, which is faster there) and
 :class:`~vpf_gym.envs.batch_truth.HorizonBatch`. Every sub-env draws from its own
@@ -36,8 +36,8 @@ from vpf_gym.vision.tape_render import SceneBatch, render_batch
 from vpf_gym.vision.threads import check_num_threads
 
 # Up to this many sub-envs the robots run the scalar tick one by one (ScalarRobots):
-# below it NumPy's per-call cost makes the batched tick dearer (same trajectories).
-SCALAR_TICK_MAX = 12  # measured: scalar 1.5x faster at N = 8, equal at N = 16
+# there the compiled batched tick's fixed cost per call is dearer (same trajectories).
+SCALAR_TICK_MAX = 1  # measured: scalar 1.4x faster at N = 1, batched 1.5x at N = 2, 5x at 8
 TRUTH_KEYS = ("Z", "theta_r", "curvature", "s", "visible")
 
 

@@ -45,9 +45,9 @@ class VisualPathFollowVectorEnv(VectorEnv):
     by the same task core (:class:`~vpf_gym.envs.core.TaskCore`, over N rows) on the batched
     simulator (:class:`~vpf_gym.envs.sim_backend.SimBackend`): the N robots are N bodies of
     one ``pymunk.Space`` (no shapes, so they never collide) whose inner-loop tick (PID,
-    motors, tyre forces, encoders) runs in NumPy over all of them
+    motors, tyre forces, encoders) runs in one compiled loop over all of them
     (:class:`~vpf_gym.envs.batch_world.RobotBatch`, bit-identical to the single env's tick;
-    up to ``SCALAR_TICK_MAX`` = 12 robots the scalar tick runs per robot instead, which is
+    with ``SCALAR_TICK_MAX`` = 1 robot the scalar tick runs instead, which is
     faster there), and the ground truth at the horizon line
     (:class:`~vpf_gym.envs.batch_truth.HorizonBatch`), odometry, commands and reward are
     array operations too; so are resets: the sub-envs that start an episode draw their paths

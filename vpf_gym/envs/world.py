@@ -76,7 +76,7 @@ class TickConstants(NamedTuple):
 
     Both implementations of the tick read them from here: the scalar
     :meth:`DiffDriveRobot._step_tick` (plain floats, the fast path for one robot) and the
-    batched :meth:`vpf_gym.envs.batch_world.RobotBatch.tick` (NumPy over N robots), which
+    batched :meth:`vpf_gym.envs.batch_world.RobotBatch.tick` (compiled, over N robots), which
     repeats its equations in the same order, so the two agree bit for bit.
     """
 
