@@ -27,6 +27,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.interpolate import CubicSpline
 
+from vpf_gym.compiled import compiled_ieee
+
 DEFAULT_SPACING = 0.002  # [m] arc length between stored samples
 BLOCK = 32  # samples per block of the coarse pre-filter of line_crossings
 
@@ -40,6 +42,35 @@ def _grid(length: float, n: int) -> tuple[np.ndarray, np.ndarray]:
     s.setflags(write=False)
     ds.setflags(write=False)
     return s, ds
+
+
+@compiled_ieee
+def _integrate_curvature(
+    kappa: np.ndarray, ds: np.ndarray, heading: float, x0: float, y0: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Heading psi [rad] (N,) and positions [m] (N, 2) of the curvature samples ``kappa``
+    [1/m] (N,) spaced ``ds`` [m] (N - 1,), from ``heading`` [rad] at (``x0``, ``y0``) [m].
+
+    The trapezoidal integral of the curvature, then of the unit tangent at each
+    segment's midpoint heading (second-order accurate positions). One compiled pass (a
+    random path is built at every reset): the same sums in the same order as
+    ``heading + cumsum(0.5 (k[1:] + k[:-1]) ds)`` and ``start + cumsum(cos(mid) ds)``
+    in NumPy, so the same floats.
+    """
+    n = kappa.shape[0]
+    psi = np.empty(n)
+    xy = np.empty((n, 2))
+    turned, x, y = 0.0, 0.0, 0.0  # psi - heading, position - start, summed
+    psi[0] = heading + turned
+    xy[0, 0], xy[0, 1] = x0 + x, y0 + y
+    for i in range(1, n):
+        turned += 0.5 * (kappa[i] + kappa[i - 1]) * ds[i - 1]
+        psi[i] = heading + turned
+        mid = 0.5 * (psi[i] + psi[i - 1])
+        x += math.cos(mid) * ds[i - 1]
+        y += math.sin(mid) * ds[i - 1]
+        xy[i, 0], xy[i, 1] = x0 + x, y0 + y
+    return psi, xy
 
 
 @dataclass(frozen=True)
@@ -124,18 +155,8 @@ class Path:
                     "with strictly increasing s"
                 )
             kappa = np.interp(s, sk, ck)
-        # (each array written once, in place: a random path is built at every reset)
-        psi = np.empty(n)
-        psi[0] = 0.0
-        np.cumsum(0.5 * (kappa[1:] + kappa[:-1]) * ds, out=psi[1:])
-        psi = heading + psi
-        # Midpoint heading per segment: second-order accurate positions.
-        mid = 0.5 * (psi[1:] + psi[:-1])
-        xy = np.empty((n, 2))
-        xy[0] = 0.0
-        np.cumsum(np.cos(mid) * ds, out=xy[1:, 0])
-        np.cumsum(np.sin(mid) * ds, out=xy[1:, 1])
-        xy = np.asarray(start, dtype=float) + xy
+        x0, y0 = (float(v) for v in start)
+        psi, xy = _integrate_curvature(kappa, ds, float(heading), x0, y0)
         return cls(s, xy, psi, kappa, name=name)
 
     @classmethod
