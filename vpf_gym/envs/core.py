@@ -371,11 +371,9 @@ class TaskCore:
         images = self.backend.images(rows, gray=spec.image == "gray")
         if spec.estimate and not self._sees:
             update_all(self.estimators, images, self.num_threads)
-        for i, image in images.items():
-            features = np.array([*self.estimators[i].held, *self.measured[:, i]])
-            o = spec.observe(image, features, None)
-            if isinstance(obs, dict):
-                for key in obs:
-                    obs[key][i] = o[key]
-            else:
-                obs[i] = o
+        indices = list(images)
+        features = None
+        if spec.estimate:  # (Z, theta_r, c) held by the vision estimate, then (v, omega)
+            held = np.array([self.estimators[i].held for i in indices]).reshape(-1, 3)
+            features = np.concatenate([held, self.measured[:, indices].T], axis=1)
+        spec.put_rows(obs, indices, list(images.values()), features)

@@ -23,6 +23,7 @@ import numpy as np
 from gymnasium import spaces
 
 from vpf_gym.config import RobotConfig
+from vpf_gym.envs.step_info import put_obs
 
 # What an env's reset/step return: an image or a vector (np.ndarray), or a dict of both
 Observation: TypeAlias = np.ndarray | dict[str, np.ndarray]
@@ -66,6 +67,18 @@ class ObservationType:
         """The observation from the image, the estimated and the true vectors."""
         raise NotImplementedError
 
+    def put_rows(
+        self,
+        obs: Any,
+        rows: list[int],
+        images: list[np.ndarray],
+        features: np.ndarray | None,
+    ) -> None:
+        """Write :meth:`observe` of each row k (its image ``images[k]``, its estimated
+        vector ``features[k]``, no state) into the batch ``obs`` at sub-env ``rows[k]``."""
+        for k, (i, image) in enumerate(zip(rows, images, strict=True)):
+            put_obs(obs, i, self.observe(image, None if features is None else features[k], None))
+
     def _image_space(self, channels: int) -> spaces.Box:
         return spaces.Box(0, 255, (self.height, self.width, channels), np.uint8)
 
@@ -105,6 +118,9 @@ class FeaturesObservation(ObservationType):
 
     def observe(self, image, features, state):
         return self._vector(features)
+
+    def put_rows(self, obs, rows, images, features):
+        obs[rows] = self._vector(features)  # observe() of every row in one clip
 
 
 class StateObservation(ObservationType):

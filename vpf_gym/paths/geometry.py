@@ -73,6 +73,29 @@ def _integrate_curvature(
     return psi, xy
 
 
+@compiled_ieee
+def _check_samples(
+    s: np.ndarray, xy: np.ndarray, psi: np.ndarray, kappa: np.ndarray
+) -> tuple[int, bool, bool]:
+    """A :class:`Path`'s samples checked in one compiled pass (one per reset on random
+    paths): the index in (s, xy, psi, kappa) of the first array holding a NaN or
+    infinite value (-1: none); whether ``s`` [m] (N,) strictly increases; whether its
+    steps are uniform, ``np.allclose(steps, steps[0], rtol=1e-9)`` (atol 1e-8 m)."""
+    infinite = -1
+    for k, values in enumerate((s, xy.reshape(xy.size), psi, kappa)):
+        for v in values:
+            if infinite < 0 and not math.isfinite(v):
+                infinite = k
+    first = s[1] - s[0]
+    bound = 1e-8 + 1e-9 * abs(first)
+    increasing, uniform = True, True
+    for i in range(s.shape[0] - 1):
+        step = s[i + 1] - s[i]
+        increasing &= step > 0.0
+        uniform &= abs(step - first) <= bound
+    return infinite, increasing, uniform
+
+
 @dataclass(frozen=True)
 class Crossing:
     """Where a path crosses a line: arc length, point and line coordinate."""
@@ -111,19 +134,18 @@ class Path:
         ):
             if np.shape(arr) != shape:
                 raise ValueError(f"Path.{name} must have shape {shape}, got {np.shape(arr)}")
-        for name in ("s", "xy", "psi", "kappa"):
+        names = ("s", "xy", "psi", "kappa")
+        for name in names:
             arr = np.ascontiguousarray(getattr(self, name), dtype=np.float64)
-            if not np.isfinite(arr).all():
-                raise ValueError(f"Path.{name} contains NaN or infinite values")
             arr.setflags(write=False)
             object.__setattr__(self, name, arr)
-        steps = np.diff(self.s)
-        if not (steps > 0).all():
+        infinite, increasing, uniform = _check_samples(self.s, self.xy, self.psi, self.kappa)
+        if infinite >= 0:
+            raise ValueError(f"Path.{names[infinite]} contains NaN or infinite values")
+        if not increasing:
             raise ValueError("Path.s must be strictly increasing")
         object.__setattr__(self, "_seg", np.diff(self.xy, axis=0))
-        # np.allclose(steps, steps[0], rtol=1e-9) written out (a tenth of its time)
-        bound = 1e-8 + 1e-9 * abs(float(steps[0]))
-        object.__setattr__(self, "_uniform", bool((np.abs(steps - steps[0]) <= bound).all()))
+        object.__setattr__(self, "_uniform", uniform)
 
     # ------------------------------------------------------------------ builders
     @classmethod
