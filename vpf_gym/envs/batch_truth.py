@@ -10,9 +10,10 @@ The path counts as visible when it crosses the horizon inside the image and, wit
 view window (|Z|, |theta_r|) [m, rad], P_r lies in it. When nothing is in view both
 report the path point nearest the horizon line's centre instead.
 
-:class:`HorizonBatch` computes the same quantities for N robots on N paths with array
-operations, searching the same candidate segments as :meth:`Path.line_crossings` (its
-coarse pre-filter of 32-sample blocks), so it finds the same crossings; the values agree
+:class:`HorizonBatch` computes the same quantities for N robots on N paths, the
+crossings in one compiled loop over the robots (:func:`_crossings`), searching the same
+candidate segments as :meth:`Path.line_crossings` (its coarse pre-filter of 32-sample
+blocks), so it finds the same crossings; the values agree
 to rounding (~1e-15 m), not bit for bit, since NumPy may sum the dot products in a
 different order. Where nothing is in view, the nearest path point is found the same way
 in bulk: only the blocks that can hold it (a block's samples lie within 17 spacings of
@@ -27,6 +28,7 @@ import functools
 
 import numpy as np
 
+from vpf_gym.compiled import compiled_ieee
 from vpf_gym.paths import Path
 from vpf_gym.paths.geometry import BLOCK
 from vpf_gym.vision.camera import Camera
@@ -40,6 +42,64 @@ def _block_index(n: int) -> np.ndarray:
     index = np.clip(np.arange(blocks)[:, None] * BLOCK + np.arange(-1, BLOCK + 1), 0, n - 1)
     index.setflags(write=False)
     return index
+
+
+@compiled_ieee
+def _crossings(
+    slots: np.ndarray,
+    ox: np.ndarray,
+    oy: np.ndarray,
+    dx: np.ndarray,
+    dy: np.ndarray,
+    centres: np.ndarray,
+    xy: np.ndarray,
+    s_tab: np.ndarray,
+    block_reach2: np.ndarray,
+    block_radius: np.ndarray,
+    reach: float,
+    y_min: float,
+    y_max: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """P_r of each robot k on the path of slot ``slots[k]``: where the horizon line
+    through (``ox``, ``oy``) [m] along (``dx``, ``dy``) crosses it inside the image.
+
+    Searches the segments :meth:`Path.line_crossings` searches (its coarse pre-filter:
+    the blocks whose centre (``centres`` (num, blocks, 2) [m]) is within
+    ``block_reach2`` [m^2] of the line's centre and within ``block_radius`` [m] of the
+    line, the block's samples ``xy`` (num, blocks, 34, 2) [m]); of the crossings at
+    |t| <= ``reach`` inside [``y_min``, ``y_max``] [m] along the line, the first in
+    order of s of least |t|. Returns found (M,) bool, Z = -t [m] and s [m] (the
+    sample arc lengths ``s_tab`` (num, n) interpolated), 0 where none is found.
+    """
+    num = slots.shape[0]
+    found = np.zeros(num, dtype=np.bool_)
+    z, s = np.zeros(num), np.zeros(num)
+    for k in range(num):
+        i, ex, ey, nx, ny = slots[k], ox[k], oy[k], -dy[k], dx[k]  # (nx, ny): the normal
+        best = np.inf
+        for b in range(centres.shape[1]):
+            cx, cy = centres[i, b, 0] - ex, centres[i, b, 1] - ey
+            if not (cx * cx + cy * cy <= block_reach2[i]):
+                continue
+            if not (abs(cx * nx + cy * ny) <= block_radius[i]):
+                continue  # no sample of the block on the line's far side
+            f1 = (xy[i, b, 0, 0] - ex) * nx + (xy[i, b, 0, 1] - ey) * ny
+            for j in range(xy.shape[2] - 1):
+                f0 = f1
+                f1 = (xy[i, b, j + 1, 0] - ex) * nx + (xy[i, b, j + 1, 1] - ey) * ny
+                if (f0 > 0) == (f1 > 0):
+                    continue  # no sign change: no crossing on this segment
+                alpha = f0 / (f0 - f1)
+                x0, y0 = xy[i, b, j, 0], xy[i, b, j, 1]
+                px = x0 + alpha * (xy[i, b, j + 1, 0] - x0)
+                py = y0 + alpha * (xy[i, b, j + 1, 1] - y0)
+                t = (px - ex) * dx[k] + (py - ey) * dy[k]
+                if abs(t) <= reach and y_min <= t <= y_max and abs(t) < best:
+                    best, found[k], z[k] = abs(t), True, -t
+                    first = b * BLOCK - 1 + j  # the segment's first sample
+                    s0 = s_tab[i, first]
+                    s[k] = s0 + alpha * (s_tab[i, first + 1] - s0)
+    return found, z, s
 
 
 class HorizonBatch:
@@ -139,50 +199,25 @@ class HorizonBatch:
 
     def _compute(self, poses: np.ndarray, slots: np.ndarray) -> dict[str, np.ndarray]:
         """:meth:`compute` of the slots ``slots`` (M,) int at ``poses`` (M, 3): (M,) arrays."""
-        num = len(slots)
         x, y, theta = poses[:, 0], poses[:, 1], poses[:, 2]
         cos, sin = np.cos(theta), np.sin(theta)
         H = self.camera.H
         ox, oy = x + H * cos, y + H * sin  # [m] horizon centre
         dx, dy = -sin, cos  # y_R, the line's direction; its normal is (-dy, dx)
-        # Coarse pre-filter: blocks whose centre is within reach (Path._near).
-        centres = self._centres if num == self.num else self._centres[slots]
-        cx = centres[..., 0] - ox[:, None]
-        cy = centres[..., 1] - oy[:, None]
-        env, block = np.nonzero(cx * cx + cy * cy <= self._block_reach2[slots][:, None])
-        # Of those, only blocks whose samples can lie on both sides of the line (as
-        # Path._near with a normal: a centre farther than 17 spacings has none).
-        fc = cx[env, block] * -dy[env] + cy[env, block] * dx[env]
-        keep = np.abs(fc) <= self._block_radius[slots][env]
-        env, block = env[keep], block[keep]
-        xy = self._xy[slots[env], block]  # (M, 34, 2)
-        ex, ey = ox[env][:, None], oy[env][:, None]
-        f = (xy[..., 0] - ex) * -dy[env][:, None] + (xy[..., 1] - ey) * dx[env][:, None]
-        pos = f > 0
-        m, j = np.nonzero(pos[:, :-1] != pos[:, 1:])  # sign changes: crossings
-        e = env[m]
-        f0, f1 = f[m, j], f[m, j + 1]
-        alpha = f0 / (f0 - f1)
-        p0, p1 = xy[m, j], xy[m, j + 1]
-        px = p0[:, 0] + alpha * (p1[:, 0] - p0[:, 0])
-        py = p0[:, 1] + alpha * (p1[:, 1] - p0[:, 1])
-        t = (px - ox[e]) * dx[e] + (py - oy[e]) * dy[e]
-        y_min, y_max = self._y_range
-        ok = (np.abs(t) <= self._reach) & (t >= y_min) & (t <= y_max)
-        key = np.where(ok, np.abs(t), np.inf)
-        # Per robot the first crossing (in order of s) of least |t|, as min() picks.
-        order = np.lexsort((key, e))
-        first = order[np.r_[True, e[order][1:] != e[order][:-1]]] if len(order) else order
-        first = first[np.isfinite(key[first])]
-        found = np.zeros(num, dtype=bool)
-        found[e[first]] = True
-        z = np.zeros(num)
-        s = np.zeros(num)
-        z[e[first]] = -t[first]
-        k = block[m[first]] * BLOCK - 1 + j[first]  # the segment's first sample
-        s_tab, robots = self._tables[0], slots[e[first]]
-        s_k = s_tab[robots, k]
-        s[e[first]] = s_k + alpha[first] * (s_tab[robots, k + 1] - s_k)
+        found, z, s = _crossings(
+            slots,
+            ox,
+            oy,
+            dx,
+            dy,
+            self._centres,
+            self._xy,
+            self._tables[0],
+            self._block_reach2,
+            self._block_radius,
+            self._reach,
+            *self._y_range,
+        )
         if not found.all():  # nothing in view (it ends the episode): the nearest point
             lost = np.nonzero(~found)[0]
             assert all(self.paths[i] is not None for i in slots[lost]), "set_path() first"
