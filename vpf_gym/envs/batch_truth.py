@@ -25,6 +25,7 @@ are not computed where they see nothing).
 from __future__ import annotations
 
 import functools
+import math
 
 import numpy as np
 
@@ -100,6 +101,82 @@ def _crossings(
                     s0 = s_tab[i, first]
                     s[k] = s0 + alpha * (s_tab[i, first + 1] - s0)
     return found, z, s
+
+
+@compiled_ieee
+def _nearest_points(
+    rows: np.ndarray,
+    px: np.ndarray,
+    py: np.ndarray,
+    dx: np.ndarray,
+    dy: np.ndarray,
+    xy: np.ndarray,
+    nblocks: np.ndarray,
+    block_radius: np.ndarray,
+    s_tab: np.ndarray,
+    n: np.ndarray,
+    length: np.ndarray,
+    spacing: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """:meth:`HorizonBatch._nearest` of each robot k on slot ``rows[k]``, compiled.
+
+    The path point nearest to (``px``, ``py``) [m] as :meth:`Path.project` finds it (of
+    the nearest segments the first), searched only in the blocks that can hold it: a
+    block's samples lie within ``block_radius`` [m] of its middle sample (sample 17 of
+    its 34), so a block whose middle is farther than the nearest middle plus that
+    radius cannot. Returns its arc length s [m] (the sample arc lengths ``s_tab``
+    interpolated) and Z [m], minus its coordinate along (``dx``, ``dy``) from (px,
+    py), of the point :meth:`Path.position` gives at s (``np.interp``'s arithmetic:
+    the slope of the segment [s_j, s_j+1) holding s times s - s_j, plus the sample;
+    s_j itself and the path's end give the sample).
+    """
+    num, blocks, mid = rows.shape[0], xy.shape[1], BLOCK // 2 + 1
+    s, z = np.zeros(num), np.zeros(num)
+    d_mid = np.empty(blocks)
+    for r in range(num):
+        i, x, y = rows[r], px[r], py[r]
+        for b in range(blocks):
+            d_mid[b] = math.hypot(xy[i, b, mid, 0] - x, xy[i, b, mid, 1] - y)
+            if b >= nblocks[i]:
+                d_mid[b] = np.inf
+        nearest = d_mid.min()
+        best, best_k, best_t = np.inf, -1, 0.0
+        for b in range(blocks):
+            if not (d_mid[b] - block_radius[i] <= nearest):
+                continue
+            for j in range(BLOCK + 1):  # segments 32 b - 1 + j, in order of s
+                ax, ay = xy[i, b, j, 0], xy[i, b, j, 1]
+                ex, ey = xy[i, b, j + 1, 0] - ax, xy[i, b, j + 1, 1] - ay
+                len2 = ex * ex + ey * ey
+                t = ((x - ax) * ex + (y - ay) * ey) / len2
+                t = 0.0 if t < 0.0 else (1.0 if t > 1.0 else t)  # np.clip (NaN stays)
+                near_x, near_y = ax + t * ex, ay + t * ey
+                d2 = (x - near_x) * (x - near_x) + (y - near_y) * (y - near_y)
+                if len2 == 0.0:
+                    d2 = np.inf  # the padding's zero-length segments
+                if best_k < 0 or d2 < best:  # the least, the first (lowest s) of equals
+                    best, best_k, best_t = d2, b * BLOCK - 1 + j, t
+        lo = s_tab[i, best_k]
+        s[r] = lo + best_t * (s_tab[i, best_k + 1] - lo)
+        # Path.position(s) in np.interp's arithmetic
+        s_c = min(max(s[r], 0.0), length[i])
+        j = min(max(np.int64(s_c / spacing[i]), 0), n[i] - 2)
+        if s_tab[i, j] > s_c:
+            j -= 1
+        if s_tab[i, j + 1] <= s_c and j < n[i] - 2:
+            j += 1
+        s_j, s_j1 = s_tab[i, j], s_tab[i, j + 1]
+        b, col = j // BLOCK, j % BLOCK + 1  # samples j, j + 1 both in block j // 32
+        point = [0.0, 0.0]
+        for c in range(2):
+            p0, p1 = xy[i, b, col, c], xy[i, b, col + 1, c]
+            point[c] = (p1 - p0) / (s_j1 - s_j) * (s_c - s_j) + p0
+            if s_c == s_j:
+                point[c] = p0
+            elif s_c == s_j1 and j == n[i] - 2:
+                point[c] = p1
+        z[r] = -((point[0] - x) * dx[r] + (point[1] - y) * dy[r])
+    return s, z
 
 
 class HorizonBatch:
@@ -237,52 +314,20 @@ class HorizonBatch:
         [m] of each slot of ``rows`` (M,) int (as :meth:`Path.project`: the first of the
         nearest segments), and ``Z`` [m] of that point along the horizon line's
         direction (dx, dy) (M,)."""
-        # A block's samples lie within 17 spacings (its radius) of its middle sample,
-        # sample 17 of its 34: blocks whose middle is farther than the nearest middle
-        # plus that radius cannot hold the nearest point.
-        middle = self._xy[rows, :, BLOCK // 2 + 1]  # (M, blocks, 2)
-        d_mid = np.hypot(middle[..., 0] - px[:, None], middle[..., 1] - py[:, None])
-        d_mid[np.arange(self._blocks)[None, :] >= self._nblocks[rows][:, None]] = np.inf
-        radius = self._block_radius[rows][:, None]
-        near = d_mid - radius <= d_mid.min(axis=1, keepdims=True)
-        m, block = np.nonzero(near)
-        xy = self._xy[rows[m], block]  # (K, 34, 2)
-        a, seg = xy[:, :-1], xy[:, 1:] - xy[:, :-1]  # segments 32 b - 1 + j, j < 33
-        seg_len2 = seg[..., 0] * seg[..., 0] + seg[..., 1] * seg[..., 1]
-        rel_x, rel_y = px[m][:, None] - a[..., 0], py[m][:, None] - a[..., 1]
-        with np.errstate(divide="ignore", invalid="ignore"):  # the padding's 0-length ones
-            t = np.clip((rel_x * seg[..., 0] + rel_y * seg[..., 1]) / seg_len2, 0.0, 1.0)
-        near_x = a[..., 0] + t * seg[..., 0]
-        near_y = a[..., 1] + t * seg[..., 1]
-        d2 = (px[m][:, None] - near_x) ** 2 + (py[m][:, None] - near_y) ** 2
-        d2[seg_len2 == 0.0] = np.inf
-        k = block[:, None] * BLOCK - 1 + np.arange(BLOCK + 1)  # each segment's first sample
-        # Per row the least d2, the lowest segment among equal ones (argmin's first).
-        order = np.lexsort((k.ravel(), d2.ravel(), np.repeat(m, BLOCK + 1)))
-        rows_sorted = np.repeat(m, BLOCK + 1)[order]
-        first = order[np.r_[True, rows_sorted[1:] != rows_sorted[:-1]]]
-        seg_k, t_k = k.ravel()[first], t.ravel()[first]
-        s_tab = self._tables[0, rows]
-        lo, ids = s_tab[np.arange(len(rows)), seg_k], np.arange(len(rows))
-        s = lo + t_k * (s_tab[ids, seg_k + 1] - lo)
-        # Path.position(s), np.interp's arithmetic: the segment [s_j, s_j+1) holding s
-        # (s_j <= s < s_j+1, as its binary search finds), its slope times (s - s_j) plus
-        # the sample; s_j itself and the path's end give the sample.
-        n = self._n[rows]
-        s_c = np.minimum(np.maximum(s, 0.0), self._length[rows])
-        j = np.minimum(np.maximum((s_c / self._spacing[rows]).astype(np.int64), 0), n - 2)
-        j -= s_tab[ids, j] > s_c
-        j += (s_tab[ids, j + 1] <= s_c) & (j < n - 2)
-        s_j, s_j1 = s_tab[ids, j], s_tab[ids, j + 1]
-        b, col = j // BLOCK, j % BLOCK + 1  # samples j, j + 1 both in block j // 32
-        p0, p1 = self._xy[rows, b, col], self._xy[rows, b, col + 1]
-        slope = (p1 - p0) / (s_j1 - s_j)[:, None]
-        point = slope * (s_c - s_j)[:, None] + p0
-        at_sample = (s_c == s_j)[:, None]
-        point = np.where(at_sample, p0, point)
-        point = np.where((s_c == s_j1)[:, None] & (j == n - 2)[:, None], p1, point)
-        z = -((point[:, 0] - px) * dx + (point[:, 1] - py) * dy)
-        return s, z
+        return _nearest_points(
+            rows,
+            px,
+            py,
+            dx,
+            dy,
+            self._xy,
+            self._nblocks,
+            self._block_radius,
+            self._tables[0],
+            self._n,
+            self._length,
+            self._spacing,
+        )
 
     def _interp(self, table: int, s: np.ndarray, slots: np.ndarray) -> np.ndarray:
         """``Path._interp`` on uniform samples of ``slots`` (M,) at ``s`` (M,): table 1
