@@ -74,6 +74,15 @@ def _integrate_curvature(
 
 
 @compiled_ieee
+def _all_finite(values: np.ndarray) -> bool:
+    """Whether no value of ``values`` (N,) is NaN or infinite."""
+    for v in values:
+        if not math.isfinite(v):
+            return False
+    return True
+
+
+@compiled_ieee
 def _check_samples(
     s: np.ndarray, xy: np.ndarray, psi: np.ndarray, kappa: np.ndarray
 ) -> tuple[int, bool, bool]:
@@ -81,11 +90,15 @@ def _check_samples(
     paths): the index in (s, xy, psi, kappa) of the first array holding a NaN or
     infinite value (-1: none); whether ``s`` [m] (N,) strictly increases; whether its
     steps are uniform, ``np.allclose(steps, steps[0], rtol=1e-9)`` (atol 1e-8 m)."""
-    infinite = -1
-    for k, values in enumerate((s, xy.reshape(xy.size), psi, kappa)):
-        for v in values:
-            if infinite < 0 and not math.isfinite(v):
-                infinite = k
+    finite = (
+        _all_finite(s),
+        _all_finite(xy.reshape(xy.size)),
+        _all_finite(psi),
+        _all_finite(kappa),
+    )
+    for k in range(len(finite)):
+        if not finite[k]:
+            return k, False, False  # (the Path is refused: the rest is not needed)
     first = s[1] - s[0]
     bound = 1e-8 + 1e-9 * abs(first)
     increasing, uniform = True, True
@@ -93,7 +106,7 @@ def _check_samples(
         step = s[i + 1] - s[i]
         increasing &= step > 0.0
         uniform &= abs(step - first) <= bound
-    return infinite, increasing, uniform
+    return -1, increasing, uniform
 
 
 @dataclass(frozen=True)
@@ -135,13 +148,13 @@ class Path:
             if np.shape(arr) != shape:
                 raise ValueError(f"Path.{name} must have shape {shape}, got {np.shape(arr)}")
         names = ("s", "xy", "psi", "kappa")
-        for name in names:
-            arr = np.ascontiguousarray(getattr(self, name), dtype=np.float64)
-            arr.setflags(write=False)
-            object.__setattr__(self, name, arr)
-        infinite, increasing, uniform = _check_samples(self.s, self.xy, self.psi, self.kappa)
+        arrays = [np.ascontiguousarray(getattr(self, name), dtype=np.float64) for name in names]
+        infinite, increasing, uniform = _check_samples(*arrays)
         if infinite >= 0:
             raise ValueError(f"Path.{names[infinite]} contains NaN or infinite values")
+        for name, arr in zip(names, arrays, strict=True):
+            arr.setflags(write=False)
+            object.__setattr__(self, name, arr)
         if not increasing:
             raise ValueError("Path.s must be strictly increasing")
         object.__setattr__(self, "_seg", np.diff(self.xy, axis=0))
