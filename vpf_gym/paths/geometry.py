@@ -133,7 +133,6 @@ class Path:
     kappa: np.ndarray  # [1/m] (N,) curvature
     name: str = "custom"
     line_width: float | None = None  # [m]
-    _seg: np.ndarray = field(init=False, repr=False)
     _uniform: bool = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
@@ -157,8 +156,13 @@ class Path:
             object.__setattr__(self, name, arr)
         if not increasing:
             raise ValueError("Path.s must be strictly increasing")
-        object.__setattr__(self, "_seg", np.diff(self.xy, axis=0))
         object.__setattr__(self, "_uniform", uniform)
+
+    @functools.cached_property
+    def _seg(self) -> np.ndarray:
+        """[m] (N - 1, 2) the segments between samples, for :meth:`project`: built on
+        first use (a random path per reset, most never projected onto)."""
+        return np.diff(self.xy, axis=0)
 
     # ------------------------------------------------------------------ builders
     @classmethod
