@@ -10,9 +10,10 @@ The path counts as visible when it crosses the horizon inside the image and, wit
 view window (|Z|, |theta_r|) [m, rad], P_r lies in it. When nothing is in view both
 report the path point nearest the horizon line's centre instead.
 
-:class:`HorizonBatch` computes the same quantities for N robots on N paths with array
-operations, searching the same candidate segments as :meth:`Path.line_crossings` (its
-coarse pre-filter of 32-sample blocks), so it finds the same crossings; the values agree
+:class:`HorizonBatch` computes the same quantities for N robots on N paths, the
+crossings in one compiled loop over the robots (:func:`_crossings`), searching the same
+candidate segments as :meth:`Path.line_crossings` (its coarse pre-filter of 32-sample
+blocks), so it finds the same crossings; the values agree
 to rounding (~1e-15 m), not bit for bit, since NumPy may sum the dot products in a
 different order. Where nothing is in view, the nearest path point is found the same way
 in bulk: only the blocks that can hold it (a block's samples lie within 17 spacings of
@@ -24,9 +25,11 @@ are not computed where they see nothing).
 from __future__ import annotations
 
 import functools
+import math
 
 import numpy as np
 
+from vpf_gym.compiled import compiled_ieee
 from vpf_gym.paths import Path
 from vpf_gym.paths.geometry import BLOCK
 from vpf_gym.vision.camera import Camera
@@ -40,6 +43,140 @@ def _block_index(n: int) -> np.ndarray:
     index = np.clip(np.arange(blocks)[:, None] * BLOCK + np.arange(-1, BLOCK + 1), 0, n - 1)
     index.setflags(write=False)
     return index
+
+
+@compiled_ieee
+def _crossings(
+    slots: np.ndarray,
+    ox: np.ndarray,
+    oy: np.ndarray,
+    dx: np.ndarray,
+    dy: np.ndarray,
+    centres: np.ndarray,
+    xy: np.ndarray,
+    s_tab: np.ndarray,
+    block_reach2: np.ndarray,
+    block_radius: np.ndarray,
+    reach: float,
+    y_min: float,
+    y_max: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """P_r of each robot k on the path of slot ``slots[k]``: where the horizon line
+    through (``ox``, ``oy``) [m] along (``dx``, ``dy``) crosses it inside the image.
+
+    Searches the segments :meth:`Path.line_crossings` searches (its coarse pre-filter:
+    the blocks whose centre (``centres`` (num, blocks, 2) [m]) is within
+    ``block_reach2`` [m^2] of the line's centre and within ``block_radius`` [m] of the
+    line, the block's samples ``xy`` (num, blocks, 34, 2) [m]); of the crossings at
+    |t| <= ``reach`` inside [``y_min``, ``y_max``] [m] along the line, the first in
+    order of s of least |t|. Returns found (M,) bool, Z = -t [m] and s [m] (the
+    sample arc lengths ``s_tab`` (num, n) interpolated), 0 where none is found.
+    """
+    num = slots.shape[0]
+    found = np.zeros(num, dtype=np.bool_)
+    z, s = np.zeros(num), np.zeros(num)
+    for k in range(num):
+        i, ex, ey, nx, ny = slots[k], ox[k], oy[k], -dy[k], dx[k]  # (nx, ny): the normal
+        best = np.inf
+        for b in range(centres.shape[1]):
+            cx, cy = centres[i, b, 0] - ex, centres[i, b, 1] - ey
+            if not (cx * cx + cy * cy <= block_reach2[i]):
+                continue
+            if not (abs(cx * nx + cy * ny) <= block_radius[i]):
+                continue  # no sample of the block on the line's far side
+            f1 = (xy[i, b, 0, 0] - ex) * nx + (xy[i, b, 0, 1] - ey) * ny
+            for j in range(xy.shape[2] - 1):
+                f0 = f1
+                f1 = (xy[i, b, j + 1, 0] - ex) * nx + (xy[i, b, j + 1, 1] - ey) * ny
+                if (f0 > 0) == (f1 > 0):
+                    continue  # no sign change: no crossing on this segment
+                alpha = f0 / (f0 - f1)
+                x0, y0 = xy[i, b, j, 0], xy[i, b, j, 1]
+                px = x0 + alpha * (xy[i, b, j + 1, 0] - x0)
+                py = y0 + alpha * (xy[i, b, j + 1, 1] - y0)
+                t = (px - ex) * dx[k] + (py - ey) * dy[k]
+                if abs(t) <= reach and y_min <= t <= y_max and abs(t) < best:
+                    best, found[k], z[k] = abs(t), True, -t
+                    first = b * BLOCK - 1 + j  # the segment's first sample
+                    s0 = s_tab[i, first]
+                    s[k] = s0 + alpha * (s_tab[i, first + 1] - s0)
+    return found, z, s
+
+
+@compiled_ieee
+def _nearest_points(
+    rows: np.ndarray,
+    px: np.ndarray,
+    py: np.ndarray,
+    dx: np.ndarray,
+    dy: np.ndarray,
+    xy: np.ndarray,
+    nblocks: np.ndarray,
+    block_radius: np.ndarray,
+    s_tab: np.ndarray,
+    n: np.ndarray,
+    length: np.ndarray,
+    spacing: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """:meth:`HorizonBatch._nearest` of each robot k on slot ``rows[k]``, compiled.
+
+    The path point nearest to (``px``, ``py``) [m] as :meth:`Path.project` finds it (of
+    the nearest segments the first), searched only in the blocks that can hold it: a
+    block's samples lie within ``block_radius`` [m] of its middle sample (sample 17 of
+    its 34), so a block whose middle is farther than the nearest middle plus that
+    radius cannot. Returns its arc length s [m] (the sample arc lengths ``s_tab``
+    interpolated) and Z [m], minus its coordinate along (``dx``, ``dy``) from (px,
+    py), of the point :meth:`Path.position` gives at s (``np.interp``'s arithmetic:
+    the slope of the segment [s_j, s_j+1) holding s times s - s_j, plus the sample;
+    s_j itself and the path's end give the sample).
+    """
+    num, blocks, mid = rows.shape[0], xy.shape[1], BLOCK // 2 + 1
+    s, z = np.zeros(num), np.zeros(num)
+    d_mid = np.empty(blocks)
+    for r in range(num):
+        i, x, y = rows[r], px[r], py[r]
+        for b in range(blocks):
+            d_mid[b] = math.hypot(xy[i, b, mid, 0] - x, xy[i, b, mid, 1] - y)
+            if b >= nblocks[i]:
+                d_mid[b] = np.inf
+        nearest = d_mid.min()
+        best, best_k, best_t = np.inf, -1, 0.0
+        for b in range(blocks):
+            if not (d_mid[b] - block_radius[i] <= nearest):
+                continue
+            for j in range(BLOCK + 1):  # segments 32 b - 1 + j, in order of s
+                ax, ay = xy[i, b, j, 0], xy[i, b, j, 1]
+                ex, ey = xy[i, b, j + 1, 0] - ax, xy[i, b, j + 1, 1] - ay
+                len2 = ex * ex + ey * ey
+                t = ((x - ax) * ex + (y - ay) * ey) / len2
+                t = 0.0 if t < 0.0 else (1.0 if t > 1.0 else t)  # np.clip (NaN stays)
+                near_x, near_y = ax + t * ex, ay + t * ey
+                d2 = (x - near_x) * (x - near_x) + (y - near_y) * (y - near_y)
+                if len2 == 0.0:
+                    d2 = np.inf  # the padding's zero-length segments
+                if best_k < 0 or d2 < best:  # the least, the first (lowest s) of equals
+                    best, best_k, best_t = d2, b * BLOCK - 1 + j, t
+        lo = s_tab[i, best_k]
+        s[r] = lo + best_t * (s_tab[i, best_k + 1] - lo)
+        # Path.position(s) in np.interp's arithmetic
+        s_c = min(max(s[r], 0.0), length[i])
+        j = min(max(np.int64(s_c / spacing[i]), 0), n[i] - 2)
+        if s_tab[i, j] > s_c:
+            j -= 1
+        if s_tab[i, j + 1] <= s_c and j < n[i] - 2:
+            j += 1
+        s_j, s_j1 = s_tab[i, j], s_tab[i, j + 1]
+        b, col = j // BLOCK, j % BLOCK + 1  # samples j, j + 1 both in block j // 32
+        point = [0.0, 0.0]
+        for c in range(2):
+            p0, p1 = xy[i, b, col, c], xy[i, b, col + 1, c]
+            point[c] = (p1 - p0) / (s_j1 - s_j) * (s_c - s_j) + p0
+            if s_c == s_j:
+                point[c] = p0
+            elif s_c == s_j1 and j == n[i] - 2:
+                point[c] = p1
+        z[r] = -((point[0] - x) * dx[r] + (point[1] - y) * dy[r])
+    return s, z
 
 
 class HorizonBatch:
@@ -98,7 +235,8 @@ class HorizonBatch:
             self._alloc(blocks)
         index = _block_index(n)
         self._xy[i] = 0.0
-        self._xy[i, :blocks] = path.xy[index]
+        # (np.take: the same rows as path.xy[index], 8x faster for (n, 2) rows)
+        self._xy[i, :blocks] = np.take(path.xy, index, axis=0)
         centres = path.xy[BLOCK // 2 :: BLOCK]
         self._centres[i] = np.inf
         self._centres[i, : len(centres)] = centres
@@ -138,50 +276,25 @@ class HorizonBatch:
 
     def _compute(self, poses: np.ndarray, slots: np.ndarray) -> dict[str, np.ndarray]:
         """:meth:`compute` of the slots ``slots`` (M,) int at ``poses`` (M, 3): (M,) arrays."""
-        num = len(slots)
         x, y, theta = poses[:, 0], poses[:, 1], poses[:, 2]
         cos, sin = np.cos(theta), np.sin(theta)
         H = self.camera.H
         ox, oy = x + H * cos, y + H * sin  # [m] horizon centre
         dx, dy = -sin, cos  # y_R, the line's direction; its normal is (-dy, dx)
-        # Coarse pre-filter: blocks whose centre is within reach (Path._near).
-        centres = self._centres if num == self.num else self._centres[slots]
-        cx = centres[..., 0] - ox[:, None]
-        cy = centres[..., 1] - oy[:, None]
-        env, block = np.nonzero(cx * cx + cy * cy <= self._block_reach2[slots][:, None])
-        # Of those, only blocks whose samples can lie on both sides of the line (as
-        # Path._near with a normal: a centre farther than 17 spacings has none).
-        fc = cx[env, block] * -dy[env] + cy[env, block] * dx[env]
-        keep = np.abs(fc) <= self._block_radius[slots][env]
-        env, block = env[keep], block[keep]
-        xy = self._xy[slots[env], block]  # (M, 34, 2)
-        ex, ey = ox[env][:, None], oy[env][:, None]
-        f = (xy[..., 0] - ex) * -dy[env][:, None] + (xy[..., 1] - ey) * dx[env][:, None]
-        pos = f > 0
-        m, j = np.nonzero(pos[:, :-1] != pos[:, 1:])  # sign changes: crossings
-        e = env[m]
-        f0, f1 = f[m, j], f[m, j + 1]
-        alpha = f0 / (f0 - f1)
-        p0, p1 = xy[m, j], xy[m, j + 1]
-        px = p0[:, 0] + alpha * (p1[:, 0] - p0[:, 0])
-        py = p0[:, 1] + alpha * (p1[:, 1] - p0[:, 1])
-        t = (px - ox[e]) * dx[e] + (py - oy[e]) * dy[e]
-        y_min, y_max = self._y_range
-        ok = (np.abs(t) <= self._reach) & (t >= y_min) & (t <= y_max)
-        key = np.where(ok, np.abs(t), np.inf)
-        # Per robot the first crossing (in order of s) of least |t|, as min() picks.
-        order = np.lexsort((key, e))
-        first = order[np.r_[True, e[order][1:] != e[order][:-1]]] if len(order) else order
-        first = first[np.isfinite(key[first])]
-        found = np.zeros(num, dtype=bool)
-        found[e[first]] = True
-        z = np.zeros(num)
-        s = np.zeros(num)
-        z[e[first]] = -t[first]
-        k = block[m[first]] * BLOCK - 1 + j[first]  # the segment's first sample
-        s_tab, robots = self._tables[0], slots[e[first]]
-        s_k = s_tab[robots, k]
-        s[e[first]] = s_k + alpha[first] * (s_tab[robots, k + 1] - s_k)
+        found, z, s = _crossings(
+            slots,
+            ox,
+            oy,
+            dx,
+            dy,
+            self._centres,
+            self._xy,
+            self._tables[0],
+            self._block_reach2,
+            self._block_radius,
+            self._reach,
+            *self._y_range,
+        )
         if not found.all():  # nothing in view (it ends the episode): the nearest point
             lost = np.nonzero(~found)[0]
             assert all(self.paths[i] is not None for i in slots[lost]), "set_path() first"
@@ -201,52 +314,20 @@ class HorizonBatch:
         [m] of each slot of ``rows`` (M,) int (as :meth:`Path.project`: the first of the
         nearest segments), and ``Z`` [m] of that point along the horizon line's
         direction (dx, dy) (M,)."""
-        # A block's samples lie within 17 spacings (its radius) of its middle sample,
-        # sample 17 of its 34: blocks whose middle is farther than the nearest middle
-        # plus that radius cannot hold the nearest point.
-        middle = self._xy[rows, :, BLOCK // 2 + 1]  # (M, blocks, 2)
-        d_mid = np.hypot(middle[..., 0] - px[:, None], middle[..., 1] - py[:, None])
-        d_mid[np.arange(self._blocks)[None, :] >= self._nblocks[rows][:, None]] = np.inf
-        radius = self._block_radius[rows][:, None]
-        near = d_mid - radius <= d_mid.min(axis=1, keepdims=True)
-        m, block = np.nonzero(near)
-        xy = self._xy[rows[m], block]  # (K, 34, 2)
-        a, seg = xy[:, :-1], xy[:, 1:] - xy[:, :-1]  # segments 32 b - 1 + j, j < 33
-        seg_len2 = seg[..., 0] * seg[..., 0] + seg[..., 1] * seg[..., 1]
-        rel_x, rel_y = px[m][:, None] - a[..., 0], py[m][:, None] - a[..., 1]
-        with np.errstate(divide="ignore", invalid="ignore"):  # the padding's 0-length ones
-            t = np.clip((rel_x * seg[..., 0] + rel_y * seg[..., 1]) / seg_len2, 0.0, 1.0)
-        near_x = a[..., 0] + t * seg[..., 0]
-        near_y = a[..., 1] + t * seg[..., 1]
-        d2 = (px[m][:, None] - near_x) ** 2 + (py[m][:, None] - near_y) ** 2
-        d2[seg_len2 == 0.0] = np.inf
-        k = block[:, None] * BLOCK - 1 + np.arange(BLOCK + 1)  # each segment's first sample
-        # Per row the least d2, the lowest segment among equal ones (argmin's first).
-        order = np.lexsort((k.ravel(), d2.ravel(), np.repeat(m, BLOCK + 1)))
-        rows_sorted = np.repeat(m, BLOCK + 1)[order]
-        first = order[np.r_[True, rows_sorted[1:] != rows_sorted[:-1]]]
-        seg_k, t_k = k.ravel()[first], t.ravel()[first]
-        s_tab = self._tables[0, rows]
-        lo, ids = s_tab[np.arange(len(rows)), seg_k], np.arange(len(rows))
-        s = lo + t_k * (s_tab[ids, seg_k + 1] - lo)
-        # Path.position(s), np.interp's arithmetic: the segment [s_j, s_j+1) holding s
-        # (s_j <= s < s_j+1, as its binary search finds), its slope times (s - s_j) plus
-        # the sample; s_j itself and the path's end give the sample.
-        n = self._n[rows]
-        s_c = np.minimum(np.maximum(s, 0.0), self._length[rows])
-        j = np.minimum(np.maximum((s_c / self._spacing[rows]).astype(np.int64), 0), n - 2)
-        j -= s_tab[ids, j] > s_c
-        j += (s_tab[ids, j + 1] <= s_c) & (j < n - 2)
-        s_j, s_j1 = s_tab[ids, j], s_tab[ids, j + 1]
-        b, col = j // BLOCK, j % BLOCK + 1  # samples j, j + 1 both in block j // 32
-        p0, p1 = self._xy[rows, b, col], self._xy[rows, b, col + 1]
-        slope = (p1 - p0) / (s_j1 - s_j)[:, None]
-        point = slope * (s_c - s_j)[:, None] + p0
-        at_sample = (s_c == s_j)[:, None]
-        point = np.where(at_sample, p0, point)
-        point = np.where((s_c == s_j1)[:, None] & (j == n - 2)[:, None], p1, point)
-        z = -((point[:, 0] - px) * dx + (point[:, 1] - py) * dy)
-        return s, z
+        return _nearest_points(
+            rows,
+            px,
+            py,
+            dx,
+            dy,
+            self._xy,
+            self._nblocks,
+            self._block_radius,
+            self._tables[0],
+            self._n,
+            self._length,
+            self._spacing,
+        )
 
     def _interp(self, table: int, s: np.ndarray, slots: np.ndarray) -> np.ndarray:
         """``Path._interp`` on uniform samples of ``slots`` (M,) at ``s`` (M,): table 1

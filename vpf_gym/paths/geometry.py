@@ -27,6 +27,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.interpolate import CubicSpline
 
+from vpf_gym.compiled import compiled_ieee
+
 DEFAULT_SPACING = 0.002  # [m] arc length between stored samples
 BLOCK = 32  # samples per block of the coarse pre-filter of line_crossings
 
@@ -40,6 +42,71 @@ def _grid(length: float, n: int) -> tuple[np.ndarray, np.ndarray]:
     s.setflags(write=False)
     ds.setflags(write=False)
     return s, ds
+
+
+@compiled_ieee
+def _integrate_curvature(
+    kappa: np.ndarray, ds: np.ndarray, heading: float, x0: float, y0: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Heading psi [rad] (N,) and positions [m] (N, 2) of the curvature samples ``kappa``
+    [1/m] (N,) spaced ``ds`` [m] (N - 1,), from ``heading`` [rad] at (``x0``, ``y0``) [m].
+
+    The trapezoidal integral of the curvature, then of the unit tangent at each
+    segment's midpoint heading (second-order accurate positions). One compiled pass (a
+    random path is built at every reset): the same sums in the same order as
+    ``heading + cumsum(0.5 (k[1:] + k[:-1]) ds)`` and ``start + cumsum(cos(mid) ds)``
+    in NumPy, so the same floats.
+    """
+    n = kappa.shape[0]
+    psi = np.empty(n)
+    xy = np.empty((n, 2))
+    turned, x, y = 0.0, 0.0, 0.0  # psi - heading, position - start, summed
+    psi[0] = heading + turned
+    xy[0, 0], xy[0, 1] = x0 + x, y0 + y
+    for i in range(1, n):
+        turned += 0.5 * (kappa[i] + kappa[i - 1]) * ds[i - 1]
+        psi[i] = heading + turned
+        mid = 0.5 * (psi[i] + psi[i - 1])
+        x += math.cos(mid) * ds[i - 1]
+        y += math.sin(mid) * ds[i - 1]
+        xy[i, 0], xy[i, 1] = x0 + x, y0 + y
+    return psi, xy
+
+
+@compiled_ieee
+def _all_finite(values: np.ndarray) -> bool:
+    """Whether no value of ``values`` (N,) is NaN or infinite."""
+    for v in values:
+        if not math.isfinite(v):
+            return False
+    return True
+
+
+@compiled_ieee
+def _check_samples(
+    s: np.ndarray, xy: np.ndarray, psi: np.ndarray, kappa: np.ndarray
+) -> tuple[int, bool, bool]:
+    """A :class:`Path`'s samples checked in one compiled pass (one per reset on random
+    paths): the index in (s, xy, psi, kappa) of the first array holding a NaN or
+    infinite value (-1: none); whether ``s`` [m] (N,) strictly increases; whether its
+    steps are uniform, ``np.allclose(steps, steps[0], rtol=1e-9)`` (atol 1e-8 m)."""
+    finite = (
+        _all_finite(s),
+        _all_finite(xy.reshape(xy.size)),
+        _all_finite(psi),
+        _all_finite(kappa),
+    )
+    for k in range(len(finite)):
+        if not finite[k]:
+            return k, False, False  # (the Path is refused: the rest is not needed)
+    first = s[1] - s[0]
+    bound = 1e-8 + 1e-9 * abs(first)
+    increasing, uniform = True, True
+    for i in range(s.shape[0] - 1):
+        step = s[i + 1] - s[i]
+        increasing &= step > 0.0
+        uniform &= abs(step - first) <= bound
+    return -1, increasing, uniform
 
 
 @dataclass(frozen=True)
@@ -66,7 +133,6 @@ class Path:
     kappa: np.ndarray  # [1/m] (N,) curvature
     name: str = "custom"
     line_width: float | None = None  # [m]
-    _seg: np.ndarray = field(init=False, repr=False)
     _uniform: bool = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
@@ -80,19 +146,23 @@ class Path:
         ):
             if np.shape(arr) != shape:
                 raise ValueError(f"Path.{name} must have shape {shape}, got {np.shape(arr)}")
-        for name in ("s", "xy", "psi", "kappa"):
-            arr = np.ascontiguousarray(getattr(self, name), dtype=np.float64)
-            if not np.isfinite(arr).all():
-                raise ValueError(f"Path.{name} contains NaN or infinite values")
+        names = ("s", "xy", "psi", "kappa")
+        arrays = [np.ascontiguousarray(getattr(self, name), dtype=np.float64) for name in names]
+        infinite, increasing, uniform = _check_samples(*arrays)
+        if infinite >= 0:
+            raise ValueError(f"Path.{names[infinite]} contains NaN or infinite values")
+        for name, arr in zip(names, arrays, strict=True):
             arr.setflags(write=False)
             object.__setattr__(self, name, arr)
-        steps = np.diff(self.s)
-        if not (steps > 0).all():
+        if not increasing:
             raise ValueError("Path.s must be strictly increasing")
-        object.__setattr__(self, "_seg", np.diff(self.xy, axis=0))
-        # np.allclose(steps, steps[0], rtol=1e-9) written out (a tenth of its time)
-        bound = 1e-8 + 1e-9 * abs(float(steps[0]))
-        object.__setattr__(self, "_uniform", bool((np.abs(steps - steps[0]) <= bound).all()))
+        object.__setattr__(self, "_uniform", uniform)
+
+    @functools.cached_property
+    def _seg(self) -> np.ndarray:
+        """[m] (N - 1, 2) the segments between samples, for :meth:`project`: built on
+        first use (a random path per reset, most never projected onto)."""
+        return np.diff(self.xy, axis=0)
 
     # ------------------------------------------------------------------ builders
     @classmethod
@@ -124,18 +194,8 @@ class Path:
                     "with strictly increasing s"
                 )
             kappa = np.interp(s, sk, ck)
-        # (each array written once, in place: a random path is built at every reset)
-        psi = np.empty(n)
-        psi[0] = 0.0
-        np.cumsum(0.5 * (kappa[1:] + kappa[:-1]) * ds, out=psi[1:])
-        psi = heading + psi
-        # Midpoint heading per segment: second-order accurate positions.
-        mid = 0.5 * (psi[1:] + psi[:-1])
-        xy = np.empty((n, 2))
-        xy[0] = 0.0
-        np.cumsum(np.cos(mid) * ds, out=xy[1:, 0])
-        np.cumsum(np.sin(mid) * ds, out=xy[1:, 1])
-        xy = np.asarray(start, dtype=float) + xy
+        x0, y0 = (float(v) for v in start)
+        psi, xy = _integrate_curvature(kappa, ds, float(heading), x0, y0)
         return cls(s, xy, psi, kappa, name=name)
 
     @classmethod
