@@ -1,7 +1,8 @@
 """Write docs/paper_comparison.md from the benchmark results: every number from a file.
 
-Reads benchmarks/results/paper.json (`vpf-gym bench paper`), fit.json
-(`benchmarks/fit_paper.py`) and, when present, ablation.json (`benchmarks/paper_ablation.py`),
+Reads benchmarks/results/paper.json (`vpf-gym bench paper`), paper_runs.csv, fit.json
+(`benchmarks/fit_paper.py`) and, when present, ablation.json (`benchmarks/paper_ablation.py`)
+and sensitivity.json (`benchmarks/paper_sensitivity.py`),
 checks each of the paper's findings against a stated criterion and writes the
 comparison. Nothing in the document is typed by hand except the fixed text of this
 template.
@@ -144,7 +145,8 @@ def main() -> None:
         "`benchmarks/results/paper.json` (`vpf-gym bench paper --seeds "
         f"{len(seeds)}`, seeds {seeds[0]}..{seeds[-1]}), `fit.json` "
         "(`python benchmarks/fit_paper.py`)"
-        + (" and `ablation.json` (`python benchmarks/paper_ablation.py`)" if ablation else "")
+        + (", `ablation.json` (`python benchmarks/paper_ablation.py`)" if ablation else "")
+        + (", `sensitivity.json` (`python benchmarks/paper_sensitivity.py`)" if sensitivity else "")
         + ". Do not edit by hand: rerun the scripts.",
         "",
         "## The inputs and the evidence for each",

@@ -163,8 +163,8 @@ def episode_metrics(
         "max_abs_Z": float(np.abs(z).max()) if z.size else 0.0,
         "max_abs_theta": float(np.abs(th).max()) if th.size else 0.0,
         "Z_violations": float(np.sum(np.abs(z) > z_bound)),
-        "violation_samples": float(np.sum((np.abs(z) > z_bound) | (np.abs(th) > theta_bound))),
         "theta_violations": float(np.sum(np.abs(th) > theta_bound)),
+        "violation_samples": float(np.sum((np.abs(z) > z_bound) | (np.abs(th) > theta_bound))),
         "time_to_loss": float(t[1:stop][lost_at[0]]) if lost_at.size else float("nan"),
         "frames_dropped": float(max(periods - int(np.count_nonzero(decision)), 0)),
     }

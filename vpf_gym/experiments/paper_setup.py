@@ -42,19 +42,18 @@ becomes infeasible. Every input rests on a sentence of the paper:
   re-seated on its mount (pitch, roll, height), the room's lighting through the auto
   exposure, the tape's width, the floor's texture and each tyre's rolling radius.
   **Set by hand**, the same at every speed: so that outcomes are rates over runs that
-  differ as real ones do. One
-  of them is not a difference between the paper's runs but an unknown of its floor:
-  the tape as laid by hand along the drawn path (``tape_deviation``,
-  :mod:`vpf_gym.paths.laid`), laid anew per seed, so that the rates also cover how
-  the one tape of the paper may have deviated.
+  differ as real ones do. One of them is not a difference between the paper's runs but
+  an unknown of its floor: the tape as laid by hand along the drawn path
+  (``tape_deviation``, :mod:`vpf_gym.paths.laid`), laid anew per seed, so that the
+  rates also cover how the one tape of the paper may have deviated.
 
 How each input is labelled: ``curvature_scale``, ``speed_window`` and
-``per_iteration`` are **fitted** to Tables 1 and 2 where the fit's objective pins them and
-**unidentified** where it is flat along their grid (``benchmarks/results/fit.md`` says
-which; an unidentified input keeps its simplest value); ``image_noise`` likewise; the
-platform's ``failed_iterations`` (the solver's iteration limit), the view window (the
-paper's), the vision method (the paper's) and everything of the webcam and the runs
-are set by hand or taken from the paper's text. The fitted values live in
+``per_iteration`` are **fitted** to Tables 1 and 2 where the fit's objective pins them
+and **unidentified** where it is flat along their grid or rises by no more than its
+seed noise (``benchmarks/results/fit.md`` says which, and the value kept);
+``image_noise`` likewise; the platform's ``failed_iterations`` (the solver's iteration
+limit), the view window (the paper's), the vision method (the paper's) and everything
+of the webcam and the runs are set by hand or taken from the paper's text. The fitted values live in
 ``vpf_gym/paper_fit.json``, written by ``benchmarks/fit_paper.py`` from Tables 1 and 2.
 """
 
