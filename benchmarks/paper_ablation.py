@@ -32,19 +32,23 @@ import math
 import os
 from typing import Any
 
+from fit_paper import seed_noise  # benchmarks/fit_paper.py, beside this script
+
 from vpf_gym.experiments.paper import format_rate, paper_cell, summarise
 from vpf_gym.experiments.paper_setup import VARIANTS, PaperSetup
 from vpf_gym.experiments.sweep import run_cells
 
 
 def slowest_admitted(fit: dict[str, Any]) -> float:
-    """The largest per_iteration [s] whose J is within min_gain of the fit's best."""
+    """The largest per_iteration [s] whose J is within the min-gain or the seed noise
+    of the fit's best (fit_paper.seed_noise), the others held at their fitted values."""
     best = fit["best"]
+    slack = max(fit["min_gain"], seed_noise(fit))
     same = [
         c["values"]["per_iteration"]
         for c in fit["candidates"]
         if all(c["values"][k] == v for k, v in best["values"].items() if k != "per_iteration")
-        and c["J"] <= best["J"] + fit["min_gain"]
+        and c["J"] <= best["J"] + slack
     ]
     return max(same)
 

@@ -480,19 +480,27 @@ def sensitivity_section(sensitivity: dict[str, Any]) -> list[str]:
     from paper_sensitivity import FAST, SLOW, markdown  # beside this script
 
     levels = sensitivity["levels"]
-    base = levels[0]["rows"][str(FAST)]
-    base_error = float(np.median([r["curvature_error_rms_median"] for r in base]))
+
+    def conditions(level: dict[str, Any]) -> list[bool]:
+        """The paper's six outcomes: NC, SC lost and FC complete at 0.2 m/s, all three
+        complete at 0.05 m/s (not run: not met)."""
+        fast = {r["agent"]: r for r in level["rows"][str(FAST)]}
+        slow = level["rows"].get(str(SLOW)) or []
+        return [
+            fast["NC"]["completion_rate"] <= 0.2,
+            fast["SC"]["completion_rate"] <= 0.2,
+            fast["FC"]["completion_rate"] >= 0.95,
+            *(
+                any(r["agent"] == a and r["completion_rate"] >= 0.9 for r in slow)
+                for a in ("NC", "SC", "FC")
+            ),
+        ]
 
     def pattern(level: dict[str, Any]) -> bool:
-        fast = {r["agent"]: r for r in level["rows"][str(FAST)]}
-        slow = level["rows"].get(str(SLOW))
-        return (
-            fast["NC"]["completion_rate"] <= 0.2
-            and fast["SC"]["completion_rate"] <= 0.2
-            and fast["FC"]["completion_rate"] >= 0.95
-            and slow is not None
-            and all(r["completion_rate"] >= 0.9 for r in slow)
-        )
+        return all(conditions(level))
+
+    def error(level: dict[str, Any]) -> float:
+        return float(np.median([r["curvature_error_rms_median"] for r in level["rows"][str(FAST)]]))
 
     def losing(level: dict[str, Any]) -> bool:
         return str(SLOW) in level["rows"]
@@ -500,6 +508,8 @@ def sensitivity_section(sensitivity: dict[str, Any]) -> list[str]:
     physical = [lv for lv in levels[1:] if not lv["mechanism"].startswith("probe")]
     named = [f"{lv['mechanism']} at {lv['value']}" for lv in physical if losing(lv)]
     matched = [f"{lv['mechanism']} at {lv['value']}" for lv in levels[1:] if pattern(lv)]
+    closest = max(levels[1:], key=lambda lv: sum(conditions(lv)))
+    base_error = error(levels[0])
     out = [
         "## How large must an imperfection be for the paper's loss?",
         "",
@@ -524,7 +534,12 @@ def sensitivity_section(sensitivity: dict[str, Any]) -> list[str]:
             "complete at 0.05 m/s) appears with: " + "; ".join(matched) + "."
             if matched
             else "No level reproduced the paper's whole pattern."
-        ),
+        )
+        + f" The closest, {closest['mechanism']} at {closest['value']}, meets "
+        f"{sum(conditions(closest))} of its 6 outcomes (NC and SC lost and FC complete at "
+        "0.2 m/s, all three complete at 0.05 m/s) with a curvature error of "
+        f"{error(closest):.2f} 1/m at 0.2 m/s, {error(closest) / base_error:.1f} times the "
+        "setup's.",
         "",
     ]
     return out
