@@ -514,20 +514,22 @@ def sensitivity_section(sensitivity: dict[str, Any]) -> list[str]:
         "## How large must an imperfection be for the paper's loss?",
         "",
         f"Command: `{sensitivity['command']}`. Each input scaled above its value set by "
-        "hand, one at a time; NC, SC and FC at 0.2 m/s, and at 0.05 m/s where NC or SC "
-        "lost the path in at least half the seeds. The two probes are not inputs of the "
-        "model: they ask what the loop would need.",
+        "hand, one at a time, then each unknown of the fit at the grid values it cannot "
+        "tell apart from the value kept; NC, SC and FC at 0.2 m/s, and at 0.05 m/s where "
+        "NC or SC lost the path in at least half the seeds. The two probes are not inputs "
+        "of the model: they ask what the loop would need.",
         "",
         *markdown(sensitivity),
         "",
         f"With the setup as set, the agents read the curvature with an rms error of "
         f"{base_error:.2f} 1/m at 0.2 m/s. "
         + (
-            "Of the physical inputs, these made NC or SC lose the path at 0.2 m/s in at "
+            "Of the model's inputs (those set by hand, scaled up, and the fit's unknowns "
+            "across their flat ranges), these made NC or SC lose the path at 0.2 m/s in at "
             "least half the seeds: " + "; ".join(named) + ". "
             if named
-            else "No physical input, at the levels tried, made NC or SC lose the path at "
-            "0.2 m/s in half the seeds. "
+            else "No input of the model, at the levels tried, made NC or SC lose the path "
+            "at 0.2 m/s in half the seeds. "
         )
         + (
             "The paper's whole pattern (NC and SC lost at 0.2 m/s, FC complete, all three "

@@ -11,9 +11,12 @@ curvature the agents read (their vision's three-point estimate against the truth
 the frame they read), the quantity the paper ties to its failures ("low accuracy of
 curvature data", section 4.1).
 
-Two rows are probes, not inputs of the model: a fixed processing time per frame, and
-an error added to the curvature the agents read, Gaussian with std k v (k in 1/m per
-m/s). They ask what the loop would need, not what the platform has.
+Then each unknown of the fit runs at the other grid values that the fit cannot tell apart
+from the value it kept (J within its seed noise, benchmarks/results/fit.md): how the
+predictions move across that flat range. Two rows are probes, not inputs of the
+model: a fixed processing time per frame, and an error added to the curvature the
+agents read, Gaussian with std k v (k in 1/m per m/s). They ask what the loop would
+need, not what the platform has.
 
 Writes benchmarks/results/sensitivity.json and sensitivity.md (read by
 benchmarks/paper_comparison.py).
@@ -38,6 +41,7 @@ from collections.abc import Callable
 from typing import Any
 
 import numpy as np
+from fit_paper import profile, seed_noise  # benchmarks/fit_paper.py, beside this script
 
 from vpf_gym.agents.base import Observation
 from vpf_gym.config import RandomizationConfig
@@ -95,8 +99,32 @@ def _runs(base: PaperSetup, **changes: float) -> PaperSetup:
     return base.replace(run_variation={**base.run_variation, **changes})
 
 
-def levels(base: PaperSetup) -> list[Level]:
-    """The fitted setup, then each mechanism above its value set by hand."""
+def flat_ranges(base: PaperSetup, fit: dict[str, Any]) -> list[Level]:
+    """The fitted setup with each unknown of the fit at the other grid values its J
+    does not tell apart from the value kept (J within the seed noise along its profile,
+    fit_paper.profile and seed_noise): how the predictions move across that range."""
+    noise = seed_noise(fit)
+    out = []
+    for name, grid in fit["grids"].items():
+        js, _ = profile(fit, name)
+        kept = fit["best"]["values"][name]
+        top = js[grid.index(kept)] + noise
+        for value, j in zip(grid, js, strict=True):
+            if value == kept or not (math.isfinite(j) and j <= top):
+                continue
+            if name == "per_iteration":
+                assert isinstance(base.platform, dict)
+                setup = base.replace(platform={**base.platform, name: value})
+                shown = f"{value * 1e3:g} ms"
+            else:
+                setup, shown = base.replace(**{name: value}), f"{value:g}"
+            out.append(Level(f"fit's flat range: {name} (kept {kept:g})", shown, setup))
+    return out
+
+
+def levels(base: PaperSetup, fit: dict[str, Any]) -> list[Level]:
+    """The fitted setup, each mechanism above its value set by hand, the fit's
+    unknowns across their flat ranges, then the probes."""
     cam, runs = dict(base.webcam or {}), dict(base.run_variation)
     out = [Level("fitted setup", "as set", base)]
 
@@ -160,13 +188,16 @@ def levels(base: PaperSetup) -> list[Level]:
             lambda x: _runs(base, wheel_radius=x / 100),
             [2.0, 5.0],
         )
+    flat = flat_ranges(base, fit)
+    out += flat
     if isinstance(base.platform, dict):
         platform = dict(base.platform)
+        covered = {lv.value for lv in flat if "per_iteration" in lv.mechanism}
         scaled(
             f"computer: cost per SQP iteration (fitted {platform['per_iteration'] * 1e3:g} ms)",
             "ms",
             lambda x: base.replace(platform={**platform, "per_iteration": x / 1e3}),
-            [20.0, 40.0],
+            [x for x in (20.0, 40.0) if f"{x:g} ms" not in covered],  # not run twice
         )
         scaled(
             "probe: a fixed processing time per frame",
@@ -211,7 +242,11 @@ def main() -> None:
         "seeds": seeds,
         "levels": [],
     }
-    for level in levels(PaperSetup.fitted()):
+    with open(
+        os.path.join(os.path.dirname(__file__), "results", "fit.json"), encoding="utf-8"
+    ) as f:
+        fit = json.load(f)
+    for level in levels(PaperSetup.fitted(), fit):
         fast = run_level(level, FAST, seeds, args.workers)
         slow = run_level(level, SLOW, seeds, args.workers) if loses(fast) else None
         report["levels"].append(
