@@ -372,6 +372,19 @@ def _upsample(nodes, out) -> None:
 
 
 @compiled_ieee
+def _clip_to_band(lo: float, hi: float, p: float, b_lo: float, b_hi: float):
+    """The columns u in [lo, hi] with b_lo <= p u <= b_hi, as (lo, hi); hi < lo when
+    there are none (p = 0 and 0 outside the band)."""
+    if p > 0:
+        return max(lo, b_lo / p), min(hi, b_hi / p)
+    if p < 0:
+        return max(lo, b_hi / p), min(hi, b_lo / p)
+    if b_lo > 0 or b_hi < 0:
+        return 1.0, 0.0
+    return lo, hi
+
+
+@compiled_ieee
 def _near_segments(xy, count, m, q, reach, h, w, seg, seg_v0, seg_v1, seg_all):
     """The segments near the view (culled by the footprint's bounding box widened by
     ``reach``) into ``seg`` (their index), ``seg_v0``/``seg_v1`` (the rows their
@@ -538,22 +551,9 @@ def _draw(xy, count, params, pose, to_ground, to_image, edge_width, f_max, floor
                 tl = tw * sg[c, 6]
                 qa = sg[c, 9] * v + sg[c, 10]
                 qn = sg[c, 11] * v + sg[c, 12]
-                lo, hi = 0.0, last
                 pa, pn = sg[c, 7], sg[c, 8]
-                a_lo, a_hi = -qa - tl, length2 * bd + tl - qa
-                if pa > 0:
-                    lo, hi = max(lo, a_lo / pa), min(hi, a_hi / pa)
-                elif pa < 0:
-                    lo, hi = max(lo, a_hi / pa), min(hi, a_lo / pa)
-                elif a_lo > 0 or a_hi < 0:
-                    continue
-                n_lo, n_hi = -qn - tl, tl - qn
-                if pn > 0:
-                    lo, hi = max(lo, n_lo / pn), min(hi, n_hi / pn)
-                elif pn < 0:
-                    lo, hi = max(lo, n_hi / pn), min(hi, n_lo / pn)
-                elif n_lo > 0 or n_hi < 0:
-                    continue
+                lo, hi = _clip_to_band(0.0, last, pa, -qa - tl, length2 * bd + tl - qa)
+                lo, hi = _clip_to_band(lo, hi, pn, -qn - tl, tl - qn)
                 if hi < lo:
                     continue
                 u0, u1 = math.ceil(lo), math.floor(hi)
