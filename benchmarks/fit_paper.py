@@ -168,6 +168,14 @@ def recheck_seeds(seeds: list[int]) -> list[int]:
     return list(range(max(seeds) + 1, max(seeds) + 1 + len(seeds)))
 
 
+def write_report(out: str, report: dict[str, Any]) -> None:
+    """``report`` as ``out``/fit.json and its table as fit.md."""
+    with open(os.path.join(out, "fit.json"), "w", encoding="utf-8") as f:
+        json.dump(report, f, indent=1)
+    with open(os.path.join(out, "fit.md"), "w", encoding="utf-8") as f:
+        f.write(fit_markdown(report))
+
+
 def recheck(out: str, workers: int | None) -> None:
     """Re-evaluate the fit in ``out``/fit.json on seeds its search did not use and
     rewrite fit.json and fit.md with it (the fitted values stay as they are)."""
@@ -175,13 +183,7 @@ def recheck(out: str, workers: int | None) -> None:
     with open(path, encoding="utf-8") as f:
         report = json.load(f)
     report["recheck"] = evaluate(report["best"]["values"], recheck_seeds(report["seeds"]), workers)
-    with open(path, "w", encoding="utf-8") as f:
-        json.dump(report, f, indent=1)
-    flags = argparse.Namespace(
-        seeds=len(report["seeds"]), rounds=report["rounds"], min_gain=report["min_gain"]
-    )
-    with open(os.path.join(out, "fit.md"), "w", encoding="utf-8") as f:
-        f.write(fit_markdown(report, flags))
+    write_report(out, report)
     print(f"J = {report['recheck']['J']:.4f} on seeds {report['recheck']['seeds']}")
 
 
@@ -234,10 +236,7 @@ def main() -> None:
         "elapsed_s": elapsed,
         "recheck": evaluate(current, recheck_seeds(seeds), args.workers),
     }
-    with open(os.path.join(args.out, "fit.json"), "w", encoding="utf-8") as f:
-        json.dump(report, f, indent=1)
-    with open(os.path.join(args.out, "fit.md"), "w", encoding="utf-8") as f:
-        f.write(fit_markdown(report, args))
+    write_report(args.out, report)
     if not args.dry_run:
         fitted = {
             "comment": "Written by benchmarks/fit_paper.py (the values fitted to the paper's "
@@ -301,9 +300,10 @@ def identification(report: dict[str, Any], name: str, min_gain: float) -> str:
     return ("fitted, at the grid's edge" if i in (0, len(grid) - 1) else "fitted") + where
 
 
-def fit_markdown(report: dict[str, Any], args: argparse.Namespace) -> str:
+def fit_markdown(report: dict[str, Any]) -> str:
     best = report["best"]
-    flags = f"--seeds {args.seeds} --rounds {args.rounds} --min-gain {args.min_gain}"
+    min_gain = report["min_gain"]
+    flags = f"--seeds {len(report['seeds'])} --rounds {report['rounds']} --min-gain {min_gain}"
     out = [
         "# Fit of the paper experiment's unknown inputs to Tables 1 and 2 (0.05, 0.1 m/s)",
         "",
@@ -319,7 +319,7 @@ def fit_markdown(report: dict[str, Any], args: argparse.Namespace) -> str:
     for name, grid in report["grids"].items():
         out.append(
             f"| {name} | {grid} | {best['values'][name]} | "
-            f"{identification(report, name, args.min_gain)} |"
+            f"{identification(report, name, min_gain)} |"
         )
     out += ["", f"J = {best['J']:.4f} (seeds {report['seeds']})."]
     again = report.get("recheck")
