@@ -124,7 +124,7 @@ def perturb_image(
     if brightness > 0 or contrast > 0 or noise > 0:
         gain = 1.0 + float(rng.uniform(-contrast, contrast))
         bias = 255.0 * float(rng.uniform(-brightness, brightness))
-        f = out.astype(np.float32)
+        f: np.ndarray = out.astype(np.float32)  # (float32 stays float32: NEP 50)
         mean = float(f.mean())
         f = (f - mean) * gain + mean + bias
         if noise > 0:
