@@ -62,6 +62,10 @@ Flags:
   --out       folder for fit.md and fit.json (default benchmarks/results)
   --dry-run   do not write vpf_gym/paper_fit.json
   --recheck   only re-evaluate the fit in --out on as many unused seeds (its seed noise)
+  --neighbours  only run, at the fit in --out, each unknown's neighbouring grid values
+              that its search ran with other values of the rest (a coordinate pass
+              profiles an unknown before the later ones move): the labels then test J
+              on both sides of the fitted point itself
 """
 
 from __future__ import annotations
@@ -187,6 +191,28 @@ def recheck(out: str, workers: int | None) -> None:
     print(f"J = {report['recheck']['J']:.4f} on seeds {report['recheck']['seeds']}")
 
 
+def neighbours(out: str, workers: int | None) -> None:
+    """Run each unknown's grid neighbours of the fit in ``out``/fit.json with the other
+    unknowns at their fitted values, where the search has not (on the fit's seeds), add
+    them to its candidates and rewrite fit.json and fit.md (the fitted values stay)."""
+    path = os.path.join(out, "fit.json")
+    with open(path, encoding="utf-8") as f:
+        report = json.load(f)
+    best = report["best"]["values"]
+    done = {tuple(c["values"][k] for k in GRIDS) for c in report["candidates"]}
+    for name, grid in report["grids"].items():
+        i = grid.index(best[name])
+        for k in (i - 1, i + 1):
+            values = {**best, name: grid[k]} if 0 <= k < len(grid) else None
+            if values is None or tuple(values[n] for n in GRIDS) in done:
+                continue
+            report["candidates"].append(evaluate(values, report["seeds"], workers))
+            done.add(tuple(values[n] for n in GRIDS))
+            print(f"J = {report['candidates'][-1]['J']:.4f} at {values}", flush=True)
+    report["neighbours"] = True
+    write_report(out, report)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--seeds", type=int, default=4)
@@ -196,9 +222,10 @@ def main() -> None:
     parser.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "results"))
     parser.add_argument("--dry-run", action="store_true")
     parser.add_argument("--recheck", action="store_true")
+    parser.add_argument("--neighbours", action="store_true")
     args = parser.parse_args()
-    if args.recheck:
-        recheck(args.out, args.workers)
+    if args.recheck or args.neighbours:
+        (recheck if args.recheck else neighbours)(args.out, args.workers)
         return
     seeds = list(range(args.seeds))
     cache: dict[tuple[Any, ...], dict[str, Any]] = {}
@@ -293,6 +320,8 @@ def identification(report: dict[str, Any], name: str, min_gain: float) -> str:
     noise = seed_noise(report)
     if not sides:
         return "not evaluated beside its value"
+    if any(js[i] - j > max(min_gain, noise) for j in sides):
+        return "not a minimum: J falls towards a neighbour (another round would move it)" + where
     if any(j - js[i] < min_gain for j in sides):
         return "unidentified: J within the min-gain of a neighbour" + where
     if any(j - js[i] <= noise for j in sides):
@@ -331,6 +360,13 @@ def fit_markdown(report: dict[str, Any]) -> str:
             "--recheck`). A rise of J along a grid no larger than the difference is as "
             "much the seeds' as the tables': the labels count such an unknown as "
             "unidentified.",
+        ]
+    if report.get("neighbours"):
+        out += [
+            "",
+            "Each unknown's grid neighbours were then run with the others at the fitted "
+            "values (`python benchmarks/fit_paper.py --neighbours`), so each label tests J "
+            "on both sides of the fitted point itself.",
         ]
     out += ["", "## Tables 1 and 2 at the fitted values", ""]
     out += [
