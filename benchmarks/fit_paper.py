@@ -198,7 +198,7 @@ def neighbours(out: str, workers: int | None) -> None:
     path = os.path.join(out, "fit.json")
     with open(path, encoding="utf-8") as f:
         report = json.load(f)
-    best = report["best"]["values"]
+    best, t0 = report["best"]["values"], time.perf_counter()
     done = {tuple(c["values"][k] for k in GRIDS) for c in report["candidates"]}
     for name, grid in report["grids"].items():
         i = grid.index(best[name])
@@ -210,6 +210,7 @@ def neighbours(out: str, workers: int | None) -> None:
             done.add(tuple(values[n] for n in GRIDS))
             print(f"J = {report['candidates'][-1]['J']:.4f} at {values}", flush=True)
     report["neighbours"] = True
+    report["elapsed_s"] += time.perf_counter() - t0  # (fit.md: all candidates' time)
     write_report(out, report)
 
 

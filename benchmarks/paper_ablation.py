@@ -39,25 +39,25 @@ from vpf_gym.experiments.paper_setup import VARIANTS, PaperSetup
 from vpf_gym.experiments.sweep import run_cells
 
 
-def slowest_admitted(fit: dict[str, Any]) -> float:
-    """The largest per_iteration [s] whose J is within the min-gain or the seed noise
-    of the fit's best (fit_paper.seed_noise), the others held at their fitted values."""
+def admitted_per_iteration(fit: dict[str, Any]) -> list[float]:
+    """The per_iteration values [s], ascending, whose J is within the min-gain or the
+    seed noise of the fit's best (fit_paper.seed_noise), the others held at their
+    fitted values: the computers Tables 1 and 2 cannot tell apart."""
     best = fit["best"]
     slack = max(fit["min_gain"], seed_noise(fit))
-    same = [
+    return sorted(
         c["values"]["per_iteration"]
         for c in fit["candidates"]
         if all(c["values"][k] == v for k, v in best["values"].items() if k != "per_iteration")
         and c["J"] <= best["J"] + slack
-    ]
-    return max(same)
+    )
 
 
 def variants(base: PaperSetup, fit: dict[str, Any]) -> list[tuple[str, PaperSetup]]:
     """(label, setup) pairs: the fitted setup, then one input changed in each."""
     out = [("fitted setup", base), ("no computer in the loop", base.replace(platform=None))]
     if isinstance(base.platform, dict):
-        slow = slowest_admitted(fit)
+        slow = admitted_per_iteration(fit)[-1]  # the slowest
         platform = {**base.platform, "per_iteration": slow}
         out.append(
             (

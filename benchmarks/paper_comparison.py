@@ -23,6 +23,7 @@ from typing import Any
 
 import numpy as np
 from fit_paper import identification  # benchmarks/fit_paper.py, beside this script
+from paper_ablation import admitted_per_iteration
 
 from vpf_gym.experiments.paper import (
     PAPER_LOSS,
@@ -257,6 +258,7 @@ def why_section(
     nc2, sc2 = _row(rows, "NC", 0.2), _row(rows, "SC", 0.2)
     slow = next(v for v in ablation["variants"] if v["label"].startswith("slowest computer"))
     slow_label = slow["label"].split(", v =")[0]
+    fastest = admitted_per_iteration(fit)[0]
     slow_sc2 = _variant(ablation, slow_label, 0.2, "SC")
     slow_sc05 = _variant(ablation, slow_label, 0.05, "SC")
     late_fc2 = _variant(ablation, "every frame 0.19 s late", 0.2, "FC")
@@ -294,7 +296,7 @@ def why_section(
         items.append(
             f"**SC {verb} at 0.2 m/s, on the slowest computer the fit admits** "
             f"(here it completes {format_rate(sc2)}). Tables 1 and 2 cannot tell the cost of one "
-            "solver iteration apart between 1 ms and "
+            f"solver iteration apart between {fastest * 1e3:g} ms and "
             f"{slow_label.split('(')[1].split(' ms')[0]} ms (fit.md); the fit keeps "
             f"{fit['best']['values']['per_iteration'] * 1e3:g} ms. On the slowest, SC at "
             "0.2 m/s drops "
