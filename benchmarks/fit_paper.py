@@ -202,12 +202,13 @@ def neighbours(out: str, workers: int | None) -> None:
     done = {tuple(c["values"][k] for k in GRIDS) for c in report["candidates"]}
     for name, grid in report["grids"].items():
         i = grid.index(best[name])
-        for k in (i - 1, i + 1):
-            values = {**best, name: grid[k]} if 0 <= k < len(grid) else None
-            if values is None or tuple(values[n] for n in GRIDS) in done:
+        for value in grid[max(i - 1, 0) : i + 2]:
+            values = {**best, name: value}
+            key = tuple(values[k] for k in GRIDS)
+            if key in done:  # (the fitted point itself, and what the search ran)
                 continue
+            done.add(key)
             report["candidates"].append(evaluate(values, report["seeds"], workers))
-            done.add(tuple(values[n] for n in GRIDS))
             print(f"J = {report['candidates'][-1]['J']:.4f} at {values}", flush=True)
     report["neighbours"] = True
     report["elapsed_s"] += time.perf_counter() - t0  # (fit.md: all candidates' time)

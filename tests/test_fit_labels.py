@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import sys
 from pathlib import Path
 from typing import Any
@@ -69,3 +70,28 @@ def test_the_profile_prefers_the_pass_through_the_fitted_point() -> None:
     assert fit_paper.identification(report, "u", 0.01).startswith(
         "unidentified: J within the min-gain"
     )
+
+
+def test_neighbours_runs_only_the_missing_neighbours_of_the_fitted_point(
+    tmp_path: Path, monkeypatch: Any
+) -> None:
+    """``--neighbours``: each unknown's grid neighbours at the fitted values, once, not
+    the point itself nor what the search already ran; the fitted values stay."""
+    grids = {"u": [1, 2, 3], "w": [0, 1]}
+    monkeypatch.setattr(fit_paper, "GRIDS", grids)
+    run: list[dict[str, Any]] = []
+
+    def evaluate(values: dict[str, Any], seeds: list[int], workers: Any) -> dict[str, Any]:
+        run.append(dict(values))
+        return {"values": dict(values), "J": 1.0, "seeds": seeds}
+
+    monkeypatch.setattr(fit_paper, "evaluate", evaluate)
+    monkeypatch.setattr(fit_paper, "fit_markdown", lambda report: "")
+    best = {"values": {"u": 2, "w": 1}, "J": 0.3}
+    searched = [{"values": {"u": 2, "w": w}, "J": 0.5 - 0.2 * w} for w in (0, 1)]  # w's pass
+    report = {"grids": grids, "best": best, "candidates": searched, "seeds": [0], "elapsed_s": 0}
+    (tmp_path / "fit.json").write_text(json.dumps(report), encoding="utf-8")
+    fit_paper.neighbours(str(tmp_path), workers=1)
+    assert run == [{"u": 1, "w": 1}, {"u": 3, "w": 1}]
+    written = json.loads((tmp_path / "fit.json").read_text(encoding="utf-8"))
+    assert written["neighbours"] and written["best"] == best and len(written["candidates"]) == 4
