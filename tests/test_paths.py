@@ -300,3 +300,52 @@ def test_paper_family_through_make_path_and_the_env():
         assert not terminated and info["path_visible"]
     finally:
         env.close()
+
+
+def test_knot_curvature_is_numpys_interp_bit_for_bit():
+    # The compiled interpolation of a random path's knots (one per reset) against
+    # np.interp: samples on knots, between them and beyond both ends.
+    from vpf_gym.paths.geometry import _interp_ascending
+
+    rng = np.random.default_rng(7)
+    for trial in range(300):
+        k = int(rng.integers(1, 30))
+        xp = np.cumsum(rng.uniform(1e-3, 0.6, k)) - 0.3 * (trial % 2)
+        fp = rng.normal(0.0, 2.0, k)
+        x = np.sort(np.concatenate([rng.uniform(xp[0] - 0.5, xp[-1] + 0.5, 200), xp]))
+        got, peak = _interp_ascending(x, xp, fp)
+        want = np.interp(x, xp, fp)
+        assert np.array_equal(got, want)
+        assert peak == np.max(np.abs(want))
+
+
+def test_path_queries_of_one_arc_length_equal_the_array_queries():
+    path = random_path(np.random.default_rng(3))
+    rng = np.random.default_rng(4)
+    points = np.concatenate(
+        [rng.uniform(-0.2, path.length + 0.2, 300), path.s[::97], [0.0, path.length]]
+    )
+    for s in points.tolist():
+        assert np.array_equal(path.position(s), path.position(np.array([s]))[0])
+    assert np.isnan(path.position(float("nan"))).all()
+
+
+def test_random_path_is_the_loop_of_generator_uniform_draws():
+    # random_path draws each uniform as low + (high - low) * random(), which is
+    # Generator.uniform bit for bit: the same knots, the same curvature and the same
+    # stream after them as the loop written with Generator.uniform.
+    for seed in range(200):
+        want = np.random.default_rng(seed)
+        sk, ck, s, c = [0.0, 0.3], [0.0, 0.0], 0.3, 0.0
+        while s < 5.0:
+            c_new = float(want.uniform(-1.5, 1.5))
+            s += max(abs(c_new - c) / 4.0, 1e-3)
+            sk.append(s)
+            s += float(want.uniform(0.2, 0.6))
+            sk.append(s)
+            ck += [c_new, c_new]
+            c = c_new
+        rng = np.random.default_rng(seed)
+        path = random_path(rng)
+        assert np.array_equal(path.kappa, np.interp(path.s, sk, ck))
+        assert rng.random() == want.random()

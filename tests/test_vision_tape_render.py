@@ -214,3 +214,13 @@ def test_the_compiled_floor_is_opencvs_resize_of_the_mottle_grid(gray):
         tape_render._render_one(scene.xy, len(scene.xy), scene.params(), pose, tables, a)
         tape_render._render_one(scene.xy, len(scene.xy), scene.params(), pose, through_opencv, b)
         np.testing.assert_array_equal(a, b)
+
+
+def test_the_scene_keeps_every_kth_sample_and_the_last():
+    from vpf_gym.vision.tape_render import _every
+
+    xy = np.random.default_rng(0).normal(size=(50, 2))
+    for n in (2, 3, 7, 33, 50):
+        for k in (1, 2, 3, 8, 49, 60):
+            rows = np.unique(np.append(np.arange(0, n, k), n - 1))
+            np.testing.assert_array_equal(_every(xy[:n], k), xy[rows])

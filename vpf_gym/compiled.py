@@ -25,11 +25,13 @@ from __future__ import annotations
 
 import functools
 import logging
+import math
 import os
 import pathlib
 from typing import Any
 
 import numba
+import numpy as np
 from numba.core import caching, event
 
 __all__ = ["compiled", "compiled_ieee"]
@@ -111,3 +113,13 @@ class _FirstCompileNotice(event.Listener):
 
 
 event.register("numba:compile", _FirstCompileNotice())
+
+
+@compiled_ieee
+def all_finite(values: np.ndarray) -> bool:
+    """Whether no value of ``values`` (N,) is NaN or infinite (one compiled pass: the
+    paths and tapes of a reset are checked with it)."""
+    for v in values:
+        if not math.isfinite(v):
+            return False
+    return True

@@ -24,7 +24,6 @@ are not computed where they see nothing).
 
 from __future__ import annotations
 
-import functools
 import math
 
 import numpy as np
@@ -35,14 +34,32 @@ from vpf_gym.paths.geometry import BLOCK
 from vpf_gym.vision.camera import Camera
 
 
-@functools.lru_cache(maxsize=16)
-def _block_index(n: int) -> np.ndarray:
-    """Sample indices of each block of a path of ``n`` samples: block b holds samples
-    32 b - 1 ... 32 b + 32, clipped to the path (read-only, shared)."""
-    blocks = -(-n // BLOCK)
-    index = np.clip(np.arange(blocks)[:, None] * BLOCK + np.arange(-1, BLOCK + 1), 0, n - 1)
-    index.setflags(write=False)
-    return index
+@compiled_ieee
+def _fill_slot(i, xy, s, psi, kappa, blocks, centres, tables) -> None:
+    """Slot ``i`` of the block tables from a path's samples ``xy`` (n, 2), ``s``,
+    ``psi``, ``kappa`` (n,): block b of ``blocks`` (slots, B, BLOCK + 2, 2) holds
+    samples 32 b - 1 ... 32 b + 32 clipped to the path (zeros past its last block),
+    ``centres`` (slots, B, 2) each block's middle sample (inf past the last: never
+    near), ``tables`` (3, slots, >= n) the samples' (s, psi, kappa), zeros past n."""
+    n = xy.shape[0]
+    used = -(-n // BLOCK)
+    for b in range(blocks.shape[1]):
+        for r in range(BLOCK + 2):
+            if b < used:
+                j = min(max(b * BLOCK + r - 1, 0), n - 1)
+                blocks[i, b, r, 0], blocks[i, b, r, 1] = xy[j, 0], xy[j, 1]
+            else:
+                blocks[i, b, r, 0], blocks[i, b, r, 1] = 0.0, 0.0
+        middle = b * BLOCK + BLOCK // 2
+        if middle < n:
+            centres[i, b, 0], centres[i, b, 1] = xy[middle, 0], xy[middle, 1]
+        else:
+            centres[i, b, 0], centres[i, b, 1] = np.inf, np.inf
+    for k in range(tables.shape[2]):
+        inside = k < n
+        tables[0, i, k] = s[k] if inside else 0.0
+        tables[1, i, k] = psi[k] if inside else 0.0
+        tables[2, i, k] = kappa[k] if inside else 0.0
 
 
 @compiled_ieee
@@ -233,21 +250,12 @@ class HorizonBatch:
         blocks = -(-n // BLOCK)
         if blocks > self._blocks:
             self._alloc(blocks)
-        index = _block_index(n)
-        self._xy[i] = 0.0
-        # (np.take: the same rows as path.xy[index], 8x faster for (n, 2) rows)
-        self._xy[i, :blocks] = np.take(path.xy, index, axis=0)
-        centres = path.xy[BLOCK // 2 :: BLOCK]
-        self._centres[i] = np.inf
-        self._centres[i, : len(centres)] = centres
         self.paths[i] = path
         if n > self._tables.shape[2]:
             grown = np.zeros((3, self.num, n))
             grown[:, :, : self._tables.shape[2]] = self._tables
             self._tables = grown
-        for table, values in zip(self._tables, (path.s, path.psi, path.kappa), strict=True):
-            table[i, :n] = values
-            table[i, n:] = 0.0
+        _fill_slot(i, path.xy, path.s, path.psi, path.kappa, self._xy, self._centres, self._tables)
         self._n[i], self._length[i], self._spacing[i] = n, path.length, path.spacing
         self._nblocks[i] = blocks
         reach = self._reach + 0.5 * BLOCK * path.spacing

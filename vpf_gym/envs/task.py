@@ -136,10 +136,10 @@ def pose_on_path(
     P_r = P + H x_R - Z y_R, solved for P with heading = path heading + theta_r.
     """
     heading = float(path.heading(s)) + theta_r
-    x_r = np.array([math.cos(heading), math.sin(heading)])
-    y_r = np.array([-x_r[1], x_r[0]])
-    p = path.position(s) - H * x_r + Z * y_r
-    return float(p[0]), float(p[1]), heading
+    cos, sin = math.cos(heading), math.sin(heading)
+    x, y = path.position(s).tolist()
+    # p = position - H x_R + Z y_R with x_R = (cos, sin), y_R = (-sin, cos)
+    return (x - H * cos) + Z * -sin, (y - H * sin) + Z * cos, heading
 
 
 def poses_on_paths(

@@ -176,25 +176,28 @@ def random_path(
         raise ValueError(f"curvature_rate must be > 0 1/m^2, got {curvature_rate}")
     if not 0 < segment[0] <= segment[1]:
         raise ValueError(f"segment must be (min, max) with 0 < min <= max m, got {segment}")
-    knots = [(0.0, 0.0), (lead, 0.0)]
+    # rng.uniform(low, high) is low + (high - low) * rng.random(), bit for bit; the
+    # scalar form costs a third (a random path is drawn at every reset)
+    draw, span = rng.random, 2.0 * max_curvature
+    seg_lo, seg_span = segment[0], segment[1] - segment[0]
+    sk, ck = [0.0, lead], [0.0, 0.0]
     s, c = lead, 0.0
     while s < length:
-        c_new = float(rng.uniform(-max_curvature, max_curvature))
+        c_new = -max_curvature + span * draw()
         s += max(abs(c_new - c) / curvature_rate, 1e-3)
-        knots.append((s, c_new))
-        s += float(rng.uniform(*segment))
-        knots.append((s, c_new))
+        sk.append(s)
+        s += seg_lo + seg_span * draw()
+        sk.append(s)
+        ck += (c_new, c_new)
         c = c_new
-    sk, ck = zip(*knots, strict=True)
-    path = Path.from_curvature((sk, ck), length, spacing=spacing, name="random")
+    width = None
     if line_width is not None:
         width = (
             float(rng.uniform(*line_width))
             if isinstance(line_width, Sequence)
             else float(line_width)
         )
-        path = Path(path.s, path.xy, path.psi, path.kappa, name="random", line_width=width)
-    return path
+    return Path.from_curvature((sk, ck), length, spacing=spacing, name="random", line_width=width)
 
 
 GENERATORS: dict[str, Callable[..., Path]] = {

@@ -27,7 +27,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.interpolate import CubicSpline
 
-from vpf_gym.compiled import compiled_ieee
+from vpf_gym.compiled import all_finite, compiled_ieee
 
 DEFAULT_SPACING = 0.002  # [m] arc length between stored samples
 BLOCK = 32  # samples per block of the coarse pre-filter of line_crossings
@@ -74,12 +74,43 @@ def _integrate_curvature(
 
 
 @compiled_ieee
-def _all_finite(values: np.ndarray) -> bool:
-    """Whether no value of ``values`` (N,) is NaN or infinite."""
-    for v in values:
-        if not math.isfinite(v):
+def _increasing(values: np.ndarray) -> bool:
+    """Whether ``values`` (N,) strictly increase (False at a NaN)."""
+    for i in range(values.shape[0] - 1):
+        if not values[i + 1] > values[i]:
             return False
     return True
+
+
+@compiled_ieee
+def _interp_ascending(x: np.ndarray, xp: np.ndarray, fp: np.ndarray) -> tuple[np.ndarray, float]:
+    """``np.interp(x, xp, fp)`` for ascending ``x`` (N,) and strictly increasing knots
+    ``xp`` (K,), bit for bit (NumPy's ``arr_interp``: ``fp[j]`` on a knot, else
+    ``slope (x - xp[j]) + fp[j]`` with ``slope = (fp[j + 1] - fp[j]) / (xp[j + 1] -
+    xp[j])``, the end values outside), and the largest ``|value|``. One pass walking
+    the knots (a random path's curvature is interpolated at every reset)."""
+    n, k = x.shape[0], xp.shape[0]
+    out = np.empty(n)
+    peak = 0.0
+    j = 0
+    for i in range(n):
+        v = x[i]
+        while j < k - 1 and xp[j + 1] <= v:
+            j += 1
+        if v < xp[0]:
+            value = fp[0]
+        elif j == k - 1 or xp[j] == v:
+            value = fp[j]
+        else:
+            slope = (fp[j + 1] - fp[j]) / (xp[j + 1] - xp[j])
+            value = slope * (v - xp[j]) + fp[j]
+            if math.isnan(value):  # (NumPy's retry from the other knot)
+                value = slope * (v - xp[j + 1]) + fp[j + 1]
+                if math.isnan(value) and fp[j] == fp[j + 1]:
+                    value = fp[j]
+        out[i] = value
+        peak = max(peak, abs(value))
+    return out, peak
 
 
 @compiled_ieee
@@ -91,10 +122,10 @@ def _check_samples(
     infinite value (-1: none); whether ``s`` [m] (N,) strictly increases; whether its
     steps are uniform, ``np.allclose(steps, steps[0], rtol=1e-9)`` (atol 1e-8 m)."""
     finite = (
-        _all_finite(s),
-        _all_finite(xy.reshape(xy.size)),
-        _all_finite(psi),
-        _all_finite(kappa),
+        all_finite(s),
+        all_finite(xy.reshape(xy.size)),
+        all_finite(psi),
+        all_finite(kappa),
     )
     for k in range(len(finite)):
         if not finite[k]:
@@ -159,6 +190,11 @@ class Path:
         object.__setattr__(self, "_uniform", uniform)
 
     @functools.cached_property
+    def peak_curvature(self) -> float:
+        """[1/m] The largest |curvature| of the samples, ``max(abs(kappa))``."""
+        return float(np.max(np.abs(self.kappa)))
+
+    @functools.cached_property
     def _seg(self) -> np.ndarray:
         """[m] (N - 1, 2) the segments between samples, for :meth:`project`: built on
         first use (a random path per reset, most never projected onto)."""
@@ -174,11 +210,13 @@ class Path:
         heading: float = 0.0,
         spacing: float = DEFAULT_SPACING,
         name: str = "custom",
+        line_width: float | None = None,
     ) -> Path:
         """Integrate a curvature profile c(s) [1/m] over ``length`` [m].
 
         ``curvature`` is a vectorised function of s, or knots ``(s_knots, c_knots)``
         interpolated linearly (a continuous curvature gives a unique horizon crossing).
+        ``line_width`` [m]: the path's own tape width (None: the task's).
         """
         if not (math.isfinite(length) and length > 0):
             raise ValueError(f"path length must be a positive number of metres, got {length}")
@@ -188,15 +226,19 @@ class Path:
             kappa = np.broadcast_to(np.asarray(curvature(s), dtype=float), s.shape).copy()
         else:
             sk, ck = (np.asarray(a, dtype=float) for a in curvature)
-            if sk.shape != ck.shape or sk.ndim != 1 or np.any(np.diff(sk) <= 0):
+            increasing = sk.ndim == 1 and len(sk) > 0 and _increasing(sk)
+            if sk.shape != ck.shape or not increasing:
                 raise ValueError(
                     "curvature knots must be two equal-length 1-D sequences "
                     "with strictly increasing s"
                 )
-            kappa = np.interp(s, sk, ck)
+            kappa, peak = _interp_ascending(s, sk, ck)  # np.interp(s, sk, ck)
         x0, y0 = (float(v) for v in start)
         psi, xy = _integrate_curvature(kappa, ds, float(heading), x0, y0)
-        return cls(s, xy, psi, kappa, name=name)
+        path = cls(s, xy, psi, kappa, name=name, line_width=line_width)
+        if not callable(curvature):
+            path.__dict__["peak_curvature"] = peak  # (the cached property, known already)
+        return path
 
     @classmethod
     def from_waypoints(
@@ -251,12 +293,32 @@ class Path:
 
     def position(self, s: float | np.ndarray) -> np.ndarray:
         """Point(s) [m] at arc length ``s`` (clamped to [0, length]); shape (2,) or (M, 2)."""
+        if self._uniform and isinstance(s, (float, int)) and math.isfinite(s):
+            return self._position_at(min(max(float(s), 0.0), self.length))
         s_arr = np.clip(np.asarray(s, dtype=float), 0.0, self.length)
         out = np.stack(
             [np.interp(s_arr, self.s, self.xy[:, 0]), np.interp(s_arr, self.s, self.xy[:, 1])],
             axis=-1,
         )
         return out
+
+    def _position_at(self, s: float) -> np.ndarray:
+        """:meth:`position` of one ``s`` in [0, length] [m] on uniform samples: the
+        sample interval from the spacing, then ``np.interp``'s arithmetic (bit for bit:
+        the sample's value on a sample, else slope (s - s_j) + value_j), without its
+        per-call cost (a robot is placed on a new random path at every reset)."""
+        grid, xy, last = self.s, self.xy, len(self.s) - 1
+        j = min(int(s / self.spacing), last)
+        while j < last and grid[j + 1] <= s:  # (the grid's rounding: one step at most)
+            j += 1
+        while j > 0 and grid[j] > s:
+            j -= 1
+        s_j = float(grid[j])
+        if j == last or s_j == s:
+            return np.array([xy[j, 0], xy[j, 1]])
+        ds = float(grid[j + 1]) - s_j
+        (x0, y0), (x1, y1) = xy[j].tolist(), xy[j + 1].tolist()
+        return np.array([(x1 - x0) / ds * (s - s_j) + x0, (y1 - y0) / ds * (s - s_j) + y0])
 
     def heading(self, s: float | np.ndarray) -> np.ndarray | float:
         """Tangent angle psi [rad] at arc length ``s``."""

@@ -61,7 +61,7 @@ from collections.abc import Sequence
 import cv2
 import numpy as np
 
-from vpf_gym.compiled import compiled_ieee
+from vpf_gym.compiled import all_finite, compiled_ieee
 from vpf_gym.vision.camera import Camera
 from vpf_gym.vision.threads import check_num_threads, run_split
 
@@ -110,7 +110,7 @@ class TapeScene:
 
     def __post_init__(self) -> None:
         xy = np.ascontiguousarray(self.xy, dtype=np.float64)
-        if xy.ndim != 2 or xy.shape[1] != 2 or len(xy) < 2 or not np.all(np.isfinite(xy)):
+        if xy.ndim != 2 or xy.shape[1] != 2 or len(xy) < 2 or not all_finite(xy.reshape(-1)):
             raise ValueError(f"TapeScene.xy must be finite (K >= 2, 2) [m], got {xy.shape}")
         xy.setflags(write=False)
         object.__setattr__(self, "xy", xy)
@@ -124,12 +124,7 @@ class TapeScene:
             raise ValueError(f"TapeScene.seed must be an int, got {self.seed!r}")
         object.__setattr__(self, "seed", int(self.seed) % (1 << 32))
         for name in ("floor_rgb", "tape_rgb"):
-            rgb = tuple(getattr(self, name))
-            if len(rgb) != 3 or not all(
-                isinstance(c, (int, np.integer)) and 0 <= c <= 255 for c in rgb
-            ):
-                raise ValueError(f"TapeScene.{name} must be three ints in [0, 255], got {rgb!r}")
-            object.__setattr__(self, name, tuple(int(c) for c in rgb))
+            object.__setattr__(self, name, _checked_rgb(name, tuple(getattr(self, name))))
         packed = np.array(
             [0.5 * self.line_width, self.texture_std, *self.floor_rgb, *self.tape_rgb, self.seed],
             dtype=np.float64,
@@ -153,18 +148,14 @@ class TapeScene:
         path's largest curvature is below ``CHORD_TOLERANCE`` (at most ``MAX_SEGMENT``),
         plus the last sample."""
         xy = np.asarray(path.xy, dtype=np.float64)  # type: ignore[attr-defined]
-        kappa = float(np.max(np.abs(path.kappa))) if len(path.kappa) else 0.0  # type: ignore[attr-defined]
+        kappa = path.peak_curvature  # type: ignore[attr-defined]
         s = np.asarray(path.s, dtype=np.float64)  # type: ignore[attr-defined]
         step = (
             MAX_SEGMENT if kappa <= 0 else min(MAX_SEGMENT, math.sqrt(8 * CHORD_TOLERANCE / kappa))
         )
         spacing = float(s[-1] - s[0]) / max(len(s) - 1, 1)
         k = max(1, int(step / spacing)) if spacing > 0 else 1
-        idx = np.arange(0, len(xy), k)
-        if idx[-1] != len(xy) - 1:
-            idx = np.append(idx, len(xy) - 1)
-        kept = np.take(xy, idx, axis=0)  # xy[idx], 5x faster for (n, 2) rows
-        return cls(kept, float(line_width), texture_std, seed, floor_rgb, tape_rgb)
+        return cls(_every(xy, k), float(line_width), texture_std, seed, floor_rgb, tape_rgb)
 
     def params(self) -> np.ndarray:
         """The scene's numbers for the compiled renderer (``_N_PARAMS`` floats, read-only)."""
@@ -207,6 +198,29 @@ class SceneBatch:
         self.xy[i, :k] = scene.xy
         self.count[i] = k
         self.params[i] = scene.params()
+
+
+@functools.lru_cache(maxsize=64)
+def _checked_rgb(name: str, rgb: tuple[object, ...]) -> tuple[int, int, int]:
+    """``rgb`` as three ints if it is a colour [0..255], else a ValueError naming the
+    field (cached: a scene is made at every reset, nearly always in the same colours)."""
+    if len(rgb) != 3 or not all(isinstance(c, (int, np.integer)) and 0 <= c <= 255 for c in rgb):
+        raise ValueError(f"TapeScene.{name} must be three ints in [0, 255], got {rgb!r}")
+    return int(rgb[0]), int(rgb[1]), int(rgb[2])  # type: ignore[call-overload]
+
+
+@compiled_ieee
+def _every(xy: np.ndarray, k: int) -> np.ndarray:
+    """Rows 0, k, 2k, ... of ``xy`` (N, 2), and the last row if that is not among them."""
+    n = xy.shape[0]
+    m = (n - 1) // k + 1
+    tail = 1 if (m - 1) * k != n - 1 else 0
+    out = np.empty((m + tail, 2))
+    for i in range(m):
+        out[i, 0], out[i, 1] = xy[i * k, 0], xy[i * k, 1]
+    if tail:
+        out[m, 0], out[m, 1] = xy[n - 1, 0], xy[n - 1, 1]
+    return out
 
 
 # ----------------------------------------------------------------- compiled drawing
@@ -652,6 +666,19 @@ def _gray_row(row, flat, at, w) -> None:
 _NO_BASE = np.zeros((1, 1, 3), np.uint8)  # the floor image argument when none is needed
 
 
+@compiled_ieee
+def _draw_rows(xy, count, params, poses, index, to_ground, to_image, ramp, f_max, base, out):
+    """:func:`_render_one` of robots ``index[k]`` into ``out[k]`` for k in
+    ``range(len(index))``, in one compiled call, where the compiled floor is OpenCV's
+    (``floor`` 0 or 1: no ``cv2.resize``): the same :func:`_draw` of each image, without
+    a Python call per image."""
+    for k in range(index.shape[0]):
+        n = index[k]
+        floor = 0 if params[n, _P_STD] <= 0 else 1
+        scene = (xy[n], count[n], params[n])
+        _draw(*scene, poses[n], to_ground, to_image, ramp, f_max, floor, base, out[k])
+
+
 @functools.lru_cache(maxsize=64)
 def _upsample_is_opencvs(height: int, width: int) -> bool:
     """Whether :func:`_upsample` equals ``cv2.resize(..., INTER_LINEAR)`` of the mottle
@@ -793,6 +820,10 @@ def render_batch(
         raise ValueError(f"out must be a C-contiguous uint8 array of shape {shape}")
 
     def chunk(part: slice) -> None:
+        if tables[4]:  # the compiled floor is OpenCV's: the whole part in one call
+            scenes = (batch.xy, batch.count, batch.params)
+            _draw_rows(*scenes, poses, index[part], *tables[:4], _NO_BASE, out[part])
+            return
         for k in range(part.start, part.stop):
             n = index[k]
             _render_one(batch.xy[n], int(batch.count[n]), batch.params[n], poses[n], tables, out[k])
