@@ -349,3 +349,13 @@ def test_random_path_is_the_loop_of_generator_uniform_draws():
         path = random_path(rng)
         assert np.array_equal(path.kappa, np.interp(path.s, sk, ck))
         assert rng.random() == want.random()
+
+
+@pytest.mark.parametrize("bounds", [(-1.5, 1.5), (0.2, 0.6), (-0.013, 0.4), (0.0, 0.0), (-0, 0)])
+def test_scalar_uniform_draws_are_generator_uniform_bit_for_bit(bounds):
+    from vpf_gym.draws import uniform
+
+    mine, numpys = np.random.default_rng(11), np.random.default_rng(11)
+    for _ in range(5000):
+        assert uniform(mine, *bounds) == float(numpys.uniform(*bounds))
+    assert mine.random() == numpys.random()  # the same place in the stream

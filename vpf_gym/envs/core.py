@@ -36,7 +36,7 @@ from vpf_gym.envs.step_info import (
 )
 from vpf_gym.envs.task import TaskSpec, reward_terms
 from vpf_gym.vision.camera import Camera
-from vpf_gym.vision.estimator import FeatureEstimator, update_all
+from vpf_gym.vision.estimator import Estimates
 from vpf_gym.vision.threads import check_num_threads
 
 # floor(d / Ts) with this tolerance keeps 0.6 / 0.2 at 3 dropped frames
@@ -112,7 +112,7 @@ class TaskCore:
         self.observation_space = self.obs.space()
         self.compute_delay = task.compute_delay
         n = self.num = backend.num
-        self.estimators = [FeatureEstimator(camera, task.view_window) for _ in range(n)]
+        self.estimates = Estimates(camera, task.view_window, n)
         # Per row, zeroed by begin(): periods Ts run, P_r's arc length [m] (true, or
         # integrated from odometry), the last action, the command driving the wheels
         # (v [m/s], omega [rad/s], wheel refs [rad/s] (2, N)), the encoder angles [rad]
@@ -129,6 +129,7 @@ class TaskCore:
         # The vision estimate runs on every fresh frame where the episode or the info
         # needs it (the robot); the simulator runs it only for the observation.
         self._sees = not (backend.has_truth and backend.reports_truth)
+        self._pending = np.zeros(n, dtype=bool)  # rows whose observation is deferred
 
     @property
     def compute_delay(self) -> float:
@@ -144,13 +145,13 @@ class TaskCore:
         return info_columns(self.num, self.backend.extra_info)
 
     # ------------------------------------------------------------------ episodes
-    def begin(self, rows: np.ndarray, obs: Any, cols: dict[str, Any]) -> None:
+    def begin(self, rows: np.ndarray, obs: Any, cols: dict[str, Any], observe: bool = True) -> None:
         """The backend has placed the robots of ``rows`` (N,) bool for a new episode:
         zero their state and write their first observation into ``obs`` and their
-        reset info into ``cols`` (no STEP_KEYS, empty reward terms)."""
+        reset info into ``cols`` (no STEP_KEYS, empty reward terms). ``observe`` False:
+        the observation is left to :meth:`observe_pending`."""
         m = self.backend.measure(rows)
-        for i in np.nonzero(rows)[0]:
-            self.estimators[i].reset()
+        self.estimates.reset(rows)
         self.steps[rows] = 0
         self.prev_action[rows] = 0.0
         for part in self.command:
@@ -165,10 +166,10 @@ class TaskCore:
             self._estimate(rows & m.fresh)
         period = self._columns(m, rows, self.prev_s, np.zeros(self.num, dtype=bool), None)
         copy_info_rows(cols, period, rows)
-        self._observe(obs, m, rows)
+        self._observe_or_defer(obs, m, rows, observe)
 
     def step(
-        self, actions: np.ndarray, rows: np.ndarray, obs: Any
+        self, actions: np.ndarray, rows: np.ndarray, obs: Any, observe: bool = True
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         """Step the rows ``rows`` (N,) bool with the clipped actions (N, n).
 
@@ -176,7 +177,8 @@ class TaskCore:
         captured meanwhile are dropped (whole periods on the previous command, rewards
         summed, each frame's info in ``skipped_frames``; an episode that ends among
         them ends there), then the new command takes effect d mod Ts into the next
-        period. Writes the rows' observations into ``obs``; returns (reward (N,),
+        period. Writes the rows' observations into ``obs`` (``observe`` False: those at
+        the period's end are left to :meth:`observe_pending`); returns (reward (N,),
         terminated (N,), truncated (N,), info columns) with zeros outside ``rows``.
         """
         n, dt, delay = self.num, self.task.dt, self._compute_delay
@@ -217,7 +219,7 @@ class TaskCore:
             reward[running] += r[running]
             terminated |= ended & running
             truncated |= cut & ~ended & running
-            self._observe(obs, m, running)
+            self._observe_or_defer(obs, m, running, observe)
             if cols is None:
                 cols = period  # every row that stepped ended its step here
             else:
@@ -274,9 +276,8 @@ class TaskCore:
             # The robot has no map of the tape: P_r's progress is estimated from the
             # speed along it, the path is lost by the vision estimate on fresh frames,
             # and an episode never succeeds.
-            held = np.array([e.held for e in self.estimators]).T
-            z, theta_r = held[0], held[1]
-            visible = np.array([e.visible for e in self.estimators])
+            z, theta_r = self.estimates.held[:, 0].copy(), self.estimates.held[:, 1].copy()
+            visible = self.estimates.visible.copy()
             ds = self.measured[0] * np.cos(theta_r) * dt
             s = prev_s + ds
             success = np.zeros(n, dtype=bool)
@@ -319,8 +320,8 @@ class TaskCore:
             z, theta_r, curvature = truth["Z"], truth["theta_r"], truth["curvature"]
             visible = truth["visible"]
         else:
-            z, theta_r, curvature = np.array([e.held for e in self.estimators]).T
-            visible = m.fresh & np.array([e.visible for e in self.estimators])
+            z, theta_r, curvature = self.estimates.held.T.copy()
+            visible = m.fresh & self.estimates.visible
         if command is None:
             command = (np.zeros(n), np.zeros(n), np.zeros((2, n)))
         # The measurement's and the reward's arrays are new every period: kept as they
@@ -350,18 +351,36 @@ class TaskCore:
         return cols
 
     # ------------------------------------------------------------------ observations
+    def observe_pending(self, obs: Any) -> None:
+        """Write the observations that :meth:`step` and :meth:`begin` left pending into
+        ``obs``: every such row's camera image drawn (and its vision estimate run) in one
+        batch. Each is the image of the robot where its step or reset left it, as when
+        observed at once (no robot moves in between, and each row's random draws come
+        from its own scene's stream)."""
+        if self._pending.any():
+            self._observe(obs, None, self._pending)
+            self._pending[:] = False
+
+    def _observe_or_defer(self, obs: Any, m: Measurement, rows: np.ndarray, now: bool) -> None:
+        """:meth:`_observe` of ``rows`` now, or (images only) at :meth:`observe_pending`."""
+        if now or self.obs.image is None:  # (a vector of the truth is read from ``m``)
+            self._observe(obs, m, rows)
+        else:
+            self._pending |= rows
+
     def _estimate(self, rows: np.ndarray) -> None:
         """Run the vision estimate on the rows' current camera frames."""
         if not rows.any():
             return
         images = self.backend.images(rows, gray=self.obs.image == "gray")
-        update_all(self.estimators, images, self.num_threads)
+        self.estimates.update(images, self.num_threads)
 
-    def _observe(self, obs: Any, m: Measurement, rows: np.ndarray) -> None:
-        """Write the observations of ``rows`` (N,) bool at measurement ``m`` into ``obs``."""
+    def _observe(self, obs: Any, m: Measurement | None, rows: np.ndarray) -> None:
+        """Write the observations of ``rows`` (N,) bool at measurement ``m`` into ``obs``
+        (``m`` is read for the truth only: None for the image types)."""
         spec = self.obs
         if spec.name == "state":
-            assert m.truth is not None  # refused in __init__ without truth
+            assert m is not None and m.truth is not None  # refused in __init__ without truth
             truth = m.truth
             vector = np.stack(
                 [truth["Z"], truth["theta_r"], truth["curvature"], *self.measured], axis=1
@@ -370,10 +389,10 @@ class TaskCore:
             return
         images = self.backend.images(rows, gray=spec.image == "gray")
         if spec.estimate and not self._sees:
-            update_all(self.estimators, images, self.num_threads)
+            self.estimates.update(images, self.num_threads)
         indices = list(images)
         features = None
         if spec.estimate:  # (Z, theta_r, c) held by the vision estimate, then (v, omega)
-            held = np.array([self.estimators[i].held for i in indices]).reshape(-1, 3)
+            held = self.estimates.held[indices]
             features = np.concatenate([held, self.measured[:, indices].T], axis=1)
         spec.put_rows(obs, indices, list(images.values()), features)

@@ -26,6 +26,7 @@ from vpf_gym.config import (
     TaskConfig,
     WebcamConfig,
 )
+from vpf_gym.draws import uniform
 from vpf_gym.envs.ground import Floor, floor_recipe, perturb_image
 from vpf_gym.envs.webcam import Webcam
 from vpf_gym.paths import Path, make_path
@@ -93,13 +94,15 @@ class Scene:
         ``seeded``: the reset was given a seed (a random path is then always new).
         ``options``: :data:`RESET_OPTIONS` overriding the task's start.
         """
-        start = {k: getattr(self.task, k) for k in RESET_OPTIONS}
-        unknown = sorted(set(options or {}) - set(RESET_OPTIONS))
-        if unknown:
-            raise ValueError(
-                f"unknown reset option(s) {unknown}; allowed: {', '.join(RESET_OPTIONS)}"
-            )
-        start.update(options or {})
+        task = self.task
+        start = {k: getattr(task, k) for k in RESET_OPTIONS}
+        if options:
+            unknown = sorted(set(options) - set(RESET_OPTIONS))
+            if unknown:
+                raise ValueError(
+                    f"unknown reset option(s) {unknown}; allowed: {', '.join(RESET_OPTIONS)}"
+                )
+            start.update(options)
         rng, rnd = self.rng, self.randomization
         # The floor is redrawn only when something about it is random. Its recipe is
         # drawn now, so the random stream does not depend on whether images are used.
@@ -113,8 +116,8 @@ class Scene:
             self.path = laid_by_hand(self.design, rng, rnd.tape_deviation)
         if self.recipe is None or varies:
             self.new_floor_recipe(rng if varies else None)
-        z0 = start["start_offset"] + rng.uniform(-rnd.start_offset, rnd.start_offset)
-        th0 = start["start_heading"] + rng.uniform(-rnd.start_heading, rnd.start_heading)
+        z0 = start["start_offset"] + uniform(rng, -rnd.start_offset, rnd.start_offset)
+        th0 = start["start_heading"] + uniform(rng, -rnd.start_heading, rnd.start_heading)
         if self.webcam is not None:
             self.webcam.start(rng, rnd)
         # The tyres' true rolling radii, drawn last (and only when randomized), so every

@@ -266,12 +266,14 @@ class VisualPathFollowVectorEnv(VectorEnv):
         self._elapsed += stepped
         self.backend.count_steps(stepped)
         obs = new_obs(self.observation_space)
-        reward, terminated, _, cols = self._core.step(a, stepped, obs)
+        # The observations of the stepped and the reset rows in one batch at the end.
+        reward, terminated, _, cols = self._core.step(a, stepped, obs, observe=False)
         truncated = np.zeros(n, dtype=bool)
         if self.max_episode_steps is not None:
             truncated = self._elapsed >= self.max_episode_steps
         if resetting.any():
-            self._reset_rows(resetting, [None] * n, None, obs, cols)
+            self._reset_rows(resetting, [None] * n, None, obs, cols, observe=False)
+        self._core.observe_pending(obs)
         reward[resetting] = 0.0
         terminated[resetting] = False
         truncated[resetting] = False
@@ -344,10 +346,12 @@ class VisualPathFollowVectorEnv(VectorEnv):
         options: dict[str, Any] | None,
         obs: Any,
         cols: dict[str, Any],
+        observe: bool = True,
     ) -> None:
         """Start new episodes in ``rows``: each scene's own path, floor and start drawn
         from its random stream (reseeded with ``seeds[i]`` where given), as the single
-        env's reset; then their first observations and infos into ``obs`` and ``cols``."""
+        env's reset; then their first observations (``observe`` False: left to
+        ``TaskCore.observe_pending``) and infos into ``obs`` and ``cols``."""
         indices = np.nonzero(rows)[0]
         seeded = np.array([seeds[i] is not None for i in indices.tolist()], dtype=bool)
         for i in indices.tolist():
@@ -358,7 +362,7 @@ class VisualPathFollowVectorEnv(VectorEnv):
                 self.backend.share_floor(i)  # one raster for every fixed floor
         self.backend.reset_rows(indices, seeded, options)
         self._elapsed[rows] = 0
-        self._core.begin(rows, obs, cols)
+        self._core.begin(rows, obs, cols, observe)
 
     def _finish(self, obs: Any, cols: dict[str, Any]) -> tuple[Any, dict[str, Any]]:
         """Remember the batch (for masked resets, render); it and the infos.

@@ -10,6 +10,7 @@ from typing import Any
 
 import numpy as np
 
+from vpf_gym.draws import uniform
 from vpf_gym.paths.family import paper_family_path
 from vpf_gym.paths.geometry import DEFAULT_SPACING, Path
 
@@ -176,17 +177,13 @@ def random_path(
         raise ValueError(f"curvature_rate must be > 0 1/m^2, got {curvature_rate}")
     if not 0 < segment[0] <= segment[1]:
         raise ValueError(f"segment must be (min, max) with 0 < min <= max m, got {segment}")
-    # rng.uniform(low, high) is low + (high - low) * rng.random(), bit for bit; the
-    # scalar form costs a third (a random path is drawn at every reset)
-    draw, span = rng.random, 2.0 * max_curvature
-    seg_lo, seg_span = segment[0], segment[1] - segment[0]
     sk, ck = [0.0, lead], [0.0, 0.0]
     s, c = lead, 0.0
     while s < length:
-        c_new = -max_curvature + span * draw()
+        c_new = uniform(rng, -max_curvature, max_curvature)
         s += max(abs(c_new - c) / curvature_rate, 1e-3)
         sk.append(s)
-        s += seg_lo + seg_span * draw()
+        s += uniform(rng, segment[0], segment[1])
         sk.append(s)
         ck += (c_new, c_new)
         c = c_new

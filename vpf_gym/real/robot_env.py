@@ -333,7 +333,7 @@ class RealRobotEnv(gym.Env):
         self.backend.stop()
         self._started = False
         self.reset_routine(self)
-        estimator = self._core.estimators[0]
+        estimator = self._core.estimates[0]
         estimator.reset()
         features = self.backend.wait_for_path(self.reset_timeout, estimator)
         if features is None:

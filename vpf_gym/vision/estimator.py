@@ -1,4 +1,9 @@
-"""The vision estimate of one camera's stream: (Z, theta_r, c), holding the last seen."""
+"""The vision estimate of camera streams: (Z, theta_r, c), holding the last seen.
+
+:class:`Estimates` holds the estimates of N streams in arrays (the task core's, one row
+per robot) and updates the rows of a batch of frames at once; :class:`FeatureEstimator`
+is one stream's, a row of them.
+"""
 
 from __future__ import annotations
 
@@ -10,27 +15,78 @@ import numpy as np
 from vpf_gym.vision.camera import Camera
 
 
-class FeatureEstimator:
-    """The vision estimate of (Z, theta_r, c) from camera images, holding the last seen.
+class Estimates:
+    """The vision estimates of ``num`` camera streams, rows of arrays.
 
     ``camera`` took the images; ``window`` [m, rad] is the calibrated (|Z|, |theta_r|)
-    view (:attr:`TaskConfig.view_window`). While the path is not visible the last
-    visible values are held (zeros before the first), as a controller on the robot
-    would; :attr:`visible` says whether the last image showed the path. A NaN curvature
-    with a visible path keeps the last curvature seen.
+    view (:attr:`TaskConfig.view_window`). :attr:`held` (num, 3) [m, rad, 1/m] holds
+    each stream's last visible (Z, theta_r, c) while the path is not visible (zeros
+    before the first), as a controller on the robot would; :attr:`visible` (num,) says
+    whether the stream's last image showed the path. A NaN curvature with a visible
+    path keeps the last curvature seen. ``estimates[i]`` is stream i's
+    :class:`FeatureEstimator`.
     """
 
-    def __init__(self, camera: Camera, window: tuple[float, float] | None) -> None:
-        self.camera = camera
-        self.window = window
-        self.held = np.zeros(3)  # [m, rad, 1/m]
-        self.visible = False
-        self.last: Any = None  # the last PathFeatures
+    def __init__(self, camera: Camera, window: tuple[float, float] | None, num: int) -> None:
+        self.camera, self.window, self.num = camera, window, num
+        self.held = np.zeros((num, 3))
+        self.visible = np.zeros(num, dtype=bool)
+        self._streams = [FeatureEstimator(self, i) for i in range(num)]
+
+    def __getitem__(self, i: int) -> FeatureEstimator:
+        return self._streams[i]
+
+    def reset(self, rows: np.ndarray) -> None:
+        """Forget what the streams of ``rows`` (num,) bool have seen."""
+        self.held[rows] = 0.0
+        self.visible[rows] = False
+
+    def update(self, images: dict[int, np.ndarray], num_threads: int) -> None:
+        """Update stream ``i`` with each ``i: image`` of ``images``: one image alone by
+        ``extract``, more in one ``extract_batch`` over ``num_threads`` threads (the
+        same estimates to the last bit: :func:`vpf_gym.vision.features.extract_batch`),
+        absorbed in array code."""
+        if len(images) <= 1:
+            for i, image in images.items():
+                self._streams[i].update(image)
+            return
+        from vpf_gym.vision.features import extract_batch  # compiled front end, on use
+
+        batch = extract_batch(
+            np.stack(list(images.values())),
+            self.camera,
+            window=self.window,
+            num_threads=num_threads,
+        )
+        rows = np.fromiter(images, dtype=np.int64, count=len(images))
+        z, theta, c = batch.Z, batch.theta_r, batch.curvature
+        seen = batch.visible & np.isfinite(z) & np.isfinite(theta)
+        c = np.where(np.isfinite(c), c, self.held[rows, 2])
+        self.held[rows[seen]] = np.stack([z, theta, c], axis=1)[seen]
+        self.visible[rows] = seen
+
+
+class FeatureEstimator:
+    """Stream ``row`` of ``estimates``: its :attr:`held` and :attr:`visible` values, and
+    its update from one image (the robot's reset reads frames one at a time)."""
+
+    def __init__(self, estimates: Estimates, row: int) -> None:
+        self.estimates, self.row = estimates, row
+        self.camera, self.window = estimates.camera, estimates.window
+
+    @property
+    def held(self) -> np.ndarray:
+        """[m, rad, 1/m] (3,) the last visible (Z, theta_r, c), zeros before the first."""
+        return self.estimates.held[self.row]
+
+    @property
+    def visible(self) -> bool:
+        """Whether the last image showed the path."""
+        return bool(self.estimates.visible[self.row])
 
     def reset(self) -> None:
-        self.held = np.zeros(3)
-        self.visible = False
-        self.last = None
+        self.estimates.held[self.row] = 0.0
+        self.estimates.visible[self.row] = False
 
     def update(self, image: np.ndarray) -> Any:
         """Run the vision module on ``image``; returns its ``PathFeatures``."""
@@ -40,32 +96,10 @@ class FeatureEstimator:
 
     def absorb(self, f: Any) -> Any:
         """Take the ``PathFeatures`` ``f`` of this camera's newest image; returns it."""
-        self.last = f
-        self.visible = bool(f.visible and math.isfinite(f.Z) and math.isfinite(f.theta_r))
-        if self.visible:
-            c = f.curvature if math.isfinite(f.curvature) else self.held[2]
-            self.held = np.array([f.Z, f.theta_r, c])
+        visible = bool(f.visible and math.isfinite(f.Z) and math.isfinite(f.theta_r))
+        self.estimates.visible[self.row] = visible
+        if visible:
+            held = self.estimates.held[self.row]
+            c = f.curvature if math.isfinite(f.curvature) else held[2]
+            held[:] = (f.Z, f.theta_r, c)
         return f
-
-
-def update_all(
-    estimators: list[FeatureEstimator], images: dict[int, np.ndarray], num_threads: int
-) -> None:
-    """``estimators[i].update(image)`` for each ``i: image`` of ``images``, the images
-    of more than one camera in one ``extract_batch`` over ``num_threads`` threads (the
-    same estimates to the last bit: :func:`vpf_gym.vision.features.extract_batch`)."""
-    if len(images) <= 1:
-        for i, image in images.items():
-            estimators[i].update(image)
-        return
-    from vpf_gym.vision.features import extract_batch
-
-    first = estimators[next(iter(images))]
-    batch = extract_batch(
-        np.stack(list(images.values())),
-        first.camera,
-        window=first.window,
-        num_threads=num_threads,
-    )
-    for k, i in enumerate(images):
-        estimators[i].absorb(batch[k])
