@@ -44,6 +44,15 @@ class Measurement:
     extra: dict[str, np.ndarray] = field(default_factory=dict)
 
 
+class Frames(dict[int, np.ndarray]):
+    """Camera images by row index (what :meth:`Backend.images` returns). ``batch``: the
+    same images as one array (M, h, w, C) in the dict's order, when the backend drew
+    them so (the simulator), else None; a batch of frames is then copied and read by
+    the vision module in one piece."""
+
+    batch: np.ndarray | None = None
+
+
 class Backend(Protocol):
     """The world behind the task core (N sub-envs).
 
@@ -72,8 +81,9 @@ class Backend(Protocol):
 
     def images(self, rows: np.ndarray, gray: bool) -> dict[int, np.ndarray]:
         """The camera images of ``rows`` at the last measurement, by row index: RGB uint8
-        (h, w, 3) or grey (h, w). The simulator draws them now (from each scene's random
-        stream); the robot returns the last frame it received."""
+        (h, w, 3) or grey (h, w), as a dict or :class:`Frames`. The simulator draws them
+        now (from each scene's random stream); the robot returns the last frame it
+        received."""
 
     def end_episode(self, rows: np.ndarray) -> None:
         """The episodes of ``rows`` ended (the robot stops its motors)."""

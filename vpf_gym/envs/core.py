@@ -395,4 +395,4 @@ class TaskCore:
         if spec.estimate:  # (Z, theta_r, c) held by the vision estimate, then (v, omega)
             held = self.estimates.held[indices]
             features = np.concatenate([held, self.measured[:, indices].T], axis=1)
-        spec.put_rows(obs, indices, list(images.values()), features)
+        spec.put_rows(obs, indices, list(images.values()), features, getattr(images, "batch", None))

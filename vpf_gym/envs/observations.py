@@ -73,9 +73,11 @@ class ObservationType:
         rows: list[int],
         images: list[np.ndarray],
         features: np.ndarray | None,
+        batch: np.ndarray | None = None,
     ) -> None:
         """Write :meth:`observe` of each row k (its image ``images[k]``, its estimated
-        vector ``features[k]``, no state) into the batch ``obs`` at sub-env ``rows[k]``."""
+        vector ``features[k]``, no state) into the batch ``obs`` at sub-env ``rows[k]``;
+        ``batch``: the images as one (K, H, W, C) array, if they are (copied at once)."""
         for k, (i, image) in enumerate(zip(rows, images, strict=True)):
             put_obs(obs, i, self.observe(image, None if features is None else features[k], None))
 
@@ -96,6 +98,12 @@ class RGBObservation(ObservationType):
     def observe(self, image, features, state):
         return image
 
+    def put_rows(self, obs, rows, images, features, batch=None):
+        if batch is None:
+            super().put_rows(obs, rows, images, features)
+        else:
+            obs[rows] = batch
+
 
 class GrayObservation(ObservationType):
     name = "gray"
@@ -106,6 +114,12 @@ class GrayObservation(ObservationType):
 
     def observe(self, image, features, state):
         return image.reshape(self.height, self.width, 1)
+
+    def put_rows(self, obs, rows, images, features, batch=None):
+        if batch is None:
+            super().put_rows(obs, rows, images, features)
+        else:
+            obs[rows] = batch  # (K, H, W, 1)
 
 
 class FeaturesObservation(ObservationType):
@@ -119,7 +133,7 @@ class FeaturesObservation(ObservationType):
     def observe(self, image, features, state):
         return self._vector(features)
 
-    def put_rows(self, obs, rows, images, features):
+    def put_rows(self, obs, rows, images, features, batch=None):
         obs[rows] = self._vector(features)  # observe() of every row in one clip
 
 
@@ -144,6 +158,13 @@ class DictObservation(ObservationType):
 
     def observe(self, image, features, state):
         return {"image": image, "features": self._vector(features)}
+
+    def put_rows(self, obs, rows, images, features, batch=None):
+        if batch is None:
+            super().put_rows(obs, rows, images, features)
+        else:
+            obs["image"][rows] = batch
+            obs["features"][rows] = self._vector(features)
 
 
 OBSERVATION_TYPES: dict[str, type[ObservationType]] = {

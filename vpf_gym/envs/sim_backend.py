@@ -24,7 +24,7 @@ from vpf_gym.config import (
     TaskConfig,
     WebcamConfig,
 )
-from vpf_gym.envs.backend import Measurement
+from vpf_gym.envs.backend import Frames, Measurement
 from vpf_gym.envs.batch_truth import HorizonBatch
 from vpf_gym.envs.batch_world import RobotBatch, ScalarRobots
 from vpf_gym.envs.ground_truth import horizon_truth
@@ -263,12 +263,11 @@ class SimBackend:
         drawn = render_batch(
             self.tapes, poses, camera, gray=gray, num_threads=self.num_threads, rows=indices
         )
-        images = {}
-        for k, i in enumerate(indices):
-            image = drawn[k, :, :, 0] if gray else drawn[k]
-            if self.pictures:
+        images = Frames(zip(indices.tolist(), drawn[..., 0] if gray else drawn, strict=True))
+        images.batch = drawn
+        if self.pictures:
+            for i, image in images.items():
                 self.scenes[i].observed_image = image
-            images[int(i)] = image
         return images
 
     def end_episode(self, rows: np.ndarray) -> None:

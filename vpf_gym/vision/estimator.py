@@ -52,8 +52,9 @@ class Estimates:
             return
         from vpf_gym.vision.features import extract_batch  # compiled front end, on use
 
+        stacked = getattr(images, "batch", None)  # (a backend's Frames: one array already)
         batch = extract_batch(
-            np.stack(list(images.values())),
+            np.stack(list(images.values())) if stacked is None else stacked,
             self.camera,
             window=self.window,
             num_threads=num_threads,
