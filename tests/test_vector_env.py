@@ -456,3 +456,60 @@ def test_vector_env_pickles_mid_episode_with_the_batched_tick(monkeypatch):
         action = np.linspace(-0.3, 0.3, 3, dtype=np.float32)[:, None] * (k - 1)
         a, b = vec.step(action), clone.step(action)
         assert np.array_equal(a[0], b[0]) and np.array_equal(a[4]["pose"], b[4]["pose"])
+
+
+@pytest.mark.parametrize(
+    "kwargs",
+    [
+        {"obs_type": "rgb", "path": "random"},
+        {"obs_type": "features", "path": "random", "render_mode": "rgb_array"},
+        {"obs_type": "dict"},
+        {"obs_type": "gray", "path": "random", "randomization": {"image_noise": 3.0}},
+    ],
+    ids=["rgb-random", "features-random-pictures", "dict", "gray-noise"],
+)
+@pytest.mark.parametrize("worker", ["all", "none", "adaptive"])
+def test_one_thread_equals_many_with_the_resets_overlapped(kwargs, worker, monkeypatch):
+    """num_threads = 2 and 3 give num_threads = 1's observations, rewards, ends and infos
+    bit for bit, over random actions (an episode every few steps): with the worker
+    observing all, none or the adaptive share of the stepped rows while the others
+    reset (vpf_gym.envs.overlap), and without it where images draw from the streams."""
+    import gymnasium as gym
+
+    import vpf_gym  # noqa: F401
+    from vpf_gym.envs import overlap
+
+    if worker != "adaptive":
+        share = (lambda self, pending: pending) if worker == "all" else (lambda self, p: 0)
+        monkeypatch.setattr(overlap.ResetOverlap, "worker_rows", share)
+    runs = []
+    for threads in (1, 2, 3):
+        vec = gym.make_vec("VisualPathFollow-v1", num_envs=6, num_threads=threads, **kwargs)
+        vec.action_space.seed(5)
+        obs, info = vec.reset(seed=3)
+        steps = [(obs, info)]
+        for _ in range(40):
+            steps.append(vec.step(vec.action_space.sample()))
+        if "render_mode" in kwargs:
+            steps.append(vec.render())
+        runs.append(steps)
+        vec.close()
+    resets = sum(int((s[2] | s[3]).sum()) for s in runs[0][1:41])
+    assert resets >= 20  # random actions: the overlapped resets ran many times
+    for other in runs[1:]:
+        for a, b in zip(runs[0], other, strict=True):
+            np.testing.assert_equal(a, b)
+
+
+def test_the_workers_share_is_what_it_observes_while_the_resets_run():
+    from vpf_gym.envs.overlap import MIN_ROWS, ResetOverlap
+
+    share = ResetOverlap()
+    assert share.worker_rows(53) == 53  # all rows until a time per row is known
+    share.record(0.003, 53, 53 * 50e-6)  # resets of 3 ms, 50 us a row: 60 rows
+    assert share.worker_rows(53) == 53 and share.worker_rows(70) == 60
+    share.record(0.003, 5, 1.0)  # too few rows to time a row: the time per row is kept
+    assert share.row_time == pytest.approx(50e-6)
+    for _ in range(40):  # cheap resets (a fixed path): 0.5 ms, 10 rows
+        share.record(0.0005, 0, 0.0)
+    assert 0.0005 / 50e-6 < MIN_ROWS and share.worker_rows(53) == 0

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import math
 import numbers
+from concurrent.futures import Future
 from typing import Any
 
 import numpy as np
@@ -361,6 +362,29 @@ class TaskCore:
             self._observe(obs, None, self._pending)
             self._pending[:] = False
 
+    def start_observing(self, count: int) -> tuple[np.ndarray, Future[tuple[np.ndarray, float]]]:
+        """Start drawing the images of the first ``count`` rows pending now on a worker
+        thread (``backend.start_images``: a backend whose images draw from no random
+        stream), while the caller goes on (it resets other rows); the other pending
+        rows stay pending. Returns (those rows, the drawing) for
+        :meth:`finish_observing`."""
+        rows = np.zeros(self.num, dtype=bool)
+        rows[np.nonzero(self._pending)[0][:count]] = True
+        self._pending &= ~rows
+        return rows, self.backend.start_images(rows, gray=self.obs.image == "gray")  # type: ignore[attr-defined]
+
+    def finish_observing(
+        self, obs: Any, drawing: tuple[np.ndarray, Future[tuple[np.ndarray, float]]]
+    ) -> float:
+        """Wait for :meth:`start_observing`'s images, then write those rows' observations
+        into ``obs`` (their vision estimate on :attr:`num_threads` threads); returns the
+        worker's CPU time [s]."""
+        rows, future = drawing
+        drawn, seconds = future.result()
+        images = self.backend.frames(rows, drawn, gray=self.obs.image == "gray")  # type: ignore[attr-defined]
+        self._put(obs, images, self.num_threads)
+        return seconds
+
     def _observe_or_defer(self, obs: Any, m: Measurement, rows: np.ndarray, now: bool) -> None:
         """:meth:`_observe` of ``rows`` now, or (images only) at :meth:`observe_pending`."""
         if now or self.obs.image is None:  # (a vector of the truth is read from ``m``)
@@ -388,8 +412,14 @@ class TaskCore:
             obs[rows] = np.clip(vector[rows], spec.vector_space.low, spec.vector_space.high)
             return
         images = self.backend.images(rows, gray=spec.image == "gray")
+        self._put(obs, images, self.num_threads)
+
+    def _put(self, obs: Any, images: dict[int, np.ndarray], threads: int) -> None:
+        """The observations of the rows of ``images`` (a backend's) into ``obs``: their
+        vision estimate (on ``threads`` threads) where the type holds it."""
+        spec = self.obs
         if spec.estimate and not self._sees:
-            self.estimates.update(images, self.num_threads)
+            self.estimates.update(images, threads)
         indices = list(images)
         features = None
         if spec.estimate:  # (Z, theta_r, c) held by the vision estimate, then (v, omega)

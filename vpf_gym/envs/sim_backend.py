@@ -13,6 +13,8 @@ scene's random stream in the single env's order, so sub-env i equals a single en
 
 from __future__ import annotations
 
+import functools
+from concurrent.futures import Future
 from typing import Any
 
 import numpy as np
@@ -33,7 +35,7 @@ from vpf_gym.envs.task import poses_on_paths
 from vpf_gym.paths import Path, make_path
 from vpf_gym.vision.camera import Camera
 from vpf_gym.vision.tape_render import SceneBatch, render_batch
-from vpf_gym.vision.threads import check_num_threads
+from vpf_gym.vision.threads import check_num_threads, start
 
 # Up to this many sub-envs the robots run the scalar tick one by one (ScalarRobots):
 # there the compiled batched tick's fixed cost per call is dearer (same trajectories).
@@ -243,6 +245,35 @@ class SimBackend:
             fault=None,
         )
 
+    @property
+    def images_are_pure(self) -> bool:
+        """Whether :meth:`images` draws nothing from any random stream (no camera jitter,
+        photometric noise or webcam): then images of some rows may be drawn while
+        other rows are reset."""
+        return self._plain
+
+    def start_images(self, rows: np.ndarray, gray: bool) -> Future[tuple[np.ndarray, float]]:
+        """Start drawing the images of ``rows`` on a worker thread (one compiled call:
+        :func:`vpf_gym.vision.threads.start`), for images that draw from no random
+        stream (:attr:`images_are_pure`) of rows whose tapes are set; the future gives
+        (the (M, H, W, C) batch, the worker's CPU time [s]): :meth:`frames` of it."""
+        indices = np.nonzero(rows)[0]
+        assert self._plain and not self._tape_stale[indices].any()
+        draw = functools.partial(
+            render_batch, self.tapes, self._poses, self.camera, gray=gray, rows=indices
+        )
+        return start(draw)
+
+    def frames(self, rows: np.ndarray, drawn: np.ndarray, gray: bool) -> Frames:
+        """The images of ``rows`` drawn as the batch ``drawn`` (M, H, W, C), by row."""
+        indices = np.nonzero(rows)[0]
+        images = Frames(zip(indices.tolist(), drawn[..., 0] if gray else drawn, strict=True))
+        images.batch = drawn
+        if self.pictures:
+            for i, image in images.items():
+                self.scenes[i].observed_image = image
+        return images
+
     def images(self, rows: np.ndarray, gray: bool) -> dict[int, np.ndarray]:
         indices = np.nonzero(rows)[0]
         poses, camera = self._poses, self.camera
@@ -261,14 +292,14 @@ class SimBackend:
             self._tape_stale[i] = False
         # The single env's image (tape_render.render) of every row, in one batch call.
         drawn = render_batch(
-            self.tapes, poses, camera, gray=gray, num_threads=self.num_threads, rows=indices
+            self.tapes,
+            poses,
+            camera,
+            gray=gray,
+            num_threads=self.num_threads,
+            rows=indices,
         )
-        images = Frames(zip(indices.tolist(), drawn[..., 0] if gray else drawn, strict=True))
-        images.batch = drawn
-        if self.pictures:
-            for i, image in images.items():
-                self.scenes[i].observed_image = image
-        return images
+        return self.frames(rows, drawn, gray)
 
     def end_episode(self, rows: np.ndarray) -> None:
         """Nothing to stop: a finished robot ticks on until its reset."""

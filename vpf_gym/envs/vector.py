@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import time
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -19,6 +20,7 @@ from vpf_gym.config import (
     WebcamConfig,
 )
 from vpf_gym.envs.core import TaskCore, checked_delay
+from vpf_gym.envs.overlap import ResetOverlap
 from vpf_gym.envs.scene import Scene
 from vpf_gym.envs.sim_backend import SCALAR_TICK_MAX, SimBackend
 from vpf_gym.envs.step_info import (
@@ -57,7 +59,9 @@ class VisualPathFollowVectorEnv(VectorEnv):
     (:func:`vpf_gym.vision.tape_render.render_batch`, a few kB per sub-env whatever the
     path) and ``features`` runs the vision module on them in one batch
     (:func:`vpf_gym.vision.features.extract_batch`), both split over ``num_threads`` threads
-    (the same images and estimates for any number). Each sub-env's path, floor and random
+    (the same images and estimates for any number); with more than one thread a worker
+    draws some of the stepped sub-envs' images while the finished ones reset
+    (:mod:`vpf_gym.envs.overlap`). Each sub-env's path, floor and random
     stream are its public :class:`~vpf_gym.envs.scene.Scene`, ``env.scenes[i]``. Sub-env i
     behaves exactly like a single env reset with seed ``seed + i``: its own path
     (``path="random"``), randomization, random stream and episode
@@ -224,6 +228,8 @@ class VisualPathFollowVectorEnv(VectorEnv):
         self._obs_buffer: Any = None  # the last batch of observations
         self._last_cols: dict[str, Any] = {}  # the last info columns
         self._started = False
+        # a worker observes stepped rows during the resets (more than one thread)
+        self._overlap = ResetOverlap() if self.backend.num_threads > 1 else None
 
     # ------------------------------------------------------------------ gym API
     def reset(
@@ -272,8 +278,9 @@ class VisualPathFollowVectorEnv(VectorEnv):
         if self.max_episode_steps is not None:
             truncated = self._elapsed >= self.max_episode_steps
         if resetting.any():
-            self._reset_rows(resetting, [None] * n, None, obs, cols, observe=False)
-        self._core.observe_pending(obs)
+            self._reset_overlapped(resetting, stepped, obs, cols)
+        else:
+            self._core.observe_pending(obs)
         reward[resetting] = 0.0
         terminated[resetting] = False
         truncated[resetting] = False
@@ -363,6 +370,25 @@ class VisualPathFollowVectorEnv(VectorEnv):
         self.backend.reset_rows(indices, seeded, options)
         self._elapsed[rows] = 0
         self._core.begin(rows, obs, cols, observe)
+
+    def _reset_overlapped(
+        self, resetting: np.ndarray, stepped: np.ndarray, obs: Any, cols: dict[str, Any]
+    ) -> None:
+        """A step's autoresets of ``resetting``, then every pending observation. On more
+        than one thread, and when images draw from no random stream, a worker observes
+        a share of the ``stepped`` rows meanwhile (:mod:`vpf_gym.envs.overlap`)."""
+        overlap = self._overlap if self.backend.images_are_pure else None
+        count = overlap.worker_rows(int(stepped.sum())) if overlap is not None else 0
+        drawing = self._core.start_observing(count) if count > 0 else None
+        try:
+            t0 = time.perf_counter()
+            self._reset_rows(resetting, [None] * self.num_envs, None, obs, cols, observe=False)
+            reset_time = time.perf_counter() - t0
+            self._core.observe_pending(obs)
+        finally:
+            drawn_time = self._core.finish_observing(obs, drawing) if drawing else 0.0
+        if overlap is not None:
+            overlap.record(reset_time, count, drawn_time)
 
     def _finish(self, obs: Any, cols: dict[str, Any]) -> tuple[Any, dict[str, Any]]:
         """Remember the batch (for masked resets, render); it and the infos.

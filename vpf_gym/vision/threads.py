@@ -14,14 +14,18 @@ from __future__ import annotations
 
 import os
 import threading
+import time
 from collections.abc import Callable
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import Future, ThreadPoolExecutor
+from typing import TypeVar
 
-__all__ = ["check_num_threads", "run_split"]
+__all__ = ["check_num_threads", "run_split", "start"]
 
+T = TypeVar("T")
 _lock = threading.Lock()
 # by process id (a fork gets a new pool): the pool and its number of workers
 _pool: dict[int, tuple[ThreadPoolExecutor, int]] = {}
+_overlap: dict[int, ThreadPoolExecutor] = {}  # by process id: the thread of start()
 
 
 def check_num_threads(owner: str, num_threads: object) -> int:
@@ -44,6 +48,33 @@ def _executor(workers: int) -> ThreadPoolExecutor:
             pool = ThreadPoolExecutor(workers, thread_name_prefix="vpf-vision")
             _pool[pid] = (pool, workers)
         return pool
+
+
+def start(fn: Callable[..., T], *args: object) -> Future[tuple[T, float]]:
+    """Run ``fn(*args)`` on a worker thread of its own (not one of :func:`run_split`'s),
+    for work that overlaps the caller's; returns once the worker has begun. ``fn``
+    should be compiled code that releases the GIL: waiting here for the start hands
+    the GIL over at once (else a caller busy in Python keeps it for up to the switch
+    interval, 5 ms). ``result()`` of the future waits for the end and gives (what
+    ``fn`` returned, the worker thread's CPU time in it [s], which excludes its waits
+    for the GIL), or raises what ``fn`` raised."""
+    pid = os.getpid()
+    with _lock:
+        worker = _overlap.get(pid)
+        if worker is None:
+            _overlap.clear()  # a parent's thread (after a fork) is not here
+            worker = _overlap[pid] = ThreadPoolExecutor(1, thread_name_prefix="vpf-overlap")
+    begun = threading.Event()
+
+    def job() -> tuple[T, float]:
+        begun.set()
+        t0 = time.thread_time()
+        value = fn(*args)
+        return value, time.thread_time() - t0
+
+    future = worker.submit(job)
+    begun.wait()
+    return future
 
 
 def run_split(chunk: Callable[[slice], None], n: int, num_threads: int) -> None:
