@@ -1,8 +1,8 @@
 """Camera images drawn straight from the path's geometry: no floor raster, any floor size.
 
-Today's simulated image is a ``cv2.warpPerspective`` of a top-down floor raster (2 mm
-texels, ~20 MB per random path; ``vpf_gym.envs.ground.Floor``). Here each image is
-drawn directly: for every pixel, the ground point its centre sees (the camera's
+``VisualPathFollow-v0``'s image was a ``cv2.warpPerspective`` of a top-down floor
+raster (2 mm texels, ~20 MB per random path; ``vpf_gym.envs.ground.Floor``, still the
+human view's floor and ``renderer="raster"``). From v1 on each image is drawn directly: for every pixel, the ground point its centre sees (the camera's
 image-to-ground homography composed with the robot's pose), its distance to the tape's
 centreline near the robot, and from those the pixel's shade:
 
@@ -36,14 +36,13 @@ GIL); each image is computed alone by the same calls, so row i of a batch equals
 :func:`render` of it to the bit, for any number of threads. Speed, A/B against the
 raster warp in the same run: ``benchmarks/results/vision_speed.md``.
 
-How the env uses it (not wired in yet): at reset, ``TapeScene.from_path(path,
-line_width, texture_std=..., seed=...)`` from the floor recipe (``ground.floor_recipe``:
-width, texture, seed) replaces ``Floor(...)``; per step, ``render(scene, pose, camera)``
-replaces ``floor.camera_image(camera, pose)``, and the vector env keeps a
-:class:`SceneBatch` (``set(i, scene)`` on each sub-env's reset) and calls
-``render_batch(scenes, poses, camera, out=obs, num_threads=k)``. Photometric
-randomization (``perturb_image``) applies to the result as before. What changes in the
-images: the tape is exactly ``line_width`` wide (the raster rounds it to whole 2 mm
+How the env uses it: a scene's tape is ``TapeScene.from_path(path, line_width,
+texture_std=..., seed=...)`` of its floor recipe (``ground.floor_recipe``: width,
+texture, seed; ``Scene.tape``); the single env draws with :func:`render`, the vector
+env keeps a :class:`SceneBatch` (``set(i, scene)`` after sub-env i's reset) and draws
+a step's images with :func:`render_batch` (one compiled call per thread where the
+compiled floor is OpenCV's). Photometric randomization (``perturb_image``) and the
+webcam model apply to the result. What differs from v0's images: the tape is exactly ``line_width`` wide (the raster rounds it to whole 2 mm
 texels: 19 mm is drawn 20 mm) with edges antialiased over each pixel's footprint (the
 warp samples the raster at pixel centres, so far rows alias); the mottling is a
 different random field of the same scale and strength. ``benchmarks/tape_render.py``
