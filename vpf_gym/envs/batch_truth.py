@@ -340,8 +340,19 @@ class HorizonBatch:
     def _interp(self, table: int, s: np.ndarray, slots: np.ndarray) -> np.ndarray:
         """``Path._interp`` on uniform samples of ``slots`` (M,) at ``s`` (M,): table 1
         heading, 2 curvature."""
-        x = np.clip(s, 0.0, self._length[slots]) / self._spacing[slots]
-        i = np.minimum(x.astype(np.int64), self._n[slots] - 2)
-        values = self._tables[table]
-        lo = values[slots, i]
-        return lo + (x - i) * (values[slots, i + 1] - lo)
+        return _interp_slots(self._tables[table], s, slots, self._length, self._spacing, self._n)
+
+
+@compiled_ieee
+def _interp_slots(values, s, slots, length, spacing, n):
+    """Row ``slots[k]`` of ``values`` (slots, samples) at ``s[k]`` [m], as
+    ``Path._interp`` of one float: the sample interval from the spacing, clamped to
+    the path, then linear (one pass; NumPy's version was ten array calls a step)."""
+    out = np.empty(s.shape[0])
+    for k in range(s.shape[0]):
+        j = slots[k]
+        x = min(max(s[k], 0.0), length[j]) / spacing[j]
+        i = min(int(x), n[j] - 2)
+        lo = values[j, i]
+        out[k] = lo + (x - i) * (values[j, i + 1] - lo)
+    return out

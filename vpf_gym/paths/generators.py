@@ -230,12 +230,15 @@ def make_path(
                 "a vpf_gym.paths.Path or an (N, 2) array of waypoints in metres"
             )
         gen = GENERATORS[spec]
-        allowed = [p for p in gen.__code__.co_varnames[: gen.__code__.co_argcount] if p != "rng"]
-        unknown = sorted(set(options) - set(allowed))
-        if unknown:
-            raise TypeError(
-                f"unknown path_options {unknown} for path {spec!r}; allowed: {', '.join(allowed)}"
-            )
+        if options:  # (none at most resets of a random path)
+            code = gen.__code__
+            allowed = [p for p in code.co_varnames[: code.co_argcount] if p != "rng"]
+            unknown = sorted(set(options) - set(allowed))
+            if unknown:
+                raise TypeError(
+                    f"unknown path_options {unknown} for path {spec!r}; "
+                    f"allowed: {', '.join(allowed)}"
+                )
         if spec == "random":
             return gen(rng if rng is not None else np.random.default_rng(), **options)
         return gen(**options)

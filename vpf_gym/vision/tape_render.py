@@ -2,7 +2,8 @@
 
 ``VisualPathFollow-v0``'s image was a ``cv2.warpPerspective`` of a top-down floor
 raster (2 mm texels, ~20 MB per random path; ``vpf_gym.envs.ground.Floor``, still the
-human view's floor and ``renderer="raster"``). From v1 on each image is drawn directly: for every pixel, the ground point its centre sees (the camera's
+human view's floor and ``renderer="raster"``). From v1 on each image is drawn
+directly: for every pixel, the ground point its centre sees (the camera's
 image-to-ground homography composed with the robot's pose), its distance to the tape's
 centreline near the robot, and from those the pixel's shade:
 
@@ -42,10 +43,11 @@ texture, seed; ``Scene.tape``); the single env draws with :func:`render`, the ve
 env keeps a :class:`SceneBatch` (``set(i, scene)`` after sub-env i's reset) and draws
 a step's images with :func:`render_batch` (one compiled call per thread where the
 compiled floor is OpenCV's). Photometric randomization (``perturb_image``) and the
-webcam model apply to the result. What differs from v0's images: the tape is exactly ``line_width`` wide (the raster rounds it to whole 2 mm
-texels: 19 mm is drawn 20 mm) with edges antialiased over each pixel's footprint (the
-warp samples the raster at pixel centres, so far rows alias); the mottling is a
-different random field of the same scale and strength. ``benchmarks/tape_render.py``
+webcam model apply to the result. What differs from v0's images: the tape is exactly
+``line_width`` wide (the raster rounds it to whole 2 mm texels: 19 mm is drawn 20 mm)
+with edges antialiased over each pixel's footprint (the warp samples the raster at
+pixel centres, so far rows alias); the mottling is a different random field of the
+same scale and strength. ``benchmarks/tape_render.py``
 measures the difference: mean absolute pixel difference and the vision estimate's
 errors on both renderers over the same poses.
 """
