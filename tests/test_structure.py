@@ -23,6 +23,7 @@ FLOORS: dict[str, int] = {
     "config": 0,
     "compiled": 0,
     "stats": 0,
+    "draws": 0,
     "paper_fit": 0,
     # the package itself: registers the envs by string entry point, imports config only
     "__init__": 1,
