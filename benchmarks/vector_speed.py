@@ -90,7 +90,9 @@ def _run_side(src: str, args: argparse.Namespace) -> dict[str, list]:
     env = {**os.environ, "PYTHONPATH": src}
     cmd = [sys.executable, os.path.abspath(__file__), "--worker"]
     cmd += ["--steps", str(args.steps), "--warmup", str(args.warmup), "--seed", str(args.seed)]
-    done = subprocess.run(cmd, env=env, capture_output=True, text=True, check=True, cwd=src)
+    done = subprocess.run(cmd, env=env, capture_output=True, text=True, check=False, cwd=src)
+    if done.returncode != 0:
+        raise RuntimeError(f"worker for {src} failed:\n{done.stderr[-3000:]}")
     return json.loads(done.stdout.strip().splitlines()[-1])
 
 

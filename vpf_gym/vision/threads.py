@@ -7,7 +7,9 @@ numba's default pool without TBB is GNU OpenMP, which terminates a forked child 
 uses it once the parent has (Gymnasium's ``AsyncVectorEnv`` forks), whereas these
 threads are simply not inherited and a new pool is made in the child. Each frame is
 computed by the same code on its own inputs and writes only its own output rows, so
-the result does not depend on the number of threads.
+the result does not depend on the number of threads. :func:`start` runs one job on a
+thread of its own while the caller goes on (the vector env draws images there while
+sub-envs reset).
 """
 
 from __future__ import annotations
