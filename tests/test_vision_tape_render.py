@@ -117,6 +117,14 @@ def test_batches_equal_single_images_for_any_number_of_threads(gray):
     out = np.zeros((11, CAM.height, CAM.width, 1 if gray else 3), np.uint8)
     assert render_batch(batch, poses, CAM, gray=gray, out=out) is out
     np.testing.assert_array_equal(out[..., 0] if gray else out, single)
+    # by_robot: robot k's image into row k of an (N, ...) batch, the other rows untouched
+    rows = np.array([7, 2, 9])
+    into = np.full_like(out, 5)
+    for threads in (1, 2):
+        got = render_batch(batch, poses, CAM, gray=gray, out=into, rows=rows, by_robot=True)
+        assert got is into
+        np.testing.assert_array_equal((into[..., 0] if gray else into)[rows], single[rows])
+        assert (np.delete(into, rows, axis=0) == 5).all()
     assert (single < FLOOR_RGB[0] - 60).any()  # some tape in view
 
 

@@ -51,6 +51,7 @@ class Frames(dict[int, np.ndarray]):
     the vision module in one piece."""
 
     batch: np.ndarray | None = None
+    in_place: bool = False  # drawn straight into the observation batch given to the backend
 
 
 class Backend(Protocol):

@@ -362,7 +362,9 @@ class TaskCore:
             self._observe(obs, None, self._pending)
             self._pending[:] = False
 
-    def start_observing(self, count: int) -> tuple[np.ndarray, Future[tuple[np.ndarray, float]]]:
+    def start_observing(
+        self, obs: Any, count: int
+    ) -> tuple[np.ndarray, Future[tuple[np.ndarray, float]]]:
         """Start drawing the images of the first ``count`` rows pending now on a worker
         thread (``backend.start_images``: a backend whose images draw from no random
         stream), while the caller goes on (it resets other rows); the other pending
@@ -371,7 +373,8 @@ class TaskCore:
         rows = np.zeros(self.num, dtype=bool)
         rows[np.nonzero(self._pending)[0][:count]] = True
         self._pending &= ~rows
-        return rows, self.backend.start_images(rows, gray=self.obs.image == "gray")  # type: ignore[attr-defined]
+        gray, into = self.obs.image == "gray", self._image_target(obs)
+        return rows, self.backend.start_images(rows, gray, into)  # type: ignore[attr-defined]
 
     def finish_observing(
         self, obs: Any, drawing: tuple[np.ndarray, Future[tuple[np.ndarray, float]]]
@@ -381,7 +384,9 @@ class TaskCore:
         worker's CPU time [s]."""
         rows, future = drawing
         drawn, seconds = future.result()
-        images = self.backend.frames(rows, drawn, gray=self.obs.image == "gray")  # type: ignore[attr-defined]
+        in_place = drawn is self._image_target(obs)
+        gray = self.obs.image == "gray"
+        images = self.backend.frames(rows, drawn, gray, in_place)  # type: ignore[attr-defined]
         self._put(obs, images, self.num_threads)
         return seconds
 
@@ -411,13 +416,26 @@ class TaskCore:
             ).astype(np.float32)
             obs[rows] = np.clip(vector[rows], spec.vector_space.low, spec.vector_space.high)
             return
-        images = self.backend.images(rows, gray=spec.image == "gray")
+        into = self._image_target(obs)
+        if into is None:
+            images = self.backend.images(rows, gray=spec.image == "gray")
+        else:  # a backend that draws into the observation batch (the simulator)
+            images = self.backend.images(rows, spec.image == "gray", into)  # type: ignore[call-arg]
         self._put(obs, images, self.num_threads)
+
+    def _image_target(self, obs: Any) -> np.ndarray | None:
+        """The observation batch the images of ``rgb`` and ``gray`` observations may be
+        drawn straight into, if the backend does that (``draws_into``), else None."""
+        if self.obs.name in ("rgb", "gray") and getattr(self.backend, "draws_into", False):
+            return obs  # type: ignore[no-any-return]
+        return None
 
     def _put(self, obs: Any, images: dict[int, np.ndarray], threads: int) -> None:
         """The observations of the rows of ``images`` (a backend's) into ``obs``: their
         vision estimate (on ``threads`` threads) where the type holds it."""
         spec = self.obs
+        if getattr(images, "in_place", False):  # drawn into obs: nothing more to write
+            return
         if spec.estimate and not self._sees:
             self.estimates.update(images, threads)
         indices = list(images)

@@ -80,6 +80,7 @@ class SimBackend:
     """
 
     has_truth = True
+    draws_into = True  # images(into=...): drawn straight into the observation batch
     reports_truth = True
     lost_frames = 1  # the simulator's view window ends an episode at its first miss
     extra_info: dict[str, Any] = {}
@@ -252,29 +253,57 @@ class SimBackend:
         other rows are reset."""
         return self._plain
 
-    def start_images(self, rows: np.ndarray, gray: bool) -> Future[tuple[np.ndarray, float]]:
+    def start_images(
+        self, rows: np.ndarray, gray: bool, into: np.ndarray | None = None
+    ) -> Future[tuple[np.ndarray, float]]:
         """Start drawing the images of ``rows`` on a worker thread (one compiled call:
         :func:`vpf_gym.vision.threads.start`), for images that draw from no random
-        stream (:attr:`images_are_pure`) of rows whose tapes are set; the future gives
-        (the (M, H, W, C) batch, the worker's CPU time [s]): :meth:`frames` of it."""
+        stream (:attr:`images_are_pure`) of rows whose tapes are set; ``into`` as for
+        :meth:`images`. The future gives (the images' array, the worker's CPU time
+        [s]): :meth:`frames` of it."""
         indices = np.nonzero(rows)[0]
         assert self._plain and not self._tape_stale[indices].any()
+        into = into if self._draws_into(into) else None
         draw = functools.partial(
-            render_batch, self.tapes, self._poses, self.camera, gray=gray, rows=indices
+            render_batch,
+            self.tapes,
+            self._poses,
+            self.camera,
+            gray=gray,
+            rows=indices,
+            out=into,
+            by_robot=into is not None,
         )
         return start(draw)
 
-    def frames(self, rows: np.ndarray, drawn: np.ndarray, gray: bool) -> Frames:
-        """The images of ``rows`` drawn as the batch ``drawn`` (M, H, W, C), by row."""
+    def frames(
+        self, rows: np.ndarray, drawn: np.ndarray, gray: bool, in_place: bool = False
+    ) -> Frames:
+        """The images of ``rows`` drawn as ``drawn``: their batch (M, H, W, C), or
+        (``in_place``) the observation batch (N, H, W, C) they were drawn into."""
         indices = np.nonzero(rows)[0]
-        images = Frames(zip(indices.tolist(), drawn[..., 0] if gray else drawn, strict=True))
-        images.batch = drawn
+        if not in_place:
+            images = Frames(zip(indices.tolist(), drawn[..., 0] if gray else drawn, strict=True))
+            images.batch = drawn
+        else:
+            images = Frames((i, drawn[i, :, :, 0] if gray else drawn[i]) for i in indices.tolist())
+            images.in_place = True
         if self.pictures:
             for i, image in images.items():
                 self.scenes[i].observed_image = image
         return images
 
-    def images(self, rows: np.ndarray, gray: bool) -> dict[int, np.ndarray]:
+    def _draws_into(self, into: np.ndarray | None) -> bool:
+        """Whether images are drawn straight into ``into``: not with pictures (a kept
+        image must not be the caller's array)."""
+        return into is not None and not self.pictures
+
+    def images(
+        self, rows: np.ndarray, gray: bool, into: np.ndarray | None = None
+    ) -> dict[int, np.ndarray]:
+        """:meth:`Backend.images`; ``into``: the observation batch (N, H, W, C) to draw
+        the images straight into, where they are drawn in one batch (no random draws,
+        no pictures kept): the returned :class:`Frames` then say ``in_place``."""
         indices = np.nonzero(rows)[0]
         poses, camera = self._poses, self.camera
         if not self._plain:  # jitter and photometric noise from each scene's stream
@@ -291,6 +320,7 @@ class SimBackend:
             self.tapes.set(i, self.scenes[i].tape)
             self._tape_stale[i] = False
         # The single env's image (tape_render.render) of every row, in one batch call.
+        into = into if self._draws_into(into) else None
         drawn = render_batch(
             self.tapes,
             poses,
@@ -298,8 +328,10 @@ class SimBackend:
             gray=gray,
             num_threads=self.num_threads,
             rows=indices,
+            out=into,
+            by_robot=into is not None,
         )
-        return self.frames(rows, drawn, gray)
+        return self.frames(rows, drawn, gray, in_place=into is not None)
 
     def end_episode(self, rows: np.ndarray) -> None:
         """Nothing to stop: a finished robot ticks on until its reset."""

@@ -379,7 +379,7 @@ class VisualPathFollowVectorEnv(VectorEnv):
         a share of the ``stepped`` rows meanwhile (:mod:`vpf_gym.envs.overlap`)."""
         overlap = self._overlap if self.backend.images_are_pure else None
         count = overlap.worker_rows(int(stepped.sum())) if overlap is not None else 0
-        drawing = self._core.start_observing(count) if count > 0 else None
+        drawing = self._core.start_observing(obs, count) if count > 0 else None
         try:
             t0 = time.perf_counter()
             self._reset_rows(resetting, [None] * self.num_envs, None, obs, cols, observe=False)

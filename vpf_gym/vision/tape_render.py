@@ -668,8 +668,8 @@ _NO_BASE = np.zeros((1, 1, 3), np.uint8)  # the floor image argument when none i
 
 
 @compiled_ieee
-def _draw_rows(xy, count, params, poses, index, to_ground, to_image, ramp, f_max, base, out):
-    """:func:`_render_one` of robots ``index[k]`` into ``out[k]`` for k in
+def _draw_rows(xy, count, params, poses, index, to_ground, to_image, ramp, f_max, base, out, at):
+    """:func:`_render_one` of robots ``index[k]`` into ``out[at[k]]`` for k in
     ``range(len(index))``, in one compiled call, where the compiled floor is OpenCV's
     (``floor`` 0 or 1: no ``cv2.resize``): the same :func:`_draw` of each image, without
     a Python call per image."""
@@ -677,7 +677,7 @@ def _draw_rows(xy, count, params, poses, index, to_ground, to_image, ramp, f_max
         n = index[k]
         floor = 0 if params[n, _P_STD] <= 0 else 1
         scene = (xy[n], count[n], params[n])
-        _draw(*scene, poses[n], to_ground, to_image, ramp, f_max, floor, base, out[k])
+        _draw(*scene, poses[n], to_ground, to_image, ramp, f_max, floor, base, out[at[k]])
 
 
 @functools.lru_cache(maxsize=64)
@@ -788,6 +788,7 @@ def render_batch(
     num_threads: int | None = 1,
     edge: float = EDGE,
     rows: np.ndarray | None = None,
+    by_robot: bool = False,
 ) -> np.ndarray:
     """Camera images of N robots, robot i at ``poses[i]`` (x [m], y [m], heading [rad]
     in {W}) over scene i: uint8 (N, H, W, 3) RGB, or (N, H, W, 1) grey with ``gray``.
@@ -798,7 +799,9 @@ def render_batch(
     split over (1: the calling thread, None: one per CPU), the result the same for
     any; ``edge`` [m] the anti-aliased edge width added to each pixel's footprint;
     ``rows`` (K,) int: draw only these robots, image k of the result being robot
-    ``rows[k]``'s (``poses`` still holds all N).
+    ``rows[k]``'s (``poses`` still holds all N); ``by_robot``: ``out`` (required) holds
+    one image per robot, (N, H, W, C), and robot ``rows[k]``'s goes to its row (the
+    vector env's observation batch, the other rows left as they are).
     """
     batch = scenes if isinstance(scenes, SceneBatch) else SceneBatch(len(scenes), scenes)
     poses = np.ascontiguousarray(poses, dtype=np.float64)
@@ -814,20 +817,23 @@ def render_batch(
         raise ValueError(f"scene slots {empty.tolist()} have no scene")
     threads = check_num_threads("render_batch", num_threads)
     tables = _camera_tables(camera, edge)
-    shape = (len(index), camera.height, camera.width, 1 if gray else 3)
-    if out is None:
+    shape = (batch.num if by_robot else len(index), camera.height, camera.width, 1 if gray else 3)
+    if out is None and not by_robot:
         out = np.empty(shape, np.uint8)
-    elif out.shape != shape or out.dtype != np.uint8 or not out.flags.c_contiguous:
+    elif out is None or out.shape != shape or out.dtype != np.uint8 or not out.flags.c_contiguous:
         raise ValueError(f"out must be a C-contiguous uint8 array of shape {shape}")
+    at = index if by_robot else np.arange(len(index))  # the row of out of image k
+    image = out
 
     def chunk(part: slice) -> None:
         if tables[4]:  # the compiled floor is OpenCV's: the whole part in one call
             scenes = (batch.xy, batch.count, batch.params)
-            _draw_rows(*scenes, poses, index[part], *tables[:4], _NO_BASE, out[part])
+            _draw_rows(*scenes, poses, index[part], *tables[:4], _NO_BASE, image, at[part])
             return
         for k in range(part.start, part.stop):
             n = index[k]
-            _render_one(batch.xy[n], int(batch.count[n]), batch.params[n], poses[n], tables, out[k])
+            scene = (batch.xy[n], int(batch.count[n]), batch.params[n])
+            _render_one(*scene, poses[n], tables, image[at[k]])
 
     run_split(chunk, len(index), threads)
     return out
