@@ -426,7 +426,7 @@ class TaskCore:
     def _image_target(self, obs: Any) -> np.ndarray | None:
         """The observation batch the images of ``rgb`` and ``gray`` observations may be
         drawn straight into, if the backend does that (``draws_into``), else None."""
-        if self.obs.name in ("rgb", "gray") and getattr(self.backend, "draws_into", False):
+        if self.obs.is_image and getattr(self.backend, "draws_into", False):
             return obs  # type: ignore[no-any-return]
         return None
 

@@ -53,6 +53,7 @@ class ObservationType:
     image: str | None = "rgb"
     estimate = False
     truth = False
+    is_image = False  # the observation is the camera image itself (rgb, gray)
 
     def __init__(self, image_size: tuple[int, int], robot: RobotConfig) -> None:
         self.height, self.width = (int(n) for n in image_size)
@@ -78,6 +79,9 @@ class ObservationType:
         """Write :meth:`observe` of each row k (its image ``images[k]``, its estimated
         vector ``features[k]``, no state) into the batch ``obs`` at sub-env ``rows[k]``;
         ``batch``: the images as one (K, H, W, C) array, if they are (copied at once)."""
+        if self.is_image and batch is not None:
+            obs[rows] = batch
+            return
         for k, (i, image) in enumerate(zip(rows, images, strict=True)):
             put_obs(obs, i, self.observe(image, None if features is None else features[k], None))
 
@@ -95,14 +99,10 @@ class RGBObservation(ObservationType):
     def space(self) -> spaces.Box:
         return self._image_space(3)
 
+    is_image = True
+
     def observe(self, image, features, state):
         return image
-
-    def put_rows(self, obs, rows, images, features, batch=None):
-        if batch is None:
-            super().put_rows(obs, rows, images, features)
-        else:
-            obs[rows] = batch
 
 
 class GrayObservation(ObservationType):
@@ -112,14 +112,10 @@ class GrayObservation(ObservationType):
     def space(self) -> spaces.Box:
         return self._image_space(1)
 
+    is_image = True
+
     def observe(self, image, features, state):
         return image.reshape(self.height, self.width, 1)
-
-    def put_rows(self, obs, rows, images, features, batch=None):
-        if batch is None:
-            super().put_rows(obs, rows, images, features)
-        else:
-            obs[rows] = batch  # (K, H, W, 1)
 
 
 class FeaturesObservation(ObservationType):

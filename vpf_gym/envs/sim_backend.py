@@ -263,18 +263,7 @@ class SimBackend:
         [s]): :meth:`frames` of it."""
         indices = np.nonzero(rows)[0]
         assert self._plain and not self._tape_stale[indices].any()
-        into = into if self._draws_into(into) else None
-        draw = functools.partial(
-            render_batch,
-            self.tapes,
-            self._poses,
-            self.camera,
-            gray=gray,
-            rows=indices,
-            out=into,
-            by_robot=into is not None,
-        )
-        return start(draw)
+        return start(self._drawing(indices, gray, into, 1))  # one thread: the worker
 
     def frames(
         self, rows: np.ndarray, drawn: np.ndarray, gray: bool, in_place: bool = False
@@ -293,10 +282,24 @@ class SimBackend:
                 self.scenes[i].observed_image = image
         return images
 
-    def _draws_into(self, into: np.ndarray | None) -> bool:
-        """Whether images are drawn straight into ``into``: not with pictures (a kept
-        image must not be the caller's array)."""
-        return into is not None and not self.pictures
+    def _drawing(
+        self, indices: np.ndarray, gray: bool, into: np.ndarray | None, threads: int
+    ) -> functools.partial[np.ndarray]:
+        """The ``render_batch`` call of the images of robots ``indices`` on ``threads``
+        threads: straight into ``into`` unless pictures are kept (a kept image must not
+        be the caller's array); it returns the array drawn into."""
+        into = into if not self.pictures else None
+        return functools.partial(
+            render_batch,
+            self.tapes,
+            self._poses,
+            self.camera,
+            gray=gray,
+            num_threads=threads,
+            rows=indices,
+            out=into,
+            by_robot=into is not None,
+        )
 
     def images(
         self, rows: np.ndarray, gray: bool, into: np.ndarray | None = None
@@ -320,18 +323,8 @@ class SimBackend:
             self.tapes.set(i, self.scenes[i].tape)
             self._tape_stale[i] = False
         # The single env's image (tape_render.render) of every row, in one batch call.
-        into = into if self._draws_into(into) else None
-        drawn = render_batch(
-            self.tapes,
-            poses,
-            camera,
-            gray=gray,
-            num_threads=self.num_threads,
-            rows=indices,
-            out=into,
-            by_robot=into is not None,
-        )
-        return self.frames(rows, drawn, gray, in_place=into is not None)
+        drawn = self._drawing(indices, gray, into, self.num_threads)()
+        return self.frames(rows, drawn, gray, in_place=drawn is into)
 
     def end_episode(self, rows: np.ndarray) -> None:
         """Nothing to stop: a finished robot ticks on until its reset."""
