@@ -232,3 +232,16 @@ def test_the_scene_keeps_every_kth_sample_and_the_last():
         for k in (1, 2, 3, 8, 49, 60):
             rows = np.unique(np.append(np.arange(0, n, k), n - 1))
             np.testing.assert_array_equal(_every(xy[:n], k), xy[rows])
+
+
+def test_the_vectorised_lattice_hash_is_the_reference_hash():
+    # The floor grid hashes in 32-bit lanes; the lattice coordinates are any int64
+    # (negative, past 2^32) and the seed any uint32.
+    from vpf_gym.vision.tape_render import _hash_noise, _hash_noise_u32
+
+    rng = np.random.default_rng(2)
+    coords = [*rng.integers(-(2**40), 2**40, 300).tolist(), -1, 0, 2**32 - 1, 2**32, -(2**32) - 1]
+    for seed in (0, 1, 2**31, 2**32 - 1):
+        for ix in coords:
+            iy = -ix // 3 + 7
+            assert _hash_noise_u32(ix, iy, np.uint32(seed)) == _hash_noise(ix, iy, seed)

@@ -22,9 +22,9 @@ centreline near the robot, and from those the pixel's shade:
   rounded and saturated to uint8 (grey images: OpenCV's RGB -> grey of that colour).
 
 Each image is one compiled pass, row by row: the floor's row (the mottle grid upsampled
-with OpenCV's ``INTER_LINEAR`` fixed-point arithmetic, reproduced in float32 where it is
-exact and checked against ``cv2.resize`` once per image size, else ``cv2.resize``
-itself), then the tape: only the segments of the centreline near the camera's
+with OpenCV's ``INTER_LINEAR`` fixed-point arithmetic, reproduced in 16-bit integers
+where it is exact and checked against ``cv2.resize`` once per image size, else
+``cv2.resize`` itself), then the tape: only the segments of the centreline near the camera's
 footprint, each on a row only over the pixels whose ground point lies in its rectangle
 widened by that row's coverage reach (a superset of the pixels it can shade, found from
 coefficients linear in the row), the point-to-segment distance per pixel, the coverage
@@ -295,36 +295,63 @@ def _floor_nodes(params, pose, to_ground, to_image, out) -> None:
 
 
 @compiled_ieee
+def _hash_noise_u32(ix: int, iy: int, seed: np.uint32) -> float:
+    """:func:`_hash_noise` in 32-bit unsigned arithmetic (each step truncated to
+    uint32, so that a loop of it runs in 32-bit vector lanes): the same number."""
+    h = np.uint32(
+        np.uint32(np.uint32(ix & 0xFFFFFFFF) * np.uint32(0x9E3779B1))
+        + np.uint32(np.uint32(iy & 0xFFFFFFFF) * np.uint32(0x85EBCA77))
+        + seed
+    )
+    h = np.uint32(h ^ (h >> np.uint32(16)))
+    h = np.uint32(h * np.uint32(0x85EBCA6B))
+    h = np.uint32(h ^ (h >> np.uint32(13)))
+    h = np.uint32(h * np.uint32(0xC2B2AE35))
+    h = np.uint32(h ^ (h >> np.uint32(16)))
+    byte = np.uint32(255)
+    total = (
+        (h & byte)
+        + ((h >> np.uint32(8)) & byte)
+        + ((h >> np.uint32(16)) & byte)
+        + (h >> np.uint32(24))
+    )
+    return (np.float64(total) - 510.0) * (1.0 / 147.7995940256)
+
+
+@compiled_ieee
 def _floor_grid(params, m, out) -> None:
     """:func:`_floor_nodes` for the homography ``m`` (image -> {W}): the same
-    arithmetic, with the four lattice values of a cell reused while consecutive nodes
-    of a grid row stay in it or step one cell right (the hash is exact integer code)."""
-    std, seed = params[_P_STD], np.int64(params[_P_SEED])
+    arithmetic, a grid row at a time in three loops the compiler vectorises (the
+    lattice cells, their four hashed values, the blend)."""
+    std, seed = params[_P_STD], np.uint32(np.int64(params[_P_SEED]))
+    gw = out.shape[1]
+    ix, iy = np.empty(gw, np.int64), np.empty(gw, np.int64)
+    fx, fy = np.empty(gw), np.empty(gw)
+    n00, n10, n01, n11 = np.empty(gw), np.empty(gw), np.empty(gw), np.empty(gw)
+    floor_rgb = (params[_P_FLOOR], params[_P_FLOOR + 1], params[_P_FLOOR + 2])
     for j in range(out.shape[0]):
         v = (j + 0.5) * GRID - 0.5
-        px = py = np.int64(0)
-        n00 = n10 = n01 = n11 = 0.0
-        have = False
-        for i in range(out.shape[1]):
+        for i in range(gw):
             u = (i + 0.5) * GRID - 0.5
             d = 1.0 / (m[2, 0] * u + m[2, 1] * v + m[2, 2])
             x = (m[0, 0] * u + m[0, 1] * v + m[0, 2]) * d
             y = (m[1, 0] * u + m[1, 1] * v + m[1, 2]) * d
             gx, gy = x * (1.0 / CELL), y * (1.0 / CELL)
-            ix, iy = math.floor(gx), math.floor(gy)
-            fx, fy = gx - ix, gy - iy
-            if not (have and ix == px and iy == py):
-                if have and ix == px + 1 and iy == py:
-                    n00, n01 = n10, n11
-                else:
-                    n00, n01 = _hash_noise(ix, iy, seed), _hash_noise(ix, iy + 1, seed)
-                n10, n11 = _hash_noise(ix + 1, iy, seed), _hash_noise(ix + 1, iy + 1, seed)
-                px, py, have = ix, iy, True
-            top = n00 + fx * (n10 - n00)
-            bot = n01 + fx * (n11 - n01)
-            mottle = std * (top + fy * (bot - top))
+            cx, cy = math.floor(gx), math.floor(gy)
+            ix[i], iy[i] = cx, cy
+            fx[i], fy[i] = gx - cx, gy - cy
+        for i in range(gw):
+            cx, cy = ix[i], iy[i]
+            n00[i] = _hash_noise_u32(cx, cy, seed)
+            n10[i] = _hash_noise_u32(cx + 1, cy, seed)
+            n01[i] = _hash_noise_u32(cx, cy + 1, seed)
+            n11[i] = _hash_noise_u32(cx + 1, cy + 1, seed)
+        for i in range(gw):
+            top = n00[i] + fx[i] * (n10[i] - n00[i])
+            bot = n01[i] + fx[i] * (n11[i] - n01[i])
+            mottle = std * (top + fy[i] * (bot - top))
             for k in range(3):
-                out[j, i, k] = np.uint8(min(max(params[_P_FLOOR + k] + mottle, 0.0), 255.0) + 0.5)
+                out[j, i, k] = np.uint8(min(max(floor_rgb[k] + mottle, 0.0), 255.0) + 0.5)
 
 
 @compiled_ieee
@@ -332,26 +359,25 @@ def _upsample_columns(nodes, width, out) -> None:
     """The horizontal pass of OpenCV's ``INTER_LINEAR`` resize of uint8 ``nodes``
     (gh, gw, 3) to ``width`` = GRID gw columns in its fixed point (11-bit weights, here
     all multiples of 128: a scale of exactly GRID), divided by 128: exact integers
-    (at most 16 * 255) in ``out`` (gh, 3 width) float32."""
+    (at most 16 * 255) in ``out`` (gh, 3 width) uint16."""
     gh, gw = nodes.shape[0], nodes.shape[1]
     # column x = GRID i + 4 + r (r = 0..7) lies between nodes i and i + 1 at weight
     # (2 r + 1) / 16 on node i + 1; the first and last 4 columns replicate the border
-    sixteen = np.float32(16.0)
     for j in range(gh):
         o = out[j]
         for k in range(3):
-            first = sixteen * np.float32(nodes[j, 0, k])
-            end = sixteen * np.float32(nodes[j, gw - 1, k])
+            first = np.uint16(16 * np.int64(nodes[j, 0, k]))
+            end = np.uint16(16 * np.int64(nodes[j, gw - 1, k]))
             for x in range(4):
                 o[3 * x + k] = first
                 o[3 * (width - 1 - x) + k] = end
         for i in range(gw - 1):
             at = np.uint64(3 * (GRID * i + 4))
             for k in range(3):
-                s0, s1 = np.float32(nodes[j, i, k]), np.float32(nodes[j, i + 1, k])
+                s0, s1 = np.int64(nodes[j, i, k]), np.int64(nodes[j, i + 1, k])
                 for r in range(8):
-                    a = np.float32(2 * r + 1)
-                    o[at + np.uint64(3 * r + k)] = s0 * (sixteen - a) + s1 * a
+                    a = 2 * r + 1
+                    o[at + np.uint64(3 * r + k)] = np.uint16(s0 * (16 - a) + s1 * a)
 
 
 @compiled_ieee
@@ -360,18 +386,21 @@ def _upsample_row(cols, v, out, at) -> None:
     from :func:`_upsample_columns`' ``cols``, into ``out`` uint8 from index ``at`` on:
     its vertical SIMD pass, ((b0 (D0 >> 4)) >> 16 + (b1 (D1 >> 4)) >> 16 + 2) >> 2 for
     its weights b = 128 c (border rows replicated, weights not clamped), which for
-    D = 128 e is (floor(c0 e0 / 64) + floor(c1 e1 / 64) + 2) >> 2: exact in float32
-    (integers below 2^17), eight lanes a vector."""
+    D = 128 e is ((c0 e0) >> 6 + (c1 e1) >> 6 + 2) >> 2 with c0 + c1 = 16, c1 odd:
+    every term below 2^16, so the loop runs in 16-bit lanes (each step truncated to
+    uint16 so that the compiler keeps them narrow), sixteen a vector."""
     gh, n = cols.shape[0], cols.shape[1]
     fy = (v + 0.5) * (1.0 / GRID) - 0.5
     sy = math.floor(fy)
-    c1 = np.float32((fy - sy) * 16.0)
-    k0, k1 = (np.float32(16.0) - c1) * np.float32(1 / 64), c1 * np.float32(1 / 64)
+    c1 = np.uint16((fy - sy) * 16.0)
+    c0 = np.uint16(16 - c1)
     r0, r1 = cols[min(max(sy, 0), gh - 1)], cols[min(max(sy + 1, 0), gh - 1)]
     # unsigned indices: no negative-index wrap-around, so the loop is vectorised
     for x in range(np.uint64(n)):
-        s = np.floor(r0[x] * k0) + np.floor(r1[x] * k1) + np.float32(2.0)
-        out[at + x] = np.uint8(s * np.float32(0.25))
+        p0 = np.uint16(r0[x] * c0)
+        p1 = np.uint16(r1[x] * c1)
+        s = np.uint16(np.uint16(p0 >> 6) + np.uint16(p1 >> 6) + 2)
+        out[at + x] = np.uint8(s >> 2)
 
 
 @compiled_ieee
@@ -379,7 +408,7 @@ def _upsample(nodes, out) -> None:
     """``out`` (GRID gh, GRID gw, 3) uint8 = :func:`_upsample_columns` then
     :func:`_upsample_row` of ``nodes`` (checked against ``cv2.resize`` per image size)."""
     h, w = out.shape[0], out.shape[1]
-    cols = np.empty((nodes.shape[0], 3 * w), np.float32)
+    cols = np.empty((nodes.shape[0], 3 * w), np.uint16)
     _upsample_columns(nodes, w, cols)
     flat = out.reshape(h * w * 3)
     for v in range(h):
@@ -518,11 +547,11 @@ def _draw(xy, count, params, pose, to_ground, to_image, edge_width, f_max, floor
         for u in range(w):
             for k in range(3):
                 plain[3 * u + k] = np.uint8(params[_P_FLOOR + k])
-    cols = np.empty((0, 0), np.float32)
+    cols = np.empty((0, 0), np.uint16)
     if floor == 1:
         nodes = np.empty((-(-h // GRID), -(-w // GRID), 3), np.uint8)
         _floor_grid(params, m, nodes)
-        cols = np.empty((nodes.shape[0], 3 * w), np.float32)
+        cols = np.empty((nodes.shape[0], 3 * w), np.uint16)
         _upsample_columns(nodes, w, cols)
     base_flat = base.reshape(base.size)
     dist2 = np.full(w, far2)
