@@ -325,9 +325,8 @@ def _floor_grid(params, m, out) -> None:
     lattice cells, their four hashed values, the blend)."""
     std, seed = params[_P_STD], np.uint32(np.int64(params[_P_SEED]))
     gw = out.shape[1]
-    ix, iy = np.empty(gw, np.int64), np.empty(gw, np.int64)
-    fx, fy = np.empty(gw), np.empty(gw)
-    n00, n10, n01, n11 = np.empty(gw), np.empty(gw), np.empty(gw), np.empty(gw)
+    ix, iy = np.empty((2, gw), np.int64)  # one allocation each for the row's scratch
+    fx, fy, n00, n10, n01, n11 = np.empty((6, gw))
     floor_rgb = (params[_P_FLOOR], params[_P_FLOOR + 1], params[_P_FLOOR + 2])
     for j in range(out.shape[0]):
         v = (j + 0.5) * GRID - 0.5
@@ -416,13 +415,14 @@ def _upsample(nodes, out) -> None:
 
 
 @compiled_ieee
-def _clip_to_band(lo: float, hi: float, p: float, b_lo: float, b_hi: float):
+def _clip_to_band(lo: float, hi: float, p: float, inv_p: float, b_lo: float, b_hi: float):
     """The columns u in [lo, hi] with b_lo <= p u <= b_hi, as (lo, hi); hi < lo when
-    there are none (p = 0 and 0 outside the band)."""
+    there are none (p = 0 and 0 outside the band). ``inv_p`` = 1 / p: a product for
+    the quotient, an ulp or two off it, far inside the bounds' spare."""
     if p > 0:
-        return max(lo, b_lo / p), min(hi, b_hi / p)
+        return max(lo, b_lo * inv_p), min(hi, b_hi * inv_p)
     if p < 0:
-        return max(lo, b_hi / p), min(hi, b_lo / p)
+        return max(lo, b_hi * inv_p), min(hi, b_lo * inv_p)
     if b_lo > 0 or b_hi < 0:
         return 1.0, 0.0
     return lo, hi
@@ -509,9 +509,7 @@ def _draw(xy, count, params, pose, to_ground, to_image, edge_width, f_max, floor
     reach = half + 0.5 * f_max + 1e-6
     far2 = reach * reach
     n_max = max(count - 1, 0)
-    seg = np.empty(n_max, np.int64)
-    seg_v0 = np.empty(n_max, np.int64)
-    seg_v1 = np.empty(n_max, np.int64)
+    seg, seg_v0, seg_v1 = np.empty((3, n_max), np.int64)
     seg_all = np.empty(n_max, np.bool_)
     n_seg = _near_segments(xy, count, m, q, reach, h, w, seg, seg_v0, seg_v1, seg_all)
     affine = m[2, 0] == 0.0  # rows are ground lines mapped affinely in u (no camera roll)
@@ -519,7 +517,8 @@ def _draw(xy, count, params, pose, to_ground, to_image, edge_width, f_max, floor
     # positive at both ends, so on every row: each segment's pixel interval on row v is
     # from coefficients linear in v, precomputed per segment ("lin").
     lin = affine and m[2, 2] > 0 and m[2, 1] * (h - 1) + m[2, 2] > 0
-    sg = np.empty((n_seg, 13))  # per segment: ax ay ex ey inv_len2 len2 norm pa pn qa qn
+    # per segment: ax ay ex ey inv_len2 len2 norm pa pn qa qn (two each), 1 / pa, 1 / pn
+    sg = np.empty((n_seg, 15))
     for c in range(n_seg):
         k = seg[c]
         ax, ay = xy[k, 0], xy[k, 1]
@@ -535,9 +534,9 @@ def _draw(xy, count, params, pose, to_ground, to_image, edge_width, f_max, floor
         sg[c, 7], sg[c, 8] = xu * ex + yu * ey, yu * ex - xu * ey
         sg[c, 9], sg[c, 10] = xv * ex + yv * ey, x0 * ex + y0 * ey
         sg[c, 11], sg[c, 12] = yv * ex - xv * ey, y0 * ex - x0 * ey
-    act = np.empty(n_seg, np.int64)
-    act_u0 = np.empty(n_seg, np.int64)
-    act_u1 = np.empty(n_seg, np.int64)
+        sg[c, 13] = 1.0 / sg[c, 7] if sg[c, 7] != 0 else 0.0
+        sg[c, 14] = 1.0 / sg[c, 8] if sg[c, 8] != 0 else 0.0
+    act, act_u0, act_u1 = np.empty((3, n_seg), np.int64)
     tape = (params[_P_TAPE], params[_P_TAPE + 1], params[_P_TAPE + 2])
     solid = (np.uint8(tape[0] + 0.5), np.uint8(tape[1] + 0.5), np.uint8(tape[2] + 0.5))
     flat = out.reshape(h * w * out.shape[2])
@@ -554,9 +553,8 @@ def _draw(xy, count, params, pose, to_ground, to_image, edge_width, f_max, floor
         cols = np.empty((nodes.shape[0], 3 * w), np.uint16)
         _upsample_columns(nodes, w, cols)
     base_flat = base.reshape(base.size)
-    dist2 = np.full(w, far2)
-    gxs = np.empty(w)
-    gys = np.empty(w)
+    dist2, gxs, gys = np.empty((3, w))
+    dist2[:] = far2
     last = w - 1.0
     w3 = np.uint64(3 * w)
     for v in range(h):
@@ -596,8 +594,9 @@ def _draw(xy, count, params, pose, to_ground, to_image, edge_width, f_max, floor
                 qa = sg[c, 9] * v + sg[c, 10]
                 qn = sg[c, 11] * v + sg[c, 12]
                 pa, pn = sg[c, 7], sg[c, 8]
-                lo, hi = _clip_to_band(0.0, last, pa, -qa - tl, length2 * bd + tl - qa)
-                lo, hi = _clip_to_band(lo, hi, pn, -qn - tl, tl - qn)
+                b_hi = length2 * bd + tl - qa
+                lo, hi = _clip_to_band(0.0, last, pa, sg[c, 13], -qa - tl, b_hi)
+                lo, hi = _clip_to_band(lo, hi, pn, sg[c, 14], -qn - tl, tl - qn)
                 if hi < lo:
                     continue
                 u0, u1 = math.ceil(lo), math.floor(hi)
