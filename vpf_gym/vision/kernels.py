@@ -55,25 +55,33 @@ def _reflect(i: int, n: int) -> int:
 
 @compiled
 def _blur_rows(hs: np.ndarray) -> np.ndarray:
-    """The vertical [1 2 1] pass over row sums ``hs``, rounded: the blurred uint8 image."""
+    """The vertical [1 2 1] pass over row sums ``hs``, rounded: the blurred uint8 image.
+    Every term is below 2^16 (16 x 255 + 8), so each step is kept in uint16: the
+    compiler then runs the loop in 16-bit vector lanes."""
     h, w = hs.shape
     out = np.empty((h, w), np.uint8)
+    one, four, eight = np.uint16(1), np.uint16(4), np.uint16(8)
     for y in range(h):
         a, b, c, o = hs[_reflect(y - 1, h)], hs[y], hs[_reflect(y + 1, h)], out[y]
         for x in range(w):
-            o[x] = (a[x] + 2 * b[x] + c[x] + 8) >> 4
+            total = np.uint16(np.uint16(a[x] + np.uint16(b[x] << one)) + np.uint16(c[x] + eight))
+            o[x] = np.uint8(total >> four)
     return out
 
 
 @compiled
 def _row_sum(gy: np.ndarray, hy: np.ndarray) -> None:
-    """The horizontal [1 2 1] pass over one grey row."""
+    """The horizontal [1 2 1] pass over one grey row (uint8 or uint16 levels) into
+    ``hy`` uint16, in 16-bit lanes as :func:`_blur_rows`."""
     w = gy.size
-    hy[0] = gy[_reflect(-1, w)] + 2 * gy[0] + gy[_reflect(1, w)]
+    one = np.uint16(1)
+    hy[0] = np.uint16(gy[_reflect(-1, w)]) + np.uint16(np.uint16(gy[0]) << one) + gy[_reflect(1, w)]
     for x in range(1, w - 1):
-        hy[x] = gy[x - 1] + 2 * gy[x] + gy[x + 1]
+        left, mid, right = np.uint16(gy[x - 1]), np.uint16(gy[x]), np.uint16(gy[x + 1])
+        hy[x] = np.uint16(np.uint16(left + np.uint16(mid << one)) + right)
     if w > 1:
-        hy[w - 1] = gy[w - 2] + 2 * gy[w - 1] + gy[_reflect(w, w)]
+        last = np.uint16(np.uint16(gy[w - 1]) << one)
+        hy[w - 1] = np.uint16(gy[w - 2]) + last + gy[_reflect(w, w)]
 
 
 @compiled
@@ -86,16 +94,16 @@ def blurred_gray(image: np.ndarray) -> np.ndarray:
     """
     h, w = image.shape[0], image.shape[1]
     # Grey of every pixel in one flat loop: indexing the (h, w, 3) image row by row
-    # cost three times as much (per-access index checks that stop vectorisation).
+    # cost three times as much (per-access index checks that stop vectorisation). The
+    # weighted sum is below 2^23, so each step is kept in uint32 (32-bit lanes).
     flat = image.reshape(h * w * 3)
     gray = np.empty(h * w, np.uint16)
+    half = np.uint32(1 << (_SHIFT - 1))
     for i in range(h * w):
-        gray[i] = (
-            np.uint32(flat[3 * i]) * _R
-            + np.uint32(flat[3 * i + 1]) * _G
-            + np.uint32(flat[3 * i + 2]) * _B
-            + np.uint32(1 << (_SHIFT - 1))
-        ) >> np.uint32(_SHIFT)
+        r = np.uint32(np.uint32(flat[3 * i]) * _R)
+        g = np.uint32(np.uint32(flat[3 * i + 1]) * _G)
+        b = np.uint32(np.uint32(flat[3 * i + 2]) * _B)
+        gray[i] = np.uint16(np.uint32(np.uint32(r + g) + np.uint32(b + half)) >> np.uint32(_SHIFT))
     hs = np.empty((h, w), np.uint16)
     for y in range(h):
         _row_sum(gray[y * w : (y + 1) * w], hs[y])
@@ -108,7 +116,7 @@ def blurred(gray: np.ndarray) -> np.ndarray:
     h, w = gray.shape
     hs = np.empty((h, w), np.uint16)
     for y in range(h):
-        _row_sum(gray[y].astype(np.uint16), hs[y])
+        _row_sum(gray[y], hs[y])
     return _blur_rows(hs)
 
 
