@@ -87,6 +87,20 @@ def test_otsu_threshold_and_class_statistics_equal_opencv(env_frames):
         assert floor == pytest.approx(g[mask == 0].mean(), abs=1e-9)
 
 
+@pytest.mark.parametrize("shape", [(96, 128), (480, 640), (5, 3)])
+def test_grey_sums_are_exact_integers_at_any_image_size(shape):
+    # The sums run in int32 blocks; a 640 x 480 image of white pixels overflows int32
+    # if a block were the whole image.
+    rng = np.random.default_rng(4)
+    rows, cols = np.arange(0, shape[0], 2), np.arange(0, shape[1], 2)
+    for g in (rng.integers(0, 256, shape, dtype=np.uint8), np.full(shape, 255, np.uint8)):
+        thr, n0, s0, q0, s, q = kernels.threshold_and_sums(g, rows, cols)
+        v = g.astype(np.int64).ravel()
+        dark = v[v <= thr]
+        assert (n0, s0, q0) == (dark.size, dark.sum(), (dark * dark).sum())
+        assert (s, q) == (v.sum(), (v * v).sum())
+
+
 @pytest.mark.parametrize("dtype", [np.float32, np.float64])
 def test_sums_are_numpys_segment_sums(dtype):
     rng = np.random.default_rng(2)

@@ -120,25 +120,51 @@ def blurred(gray: np.ndarray) -> np.ndarray:
     return _blur_rows(hs)
 
 
+_SUM_BLOCK = 32768  # [px] a block's grey sums fit int32: 32768 * 255^2 < 2^31
+
+
+@compiled
+def _block_sums(v8: np.ndarray, thr: np.int32):
+    """(dark count, dark sum, dark sum of squares, sum, sum of squares) of the grey
+    levels ``v8`` (at most ``_SUM_BLOCK``) in int32, without a branch."""
+    n0 = s0 = q0 = s = q = np.int32(0)
+    for i in range(v8.size):
+        v = np.int32(v8[i])
+        vv = np.int32(v * v)
+        dark = np.int32(1) if v <= thr else np.int32(0)
+        s, q = np.int32(s + v), np.int32(q + vv)
+        n0, s0, q0 = np.int32(n0 + dark), np.int32(s0 + dark * v), np.int32(q0 + dark * vv)
+    return np.int64(n0), np.int64(s0), np.int64(q0), np.int64(s), np.int64(q)
+
+
 @compiled
 def threshold_and_sums(g: np.ndarray, rows: np.ndarray, cols: np.ndarray):
     """Otsu's threshold of ``g`` at ``rows`` x ``cols`` (the pixels a nearest-neighbour
     resize keeps) and exact integer sums of the grey levels of every pixel: (threshold,
-    dark count, dark sum, dark sum of squares, sum, sum of squares); dark is g <= thr."""
-    hist = np.zeros(256, np.int64)
+    dark count, dark sum, dark sum of squares, sum, sum of squares); dark is g <= thr.
+
+    The histogram is counted in four interleaved parts (increments that do not wait on
+    each other), the sums without a branch in int32 lanes over blocks of
+    ``_SUM_BLOCK`` pixels, each block's added in int64: integer sums, so exact."""
+    parts = np.zeros((4, 256), np.int64)
+    n_cols = cols.size
     for y in rows:
-        for x in cols:
-            hist[g[y, x]] += 1
-    thr = otsu_threshold(hist)
+        gy = g[y]
+        x = 0
+        while x + 4 <= n_cols:
+            parts[0, gy[cols[x]]] += 1
+            parts[1, gy[cols[x + 1]]] += 1
+            parts[2, gy[cols[x + 2]]] += 1
+            parts[3, gy[cols[x + 3]]] += 1
+            x += 4
+        for k in range(x, n_cols):
+            parts[0, gy[cols[k]]] += 1
+    thr = otsu_threshold(parts[0] + parts[1] + parts[2] + parts[3])
+    flat = g.ravel()
     n0 = s0 = q0 = s = q = 0
-    for v8 in g.ravel():
-        v = np.int64(v8)
-        s += v
-        q += v * v
-        if v <= thr:
-            n0 += 1
-            s0 += v
-            q0 += v * v
+    for lo in range(0, flat.size, _SUM_BLOCK):
+        b = _block_sums(flat[lo : lo + _SUM_BLOCK], np.int32(thr))
+        n0, s0, q0, s, q = n0 + b[0], s0 + b[1], q0 + b[2], s + b[3], q + b[4]
     return thr, n0, s0, q0, s, q
 
 
@@ -234,13 +260,25 @@ def _segments(g: np.ndarray, thr: int):
     seg_e = np.empty(cap, np.int64)
     n = 0
     row_first = np.zeros(h + 1, np.int64)
+    # The row's dark mask in one vectorised pass, padded with zeros to whole 8-pixel
+    # words; the runs are read from it, a word without a dark pixel skipped at once.
+    dark = np.zeros(-(-w // 8) * 8, np.uint8)
+    words = dark.view(np.uint64)
+    if thr < 0:  # no pixel is dark
+        return seg_row[:0], seg_s[:0], seg_e[:0], np.empty(0, np.int64)
+    lim = np.uint8(min(thr, 255))
     for y in range(h):
         row_first[y] = n
+        gy = g[y]
+        for x in range(w):
+            dark[x] = np.uint8(1) if gy[x] <= lim else np.uint8(0)
         x = 0
         while x < w:
-            if g[y, x] <= thr:
+            if (x & 7) == 0 and words[x >> 3] == 0:
+                x += 8
+            elif dark[x]:
                 s = x
-                while x < w and g[y, x] <= thr:
+                while x < w and dark[x]:
                     x += 1
                 seg_row[n], seg_s[n], seg_e[n] = y, s, x
                 n += 1
