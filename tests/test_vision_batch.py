@@ -120,6 +120,8 @@ def test_extract_batch_is_extract_with_the_window():
     assert extract_batch(images, camera, window=None).visible.all()
     for i, im in enumerate(images):
         assert _same(extract(im, camera), batch[i])
+        assert batch.reasons[i] == extract(im, camera, window=(0.1, 0.8)).reason
+    assert list(batch.reasons) == [batch[i].reason for i in range(3)] and len(batch.reasons) == 3
 
 
 @pytest.mark.parametrize(

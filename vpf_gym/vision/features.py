@@ -105,7 +105,8 @@ from __future__ import annotations
 import functools
 import logging
 import math
-from typing import Literal
+from collections.abc import Sequence
+from typing import Literal, overload
 
 import numpy as np
 
@@ -316,9 +317,7 @@ class FeatureExtractor:
         out, la_c, pts, npts = pipeline.batch(
             stack, kind, self._kernel_tables, iopts, fopts, la_s, cap, threads
         )
-        reasons = [
-            "" if row[pipeline.OUT_STATUS] == pipeline.VISIBLE else self._reason(row) for row in out
-        ]
+        reasons = _Reasons(self, out)
         points = [pts[i, : npts[i]] for i in range(len(out))]
         for i in np.nonzero(npts > cap)[0]:  # more points than kept: this frame alone
             points[i] = self(
@@ -384,6 +383,34 @@ class FeatureExtractor:
         reason = self._reason(out)
         logger.debug("path not visible: %s", reason)
         return PathFeatures(NAN, NAN, NAN, False, 0.0, EMPTY2, la_s, la_c, reason)
+
+
+class _Reasons(Sequence[str]):
+    """The messages of a batch's frames ("" where visible), each formatted when read:
+    with random actions most frames of a vector env are not visible, and their
+    messages are seldom read."""
+
+    def __init__(self, extractor: FeatureExtractor, out: np.ndarray) -> None:
+        self._extractor, self._out = extractor, out
+
+    def __len__(self) -> int:
+        return len(self._out)
+
+    @overload
+    def __getitem__(self, i: int) -> str: ...
+    @overload
+    def __getitem__(self, i: slice) -> list[str]: ...
+    def __getitem__(self, i: int | slice) -> str | list[str]:
+        if isinstance(i, slice):
+            return [self[k] for k in range(*i.indices(len(self)))]
+        row = self._out[i]
+        return "" if row[pipeline.OUT_STATUS] == pipeline.VISIBLE else self._extractor._reason(row)
+
+    def __eq__(self, other: object) -> bool:
+        return isinstance(other, Sequence) and list(self) == list(other)
+
+    def __repr__(self) -> str:
+        return repr(list(self))
 
 
 def _half_sample(n: int) -> np.ndarray:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -47,7 +48,8 @@ class FeatureBatch:
     ``Z`` [m], ``theta_r`` [rad], ``curvature`` [1/m] (NaN where not visible),
     ``visible`` bool, ``confidence`` [0..1]; ``points`` a list of N (K_i, 2) [m] ground
     point arrays; ``lookahead_s`` (K,) [m] and ``lookahead_curvature`` (N, K) [1/m];
-    ``reasons`` the N messages ("" where visible).
+    ``reasons`` the N messages ("" where visible; a sequence that formats each when
+    read).
     """
 
     Z: np.ndarray
@@ -58,7 +60,7 @@ class FeatureBatch:
     points: list[np.ndarray]
     lookahead_s: np.ndarray
     lookahead_curvature: np.ndarray
-    reasons: list[str]
+    reasons: Sequence[str]
 
     def __len__(self) -> int:
         return len(self.Z)
