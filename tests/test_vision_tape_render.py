@@ -214,9 +214,12 @@ def test_the_compiled_floor_is_opencvs_resize_of_the_mottle_grid(gray):
     tables = tape_render._camera_tables(CAM, tape_render.EDGE)
     through_opencv = (*tables[:4], False)
     rng = np.random.default_rng(1)
+    # far from the tape: lattice cells past int32's range, and within it
+    poses = [np.array([5e7, -3e7, 0.3]), np.array([-2e4, 1e3, 2.0])]
     for s in rng.uniform(0.2, path.length - 0.6, 8):
         (x, y), psi = path.position(s), float(path.heading(s))
-        pose = np.array([x + rng.uniform(-0.2, 0.2), y, psi + rng.uniform(-1, 1)])
+        poses.append(np.array([x + rng.uniform(-0.2, 0.2), y, psi + rng.uniform(-1, 1)]))
+    for pose in poses:
         a = np.empty((CAM.height, CAM.width, 1 if gray else 3), np.uint8)
         b = np.empty_like(a)
         tape_render._render_one(scene.xy, len(scene.xy), scene.params(), pose, tables, a)
@@ -245,3 +248,7 @@ def test_the_vectorised_lattice_hash_is_the_reference_hash():
         for ix in coords:
             iy = -ix // 3 + 7
             assert _hash_noise_u32(ix, iy, np.uint32(seed)) == _hash_noise(ix, iy, seed)
+        for ix in (-(2**31), -1, 0, 5, 2**31 - 1):  # int32 coordinates, as the floor grid's
+            iy = -(ix // 2)
+            got = _hash_noise_u32(np.int32(ix), np.int32(iy), np.uint32(seed))
+            assert got == _hash_noise(ix, iy, seed)

@@ -297,7 +297,8 @@ def _floor_nodes(params, pose, to_ground, to_image, out) -> None:
 @compiled_ieee
 def _hash_noise_u32(ix: int, iy: int, seed: np.uint32) -> float:
     """:func:`_hash_noise` in 32-bit unsigned arithmetic (each step truncated to
-    uint32, so that a loop of it runs in 32-bit vector lanes): the same number."""
+    uint32, so that a loop of it runs in 32-bit vector lanes): the same number, for
+    int32 or int64 coordinates."""
     h = np.uint32(
         np.uint32(np.uint32(ix & 0xFFFFFFFF) * np.uint32(0x9E3779B1))
         + np.uint32(np.uint32(iy & 0xFFFFFFFF) * np.uint32(0x85EBCA77))
@@ -322,29 +323,41 @@ def _hash_noise_u32(ix: int, iy: int, seed: np.uint32) -> float:
 def _floor_grid(params, m, out) -> None:
     """:func:`_floor_nodes` for the homography ``m`` (image -> {W}): the same
     arithmetic, a grid row at a time in three loops the compiler vectorises (the
-    lattice cells, their four hashed values, the blend)."""
+    lattice cells, their four hashed values, the blend). The cells' integer
+    coordinates go through int32 (packed conversions) when the row's are within its
+    range, as they are on any floor of a few km; the hash reads only their low 32 bits
+    either way."""
     std, seed = params[_P_STD], np.uint32(np.int64(params[_P_SEED]))
     gw = out.shape[1]
-    ix, iy = np.empty((2, gw), np.int64)  # one allocation each for the row's scratch
-    fx, fy, n00, n10, n01, n11 = np.empty((6, gw))
+    cx, cy, fx, fy, n00, n10, n01, n11 = np.empty((8, gw))
     floor_rgb = (params[_P_FLOOR], params[_P_FLOOR + 1], params[_P_FLOOR + 2])
+    near = 2.0**31 - 2  # cells below it in |coordinate| fit int32, the next one too
     for j in range(out.shape[0]):
         v = (j + 0.5) * GRID - 0.5
+        small = True
         for i in range(gw):
             u = (i + 0.5) * GRID - 0.5
             d = 1.0 / (m[2, 0] * u + m[2, 1] * v + m[2, 2])
             x = (m[0, 0] * u + m[0, 1] * v + m[0, 2]) * d
             y = (m[1, 0] * u + m[1, 1] * v + m[1, 2]) * d
             gx, gy = x * (1.0 / CELL), y * (1.0 / CELL)
-            cx, cy = math.floor(gx), math.floor(gy)
-            ix[i], iy[i] = cx, cy
-            fx[i], fy[i] = gx - cx, gy - cy
-        for i in range(gw):
-            cx, cy = ix[i], iy[i]
-            n00[i] = _hash_noise_u32(cx, cy, seed)
-            n10[i] = _hash_noise_u32(cx + 1, cy, seed)
-            n01[i] = _hash_noise_u32(cx, cy + 1, seed)
-            n11[i] = _hash_noise_u32(cx + 1, cy + 1, seed)
+            cx[i], cy[i] = np.floor(gx), np.floor(gy)
+            fx[i], fy[i] = gx - cx[i], gy - cy[i]
+            small &= abs(cx[i]) < near and abs(cy[i]) < near
+        if small:
+            for i in range(gw):
+                a, b = np.int32(cx[i]), np.int32(cy[i])
+                a1, b1 = np.int32(a + 1), np.int32(b + 1)
+                n00[i], n10[i] = _hash_noise_u32(a, b, seed), _hash_noise_u32(a1, b, seed)
+                n01[i], n11[i] = _hash_noise_u32(a, b1, seed), _hash_noise_u32(a1, b1, seed)
+        else:
+            for i in range(gw):
+                a, b = np.int64(cx[i]), np.int64(cy[i])
+                n00[i], n10[i] = _hash_noise_u32(a, b, seed), _hash_noise_u32(a + 1, b, seed)
+                n01[i], n11[i] = (
+                    _hash_noise_u32(a, b + 1, seed),
+                    _hash_noise_u32(a + 1, b + 1, seed),
+                )
         for i in range(gw):
             top = n00[i] + fx[i] * (n10[i] - n00[i])
             bot = n01[i] + fx[i] * (n11[i] - n01[i])
