@@ -94,16 +94,16 @@ def blurred_gray(image: np.ndarray) -> np.ndarray:
     """
     h, w = image.shape[0], image.shape[1]
     # Grey of every pixel in one flat loop: indexing the (h, w, 3) image row by row
-    # cost three times as much (per-access index checks that stop vectorisation). The
-    # weighted sum is below 2^23, so each step is kept in uint32 (32-bit lanes).
+    # cost three times as much (per-access index checks that stop vectorisation).
     flat = image.reshape(h * w * 3)
     gray = np.empty(h * w, np.uint16)
-    half = np.uint32(1 << (_SHIFT - 1))
     for i in range(h * w):
-        r = np.uint32(np.uint32(flat[3 * i]) * _R)
-        g = np.uint32(np.uint32(flat[3 * i + 1]) * _G)
-        b = np.uint32(np.uint32(flat[3 * i + 2]) * _B)
-        gray[i] = np.uint16(np.uint32(np.uint32(r + g) + np.uint32(b + half)) >> np.uint32(_SHIFT))
+        gray[i] = (
+            np.uint32(flat[3 * i]) * _R
+            + np.uint32(flat[3 * i + 1]) * _G
+            + np.uint32(flat[3 * i + 2]) * _B
+            + np.uint32(1 << (_SHIFT - 1))
+        ) >> np.uint32(_SHIFT)
     hs = np.empty((h, w), np.uint16)
     for y in range(h):
         _row_sum(gray[y * w : (y + 1) * w], hs[y])
@@ -262,10 +262,10 @@ def _segments(g: np.ndarray, thr: int):
     row_first = np.zeros(h + 1, np.int64)
     # The row's dark mask in one vectorised pass, padded with zeros to whole 8-pixel
     # words; the runs are read from it, a word without a dark pixel skipped at once.
-    dark = np.zeros(-(-w // 8) * 8, np.uint8)
-    words = dark.view(np.uint64)
     if thr < 0:  # no pixel is dark
         return seg_row[:0], seg_s[:0], seg_e[:0], np.empty(0, np.int64)
+    dark = np.zeros(-(-w // 8) * 8, np.uint8)
+    words = dark.view(np.uint64)
     lim = np.uint8(min(thr, 255))
     for y in range(h):
         row_first[y] = n
