@@ -194,6 +194,13 @@ def test_bad_batches_raise():
         render_batch([scene], np.zeros((2, 3)), CAM)
     with pytest.raises(ValueError, match="no scene"):
         render_batch(SceneBatch(1), np.zeros((1, 3)), CAM)
+    for rows in ([1], [-1], [[0]]):
+        with pytest.raises(ValueError, match=r"rows must be indices in \[0, 1\)"):
+            render_batch([scene], np.zeros((1, 3)), CAM, rows=rows)
+    two = np.array([[0.0, 0.0, 0.0], [0.0, np.inf, 0.0]])
+    with pytest.raises(ValueError, match="poses must be finite"):
+        render_batch([scene, scene], two, CAM)
+    assert render_batch([scene, scene], two, CAM, rows=[0]).shape == (1, 96, 128, 3)
     with pytest.raises(ValueError, match="out"):
         render_batch([scene], np.zeros((1, 3)), CAM, out=np.zeros((1, 96, 128, 3)))
     with pytest.raises(ValueError, match="num_threads"):

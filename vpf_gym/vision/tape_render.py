@@ -819,6 +819,27 @@ _RECENT_TABLES: dict[
 ] = {}
 
 
+_ROW_OUTSIDE, _POSE_NOT_FINITE, _NO_SCENE = 1, 2, 3  # what _rows_problem finds first
+
+
+@compiled_ieee
+def _rows_problem(poses, count, index) -> int:
+    """0 when every robot of ``index`` is a row of ``poses`` (N, 3) with a finite pose
+    and a scene in its slot (``count`` >= 2 vertices), else the first problem in that
+    order of checks (the row checks of :func:`render_batch` in one compiled pass)."""
+    for k in range(index.shape[0]):
+        if index[k] < 0 or index[k] >= poses.shape[0]:
+            return _ROW_OUTSIDE
+    for k in range(index.shape[0]):
+        x, y, heading = poses[index[k], 0], poses[index[k], 1], poses[index[k], 2]
+        if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(heading)):
+            return _POSE_NOT_FINITE
+    for k in range(index.shape[0]):
+        if count[index[k]] < 2:
+            return _NO_SCENE
+    return 0
+
+
 def render_batch(
     scenes: SceneBatch | Sequence[TapeScene],
     poses: np.ndarray,
@@ -849,11 +870,12 @@ def render_batch(
     if poses.ndim != 2 or poses.shape[1] != 3 or len(poses) != batch.num:
         raise ValueError(f"poses must be ({batch.num}, 3) [m, m, rad], got {poses.shape}")
     index = np.arange(batch.num) if rows is None else np.asarray(rows, dtype=np.int64)
-    if index.ndim != 1 or (len(index) and (index.min() < 0 or index.max() >= batch.num)):
+    problem = _ROW_OUTSIDE if index.ndim != 1 else _rows_problem(poses, batch.count, index)
+    if problem == _ROW_OUTSIDE:
         raise ValueError(f"rows must be indices in [0, {batch.num}), got {rows!r}")
-    if not np.all(np.isfinite(poses[index])):
+    if problem == _POSE_NOT_FINITE:
         raise ValueError("poses must be finite")
-    if np.any(batch.count[index] < 2):
+    if problem == _NO_SCENE:
         empty = index[batch.count[index] < 2]
         raise ValueError(f"scene slots {empty.tolist()} have no scene")
     threads = check_num_threads("render_batch", num_threads)
