@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import math
 import numbers
-from concurrent.futures import Future
 from typing import Any
 
 import numpy as np
@@ -38,7 +37,7 @@ from vpf_gym.envs.step_info import (
 from vpf_gym.envs.task import TaskSpec, reward_terms
 from vpf_gym.vision.camera import Camera
 from vpf_gym.vision.estimator import Estimates
-from vpf_gym.vision.threads import check_num_threads
+from vpf_gym.vision.threads import Job, check_num_threads
 
 # floor(d / Ts) with this tolerance keeps 0.6 / 0.2 at 3 dropped frames
 DROP_TOLERANCE = 1e-9
@@ -362,9 +361,7 @@ class TaskCore:
             self._observe(obs, None, self._pending)
             self._pending[:] = False
 
-    def start_observing(
-        self, obs: Any, count: int
-    ) -> tuple[np.ndarray, Future[tuple[np.ndarray, float]]]:
+    def start_observing(self, obs: Any, count: int) -> tuple[np.ndarray, Job[np.ndarray]]:
         """Start drawing the images of the first ``count`` rows pending now on a worker
         thread (``backend.start_images``: a backend whose images draw from no random
         stream), while the caller goes on (it resets other rows); the other pending
@@ -376,14 +373,12 @@ class TaskCore:
         gray, into = self.obs.image == "gray", self._image_target(obs)
         return rows, self.backend.start_images(rows, gray, into)  # type: ignore[attr-defined]
 
-    def finish_observing(
-        self, obs: Any, drawing: tuple[np.ndarray, Future[tuple[np.ndarray, float]]]
-    ) -> float:
+    def finish_observing(self, obs: Any, drawing: tuple[np.ndarray, Job[np.ndarray]]) -> float:
         """Wait for :meth:`start_observing`'s images, then write those rows' observations
         into ``obs`` (their vision estimate on :attr:`num_threads` threads); returns the
         worker's CPU time [s]."""
-        rows, future = drawing
-        drawn, seconds = future.result()
+        rows, job = drawing
+        drawn, seconds = job.result()
         in_place = drawn is self._image_target(obs)
         gray = self.obs.image == "gray"
         images = self.backend.frames(rows, drawn, gray, in_place)  # type: ignore[attr-defined]

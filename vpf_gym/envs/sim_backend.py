@@ -14,7 +14,6 @@ scene's random stream in the single env's order, so sub-env i equals a single en
 from __future__ import annotations
 
 import functools
-from concurrent.futures import Future
 from typing import Any
 
 import numpy as np
@@ -35,7 +34,7 @@ from vpf_gym.envs.task import poses_on_paths
 from vpf_gym.paths import Path, make_path
 from vpf_gym.vision.camera import Camera
 from vpf_gym.vision.tape_render import SceneBatch, render_batch
-from vpf_gym.vision.threads import check_num_threads, start
+from vpf_gym.vision.threads import Job, check_num_threads, start
 
 # Up to this many sub-envs the robots run the scalar tick one by one (ScalarRobots):
 # there the compiled batched tick's fixed cost per call is dearer (same trajectories).
@@ -255,11 +254,11 @@ class SimBackend:
 
     def start_images(
         self, rows: np.ndarray, gray: bool, into: np.ndarray | None = None
-    ) -> Future[tuple[np.ndarray, float]]:
+    ) -> Job[np.ndarray]:
         """Start drawing the images of ``rows`` on a worker thread (one compiled call:
         :func:`vpf_gym.vision.threads.start`), for images that draw from no random
         stream (:attr:`images_are_pure`) of rows whose tapes are set; ``into`` as for
-        :meth:`images`. The future gives (the images' array, the worker's CPU time
+        :meth:`images`. The job gives (the images' array, the worker's CPU time
         [s]): :meth:`frames` of it."""
         indices = np.nonzero(rows)[0]
         assert self._plain and not self._tape_stale[indices].any()

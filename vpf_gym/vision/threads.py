@@ -1,15 +1,18 @@
 """Batches of frames on all cores: contiguous parts run at once on Python threads.
 
 The per-frame loops are compiled with ``nogil=True``, so a compiled call on a batch's
-part runs while other threads run theirs. Threads from a plain
-:class:`~concurrent.futures.ThreadPoolExecutor` rather than numba's ``prange`` pool:
-numba's default pool without TBB is GNU OpenMP, which terminates a forked child that
-uses it once the parent has (Gymnasium's ``AsyncVectorEnv`` forks), whereas these
-threads are simply not inherited and a new pool is made in the child. Each frame is
-computed by the same code on its own inputs and writes only its own output rows, so
-the result does not depend on the number of threads. :func:`start` runs one job on a
-thread of its own while the caller goes on (the vector env draws images there while
-sub-envs reset).
+part runs while other threads run theirs. The threads are this module's own
+persistent workers rather than numba's ``prange`` pool: numba's default pool without
+TBB is GNU OpenMP, which terminates a forked child that uses it once the parent has
+(Gymnasium's ``AsyncVectorEnv`` forks), whereas these threads are simply not inherited
+and new ones are made in the child. Each frame is computed by the same code on its own
+inputs and writes only its own output rows, so the result does not depend on the number
+of threads. :func:`start` runs one job on a thread of its own while the caller goes on
+(the vector env draws images there while sub-envs reset).
+
+A hand-over to a worker is a pair of lock releases, about 20 us here on a 2-vCPU
+virtual machine against about 65 us through a ``concurrent.futures`` pool (its queue,
+condition and future), and a vector step hands over up to four times.
 """
 
 from __future__ import annotations
@@ -18,16 +21,11 @@ import os
 import threading
 import time
 from collections.abc import Callable
-from concurrent.futures import Future, ThreadPoolExecutor
-from typing import TypeVar
+from typing import Any, Generic, TypeVar
 
-__all__ = ["check_num_threads", "run_split", "start"]
+__all__ = ["Job", "check_num_threads", "run_split", "start"]
 
 T = TypeVar("T")
-_lock = threading.Lock()
-# by process id (a fork gets a new pool): the pool and its number of workers
-_pool: dict[int, tuple[ThreadPoolExecutor, int]] = {}
-_overlap: dict[int, ThreadPoolExecutor] = {}  # by process id: the thread of start()
 
 
 def check_num_threads(owner: str, num_threads: object) -> int:
@@ -39,44 +37,117 @@ def check_num_threads(owner: str, num_threads: object) -> int:
     return num_threads
 
 
-def _executor(workers: int) -> ThreadPoolExecutor:
-    pid = os.getpid()
-    with _lock:
-        pool, size = _pool.get(pid, (None, 0))
-        if pool is None or size < workers:
-            if pool is not None:
-                pool.shutdown(wait=False)
-            _pool.clear()  # a parent's pool (after a fork) has no threads here
-            pool = ThreadPoolExecutor(workers, thread_name_prefix="vpf-vision")
-            _pool[pid] = (pool, workers)
-        return pool
+class _Worker:
+    """A daemon thread that runs one call at a time: :meth:`submit` hands it over,
+    :meth:`wait` returns its value or raises its exception. One caller at a time (the
+    caller holds the worker's group lock)."""
+
+    def __init__(self, name: str) -> None:
+        self._go = threading.Lock()  # released: a call is ready
+        self._done = threading.Lock()  # released: the call has ended
+        self._go.acquire()
+        self._done.acquire()
+        self._call: tuple[Callable[..., Any], tuple[Any, ...]] | None = None
+        self._outcome: tuple[Any, BaseException | None] = (None, None)
+        threading.Thread(target=self._loop, name=name, daemon=True).start()
+
+    def _loop(self) -> None:
+        while True:
+            self._go.acquire()
+            assert self._call is not None
+            fn, args = self._call
+            self._call = None
+            try:
+                self._outcome = (fn(*args), None)
+            except BaseException as error:  # raised in the caller's thread by wait()
+                self._outcome = (None, error)
+            self._done.release()
+
+    def submit(self, fn: Callable[..., Any], *args: Any) -> None:
+        self._call = (fn, args)
+        self._go.release()
+
+    def wait(self) -> Any:
+        self._done.acquire()
+        value, error = self._outcome
+        self._outcome = (None, None)
+        if error is not None:
+            raise error
+        return value
 
 
-def start(fn: Callable[..., T], *args: object) -> Future[tuple[T, float]]:
+class _Group:
+    """Workers of one process (a fork makes new ones) and the lock of their use."""
+
+    def __init__(self, prefix: str) -> None:
+        self.prefix = prefix
+        self.lock = threading.Lock()  # held by the one caller using the workers
+        self._pid = -1
+        self._workers: list[_Worker] = []
+
+    def workers(self, count: int) -> list[_Worker]:
+        """``count`` workers (call with :attr:`lock` held), made on first use."""
+        if self._pid != os.getpid():  # a parent's threads (after a fork) are not here
+            self._pid, self._workers = os.getpid(), []
+        while len(self._workers) < count:
+            self._workers.append(_Worker(f"{self.prefix}-{len(self._workers)}"))
+        return self._workers[:count]
+
+
+_split_group = _Group("vpf-vision")
+_start_group = _Group("vpf-overlap")
+
+
+class Job(Generic[T]):
+    """A call of :func:`start`: :meth:`result` waits for its end."""
+
+    def __init__(self, worker: _Worker | None, done: tuple[T, float] | None = None) -> None:
+        self._worker, self._done = worker, done
+
+    def result(self) -> tuple[T, float]:
+        """(what the call returned, its thread's CPU time in it [s]), or what it raised."""
+        if self._done is None:
+            assert self._worker is not None
+            try:
+                self._done = self._worker.wait()
+            finally:
+                self._worker = None
+                _start_group.lock.release()
+        return self._done
+
+
+def _timed(
+    fn: Callable[..., T], args: tuple[Any, ...], begun: threading.Lock | None
+) -> tuple[T, float]:
+    if begun is not None:
+        begun.release()
+    t0 = time.thread_time()
+    value = fn(*args)
+    return value, time.thread_time() - t0
+
+
+def start(fn: Callable[..., T], *args: object) -> Job[T]:
     """Run ``fn(*args)`` on a worker thread of its own (not one of :func:`run_split`'s),
     for work that overlaps the caller's; returns once the worker has begun. ``fn``
     should be compiled code that releases the GIL: waiting here for the start hands
     the GIL over at once (else a caller busy in Python keeps it for up to the switch
-    interval, 5 ms). ``result()`` of the future waits for the end and gives (what
-    ``fn`` returned, the worker thread's CPU time in it [s], which excludes its waits
-    for the GIL), or raises what ``fn`` raised."""
-    pid = os.getpid()
-    with _lock:
-        worker = _overlap.get(pid)
-        if worker is None:
-            _overlap.clear()  # a parent's thread (after a fork) is not here
-            worker = _overlap[pid] = ThreadPoolExecutor(1, thread_name_prefix="vpf-overlap")
-    begun = threading.Event()
-
-    def job() -> tuple[T, float]:
-        begun.set()
-        t0 = time.thread_time()
-        value = fn(*args)
-        return value, time.thread_time() - t0
-
-    future = worker.submit(job)
-    begun.wait()
-    return future
+    interval, 5 ms). ``result()`` of the job waits for the end and gives (what ``fn``
+    returned, the worker thread's CPU time in it [s], which excludes its waits for the
+    GIL), or raises what ``fn`` raised. While another caller's job runs, ``fn`` runs
+    here at once (the same result)."""
+    group = _start_group
+    if not group.lock.acquire(blocking=False):
+        return Job(None, _timed(fn, args, None))
+    try:
+        (worker,) = group.workers(1)
+        begun = threading.Lock()
+        begun.acquire()
+        worker.submit(_timed, fn, args, begun)
+        begun.acquire()  # the worker holds the GIL only until fn releases it
+    except BaseException:
+        group.lock.release()
+        raise
+    return Job(worker)
 
 
 def run_split(chunk: Callable[[slice], None], n: int, num_threads: int) -> None:
@@ -84,7 +155,9 @@ def run_split(chunk: Callable[[slice], None], n: int, num_threads: int) -> None:
 
     One part (``num_threads`` 1, or n <= 1) runs on the calling thread; otherwise the
     parts but the first go to worker threads, the first runs here, and every part has
-    finished when this returns (an exception in a part is raised here).
+    finished when this returns (an exception in a part is raised here). While another
+    caller (another thread, or a part itself) uses the workers, every part runs here
+    in turn (the same result).
     """
     parts = min(num_threads, n)
     if parts <= 1:
@@ -92,10 +165,26 @@ def run_split(chunk: Callable[[slice], None], n: int, num_threads: int) -> None:
         return
     bounds = [n * k // parts for k in range(parts + 1)]
     slices = [slice(bounds[k], bounds[k + 1]) for k in range(parts)]
-    pool = _executor(parts - 1)
-    futures = [pool.submit(chunk, part) for part in slices[1:]]
+    group = _split_group
+    if not group.lock.acquire(blocking=False):
+        for part in slices:
+            chunk(part)
+        return
     try:
-        chunk(slices[0])
+        workers = group.workers(len(slices) - 1)
+        for worker, part in zip(workers, slices[1:], strict=True):
+            worker.submit(chunk, part)
+        error: BaseException | None = None
+        try:
+            chunk(slices[0])
+        except BaseException as raised:
+            error = raised
+        for worker in workers:  # every part ends before the caller's arrays are reused
+            try:
+                worker.wait()
+            except BaseException as raised:
+                error = error or raised
+        if error is not None:
+            raise error
     finally:
-        for f in futures:
-            f.result()
+        group.lock.release()
