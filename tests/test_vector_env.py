@@ -465,15 +465,18 @@ def test_vector_env_pickles_mid_episode_with_the_batched_tick(monkeypatch):
         {"obs_type": "features", "path": "random", "render_mode": "rgb_array"},
         {"obs_type": "dict"},
         {"obs_type": "gray", "path": "random", "randomization": {"image_noise": 3.0}},
+        {"obs_type": "gray", "path": "random", "task": {"compute_delay": 0.3}},
     ],
-    ids=["rgb-random", "features-random-pictures", "dict", "gray-noise"],
+    ids=["rgb-random", "features-random-pictures", "dict", "gray-noise", "gray-dropped-frames"],
 )
 @pytest.mark.parametrize("worker", ["all", "none", "adaptive"])
 def test_one_thread_equals_many_with_the_resets_overlapped(kwargs, worker, monkeypatch):
     """num_threads = 2 and 3 give num_threads = 1's observations, rewards, ends and infos
     bit for bit, over random actions (an episode every few steps): with the worker
-    observing all, none or the adaptive share of the stepped rows while the others
-    reset (vpf_gym.envs.overlap), and without it where images draw from the streams."""
+    drawing all, none or the adaptive share of the stepped rows from their move while
+    the main thread closes the period and resets the others (vpf_gym.envs.overlap),
+    also with frames dropped (episodes that end among them), and without the worker
+    where images draw from the streams."""
     import gymnasium as gym
 
     import vpf_gym  # noqa: F401
@@ -481,7 +484,7 @@ def test_one_thread_equals_many_with_the_resets_overlapped(kwargs, worker, monke
 
     if worker != "adaptive":
         share = (lambda self, pending: pending) if worker == "all" else (lambda self, p: 0)
-        monkeypatch.setattr(overlap.ResetOverlap, "worker_rows", share)
+        monkeypatch.setattr(overlap.StepOverlap, "worker_rows", share)
     runs = []
     for threads in (1, 2, 3):
         vec = gym.make_vec("VisualPathFollow-v1", num_envs=6, num_threads=threads, **kwargs)
@@ -498,18 +501,33 @@ def test_one_thread_equals_many_with_the_resets_overlapped(kwargs, worker, monke
     assert resets >= 20  # random actions: the overlapped resets ran many times
     for other in runs[1:]:
         for a, b in zip(runs[0], other, strict=True):
-            np.testing.assert_equal(a, b)
+            _assert_same(a, b)
 
 
-def test_the_workers_share_is_what_it_observes_while_the_resets_run():
-    from vpf_gym.envs.overlap import MIN_ROWS, ResetOverlap
+def _assert_same(a, b) -> None:
+    """``np.testing.assert_equal`` into object arrays (the lists of skipped frames'
+    infos), which it cannot compare itself."""
+    if isinstance(a, dict):
+        assert isinstance(b, dict) and a.keys() == b.keys()
+        for key in a:
+            _assert_same(a[key], b[key])
+    elif isinstance(a, (list, tuple)) or (isinstance(a, np.ndarray) and a.dtype == object):
+        assert type(a) is type(b) and len(a) == len(b)
+        for x, y in zip(a, b, strict=True):
+            _assert_same(x, y)
+    else:
+        np.testing.assert_equal(a, b)
 
-    share = ResetOverlap()
+
+def test_the_workers_share_is_what_it_draws_while_the_main_thread_works():
+    from vpf_gym.envs.overlap import MIN_ROWS, StepOverlap
+
+    share = StepOverlap()
     assert share.worker_rows(53) == 53  # all rows until a time per row is known
-    share.record(0.003, 53, 53 * 50e-6)  # resets of 3 ms, 50 us a row: 60 rows
+    share.record(0.003, 53, 53 * 50e-6)  # 3 ms on the main thread, 50 us a row: 60 rows
     assert share.worker_rows(53) == 53 and share.worker_rows(70) == 60
     share.record(0.003, 5, 1.0)  # too few rows to time a row: the time per row is kept
     assert share.row_time == pytest.approx(50e-6)
-    for _ in range(40):  # cheap resets (a fixed path): 0.5 ms, 10 rows
+    for _ in range(40):  # a cheap rest of the step (no resets): 0.5 ms, 10 rows
         share.record(0.0005, 0, 0.0)
     assert 0.0005 / 50e-6 < MIN_ROWS and share.worker_rows(53) == 0

@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import math
 import numbers
+import time
 from typing import Any
 
 import numpy as np
@@ -130,6 +131,8 @@ class TaskCore:
         # needs it (the robot); the simulator runs it only for the observation.
         self._sees = not (backend.has_truth and backend.reports_truth)
         self._pending = np.zeros(n, dtype=bool)  # rows whose observation is deferred
+        self._drawing: tuple[np.ndarray, Job[np.ndarray]] | None = None  # rows, job
+        self._moved_at = math.nan  # [s] perf_counter() when the robots last moved
 
     @property
     def compute_delay(self) -> float:
@@ -169,7 +172,12 @@ class TaskCore:
         self._observe_or_defer(obs, m, rows, observe)
 
     def step(
-        self, actions: np.ndarray, rows: np.ndarray, obs: Any, observe: bool = True
+        self,
+        actions: np.ndarray,
+        rows: np.ndarray,
+        obs: Any,
+        observe: bool = True,
+        early: int = 0,
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         """Step the rows ``rows`` (N,) bool with the clipped actions (N, n).
 
@@ -178,7 +186,10 @@ class TaskCore:
         summed, each frame's info in ``skipped_frames``; an episode that ends among
         them ends there), then the new command takes effect d mod Ts into the next
         period. Writes the rows' observations into ``obs`` (``observe`` False: those at
-        the period's end are left to :meth:`observe_pending`); returns (reward (N,),
+        the period's end are left to :meth:`observe_pending`, and a worker starts
+        drawing ``early`` of them as soon as the robots have moved, for
+        :meth:`finish_observing`: a backend whose images draw from no random stream);
+        returns (reward (N,),
         terminated (N,), truncated (N,), info columns) with zeros outside ``rows``.
         """
         n, dt, delay = self.num, self.task.dt, self._compute_delay
@@ -212,6 +223,9 @@ class TaskCore:
                 skipped[i].append(frame_info(period, int(i)))
         if running.any():
             self.backend.advance(command[2], switch, running)
+            self._moved_at = time.perf_counter()
+            if early > 0 and not observe and self.obs.image is not None:
+                self.start_observing(obs, running, early)
             for mine, new in zip(self.command, command, strict=True):
                 np.copyto(mine, new, where=running)
             m = self.backend.measure(running)
@@ -361,34 +375,45 @@ class TaskCore:
             self._observe(obs, None, self._pending)
             self._pending[:] = False
 
-    def start_observing(self, obs: Any, count: int) -> tuple[np.ndarray, Job[np.ndarray]]:
-        """Start drawing the images of the first ``count`` rows pending now on a worker
-        thread (``backend.start_images``: a backend whose images draw from no random
-        stream), while the caller goes on (it resets other rows); the other pending
-        rows stay pending. Returns (those rows, the drawing) for
-        :meth:`finish_observing`."""
-        rows = np.zeros(self.num, dtype=bool)
-        rows[np.nonzero(self._pending)[0][:count]] = True
-        self._pending &= ~rows
+    def start_observing(self, obs: Any, rows: np.ndarray, count: int) -> None:
+        """Start drawing the images of the first ``count`` of ``rows`` (N,) bool on a
+        worker thread (``backend.start_images``: a backend whose images draw from no
+        random stream) at the robots' current poses, while the caller goes on (it
+        closes the period, resets other rows); :meth:`finish_observing` writes their
+        observations, and they are left out of the pending ones."""
+        picked = np.zeros(self.num, dtype=bool)
+        picked[np.nonzero(rows)[0][:count]] = True
         gray, into = self.obs.image == "gray", self._image_target(obs)
-        return rows, self.backend.start_images(rows, gray, into)  # type: ignore[attr-defined]
+        job = self.backend.start_images(picked, gray, into)  # type: ignore[attr-defined]
+        self._drawing = (picked, job)
 
-    def finish_observing(self, obs: Any, drawing: tuple[np.ndarray, Job[np.ndarray]]) -> float:
-        """Wait for :meth:`start_observing`'s images, then write those rows' observations
-        into ``obs`` (their vision estimate on :attr:`num_threads` threads); returns the
-        worker's CPU time [s]."""
-        rows, job = drawing
+    def time_since_moved(self) -> float:
+        """[s] Time since :meth:`step` last moved the robots (NaN before any step): what
+        the caller did meanwhile, while a worker could draw."""
+        return time.perf_counter() - self._moved_at
+
+    def finish_observing(self, obs: Any) -> tuple[int, float]:
+        """Wait for :meth:`start_observing`'s images, then write those rows'
+        observations into ``obs`` (their vision estimate on :attr:`num_threads`
+        threads). Returns (the rows drawn, the worker's CPU time [s]); (0, 0) if no
+        drawing was started."""
+        if self._drawing is None:
+            return 0, 0.0
+        rows, job = self._drawing
+        self._drawing = None
         drawn, seconds = job.result()
         in_place = drawn is self._image_target(obs)
         gray = self.obs.image == "gray"
         images = self.backend.frames(rows, drawn, gray, in_place)  # type: ignore[attr-defined]
         self._put(obs, images, self.num_threads)
-        return seconds
+        return int(rows.sum()), seconds
 
     def _observe_or_defer(self, obs: Any, m: Measurement, rows: np.ndarray, now: bool) -> None:
         """:meth:`_observe` of ``rows`` now, or (images only) at :meth:`observe_pending`."""
         if now or self.obs.image is None:  # (a vector of the truth is read from ``m``)
             self._observe(obs, m, rows)
+        elif self._drawing is not None:  # (those a worker draws already are not pending)
+            self._pending |= rows & ~self._drawing[0]
         else:
             self._pending |= rows
 

@@ -1,14 +1,17 @@
-"""How a vector step shares its work between two threads while finished rows reset.
+"""How a vector step shares its work between two threads once the robots have moved.
 
-A step of the vector env observes its stepped rows (draws their images, runs the vision
-estimate: compiled code that releases the GIL) and resets the rows that finished
-(paths, placement: mostly Python). On more than one thread a worker observes some of
-the stepped rows meanwhile (:meth:`TaskCore.start_observing`), then the rest are
-observed with the new episodes' first frames on all threads. :class:`ResetOverlap`
-picks the worker's share: as many rows as it observes in the time the resets take,
-from running means of both over the last steps, so that the split follows the path (a
-random path per reset makes resets dear), the observation type and the machine. Only
-the split depends on timing: each row's observation is the same whoever makes it.
+A step of the vector env moves the robots, then closes the period (ground truth,
+rewards, ends), resets the rows that finished (paths, placement: mostly Python) and
+observes the stepped rows (draws their images, runs the vision estimate: compiled code
+that releases the GIL). On more than one thread a worker draws some of the stepped
+rows from the moment they have moved (:meth:`TaskCore.start_observing`) while the main
+thread does the rest of the step; the other rows are then observed with the new
+episodes' first frames on all threads. :class:`StepOverlap` picks the worker's share:
+as many rows as it draws in the main thread's time from the move to the pending
+observations, from running means of both over the last steps, so that the split
+follows the path (a random path per reset makes resets dear), the observation type and
+the machine. Only the split depends on timing: each row's observation is the same
+whoever makes it.
 """
 
 from __future__ import annotations
@@ -19,29 +22,30 @@ SMOOTHING = 0.2  # [-] weight of the newest timing in the running means
 MIN_ROWS = 16
 
 
-class ResetOverlap:
-    """Running means of a step's reset time [s] and the worker's time per observed row
-    [s], and the worker's share of the stepped rows from them."""
+class StepOverlap:
+    """Running means of the main thread's time [s] from a step's move to its pending
+    observations and of the worker's time per drawn row [s], and the worker's share of
+    the stepped rows from them."""
 
     def __init__(self) -> None:
-        self.reset_time: float | None = None  # [s] the resets of a step
-        self.row_time: float | None = None  # [s] one row observed by the worker
+        self.main_time: float | None = None  # [s] the main thread's, after the move
+        self.row_time: float | None = None  # [s] one row drawn by the worker
 
     def worker_rows(self, pending: int) -> int:
-        """Rows of the ``pending`` stepped rows for the worker to observe: all of them
-        until its time per row is known, then those it observes in the time the resets
-        take, none if that is fewer than ``MIN_ROWS``."""
-        if self.reset_time is None or self.row_time is None:
+        """Rows of the ``pending`` stepped rows for the worker to draw: all of them
+        until its time per row is known, then those it draws in the main thread's
+        time, none if that is fewer than ``MIN_ROWS``."""
+        if self.main_time is None or self.row_time is None:
             return pending
-        rows = int(self.reset_time / self.row_time)
+        rows = int(self.main_time / self.row_time)
         return min(pending, rows) if rows >= MIN_ROWS else 0
 
-    def record(self, reset_time: float, observed: int, observe_time: float) -> None:
-        """A step's resets took ``reset_time`` [s]; the worker observed ``observed`` rows
-        in ``observe_time`` [s]."""
-        self.reset_time = _mean(self.reset_time, reset_time)
-        if observed >= MIN_ROWS:
-            self.row_time = _mean(self.row_time, observe_time / observed)
+    def record(self, main_time: float, drawn: int, draw_time: float) -> None:
+        """The main thread took ``main_time`` [s] from a step's move to its pending
+        observations; the worker drew ``drawn`` rows in ``draw_time`` [s]."""
+        self.main_time = _mean(self.main_time, main_time)
+        if drawn >= MIN_ROWS:
+            self.row_time = _mean(self.row_time, draw_time / drawn)
 
 
 def _mean(mean: float | None, value: float) -> float:

@@ -126,6 +126,7 @@ class SimBackend:
         self._elapsed = _frozen(np.full(num, task.dt))
         self._fresh = _frozen(np.ones(num, dtype=bool))
         self._moved = False  # a period ran since the last measurement
+        self._posed = False  # _poses are the robots' current poses
         rnd = randomization
         self._true_radii = rnd.wheel_radius > 0  # else every wheel rolls on the nominal r
         self._plain = not (
@@ -188,6 +189,7 @@ class SimBackend:
         s0 = np.minimum(np.maximum(np.asarray(s, dtype=float), 0.0), end)
         poses = poses_on_paths(paths, s0, self.camera.H, offset, heading)
         self.robots.reset_rows(rows, poses)
+        self._posed = False
         if self._true_radii:
             self.robots.set_wheel_radii(rows, np.array([scene.wheel_radii for scene in scenes]).T)
         self._motion[rows] = 0.0
@@ -212,6 +214,7 @@ class SimBackend:
             robots.set_wheel_refs(refs, mask=rows)
             robots.advance_ticks(total - late)
         self._moved = True
+        self._posed = False
         if self.webcams:  # the camera masts move with the robots
             r, track = self.robot_config.wheel_radius, self.robot_config.track_width
             right, left = np.asarray(robots.wheel_speeds)
@@ -228,7 +231,7 @@ class SimBackend:
                 scene.webcam.advance(self._motion[i, 0], self._motion[i, 1], scene.rng)
 
     def measure(self, rows: np.ndarray) -> Measurement:
-        poses = self._poses = self.robots.poses()
+        poses = self._current_poses()
         if self.pictures and self._moved:  # the trails of the robots that moved
             for i in np.nonzero(rows)[0]:
                 self.scenes[i].moved((poses[i, 0], poses[i, 1]))
@@ -256,13 +259,21 @@ class SimBackend:
         self, rows: np.ndarray, gray: bool, into: np.ndarray | None = None
     ) -> Job[np.ndarray]:
         """Start drawing the images of ``rows`` on a worker thread (one compiled call:
-        :func:`vpf_gym.vision.threads.start`), for images that draw from no random
-        stream (:attr:`images_are_pure`) of rows whose tapes are set; ``into`` as for
-        :meth:`images`. The job gives (the images' array, the worker's CPU time
-        [s]): :meth:`frames` of it."""
+        :func:`vpf_gym.vision.threads.start`) at the robots' current poses, for images
+        that draw from no random stream (:attr:`images_are_pure`) of rows whose tapes
+        are set; ``into`` as for :meth:`images`. The job gives (the images' array, the
+        worker's CPU time [s]): :meth:`frames` of it."""
         indices = np.nonzero(rows)[0]
         assert self._plain and not self._tape_stale[indices].any()
+        self._current_poses()
         return start(self._drawing(indices, gray, into, 1))  # one thread: the worker
+
+    def _current_poses(self) -> np.ndarray:
+        """[m, m, rad] (N, 3) the robots' poses now, read once after they moved (a new
+        array each time: a worker may still draw from the last)."""
+        if not self._posed:
+            self._poses, self._posed = self.robots.poses(), True
+        return self._poses
 
     def frames(
         self, rows: np.ndarray, drawn: np.ndarray, gray: bool, in_place: bool = False

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import time
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -20,7 +19,7 @@ from vpf_gym.config import (
     WebcamConfig,
 )
 from vpf_gym.envs.core import TaskCore, checked_delay
-from vpf_gym.envs.overlap import ResetOverlap
+from vpf_gym.envs.overlap import StepOverlap
 from vpf_gym.envs.scene import Scene
 from vpf_gym.envs.sim_backend import SCALAR_TICK_MAX, SimBackend
 from vpf_gym.envs.step_info import (
@@ -228,8 +227,8 @@ class VisualPathFollowVectorEnv(VectorEnv):
         self._obs_buffer: Any = None  # the last batch of observations
         self._last_cols: dict[str, Any] = {}  # the last info columns
         self._started = False
-        # a worker observes stepped rows during the resets (more than one thread)
-        self._overlap = ResetOverlap() if self.backend.num_threads > 1 else None
+        # a worker draws stepped rows during the rest of a step (more than one thread)
+        self._overlap = StepOverlap() if self.backend.num_threads > 1 else None
 
     # ------------------------------------------------------------------ gym API
     def reset(
@@ -272,15 +271,27 @@ class VisualPathFollowVectorEnv(VectorEnv):
         self._elapsed += stepped
         self.backend.count_steps(stepped)
         obs = new_obs(self.observation_space)
-        # The observations of the stepped and the reset rows in one batch at the end.
-        reward, terminated, _, cols = self._core.step(a, stepped, obs, observe=False)
+        # The observations of the stepped and the reset rows in one batch at the end; on
+        # more than one thread, and when images draw from no random stream, a worker
+        # draws a share of the stepped rows from when the robots have moved until then
+        # (vpf_gym.envs.overlap).
+        overlap = self._overlap if self.backend.images_are_pure else None
+        early = overlap.worker_rows(int(stepped.sum())) if overlap is not None else 0
+        try:
+            reward, terminated, _, cols = self._core.step(
+                a, stepped, obs, observe=False, early=early
+            )
+            if resetting.any():
+                self._reset_rows(resetting, [None] * n, None, obs, cols, observe=False)
+            main_time = self._core.time_since_moved()
+            self._core.observe_pending(obs)
+        finally:  # (the worker's rows are collected even if the step failed)
+            drawn, worker_time = self._core.finish_observing(obs)
+        if overlap is not None and stepped.any():
+            overlap.record(main_time, drawn, worker_time)
         truncated = np.zeros(n, dtype=bool)
         if self.max_episode_steps is not None:
             truncated = self._elapsed >= self.max_episode_steps
-        if resetting.any():
-            self._reset_overlapped(resetting, stepped, obs, cols)
-        else:
-            self._core.observe_pending(obs)
         reward[resetting] = 0.0
         terminated[resetting] = False
         truncated[resetting] = False
@@ -370,25 +381,6 @@ class VisualPathFollowVectorEnv(VectorEnv):
         self.backend.reset_rows(indices, seeded, options)
         self._elapsed[rows] = 0
         self._core.begin(rows, obs, cols, observe)
-
-    def _reset_overlapped(
-        self, resetting: np.ndarray, stepped: np.ndarray, obs: Any, cols: dict[str, Any]
-    ) -> None:
-        """A step's autoresets of ``resetting``, then every pending observation. On more
-        than one thread, and when images draw from no random stream, a worker observes
-        a share of the ``stepped`` rows meanwhile (:mod:`vpf_gym.envs.overlap`)."""
-        overlap = self._overlap if self.backend.images_are_pure else None
-        count = overlap.worker_rows(int(stepped.sum())) if overlap is not None else 0
-        drawing = self._core.start_observing(obs, count) if count > 0 else None
-        try:
-            t0 = time.perf_counter()
-            self._reset_rows(resetting, [None] * self.num_envs, None, obs, cols, observe=False)
-            reset_time = time.perf_counter() - t0
-            self._core.observe_pending(obs)
-        finally:
-            drawn_time = self._core.finish_observing(obs, drawing) if drawing else 0.0
-        if overlap is not None:
-            overlap.record(reset_time, count, drawn_time)
 
     def _finish(self, obs: Any, cols: dict[str, Any]) -> tuple[Any, dict[str, Any]]:
         """Remember the batch (for masked resets, render); it and the infos.
