@@ -17,7 +17,14 @@ from vpf_gym.envs.ground import Floor
 from vpf_gym.paths import circle_path, make_path
 from vpf_gym.vision.camera import Camera
 from vpf_gym.vision.features import extract
-from vpf_gym.vision.tape_render import FLOOR_RGB, SceneBatch, TapeScene, render, render_batch
+from vpf_gym.vision.tape_render import (
+    FLOOR_RGB,
+    SceneBatch,
+    TapeScene,
+    prepare_batch,
+    render,
+    render_batch,
+)
 
 CAM = Camera.from_config()
 H = CAM.H
@@ -125,6 +132,11 @@ def test_batches_equal_single_images_for_any_number_of_threads(gray):
         assert got is into
         np.testing.assert_array_equal((into[..., 0] if gray else into)[rows], single[rows])
         assert (np.delete(into, rows, axis=0) == 5).all()
+    # prepared now, drawn later (a worker's call): the same images
+    into[:] = 5
+    drawing = prepare_batch(batch, poses, CAM, gray=gray, out=into, rows=rows, by_robot=True)
+    assert (into == 5).all() and drawing() is into
+    np.testing.assert_array_equal((into[..., 0] if gray else into)[rows], single[rows])
     assert (single < FLOOR_RGB[0] - 60).any()  # some tape in view
 
 
@@ -205,6 +217,8 @@ def test_bad_batches_raise():
         render_batch([scene], np.zeros((1, 3)), CAM, out=np.zeros((1, 96, 128, 3)))
     with pytest.raises(ValueError, match="num_threads"):
         render_batch([scene], np.zeros((1, 3)), CAM, num_threads=0)
+    with pytest.raises(ValueError, match="poses must be finite"):  # raised when prepared
+        prepare_batch([scene, scene], two, CAM)
     with pytest.raises(ValueError, match="pose"):
         render(scene, (0.0, math.nan, 0.0), CAM)
 

@@ -13,7 +13,6 @@ scene's random stream in the single env's order, so sub-env i equals a single en
 
 from __future__ import annotations
 
-import functools
 from typing import Any
 
 import numpy as np
@@ -33,7 +32,7 @@ from vpf_gym.envs.scene import Scene
 from vpf_gym.envs.task import poses_on_paths
 from vpf_gym.paths import Path, make_path
 from vpf_gym.vision.camera import Camera
-from vpf_gym.vision.tape_render import SceneBatch, render_batch
+from vpf_gym.vision.tape_render import SceneBatch, prepare_batch, render_batch
 from vpf_gym.vision.threads import Job, check_num_threads, start
 
 # Up to this many sub-envs the robots run the scalar tick one by one (ScalarRobots):
@@ -258,7 +257,7 @@ class SimBackend:
     def start_images(
         self, rows: np.ndarray, gray: bool, into: np.ndarray | None = None
     ) -> Job[np.ndarray]:
-        """Start drawing the images of ``rows`` on a worker thread (one compiled call:
+        """Start drawing the images of ``rows`` on a worker thread (one compiled call,
         :func:`vpf_gym.vision.threads.start`) at the robots' current poses, for images
         that draw from no random stream (:attr:`images_are_pure`) of rows whose tapes
         are set; ``into`` as for :meth:`images`. The job gives (the images' array, the
@@ -266,7 +265,9 @@ class SimBackend:
         indices = np.nonzero(rows)[0]
         assert self._plain and not self._tape_stale[indices].any()
         self._current_poses()
-        return start(self._drawing(indices, gray, into, 1))  # one thread: the worker
+        # Checked and packed here: the worker runs compiled code only, so it does not
+        # wait for the GIL that this thread holds while it closes the period.
+        return start(prepare_batch(**self._drawing(indices, gray, into)))
 
     def _current_poses(self) -> np.ndarray:
         """[m, m, rad] (N, 3) the robots' poses now, read once after they moved (a new
@@ -292,24 +293,20 @@ class SimBackend:
                 self.scenes[i].observed_image = image
         return images
 
-    def _drawing(
-        self, indices: np.ndarray, gray: bool, into: np.ndarray | None, threads: int
-    ) -> functools.partial[np.ndarray]:
-        """The ``render_batch`` call of the images of robots ``indices`` on ``threads``
-        threads: straight into ``into`` unless pictures are kept (a kept image must not
-        be the caller's array); it returns the array drawn into."""
+    def _drawing(self, indices: np.ndarray, gray: bool, into: np.ndarray | None) -> dict[str, Any]:
+        """The arguments of the ``render_batch`` call of the images of robots
+        ``indices``: straight into ``into`` unless pictures are kept (a kept image must
+        not be the caller's array)."""
         into = into if not self.pictures else None
-        return functools.partial(
-            render_batch,
-            self.tapes,
-            self._poses,
-            self.camera,
-            gray=gray,
-            num_threads=threads,
-            rows=indices,
-            out=into,
-            by_robot=into is not None,
-        )
+        return {
+            "scenes": self.tapes,
+            "poses": self._poses,
+            "camera": self.camera,
+            "gray": gray,
+            "rows": indices,
+            "out": into,
+            "by_robot": into is not None,
+        }
 
     def images(
         self, rows: np.ndarray, gray: bool, into: np.ndarray | None = None
@@ -333,7 +330,7 @@ class SimBackend:
             self.tapes.set(i, self.scenes[i].tape)
             self._tape_stale[i] = False
         # The single env's image (tape_render.render) of every row, in one batch call.
-        drawn = self._drawing(indices, gray, into, self.num_threads)()
+        drawn = render_batch(**self._drawing(indices, gray, into), num_threads=self.num_threads)
         return self.frames(rows, drawn, gray, in_place=drawn is into)
 
     def end_episode(self, rows: np.ndarray) -> None:

@@ -57,7 +57,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import cv2
 import numpy as np
@@ -865,41 +865,96 @@ def render_batch(
     one image per robot, (N, H, W, C), and robot ``rows[k]``'s goes to its row (the
     vector env's observation batch, the other rows left as they are).
     """
-    batch = scenes if isinstance(scenes, SceneBatch) else SceneBatch(len(scenes), scenes)
-    poses = np.ascontiguousarray(poses, dtype=np.float64)
-    if poses.ndim != 2 or poses.shape[1] != 3 or len(poses) != batch.num:
-        raise ValueError(f"poses must be ({batch.num}, 3) [m, m, rad], got {poses.shape}")
-    index = np.arange(batch.num) if rows is None else np.asarray(rows, dtype=np.int64)
-    problem = _ROW_OUTSIDE if index.ndim != 1 else _rows_problem(poses, batch.count, index)
-    if problem == _ROW_OUTSIDE:
-        raise ValueError(f"rows must be indices in [0, {batch.num}), got {rows!r}")
-    if problem == _POSE_NOT_FINITE:
-        raise ValueError("poses must be finite")
-    if problem == _NO_SCENE:
-        empty = index[batch.count[index] < 2]
-        raise ValueError(f"scene slots {empty.tolist()} have no scene")
     threads = check_num_threads("render_batch", num_threads)
-    tables = _camera_tables(camera, edge)
-    shape = (batch.num if by_robot else len(index), camera.height, camera.width, 1 if gray else 3)
-    if out is None and not by_robot:
-        out = np.empty(shape, np.uint8)
-    elif out is None or out.shape != shape or out.dtype != np.uint8 or not out.flags.c_contiguous:
-        raise ValueError(f"out must be a C-contiguous uint8 array of shape {shape}")
-    at = index if by_robot else np.arange(len(index))  # the row of out of image k
-    image = out
+    drawing = _Drawing(scenes, poses, camera, gray, out, edge, rows, by_robot)
+    run_split(drawing.part, drawing.count, threads)
+    return drawing.out
 
-    def chunk(part: slice) -> None:
+
+def prepare_batch(
+    scenes: SceneBatch | Sequence[TapeScene],
+    poses: np.ndarray,
+    camera: Camera,
+    *,
+    gray: bool = False,
+    out: np.ndarray | None = None,
+    edge: float = EDGE,
+    rows: np.ndarray | None = None,
+    by_robot: bool = False,
+) -> Callable[[], np.ndarray]:
+    """:func:`render_batch` on one thread in two halves: its checks and arrays now
+    (errors are raised here), and the returned call, which draws the images (compiled
+    code only: a worker thread runs it without waiting for the GIL) and returns them."""
+    drawing = _Drawing(scenes, poses, camera, gray, out, edge, rows, by_robot)
+    return drawing.all
+
+
+class _Drawing:
+    """The arguments of :func:`render_batch` checked and packed: :meth:`part` draws
+    images ``part`` (a slice of the ``count``) into :attr:`out`."""
+
+    def __init__(
+        self,
+        scenes: SceneBatch | Sequence[TapeScene],
+        poses: np.ndarray,
+        camera: Camera,
+        gray: bool,
+        out: np.ndarray | None,
+        edge: float,
+        rows: np.ndarray | None,
+        by_robot: bool,
+    ) -> None:
+        batch = scenes if isinstance(scenes, SceneBatch) else SceneBatch(len(scenes), scenes)
+        poses = np.ascontiguousarray(poses, dtype=np.float64)
+        if poses.ndim != 2 or poses.shape[1] != 3 or len(poses) != batch.num:
+            raise ValueError(f"poses must be ({batch.num}, 3) [m, m, rad], got {poses.shape}")
+        index = np.arange(batch.num) if rows is None else np.asarray(rows, dtype=np.int64)
+        problem = _ROW_OUTSIDE if index.ndim != 1 else _rows_problem(poses, batch.count, index)
+        if problem == _ROW_OUTSIDE:
+            raise ValueError(f"rows must be indices in [0, {batch.num}), got {rows!r}")
+        if problem == _POSE_NOT_FINITE:
+            raise ValueError("poses must be finite")
+        if problem == _NO_SCENE:
+            empty = index[batch.count[index] < 2]
+            raise ValueError(f"scene slots {empty.tolist()} have no scene")
+        shape = (
+            batch.num if by_robot else len(index),
+            camera.height,
+            camera.width,
+            1 if gray else 3,
+        )
+        if out is None and not by_robot:
+            out = np.empty(shape, np.uint8)
+        elif (
+            out is None or out.shape != shape or out.dtype != np.uint8 or not out.flags.c_contiguous
+        ):
+            raise ValueError(f"out must be a C-contiguous uint8 array of shape {shape}")
+        self.out: np.ndarray = out
+        self.count = len(index)
+        self._batch, self._poses, self._index = batch, poses, index
+        self._tables = _camera_tables(camera, edge)
+        self._at = index if by_robot else np.arange(len(index))  # the row of out of image k
+
+    def part(self, part: slice) -> None:
+        batch, poses, index, tables, at = (
+            self._batch,
+            self._poses,
+            self._index,
+            self._tables,
+            self._at,
+        )
         if tables[4]:  # the compiled floor is OpenCV's: the whole part in one call
             scenes = (batch.xy, batch.count, batch.params)
-            _draw_rows(*scenes, poses, index[part], *tables[:4], _NO_BASE, image, at[part])
+            _draw_rows(*scenes, poses, index[part], *tables[:4], _NO_BASE, self.out, at[part])
             return
         for k in range(part.start, part.stop):
             n = index[k]
             scene = (batch.xy[n], int(batch.count[n]), batch.params[n])
-            _render_one(*scene, poses[n], tables, image[at[k]])
+            _render_one(*scene, poses[n], tables, self.out[at[k]])
 
-    run_split(chunk, len(index), threads)
-    return out
+    def all(self) -> np.ndarray:
+        self.part(slice(0, self.count))
+        return self.out
 
 
 def render(
