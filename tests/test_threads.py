@@ -9,6 +9,7 @@ import threading
 import numpy as np
 import pytest
 
+from vpf_gym.vision import threads
 from vpf_gym.vision.threads import run_split, start
 
 
@@ -96,9 +97,16 @@ def test_a_start_while_another_runs_is_done_at_once():
 
 
 def _split_in_child(queue) -> None:  # pragma: no cover (runs in the child)
+    names: set[str] = set()
     seen, chunk = _covering(12)
-    run_split(chunk, 12, 2)
-    queue.put((seen.tolist(), start(lambda: 1).result()[0]))
+
+    def named(part: slice) -> None:
+        chunk(part)
+        names.add(threading.current_thread().name)
+
+    run_split(named, 12, 2)
+    worker = any(name.startswith("vpf-vision") for name in names)
+    queue.put((seen.tolist(), worker, start(lambda: 1).result()[0]))
 
 
 def test_a_forked_child_makes_its_own_workers():
@@ -107,8 +115,10 @@ def test_a_forked_child_makes_its_own_workers():
     start(lambda: None).result()
     context = multiprocessing.get_context("fork")
     queue = context.Queue()
-    child = context.Process(target=_split_in_child, args=(queue,))
-    child.start()
+    # forked while another thread of the parent uses the workers: the child's are free
+    with threads._split_group.lock:
+        child = context.Process(target=_split_in_child, args=(queue,))
+        child.start()
     got = queue.get(timeout=120)
     child.join(timeout=120)
-    assert child.exitcode == 0 and got == ([1] * 12, 1)
+    assert child.exitcode == 0 and got == ([1] * 12, True, 1)

@@ -8,11 +8,12 @@ TBB is GNU OpenMP, which terminates a forked child that uses it once the parent 
 and new ones are made in the child. Each frame is computed by the same code on its own
 inputs and writes only its own output rows, so the result does not depend on the number
 of threads. :func:`start` runs one job on a thread of its own while the caller goes on
-(the vector env draws images there while sub-envs reset).
+(the vector env draws images there while it closes the period and resets sub-envs).
 
-A hand-over to a worker is a pair of lock releases, about 20 us here on a 2-vCPU
-virtual machine against about 65 us through a ``concurrent.futures`` pool (its queue,
-condition and future), and a vector step hands over up to four times.
+A hand-over to a worker is a pair of lock releases: about 30 us a ``run_split`` or a
+``start`` on this project's 2-vCPU virtual machine, against 65-75 us through a
+``concurrent.futures`` pool (its queue, conditions and futures); a vector step hands
+over up to four times.
 """
 
 from __future__ import annotations
@@ -77,18 +78,19 @@ class _Worker:
 
 
 class _Group:
-    """Workers of one process (a fork makes new ones) and the lock of their use."""
+    """Workers made on first use and the lock of their use: a forked child starts with
+    none and the lock free (the parent's threads are not in it)."""
 
     def __init__(self, prefix: str) -> None:
         self.prefix = prefix
+        self.forget()
+
+    def forget(self) -> None:
         self.lock = threading.Lock()  # held by the one caller using the workers
-        self._pid = -1
         self._workers: list[_Worker] = []
 
     def workers(self, count: int) -> list[_Worker]:
-        """``count`` workers (call with :attr:`lock` held), made on first use."""
-        if self._pid != os.getpid():  # a parent's threads (after a fork) are not here
-            self._pid, self._workers = os.getpid(), []
+        """``count`` workers (call with :attr:`lock` held)."""
         while len(self._workers) < count:
             self._workers.append(_Worker(f"{self.prefix}-{len(self._workers)}"))
         return self._workers[:count]
@@ -96,6 +98,15 @@ class _Group:
 
 _split_group = _Group("vpf-vision")
 _start_group = _Group("vpf-overlap")
+
+
+def _forget_workers() -> None:
+    _split_group.forget()
+    _start_group.forget()
+
+
+if hasattr(os, "register_at_fork"):  # (POSIX)
+    os.register_at_fork(after_in_child=_forget_workers)
 
 
 class Job(Generic[T]):
