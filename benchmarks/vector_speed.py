@@ -141,8 +141,9 @@ def _commit(src: str) -> str:
     out = subprocess.run(
         ["git", "-C", src, "rev-parse", "--short", "HEAD"], capture_output=True, text=True
     )
+    code = ["vpf_gym", "benchmarks/vector_speed.py"]  # what runs: the package, this script
     dirty = subprocess.run(
-        ["git", "-C", src, "status", "--porcelain", "--untracked-files=no"],
+        ["git", "-C", src, "status", "--porcelain", "--untracked-files=no", "--", *code],
         capture_output=True,
         text=True,
     ).stdout.strip()
