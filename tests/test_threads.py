@@ -4,7 +4,10 @@ and concurrent callers served (inline while the workers are busy), forks get new
 from __future__ import annotations
 
 import multiprocessing
+import signal
+import sys
 import threading
+import time
 
 import numpy as np
 import pytest
@@ -122,3 +125,46 @@ def test_a_forked_child_makes_its_own_workers():
     got = queue.get(timeout=120)
     child.join(timeout=120)
     assert child.exitcode == 0 and got == ([1] * 12, True, 1)
+
+
+class _Interrupt(Exception):
+    """What the test's signal handler raises (as SIGINT raises KeyboardInterrupt)."""
+
+
+def _await_main(main: int, ready) -> None:
+    """Poll the main thread's innermost frame until ``ready(frame)``."""
+    while not ready(sys._current_frames()[main]):
+        time.sleep(0.001)
+
+
+@pytest.mark.skipif(not hasattr(signal, "pthread_kill"), reason="needs POSIX signals")
+def test_an_interrupt_while_waiting_keeps_the_worker_in_step():
+    assert threading.current_thread() is threading.main_thread()
+    main = threading.get_ident()
+
+    def raise_interrupt(signum, frame):
+        raise _Interrupt
+
+    previous = signal.signal(signal.SIGUSR1, raise_interrupt)
+    try:
+        release = threading.Event()
+        job = start(release.wait, 60.0)
+
+        def interrupter() -> None:
+            waiting = lambda f: f.f_code.co_name == "_acquire_fully"  # noqa: E731
+            _await_main(main, waiting)
+            signal.pthread_kill(main, signal.SIGUSR1)
+            # the interrupt was taken and the caller waits on for the call's end
+            _await_main(main, lambda f: waiting(f) and f.f_locals["interrupted"] is not None)
+            release.set()
+
+        helper = threading.Thread(target=interrupter)
+        helper.start()
+        with pytest.raises(_Interrupt):
+            job.result()
+        helper.join()
+        assert release.is_set()  # raised only after the call had ended
+    finally:
+        signal.signal(signal.SIGUSR1, previous)
+    # the worker is in step: the next call gets its own outcome
+    assert start(lambda: "next").result()[0] == "next"

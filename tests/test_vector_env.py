@@ -470,7 +470,7 @@ def test_vector_env_pickles_mid_episode_with_the_batched_tick(monkeypatch):
     ids=["rgb-random", "features-random-pictures", "dict", "gray-noise", "gray-dropped-frames"],
 )
 @pytest.mark.parametrize("worker", ["all", "none", "adaptive"])
-def test_one_thread_equals_many_with_the_resets_overlapped(kwargs, worker, monkeypatch):
+def test_one_thread_equals_many_with_the_worker_drawing_from_the_move(kwargs, worker, monkeypatch):
     """num_threads = 2 and 3 give num_threads = 1's observations, rewards, ends and infos
     bit for bit, over random actions (an episode every few steps): with the worker
     drawing all, none or the adaptive share of the stepped rows from their move while
@@ -531,3 +531,41 @@ def test_the_workers_share_is_what_it_draws_while_the_main_thread_works():
     for _ in range(40):  # a cheap rest of the step (no resets): 0.5 ms, 10 rows
         share.record(0.0005, 0, 0.0)
     assert 0.0005 / 50e-6 < MIN_ROWS and share.worker_rows(53) == 0
+
+
+def test_a_step_that_fails_while_the_worker_draws_frees_the_worker(monkeypatch):
+    import gymnasium as gym
+
+    import vpf_gym  # noqa: F401
+    from vpf_gym.envs import overlap
+    from vpf_gym.vision import threads
+
+    monkeypatch.setattr(overlap.StepOverlap, "worker_rows", lambda self, pending: pending)
+    vec = gym.make_vec("VisualPathFollow-v1", num_envs=4, num_threads=2, obs_type="rgb")
+    vec.reset(seed=0)
+    started = []
+    start_observing = vec._core.start_observing
+    monkeypatch.setattr(
+        vec._core,
+        "start_observing",
+        lambda *a: (start_observing(*a), started.append(True)),
+    )
+
+    def failing_measure(rows):
+        raise RuntimeError("measurement failed")
+
+    monkeypatch.setattr(vec.backend, "measure", failing_measure)
+    with pytest.raises(RuntimeError, match="measurement failed"):
+        vec.step(np.zeros(vec.action_space.shape, np.float32))
+    assert started and vec._core._drawing is None  # the worker's drawing was collected
+    assert not threads._start_group.lock.locked()  # and the worker is free again
+    vec.close()
+
+
+def test_a_step_whose_robots_did_not_move_leaves_the_share_as_it_was():
+    from vpf_gym.envs.overlap import StepOverlap
+
+    share = StepOverlap()
+    share.record(0.002, 40, 40 * 50e-6)
+    share.record(float("nan"), 0, 0.0)  # every row ended among the dropped frames
+    assert share.main_time == pytest.approx(0.002) and share.worker_rows(64) == 40

@@ -17,6 +17,7 @@ Where the robot must differ, because it has no ground truth, the backend says so
 
 from __future__ import annotations
 
+import contextlib
 import math
 import numbers
 import time
@@ -193,6 +194,7 @@ class TaskCore:
         terminated (N,), truncated (N,), info columns) with zeros outside ``rows``.
         """
         n, dt, delay = self.num, self.task.dt, self._compute_delay
+        self._moved_at = math.nan  # (set when rows run the period of the new command)
         command = self.action.batch_command(actions)
         running = rows.copy()  # the rows whose step has not ended yet
         dropped = math.floor(delay / dt + DROP_TOLERANCE)
@@ -388,9 +390,18 @@ class TaskCore:
         self._drawing = (picked, job)
 
     def time_since_moved(self) -> float:
-        """[s] Time since :meth:`step` last moved the robots (NaN before any step): what
-        the caller did meanwhile, while a worker could draw."""
+        """[s] Time since the last :meth:`step` moved the robots on the new command (NaN
+        if it did not: every row ended among the dropped frames): what the caller did
+        meanwhile, while a worker could draw."""
         return time.perf_counter() - self._moved_at
+
+    def abandon_observing(self) -> None:
+        """Wait for :meth:`start_observing`'s worker and drop its images (the step
+        failed: nothing more is written)."""
+        if self._drawing is not None:
+            job, self._drawing = self._drawing[1], None
+            with contextlib.suppress(Exception):  # (the step's own error is the one raised)
+                job.result()
 
     def finish_observing(self, obs: Any) -> tuple[int, float]:
         """Wait for :meth:`start_observing`'s images, then write those rows'

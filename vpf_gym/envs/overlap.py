@@ -16,6 +16,8 @@ whoever makes it.
 
 from __future__ import annotations
 
+import math
+
 SMOOTHING = 0.2  # [-] weight of the newest timing in the running means
 # [-] the fewest rows worth handing to the worker (below, its hand-over costs about
 # what it saves); also the fewest whose timing measures the time per row
@@ -42,8 +44,10 @@ class StepOverlap:
 
     def record(self, main_time: float, drawn: int, draw_time: float) -> None:
         """The main thread took ``main_time`` [s] from a step's move to its pending
-        observations; the worker drew ``drawn`` rows in ``draw_time`` [s]."""
-        self.main_time = _mean(self.main_time, main_time)
+        observations (NaN: the robots did not move on the new command, not counted);
+        the worker drew ``drawn`` rows in ``draw_time`` [s]."""
+        if math.isfinite(main_time):
+            self.main_time = _mean(self.main_time, main_time)
         if drawn >= MIN_ROWS:
             self.row_time = _mean(self.row_time, draw_time / drawn)
 

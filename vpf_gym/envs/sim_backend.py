@@ -118,7 +118,7 @@ class SimBackend:
         )
         self.path_steps = np.zeros(num, dtype=np.int64)  # env steps on each random path
         self._ticks = self.robots.ticks_in(task.dt)
-        self._poses = np.zeros((num, 3))  # [m, m, rad] at the last measurement
+        self._poses = np.zeros((num, 3))  # [m, m, rad] read once after the last move
         self._lengths = np.ones(num)  # [m] each scene's path length
         # What every measurement of the simulator says the same: Ts exactly and a fresh
         # frame (read-only arrays, shared by the measurements).
@@ -264,14 +264,13 @@ class SimBackend:
         worker's CPU time [s]): :meth:`frames` of it."""
         indices = np.nonzero(rows)[0]
         assert self._plain and not self._tape_stale[indices].any()
-        self._current_poses()
-        # Checked and packed here: the worker runs compiled code only, so it does not
-        # wait for the GIL that this thread holds while it closes the period.
+        # Checked and packed here: the worker then runs hardly any Python, so it does
+        # not wait for the GIL that this thread holds while it closes the period.
         return start(prepare_batch(**self._drawing(indices, gray, into)))
 
     def _current_poses(self) -> np.ndarray:
         """[m, m, rad] (N, 3) the robots' poses now, read once after they moved (a new
-        array each time: a worker may still draw from the last)."""
+        array each time: a worker may still draw from the last one)."""
         if not self._posed:
             self._poses, self._posed = self.robots.poses(), True
         return self._poses
@@ -300,7 +299,7 @@ class SimBackend:
         into = into if not self.pictures else None
         return {
             "scenes": self.tapes,
-            "poses": self._poses,
+            "poses": self._current_poses(),
             "camera": self.camera,
             "gray": gray,
             "rows": indices,
@@ -315,7 +314,7 @@ class SimBackend:
         the images straight into, where they are drawn in one batch (no random draws,
         no pictures kept): the returned :class:`Frames` then say ``in_place``."""
         indices = np.nonzero(rows)[0]
-        poses, camera = self._poses, self.camera
+        poses, camera = self._current_poses(), self.camera
         if not self._plain:  # jitter and photometric noise from each scene's stream
             return {
                 int(i): self.scenes[i].observe(

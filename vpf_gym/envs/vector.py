@@ -59,9 +59,10 @@ class VisualPathFollowVectorEnv(VectorEnv):
     path) and ``features`` runs the vision module on them in one batch
     (:func:`vpf_gym.vision.features.extract_batch`), both split over ``num_threads`` threads
     (the same images and estimates for any number); with more than one thread a worker
-    draws some of the stepped sub-envs' images while the finished ones reset
-    (:mod:`vpf_gym.envs.overlap`). Each sub-env's path, floor and random
-    stream are its public :class:`~vpf_gym.envs.scene.Scene`, ``env.scenes[i]``. Sub-env i
+    draws some of the stepped sub-envs' images from the moment the robots have moved,
+    while the ground truth, rewards and resets are computed
+    (:mod:`vpf_gym.envs.overlap`). Each sub-env's path, floor and random stream are its
+    public :class:`~vpf_gym.envs.scene.Scene`, ``env.scenes[i]``. Sub-env i
     behaves exactly like a single env reset with seed ``seed + i``: its own path
     (``path="random"``), randomization, random stream and episode
     (``tests/test_vector_env.py`` checks it step by step); with ``path="random",
@@ -285,9 +286,11 @@ class VisualPathFollowVectorEnv(VectorEnv):
                 self._reset_rows(resetting, [None] * n, None, obs, cols, observe=False)
             main_time = self._core.time_since_moved()
             self._core.observe_pending(obs)
-        finally:  # (the worker's rows are collected even if the step failed)
-            drawn, worker_time = self._core.finish_observing(obs)
-        if overlap is not None and stepped.any():
+        except BaseException:  # (the worker ends its drawing before the error goes on)
+            self._core.abandon_observing()
+            raise
+        drawn, worker_time = self._core.finish_observing(obs)
+        if overlap is not None:
             overlap.record(main_time, drawn, worker_time)
         truncated = np.zeros(n, dtype=bool)
         if self.max_episode_steps is not None:

@@ -883,8 +883,10 @@ def prepare_batch(
     by_robot: bool = False,
 ) -> Callable[[], np.ndarray]:
     """:func:`render_batch` on one thread in two halves: its checks and arrays now
-    (errors are raised here), and the returned call, which draws the images (compiled
-    code only: a worker thread runs it without waiting for the GIL) and returns them."""
+    (errors are raised here), and the returned call, which draws the images and
+    returns them. That call runs little Python (at image sizes whose compiled floor is
+    OpenCV's, one compiled call), so a worker thread running it hardly needs the GIL
+    that the caller holds meanwhile."""
     drawing = _Drawing(scenes, poses, camera, gray, out, edge, rows, by_robot)
     return drawing.all
 
@@ -936,21 +938,16 @@ class _Drawing:
         self._at = index if by_robot else np.arange(len(index))  # the row of out of image k
 
     def part(self, part: slice) -> None:
-        batch, poses, index, tables, at = (
-            self._batch,
-            self._poses,
-            self._index,
-            self._tables,
-            self._at,
-        )
+        batch, index, tables = self._batch, self._index, self._tables
         if tables[4]:  # the compiled floor is OpenCV's: the whole part in one call
             scenes = (batch.xy, batch.count, batch.params)
-            _draw_rows(*scenes, poses, index[part], *tables[:4], _NO_BASE, self.out, at[part])
+            args = (self._poses, index[part], *tables[:4], _NO_BASE, self.out, self._at[part])
+            _draw_rows(*scenes, *args)
             return
         for k in range(part.start, part.stop):
             n = index[k]
             scene = (batch.xy[n], int(batch.count[n]), batch.params[n])
-            _render_one(*scene, poses[n], tables, self.out[at[k]])
+            _render_one(*scene, self._poses[n], tables, self.out[self._at[k]])
 
     def all(self) -> np.ndarray:
         self.part(slice(0, self.count))

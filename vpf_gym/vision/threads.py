@@ -18,6 +18,7 @@ over up to four times.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import threading
 import time
@@ -69,12 +70,28 @@ class _Worker:
         self._go.release()
 
     def wait(self) -> Any:
-        self._done.acquire()
+        interrupted = _acquire_fully(self._done)
         value, error = self._outcome
         self._outcome = (None, None)
+        if interrupted is not None:  # (raised once the worker is free again)
+            raise interrupted
         if error is not None:
             raise error
         return value
+
+
+def _acquire_fully(lock: threading.Lock) -> BaseException | None:
+    """``lock.acquire()`` that a signal cannot cut short: an exception that a signal
+    handler raised while waiting (KeyboardInterrupt) is returned once the lock is
+    held, for the caller to raise when its worker is no longer running its call (else
+    the next call would get this one's outcome)."""
+    interrupted: BaseException | None = None
+    while True:
+        try:
+            lock.acquire()
+            return interrupted
+        except BaseException as error:  # the lock was not taken: wait again
+            interrupted = error
 
 
 class _Group:
@@ -112,18 +129,23 @@ if hasattr(os, "register_at_fork"):  # (POSIX)
 class Job(Generic[T]):
     """A call of :func:`start`: :meth:`result` waits for its end."""
 
-    def __init__(self, worker: _Worker | None, done: tuple[T, float] | None = None) -> None:
-        self._worker, self._done = worker, done
+    def __init__(
+        self,
+        worker: _Worker | None,
+        lock: threading.Lock | None = None,
+        done: tuple[T, float] | None = None,
+    ) -> None:
+        self._worker, self._lock, self._done = worker, lock, done
 
     def result(self) -> tuple[T, float]:
         """(what the call returned, its thread's CPU time in it [s]), or what it raised."""
         if self._done is None:
-            assert self._worker is not None
+            assert self._worker is not None and self._lock is not None
             try:
                 self._done = self._worker.wait()
-            finally:
+            finally:  # the worker has ended the call, even on an interrupt
                 self._worker = None
-                _start_group.lock.release()
+                self._lock.release()
         return self._done
 
 
@@ -147,18 +169,24 @@ def start(fn: Callable[..., T], *args: object) -> Job[T]:
     GIL), or raises what ``fn`` raised. While another caller's job runs, ``fn`` runs
     here at once (the same result)."""
     group = _start_group
-    if not group.lock.acquire(blocking=False):
-        return Job(None, _timed(fn, args, None))
+    lock = group.lock
+    if not lock.acquire(blocking=False):
+        return Job(None, done=_timed(fn, args, None))
     try:
         (worker,) = group.workers(1)
-        begun = threading.Lock()
-        begun.acquire()
-        worker.submit(_timed, fn, args, begun)
-        begun.acquire()  # the worker holds the GIL only until fn releases it
     except BaseException:
-        group.lock.release()
+        lock.release()
         raise
-    return Job(worker)
+    job: Job[T] = Job(worker, lock)
+    begun = threading.Lock()
+    begun.acquire()
+    worker.submit(_timed, fn, args, begun)
+    interrupted = _acquire_fully(begun)  # the worker holds the GIL until fn releases it
+    if interrupted is not None:
+        with contextlib.suppress(BaseException):  # the call runs on: wait for its end
+            job.result()
+        raise interrupted
+    return job
 
 
 def run_split(chunk: Callable[[slice], None], n: int, num_threads: int) -> None:
@@ -177,7 +205,8 @@ def run_split(chunk: Callable[[slice], None], n: int, num_threads: int) -> None:
     bounds = [n * k // parts for k in range(parts + 1)]
     slices = [slice(bounds[k], bounds[k + 1]) for k in range(parts)]
     group = _split_group
-    if not group.lock.acquire(blocking=False):
+    lock = group.lock
+    if not lock.acquire(blocking=False):
         for part in slices:
             chunk(part)
         return
@@ -198,4 +227,4 @@ def run_split(chunk: Callable[[slice], None], n: int, num_threads: int) -> None:
         if error is not None:
             raise error
     finally:
-        group.lock.release()
+        lock.release()
