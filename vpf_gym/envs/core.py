@@ -190,8 +190,8 @@ class TaskCore:
         the period's end are left to :meth:`observe_pending`, and a worker starts
         drawing ``early`` of them as soon as the robots have moved, for
         :meth:`finish_observing`: a backend whose images draw from no random stream);
-        returns (reward (N,),
-        terminated (N,), truncated (N,), info columns) with zeros outside ``rows``.
+        returns (reward (N,), terminated (N,), truncated (N,), info columns) with zeros
+        outside ``rows``.
         """
         n, dt, delay = self.num, self.task.dt, self._compute_delay
         self._moved_at = math.nan  # (set when rows run the period of the new command)
