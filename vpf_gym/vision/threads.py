@@ -167,7 +167,7 @@ def start(fn: Callable[..., T], *args: object) -> Job[T]:
     interval, 5 ms). ``result()`` of the job waits for the end and gives (what ``fn``
     returned, the worker thread's CPU time in it [s], which excludes its waits for the
     GIL), or raises what ``fn`` raised. While another caller's job runs, ``fn`` runs
-    here at once (the same result)."""
+    here at once (the same result; an error it raises is raised here)."""
     group = _start_group
     lock = group.lock
     if not lock.acquire(blocking=False):
