@@ -316,54 +316,67 @@ def _hash_noise_u32(ix: int, iy: int, seed: np.uint32) -> float:
         + ((h >> np.uint32(16)) & byte)
         + (h >> np.uint32(24))
     )
-    return (np.float64(total) - 510.0) * (1.0 / 147.7995940256)
+    # total <= 1020: int32 -> float64 has a packed conversion, uint32 has none
+    return (np.float64(np.int32(total)) - 510.0) * (1.0 / 147.7995940256)
 
 
 @compiled_ieee
 def _floor_grid(params, m, out) -> None:
     """:func:`_floor_nodes` for the homography ``m`` (image -> {W}): the same
-    arithmetic, a grid row at a time in three loops the compiler vectorises (the
-    lattice cells, their four hashed values, the blend). The cells' integer
-    coordinates go through int32 (packed conversions) when the row's are within its
-    range, as they are on any floor of a few km; the hash reads only their low 32 bits
-    either way."""
+    arithmetic over the whole grid in four loops the compiler vectorises (the nodes'
+    lattice cells, their range, the cells' four hashed values and the blend, the
+    colours). The cells' integer coordinates go through int32 (packed conversions)
+    when they are all within its range, as they are on any floor of a few km; the
+    hash reads only their low 32 bits either way."""
     std, seed = params[_P_STD], np.uint32(np.int64(params[_P_SEED]))
-    gw = out.shape[1]
-    cx, cy, fx, fy, n00, n10, n01, n11 = np.empty((8, gw))
-    floor_rgb = (params[_P_FLOOR], params[_P_FLOOR + 1], params[_P_FLOOR + 2])
+    gh, gw = out.shape[0], out.shape[1]
+    n = gh * gw
+    cx, cy, fx, fy, mot = np.empty(n), np.empty(n), np.empty(n), np.empty(n), np.empty(n)
     near = 2.0**31 - 2  # cells below it in |coordinate| fit int32, the next one too
-    for j in range(out.shape[0]):
+    # the coefficients in locals: the stores below may alias m, so they would be reloaded
+    m00, m01, m02, m10, m11, m12 = m[0, 0], m[0, 1], m[0, 2], m[1, 0], m[1, 1], m[1, 2]
+    m20, m21, m22 = m[2, 0], m[2, 1], m[2, 2]
+    for j in range(gh):
         v = (j + 0.5) * GRID - 0.5
-        small = True
-        for i in range(gw):
-            u = (i + 0.5) * GRID - 0.5
-            d = 1.0 / (m[2, 0] * u + m[2, 1] * v + m[2, 2])
-            x = (m[0, 0] * u + m[0, 1] * v + m[0, 2]) * d
-            y = (m[1, 0] * u + m[1, 1] * v + m[1, 2]) * d
+        at = np.uint64(j * gw)
+        # unsigned indices (no negative-index wrap-around) and int32 -> float64
+        # conversions: both vectorise
+        for i in range(np.uint64(gw)):
+            u = (np.float64(np.int32(i)) + 0.5) * GRID - 0.5
+            d = 1.0 / (m20 * u + m21 * v + m22)
+            x = (m00 * u + m01 * v + m02) * d
+            y = (m10 * u + m11 * v + m12) * d
             gx, gy = x * (1.0 / CELL), y * (1.0 / CELL)
-            cx[i], cy[i] = np.floor(gx), np.floor(gy)
-            fx[i], fy[i] = gx - cx[i], gy - cy[i]
-            small &= abs(cx[i]) < near and abs(cy[i]) < near
-        if small:
-            for i in range(gw):
-                a, b = np.int32(cx[i]), np.int32(cy[i])
-                a1, b1 = np.int32(a + 1), np.int32(b + 1)
-                n00[i], n10[i] = _hash_noise_u32(a, b, seed), _hash_noise_u32(a1, b, seed)
-                n01[i], n11[i] = _hash_noise_u32(a, b1, seed), _hash_noise_u32(a1, b1, seed)
-        else:
-            for i in range(gw):
-                a, b = np.int64(cx[i]), np.int64(cy[i])
-                n00[i], n10[i] = _hash_noise_u32(a, b, seed), _hash_noise_u32(a + 1, b, seed)
-                n01[i], n11[i] = (
-                    _hash_noise_u32(a, b + 1, seed),
-                    _hash_noise_u32(a + 1, b + 1, seed),
-                )
-        for i in range(gw):
-            top = n00[i] + fx[i] * (n10[i] - n00[i])
-            bot = n01[i] + fx[i] * (n11[i] - n01[i])
-            mottle = std * (top + fy[i] * (bot - top))
-            for k in range(3):
-                out[j, i, k] = np.uint8(min(max(floor_rgb[k] + mottle, 0.0), 255.0) + 0.5)
+            ax, ay = np.floor(gx), np.floor(gy)
+            cx[at + i], cy[at + i] = ax, ay
+            fx[at + i], fy[at + i] = gx - ax, gy - ay
+    big = 0.0
+    for k in range(np.uint64(n)):
+        big = max(big, abs(cx[k]), abs(cy[k]))
+    if big < near:
+        for k in range(np.uint64(n)):
+            a, b = np.int32(cx[k]), np.int32(cy[k])
+            a1, b1 = np.int32(a + 1), np.int32(b + 1)
+            n00, n10 = _hash_noise_u32(a, b, seed), _hash_noise_u32(a1, b, seed)
+            n01, n11 = _hash_noise_u32(a, b1, seed), _hash_noise_u32(a1, b1, seed)
+            top = n00 + fx[k] * (n10 - n00)
+            bot = n01 + fx[k] * (n11 - n01)
+            mot[k] = std * (top + fy[k] * (bot - top))
+    else:
+        for k in range(np.uint64(n)):
+            a, b = np.int64(cx[k]), np.int64(cy[k])
+            n00, n10 = _hash_noise_u32(a, b, seed), _hash_noise_u32(a + 1, b, seed)
+            n01, n11 = _hash_noise_u32(a, b + 1, seed), _hash_noise_u32(a + 1, b + 1, seed)
+            top = n00 + fx[k] * (n10 - n00)
+            bot = n01 + fx[k] * (n11 - n01)
+            mot[k] = std * (top + fy[k] * (bot - top))
+    flat = out.reshape(3 * n)
+    f0, f1, f2 = params[_P_FLOOR], params[_P_FLOOR + 1], params[_P_FLOOR + 2]
+    for k in range(np.uint64(n)):
+        i = np.uint64(3) * k
+        flat[i] = np.uint8(min(max(f0 + mot[k], 0.0), 255.0) + 0.5)
+        flat[i + np.uint64(1)] = np.uint8(min(max(f1 + mot[k], 0.0), 255.0) + 0.5)
+        flat[i + np.uint64(2)] = np.uint8(min(max(f2 + mot[k], 0.0), 255.0) + 0.5)
 
 
 @compiled_ieee
@@ -551,7 +564,6 @@ def _draw(xy, count, params, pose, to_ground, to_image, edge_width, f_max, floor
         sg[c, 14] = 1.0 / sg[c, 8] if sg[c, 8] != 0 else 0.0
     act, act_u0, act_u1 = np.empty((3, n_seg), np.int64)
     tape = (params[_P_TAPE], params[_P_TAPE + 1], params[_P_TAPE + 2])
-    solid = (np.uint8(tape[0] + 0.5), np.uint8(tape[1] + 0.5), np.uint8(tape[2] + 0.5))
     flat = out.reshape(h * w * out.shape[2])
     row = np.empty(3 * w, np.uint8)  # the grey image's RGB row
     plain = np.empty(3 * w, np.uint8)  # the uniform floor's row
@@ -566,7 +578,8 @@ def _draw(xy, count, params, pose, to_ground, to_image, edge_width, f_max, floor
         cols = np.empty((nodes.shape[0], 3 * w), np.uint16)
         _upsample_columns(nodes, w, cols)
     base_flat = base.reshape(base.size)
-    dist2, gxs, gys = np.empty((3, w))
+    dist2, gxs, gys = np.empty(w), np.empty(w), np.empty(w)  # separate: loops vectorise
+    m00, m10, m20 = m[0, 0], m[1, 0], m[2, 0]  # locals: stores to rows may alias m
     dist2[:] = far2
     last = w - 1.0
     w3 = np.uint64(3 * w)
@@ -651,10 +664,19 @@ def _draw(xy, count, params, pose, to_ground, to_image, edge_width, f_max, floor
                 _gray_row(row, flat, np.uint64(v * w), w)
             continue
         # the ground points of the span's pixels (the same products as per segment)
-        for u in range(span_lo, span_hi + 1):
-            dd = row_d if affine else 1.0 / (m[2, 0] * u + bd)
-            gxs[u] = (m[0, 0] * u + bx_) * dd
-            gys[u] = (m[1, 0] * u + by_) * dd
+        # (the products of the rows' reach above, for u converted through int32: the
+        # same value, in packed conversions)
+        if affine:
+            for u in range(np.uint64(span_lo), np.uint64(span_hi + 1)):
+                fu = np.float64(np.int32(u))
+                gxs[u] = (m00 * fu + bx_) * row_d
+                gys[u] = (m10 * fu + by_) * row_d
+        else:
+            for u in range(np.uint64(span_lo), np.uint64(span_hi + 1)):
+                fu = np.float64(np.int32(u))
+                dd = 1.0 / (m20 * fu + bd)
+                gxs[u] = (m00 * fu + bx_) * dd
+                gys[u] = (m10 * fu + by_) * dd
         for a in range(n_act):
             c = act[a]
             ax, ay, ex, ey, inv_len2 = sg[c, 0], sg[c, 1], sg[c, 2], sg[c, 3], sg[c, 4]
@@ -665,25 +687,25 @@ def _draw(xy, count, params, pose, to_ground, to_image, edge_width, f_max, floor
                 rx, ry = dx - t * ex, dy - t * ey
                 d2 = rx * rx + ry * ry
                 old = dist2[u]
-                dist2[u] = d2 if d2 < old else old
+                # fmin: the smaller (of non-NaN values), and an unmasked vector store
+                dist2[u] = np.fmin(d2, old)
         inv_f = 1.0 / edge_width[v]
-        # [m] nearer (1 nm spare) the coverage is 1: the blend gives the tape's colour
-        # exactly (f + (t - f) 1 + 1/2 truncated is t, for integer colours f and t)
-        inner = half - 0.5 * edge_width[v] - 1e-9
-        inner2 = inner * inner if inner > 0 else -1.0
-        for u in range(span_lo, span_hi + 1):
+        # The blend of every pixel of the span, without branches: a pixel at d2 >= far2
+        # (no segment near it) gets coverage 0, so f + (t - f) 0 + 1/2 truncated is its
+        # floor colour f unchanged; one nearer than w / 2 - f / 2 gets coverage 1
+        # (clipped), so f + (t - f) 1 + 1/2 truncated is the tape's colour t (integer
+        # colours f and t).
+        one, two = np.uint64(1), np.uint64(2)
+        t0, t1, t2 = tape
+        for u in range(np.uint64(span_lo), np.uint64(span_hi + 1)):
             d2 = dist2[u]
-            if d2 >= far2:
-                continue
             dist2[u] = far2
-            i = at + np.uint64(3 * u)
-            if d2 < inner2:
-                px[i], px[i + 1], px[i + 2] = solid
-                continue
+            i = at + np.uint64(3) * u
             cov = min(max((half - math.sqrt(d2)) * inv_f + 0.5, 0.0), 1.0)
-            for k in range(3):
-                f = np.float64(px[i + k])
-                px[i + k] = np.uint8(f + (tape[k] - f) * cov + 0.5)
+            f0, f1, f2 = np.float64(px[i]), np.float64(px[i + one]), np.float64(px[i + two])
+            px[i] = np.uint8(f0 + (t0 - f0) * cov + 0.5)
+            px[i + one] = np.uint8(f1 + (t1 - f1) * cov + 0.5)
+            px[i + two] = np.uint8(f2 + (t2 - f2) * cov + 0.5)
         if gray:
             _gray_row(row, flat, np.uint64(v * w), w)
 
