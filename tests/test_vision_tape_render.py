@@ -219,8 +219,10 @@ def test_bad_batches_raise():
         render_batch([scene], np.zeros((1, 3)), CAM, num_threads=0)
     with pytest.raises(ValueError, match="poses must be finite"):  # raised when prepared
         prepare_batch([scene, scene], two, CAM)
-    with pytest.raises(ValueError, match="pose"):
-        render(scene, (0.0, math.nan, 0.0), CAM)
+    for pose in ((0.0, math.nan, 0.0), (0.0, 0.0, math.inf), (0.0, 0.0), np.zeros((1, 3))):
+        for gray in (False, True):
+            with pytest.raises(ValueError, match=r"pose must be finite \(x, y, heading\)"):
+                render(scene, pose, CAM, gray=gray)
 
 
 @pytest.mark.parametrize("gray", [False, True])

@@ -743,6 +743,20 @@ def _draw_rows(xy, count, params, poses, index, to_ground, to_image, ramp, f_max
         _draw(*scene, poses[n], to_ground, to_image, ramp, f_max, floor, base, out[at[k]])
 
 
+@compiled_ieee
+def _draw_pose(xy, params, pose, to_ground, to_image, ramp, f_max, out) -> bool:
+    """:func:`_draw` of one scene (all of ``xy``) at ``pose``, where the compiled floor
+    is OpenCV's: :func:`render`'s one compiled call, with fewer arguments to type and
+    the checks of the pose and the floor inside. False (nothing drawn) when the pose is
+    not finite."""
+    if not (math.isfinite(pose[0]) and math.isfinite(pose[1]) and math.isfinite(pose[2])):
+        return False
+    floor = 0 if params[_P_STD] <= 0 else 1
+    base = np.empty((1, 1, 3), np.uint8)  # unused at floor 0 and 1
+    _draw(xy, xy.shape[0], params, pose, to_ground, to_image, ramp, f_max, floor, base, out)
+    return True
+
+
 @functools.lru_cache(maxsize=64)
 def _upsample_is_opencvs(height: int, width: int) -> bool:
     """Whether :func:`_upsample` equals ``cv2.resize(..., INTER_LINEAR)`` of the mottle
@@ -990,15 +1004,20 @@ def render(
     if not isinstance(scene, TapeScene):
         raise TypeError(f"scene must be a TapeScene, got {type(scene).__name__}")
     p = np.asarray(pose, dtype=np.float64)
-    if p.shape != (3,) or not math.isfinite(p[0] + p[1] + p[2]):
-        raise ValueError(f"pose must be finite (x, y, heading) [m, m, rad], got {pose!r}")
     tables = _camera_tables(camera, edge)
-    if gray:
-        image = np.empty((camera.height, camera.width), np.uint8)
-        _render_one(scene.xy, len(scene.xy), scene.params(), p, tables, image[:, :, None])
-        return image
-    image = np.empty((camera.height, camera.width, 3), np.uint8)
-    _render_one(scene.xy, len(scene.xy), scene.params(), p, tables, image)
+    h, w = camera.height, camera.width
+    image = np.empty((h, w) if gray else (h, w, 3), np.uint8)
+    drawn = image[:, :, None] if gray else image
+    if p.shape != (3,):
+        finite = False
+    elif tables[4]:  # one compiled call, which checks the pose
+        finite = _draw_pose(scene.xy, scene.params(), p, *tables[:4], drawn)
+    else:
+        finite = math.isfinite(p[0] + p[1] + p[2])
+        if finite:
+            _render_one(scene.xy, len(scene.xy), scene.params(), p, tables, drawn)
+    if not finite:
+        raise ValueError(f"pose must be finite (x, y, heading) [m, m, rad], got {pose!r}")
     return image
 
 
