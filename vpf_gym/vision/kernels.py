@@ -57,31 +57,36 @@ def _reflect(i: int, n: int) -> int:
 def _blur_rows(hs: np.ndarray) -> np.ndarray:
     """The vertical [1 2 1] pass over row sums ``hs``, rounded: the blurred uint8 image.
     Every term is below 2^16 (16 x 255 + 8), so each step is kept in uint16: the
-    compiler then runs the loop in 16-bit vector lanes."""
+    compiler then runs the loop in 16-bit vector lanes. The rows are indexed in place
+    (unsigned: no negative-index wrap-around), not taken as views: a view per row
+    costs two atomic reference counts, a few per cent of a frame."""
     h, w = hs.shape
     out = np.empty((h, w), np.uint8)
     one, four, eight = np.uint16(1), np.uint16(4), np.uint16(8)
     for y in range(h):
-        a, b, c, o = hs[_reflect(y - 1, h)], hs[y], hs[_reflect(y + 1, h)], out[y]
-        for x in range(w):
-            total = np.uint16(np.uint16(a[x] + np.uint16(b[x] << one)) + np.uint16(c[x] + eight))
-            o[x] = np.uint8(total >> four)
+        ya, yb, yc = np.uint64(_reflect(y - 1, h)), np.uint64(y), np.uint64(_reflect(y + 1, h))
+        for x in range(np.uint64(w)):
+            a, b, c = hs[ya, x], hs[yb, x], hs[yc, x]
+            total = np.uint16(np.uint16(a + np.uint16(b << one)) + np.uint16(c + eight))
+            out[yb, x] = np.uint8(total >> four)
     return out
 
 
 @compiled
-def _row_sum(gy: np.ndarray, hy: np.ndarray) -> None:
-    """The horizontal [1 2 1] pass over one grey row (uint8 or uint16 levels) into
-    ``hy`` uint16, in 16-bit lanes as :func:`_blur_rows`."""
-    w = gy.size
-    one = np.uint16(1)
-    hy[0] = np.uint16(gy[_reflect(-1, w)]) + np.uint16(np.uint16(gy[0]) << one) + gy[_reflect(1, w)]
-    for x in range(1, w - 1):
-        left, mid, right = np.uint16(gy[x - 1]), np.uint16(gy[x]), np.uint16(gy[x + 1])
-        hy[x] = np.uint16(np.uint16(left + np.uint16(mid << one)) + right)
+def _row_sum(g: np.ndarray, y: int, hs: np.ndarray) -> None:
+    """The horizontal [1 2 1] pass over row ``y`` of the grey image ``g`` (uint8 or
+    uint16 levels) into row ``y`` of ``hs`` uint16, in 16-bit lanes and in place as
+    :func:`_blur_rows`."""
+    w = g.shape[1]
+    r, one, x1 = np.uint64(y), np.uint16(1), np.uint64(1)
+    first = np.uint16(np.uint16(g[r, 0]) << one)
+    hs[r, 0] = np.uint16(g[r, _reflect(-1, w)]) + first + g[r, _reflect(1, w)]
+    for x in range(x1, np.uint64(max(w - 1, 1))):
+        left, mid, right = np.uint16(g[r, x - x1]), np.uint16(g[r, x]), np.uint16(g[r, x + x1])
+        hs[r, x] = np.uint16(np.uint16(left + np.uint16(mid << one)) + right)
     if w > 1:
-        last = np.uint16(np.uint16(gy[w - 1]) << one)
-        hy[w - 1] = np.uint16(gy[w - 2]) + last + gy[_reflect(w, w)]
+        last = np.uint16(np.uint16(g[r, w - 1]) << one)
+        hs[r, w - 1] = np.uint16(g[r, w - 2]) + last + g[r, _reflect(w, w)]
 
 
 @compiled
@@ -104,19 +109,16 @@ def blurred_gray(image: np.ndarray) -> np.ndarray:
             + np.uint32(flat[3 * i + 2]) * _B
             + np.uint32(1 << (_SHIFT - 1))
         ) >> np.uint32(_SHIFT)
-    hs = np.empty((h, w), np.uint16)
-    for y in range(h):
-        _row_sum(gray[y * w : (y + 1) * w], hs[y])
-    return _blur_rows(hs)
+    return blurred(gray.reshape(h, w))
 
 
 @compiled
 def blurred(gray: np.ndarray) -> np.ndarray:
-    """A grey uint8 (H, W) image blurred as in :func:`blurred_gray`."""
+    """A grey uint8 (or uint16 levels) (H, W) image blurred as in :func:`blurred_gray`."""
     h, w = gray.shape
     hs = np.empty((h, w), np.uint16)
     for y in range(h):
-        _row_sum(gray[y], hs[y])
+        _row_sum(gray, y, hs)
     return _blur_rows(hs)
 
 
@@ -149,16 +151,16 @@ def threshold_and_sums(g: np.ndarray, rows: np.ndarray, cols: np.ndarray):
     parts = np.zeros((4, 256), np.int64)
     n_cols = cols.size
     for y in rows:
-        gy = g[y]
+        r = np.uint64(y)  # the row in place, not a view (see _blur_rows)
         x = 0
         while x + 4 <= n_cols:
-            parts[0, gy[cols[x]]] += 1
-            parts[1, gy[cols[x + 1]]] += 1
-            parts[2, gy[cols[x + 2]]] += 1
-            parts[3, gy[cols[x + 3]]] += 1
+            parts[0, g[r, cols[x]]] += 1
+            parts[1, g[r, cols[x + 1]]] += 1
+            parts[2, g[r, cols[x + 2]]] += 1
+            parts[3, g[r, cols[x + 3]]] += 1
             x += 4
         for k in range(x, n_cols):
-            parts[0, gy[cols[k]]] += 1
+            parts[0, g[r, cols[k]]] += 1
     thr = otsu_threshold(parts[0] + parts[1] + parts[2] + parts[3])
     flat = g.ravel()
     n0 = s0 = q0 = s = q = 0
@@ -269,9 +271,9 @@ def _segments(g: np.ndarray, thr: int):
     lim = np.uint8(min(thr, 255))
     for y in range(h):
         row_first[y] = n
-        gy = g[y]
-        for x in range(w):
-            dark[x] = np.uint8(1) if gy[x] <= lim else np.uint8(0)
+        r = np.uint64(y)  # the row in place, not a view (see _blur_rows)
+        for x in range(np.uint64(w)):
+            dark[x] = np.uint8(1) if g[r, x] <= lim else np.uint8(0)
         x = 0
         while x < w:
             if (x & 7) == 0 and words[x >> 3] == 0:
