@@ -135,6 +135,24 @@ def test_segments_are_the_rows_dark_runs_in_opencvs_components(env_frames):
         assert len(pairs) == len(set(component.tolist())) == len(set(labels[row, start].tolist()))
 
 
+@pytest.mark.parametrize("width", [1, 7, 8, 9, 16, 17, 129])
+def test_segments_are_the_dark_runs_at_any_width_and_threshold(width):
+    # Runs that touch either border, whole dark rows and rows without a dark pixel, at
+    # widths on and off the scan's 8-pixel words.
+    rng = np.random.default_rng(width)
+    images = [rng.integers(0, 256, (9, width), dtype=np.uint8) for _ in range(4)]
+    images.append(np.where(rng.random((9, width)) < 0.5, 0, 255).astype(np.uint8))
+    for g in images:
+        for thr in (0, 40, 127, 254, 255):
+            row, start, end, _ = kernels._segments(g, thr)
+            edges = np.diff(np.pad((g <= thr).astype(np.int8), ((0, 0), (1, 1))), axis=1)
+            want_row, want_start = (edges == 1).nonzero()
+            np.testing.assert_array_equal(row, want_row)
+            np.testing.assert_array_equal(start, want_start)
+            np.testing.assert_array_equal(end, (edges == -1).nonzero()[1])
+        assert kernels._segments(g, -1)[0].size == 0  # no pixel is dark
+
+
 def _rolled(camera, degrees):
     """The camera turned about its optical axis (a calibration with roll): image rows
     are no longer ground lines x = const, the general back-projection runs."""

@@ -262,30 +262,36 @@ def _segments(g: np.ndarray, thr: int):
     seg_e = np.empty(cap, np.int64)
     n = 0
     row_first = np.zeros(h + 1, np.int64)
-    # The row's dark mask in one vectorised pass, padded with zeros to whole 8-pixel
-    # words; the runs are read from it, a word without a dark pixel skipped at once.
+    # Per row, in vectorised passes: the dark mask (dark[x + 1] for pixel x, zeros
+    # around it), then its changes (edge[x]: pixel x differs from pixel x - 1, the
+    # pixels outside the row being light), padded with zeros to whole 8-pixel words.
+    # The runs are [e0, e1), [e2, e3), ... of the changes' columns, which are read
+    # from the words with a change only, without a branch per pixel.
     if thr < 0:  # no pixel is dark
         return seg_row[:0], seg_s[:0], seg_e[:0], np.empty(0, np.int64)
-    dark = np.zeros(-(-w // 8) * 8, np.uint8)
-    words = dark.view(np.uint64)
+    n_edge = (w // 8 + 1) * 8  # columns 0..w can change: w + 1 <= n_edge
+    dark = np.zeros(n_edge + 1, np.uint8)
+    edge = np.zeros(n_edge, np.uint8)
+    words = edge.view(np.uint64)
+    at = np.empty(n_edge, np.int64)  # the changes' columns, in order
     lim = np.uint8(min(thr, 255))
+    one = np.uint64(1)
     for y in range(h):
         row_first[y] = n
         r = np.uint64(y)  # the row in place, not a view (see _blur_rows)
         for x in range(np.uint64(w)):
-            dark[x] = np.uint8(1) if g[r, x] <= lim else np.uint8(0)
-        x = 0
-        while x < w:
-            if (x & 7) == 0 and words[x >> 3] == 0:
-                x += 8
-            elif dark[x]:
-                s = x
-                while x < w and dark[x]:
-                    x += 1
-                seg_row[n], seg_s[n], seg_e[n] = y, s, x
-                n += 1
-            else:
-                x += 1
+            dark[x + one] = np.uint8(1) if g[r, x] <= lim else np.uint8(0)
+        for x in range(np.uint64(n_edge)):
+            edge[x] = dark[x + one] ^ dark[x]
+        count = 0
+        for k in range(words.size):
+            if words[k] != 0:
+                for x in range(8 * k, 8 * k + 8):
+                    at[count] = x
+                    count += edge[x]
+        for k in range(0, count, 2):
+            seg_row[n], seg_s[n], seg_e[n] = y, at[k], at[k + 1]
+            n += 1
     row_first[h] = n
     parent = np.arange(n)
     for y in range(1, h):
