@@ -663,9 +663,8 @@ def _draw(xy, count, params, pose, to_ground, to_image, edge_width, f_max, floor
             if gray:
                 _gray_row(row, flat, np.uint64(v * w), w)
             continue
-        # the ground points of the span's pixels (the same products as per segment)
-        # (the products of the rows' reach above, for u converted through int32: the
-        # same value, in packed conversions)
+        # the ground points of the span's pixels (the same products as per segment; u
+        # converted through int32, the same value, in packed conversions)
         if affine:
             for u in range(np.uint64(span_lo), np.uint64(span_hi + 1)):
                 fu = np.float64(np.int32(u))
