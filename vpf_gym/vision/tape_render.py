@@ -563,7 +563,8 @@ def _draw(xy, count, params, pose, to_ground, to_image, edge_width, f_max, floor
         sg[c, 13] = 1.0 / sg[c, 7] if sg[c, 7] != 0 else 0.0
         sg[c, 14] = 1.0 / sg[c, 8] if sg[c, 8] != 0 else 0.0
     act, act_u0, act_u1 = np.empty((3, n_seg), np.int64)
-    tape = (params[_P_TAPE], params[_P_TAPE + 1], params[_P_TAPE + 2])
+    t0, t1, t2 = params[_P_TAPE], params[_P_TAPE + 1], params[_P_TAPE + 2]  # tape colour
+    one, two = np.uint64(1), np.uint64(2)
     flat = out.reshape(h * w * out.shape[2])
     row = np.empty(3 * w, np.uint8)  # the grey image's RGB row
     plain = np.empty(3 * w, np.uint8)  # the uniform floor's row
@@ -694,8 +695,6 @@ def _draw(xy, count, params, pose, to_ground, to_image, edge_width, f_max, floor
         # floor colour f unchanged; one nearer than w / 2 - f / 2 gets coverage 1
         # (clipped), so f + (t - f) 1 + 1/2 truncated is the tape's colour t (integer
         # colours f and t).
-        one, two = np.uint64(1), np.uint64(2)
-        t0, t1, t2 = tape
         for u in range(np.uint64(span_lo), np.uint64(span_hi + 1)):
             d2 = dist2[u]
             dist2[u] = far2
