@@ -90,10 +90,15 @@ class _Row:
         return steps * self.num / (time.perf_counter() - t0)
 
 
-def worker(warmup: int, seed: int) -> None:
+def _selected(only: str | None) -> list[tuple[str, int, dict]]:
+    """The rows whose name contains ``only`` (all without it)."""
+    return [row for row in ROWS if only is None or only in row[0]]
+
+
+def worker(warmup: int, seed: int, only: str | None) -> None:
     """Serve the parent on stdin / stdout, one JSON line each way: ``["burst", row,
     steps]`` answers the burst's rate, ``["hashes"]`` every row's hash."""
-    rows = [_Row(num, kw, warmup, seed) for _, num, kw in ROWS]
+    rows = [_Row(num, kw, warmup, seed) for _, num, kw in _selected(only)]
     print(json.dumps("ready"), flush=True)
     for line in sys.stdin:
         request = json.loads(line)
@@ -111,6 +116,7 @@ class _Side:
         env = {**os.environ, "PYTHONPATH": src}
         cmd = [sys.executable, os.path.abspath(__file__), "--worker"]
         cmd += ["--warmup", str(args.warmup), "--seed", str(args.seed)]
+        cmd += [] if args.only is None else ["--only", args.only]
         self.src = src
         self.proc = subprocess.Popen(
             cmd, env=env, cwd=src, stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True
@@ -158,22 +164,26 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--warmup", type=int, default=10, help="untimed vector steps per row")
     p.add_argument("--seed", type=int, default=0, help="seed of the resets and the actions")
     p.add_argument("--out", default="benchmarks/results/vector_speed.md", help="Markdown file")
+    p.add_argument("--only", help="only the rows whose name contains this text")
     p.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     args = p.parse_args(argv)
     if args.worker:
-        worker(args.warmup, args.seed)
+        worker(args.warmup, args.seed, args.only)
         return 0
     if not args.baseline:
         p.error("--baseline (a source tree of the baseline commit) is required")
     if args.rounds < 1 or args.burst < 1 or args.warmup < 0:
         p.error("--rounds and --burst must be >= 1 and --warmup >= 0")
+    rows = _selected(args.only)
+    if not rows:
+        p.error(f"--only {args.only!r} names no row; the rows: {[name for name, *_ in ROWS]}")
     here = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
     load0, t0 = os.getloadavg(), time.time()
     sides = {"A": _Side(here, args), "B": _Side(os.path.abspath(args.baseline), args)}
-    rates: dict[str, list[list[float]]] = {side: [[] for _ in ROWS] for side in sides}
+    rates: dict[str, list[list[float]]] = {side: [[] for _ in rows] for side in sides}
     try:
         for r in range(args.rounds):
-            for i in range(len(ROWS)):
+            for i in range(len(rows)):
                 for side in ("A", "B") if r % 2 == 0 else ("B", "A"):
                     rate = sides[side].ask("burst", i, args.burst)
                     rates[side][i].append(float(rate))  # type: ignore[arg-type]
@@ -182,7 +192,7 @@ def main(argv: list[str] | None = None) -> int:
         for side in sides.values():
             side.close()
     load1 = os.getloadavg()
-    for i, (name, *_) in enumerate(ROWS):
+    for i, (name, *_) in enumerate(rows):
         if hashes["A"][i] != hashes["B"][i]:  # type: ignore[index]
             print(f"{name}: the sides' episodes differ", file=sys.stderr)
             return 1
@@ -192,7 +202,7 @@ def main(argv: list[str] | None = None) -> int:
         "",
         f"Command: `python benchmarks/vector_speed.py --baseline <checkout of {base}> "
         f"--rounds {args.rounds} --burst {args.burst} --warmup {args.warmup} "
-        f"--seed {args.seed}`  ",
+        f"--seed {args.seed}" + ("" if args.only is None else f" --only '{args.only}'") + "`  ",
         f"A = this tree ({this}), B = baseline ({base}); per row {args.rounds} rounds of "
         f"one burst of {args.burst} vector steps per side, the sides taking turns (A B, "
         f"then B A); robot-steps/s, resets included; the episodes of both sides hashed and "
@@ -205,7 +215,7 @@ def main(argv: list[str] | None = None) -> int:
         "| B best burst [steps/s] | A best burst [steps/s] |",
         "|---|---|---|---|---|",
     ]
-    for i, (name, *_) in enumerate(ROWS):
+    for i, (name, *_) in enumerate(rows):
         a, b = rates["A"][i], rates["B"][i]
         ratios = sorted(x / y for x, y in zip(a, b, strict=True))
         q1, _, q3 = statistics.quantiles(ratios, n=4) if len(ratios) > 1 else ratios * 3

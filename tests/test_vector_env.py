@@ -520,17 +520,20 @@ def _assert_same(a, b) -> None:
 
 
 def test_the_workers_share_is_what_it_draws_while_the_main_thread_works():
-    from vpf_gym.envs.overlap import MIN_ROWS, StepOverlap
+    from vpf_gym.envs.overlap import MIN_TIMED, MIN_WORK, StepOverlap
 
     share = StepOverlap()
     assert share.worker_rows(53) == 53  # all rows until a time per row is known
     share.record(0.003, 53, 53 * 50e-6)  # 3 ms on the main thread, 50 us a row: 60 rows
     assert share.worker_rows(53) == 53 and share.worker_rows(70) == 60
-    share.record(0.003, 5, 1.0)  # too few rows to time a row: the time per row is kept
+    share.record(0.003, MIN_TIMED - 1, 1.0)  # too few rows to time: the time per row kept
     assert share.row_time == pytest.approx(50e-6)
-    for _ in range(40):  # a cheap rest of the step (no resets): 0.5 ms, 10 rows
-        share.record(0.0005, 0, 0.0)
-    assert 0.0005 / 50e-6 < MIN_ROWS and share.worker_rows(53) == 0
+    for _ in range(40):  # a cheap rest of the step: 0.4 ms, 8 rows
+        share.record(0.0004, 0, 0.0)
+    assert share.worker_rows(53) == 8
+    for _ in range(40):  # cheaper still: not worth a hand-over
+        share.record(0.0002, 0, 0.0)
+    assert 0.0002 < MIN_WORK and share.worker_rows(53) == 0
 
 
 def test_a_step_that_fails_while_the_worker_draws_frees_the_worker(monkeypatch):

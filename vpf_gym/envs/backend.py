@@ -17,6 +17,8 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from vpf_gym.vision.path_features import FeatureBatch
+
 
 @dataclass
 class Measurement:
@@ -48,10 +50,12 @@ class Frames(dict[int, np.ndarray]):
     """Camera images by row index (what :meth:`Backend.images` returns). ``batch``: the
     same images as one array (M, h, w, C) in the dict's order, when the backend drew
     them so (the simulator), else None; a batch of frames is then copied and read by
-    the vision module in one piece."""
+    the vision module in one piece. ``features``: their vision estimate, when the
+    backend read each image as it drew it (the simulator, given an extractor)."""
 
     batch: np.ndarray | None = None
     in_place: bool = False  # drawn straight into the observation batch given to the backend
+    features: FeatureBatch | None = None  # their vision estimate, read as they were drawn
 
 
 class Backend(Protocol):

@@ -189,6 +189,7 @@ class RobotBatch:
     _UNBOUND: tuple[str, ...] = (
         *("_order", "_inverse", "_read", "_forces", "_write", "_get_data", "_set_data"),
         *("_read_arr", "_write_arr", "_space_ptr", "_rec", "_slots"),
+        *("_pose", "_pose_data", "_pose_arr", "_pose_rec"),
     )
 
     def _bind(self) -> None:
@@ -215,6 +216,11 @@ class RobotBatch:
         # never grows), so one NumPy view of it serves every tick.
         pb.get_space_bodies(self.space, _READ, self._read)
         self._rec = np.frombuffer(self._read.float_buf(), dtype=np.float64).reshape(num, 4)
+        self._pose = pb.Buffer()  # the poses' reads, bound the same way
+        self._pose_data = _batched_data(_POSE, self._pose)
+        self._pose_arr = self._pose._float_arr
+        pb.get_space_bodies(self.space, _POSE, self._pose)
+        self._pose_rec = np.frombuffer(self._pose.float_buf(), dtype=np.float64).reshape(num, 3)
 
     def __getstate__(self) -> dict[str, object]:
         return {k: v for k, v in self.__dict__.items() if k not in self._UNBOUND}
@@ -327,12 +333,10 @@ class RobotBatch:
     # ------------------------------------------------------------------ state
     def poses(self) -> np.ndarray:
         """(N, 3) array of (x [m], y [m], theta [rad]) of each robot's P in {W}."""
-        buf = pb.Buffer()
-        pb.get_space_bodies(self.space, _POSE, buf)
-        rec = np.frombuffer(buf.float_buf(), dtype=np.float64).reshape(self.num, 3)
-        if self._inverse is not None:
-            rec = rec[self._inverse]
-        return rec[:, [1, 2, 0]].copy()  # layout: angle, x, y
+        self._pose_arr.num = 0
+        _each_body(self._space_ptr, _GET_FN, self._pose_data)
+        rec = self._pose_rec if self._inverse is None else self._pose_rec[self._inverse]
+        return rec[:, [1, 2, 0]]  # (a new array) from the layout angle, x, y
 
     @property
     def measured_angles(self) -> np.ndarray:

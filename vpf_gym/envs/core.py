@@ -21,7 +21,7 @@ import contextlib
 import math
 import numbers
 import time
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -40,6 +40,9 @@ from vpf_gym.envs.task import TaskSpec, reward_terms
 from vpf_gym.vision.camera import Camera
 from vpf_gym.vision.estimator import Estimates
 from vpf_gym.vision.threads import Job, check_num_threads
+
+if TYPE_CHECKING:
+    from vpf_gym.vision.features import FeatureExtractor
 
 # floor(d / Ts) with this tolerance keeps 0.6 / 0.2 at 3 dropped frames
 DROP_TOLERANCE = 1e-9
@@ -386,7 +389,7 @@ class TaskCore:
         picked = np.zeros(self.num, dtype=bool)
         picked[np.nonzero(rows)[0][:count]] = True
         gray, into = self.obs.image == "gray", self._image_target(obs)
-        job = self.backend.start_images(picked, gray, into)  # type: ignore[attr-defined]
+        job = self.backend.start_images(picked, gray, into, self._reader())  # type: ignore[attr-defined]
         self._drawing = (picked, job)
 
     def time_since_moved(self) -> float:
@@ -447,12 +450,22 @@ class TaskCore:
             ).astype(np.float32)
             obs[rows] = np.clip(vector[rows], spec.vector_space.low, spec.vector_space.high)
             return
-        into = self._image_target(obs)
-        if into is None:
+        into, reader = self._image_target(obs), self._reader()
+        if reader is not None:  # a backend that reads each image as it draws it
+            images = self.backend.images(rows, spec.image == "gray", extractor=reader)  # type: ignore[call-arg]
+        elif into is None:
             images = self.backend.images(rows, gray=spec.image == "gray")
         else:  # a backend that draws into the observation batch (the simulator)
             images = self.backend.images(rows, spec.image == "gray", into)  # type: ignore[call-arg]
         self._put(obs, images, self.num_threads)
+
+    def _reader(self) -> FeatureExtractor | None:
+        """The extractor for the backend to read the observed images with as it draws
+        them, where the observation holds the vision estimate and the backend does
+        that (``reads_drawn``: the simulator), else None."""
+        if self.obs.estimate and not self._sees and getattr(self.backend, "reads_drawn", False):
+            return self.estimates.extractor
+        return None
 
     def _image_target(self, obs: Any) -> np.ndarray | None:
         """The observation batch the images of ``rgb`` and ``gray`` observations may be

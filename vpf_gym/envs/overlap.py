@@ -19,9 +19,10 @@ from __future__ import annotations
 import math
 
 SMOOTHING = 0.2  # [-] weight of the newest timing in the running means
-# [-] the fewest rows worth handing to the worker (below, its hand-over costs about
-# what it saves); also the fewest whose timing measures the time per row
-MIN_ROWS = 16
+# [s] the least of the main thread's time worth handing work over for: a hand-over
+# and the worker's wake-up cost about 0.1 ms
+MIN_WORK = 0.3e-3
+MIN_TIMED = 4  # [-] the fewest rows whose timing measures the time per row
 
 
 class StepOverlap:
@@ -36,11 +37,12 @@ class StepOverlap:
     def worker_rows(self, pending: int) -> int:
         """Rows of the ``pending`` stepped rows for the worker to draw: all of them
         until its time per row is known, then those it draws in the main thread's
-        time, none if that is fewer than ``MIN_ROWS``."""
+        time, none if that time is under ``MIN_WORK``."""
         if self.main_time is None or self.row_time is None:
             return pending
-        rows = int(self.main_time / self.row_time)
-        return min(pending, rows) if rows >= MIN_ROWS else 0
+        if self.main_time < MIN_WORK:
+            return 0
+        return min(pending, int(self.main_time / self.row_time))
 
     def record(self, main_time: float, drawn: int, draw_time: float) -> None:
         """The main thread took ``main_time`` [s] from a step's move to its pending
@@ -48,7 +50,7 @@ class StepOverlap:
         the worker drew ``drawn`` rows in ``draw_time`` [s]."""
         if math.isfinite(main_time):
             self.main_time = _mean(self.main_time, main_time)
-        if drawn >= MIN_ROWS:
+        if drawn >= MIN_TIMED:
             self.row_time = _mean(self.row_time, draw_time / drawn)
 
 

@@ -32,8 +32,10 @@ from vpf_gym.envs.scene import Scene
 from vpf_gym.envs.task import poses_on_paths
 from vpf_gym.paths import Path, make_path
 from vpf_gym.vision.camera import Camera
+from vpf_gym.vision.drawn_features import DrawnFeatures, prepare_render_and_extract
+from vpf_gym.vision.features import FeatureExtractor
 from vpf_gym.vision.tape_render import SceneBatch, prepare_batch, render_batch
-from vpf_gym.vision.threads import Job, check_num_threads, start
+from vpf_gym.vision.threads import Job, check_num_threads, run_split, start
 
 # Up to this many sub-envs the robots run the scalar tick one by one (ScalarRobots):
 # there the compiled batched tick's fixed cost per call is dearer (same trajectories).
@@ -79,6 +81,7 @@ class SimBackend:
 
     has_truth = True
     draws_into = True  # images(into=...): drawn straight into the observation batch
+    reads_drawn = True  # images(extractor=...): each image's vision estimate as it is drawn
     reports_truth = True
     lost_frames = 1  # the simulator's view window ends an episode at its first miss
     extra_info: dict[str, Any] = {}
@@ -255,17 +258,24 @@ class SimBackend:
         return self._plain
 
     def start_images(
-        self, rows: np.ndarray, gray: bool, into: np.ndarray | None = None
-    ) -> Job[np.ndarray]:
+        self,
+        rows: np.ndarray,
+        gray: bool,
+        into: np.ndarray | None = None,
+        extractor: FeatureExtractor | None = None,
+    ) -> Job[np.ndarray | DrawnFeatures]:
         """Start drawing the images of ``rows`` on a worker thread (one compiled call,
         :func:`vpf_gym.vision.threads.start`) at the robots' current poses, for images
         that draw from no random stream (:attr:`images_are_pure`) of rows whose tapes
-        are set; ``into`` as for :meth:`images`. The job gives (the images' array, the
-        worker's CPU time [s]): :meth:`frames` of it."""
+        are set; ``into`` and ``extractor`` (then each image is read as it is drawn) as
+        for :meth:`images`. The job gives (the images' array, or with ``extractor`` the
+        images and features to come, the worker's CPU time [s]): :meth:`frames` of it."""
         indices = np.nonzero(rows)[0]
         assert self._plain and not self._tape_stale[indices].any()
         # Checked and packed here: the worker then runs hardly any Python, so it does
         # not wait for the GIL that this thread holds while it closes the period.
+        if extractor is not None and into is None:
+            return start(self._reading(indices, gray, extractor).run_all)
         return start(prepare_batch(**self._drawing(indices, gray, into)))
 
     def _current_poses(self) -> np.ndarray:
@@ -276,14 +286,23 @@ class SimBackend:
         return self._poses
 
     def frames(
-        self, rows: np.ndarray, drawn: np.ndarray, gray: bool, in_place: bool = False
+        self,
+        rows: np.ndarray,
+        drawn: np.ndarray | DrawnFeatures,
+        gray: bool,
+        in_place: bool = False,
     ) -> Frames:
         """The images of ``rows`` drawn as ``drawn``: their batch (M, H, W, C), or
-        (``in_place``) the observation batch (N, H, W, C) they were drawn into."""
+        (``in_place``) the observation batch (N, H, W, C) they were drawn into, or the
+        images read as they were drawn (their vision estimate then the frames'
+        ``features``)."""
         indices = np.nonzero(rows)[0]
+        features = None
+        if isinstance(drawn, DrawnFeatures):
+            drawn, features = drawn.result()
         if not in_place:
             images = Frames(zip(indices.tolist(), drawn[..., 0] if gray else drawn, strict=True))
-            images.batch = drawn
+            images.batch, images.features = drawn, features
         else:
             images = Frames((i, drawn[i, :, :, 0] if gray else drawn[i]) for i in indices.tolist())
             images.in_place = True
@@ -308,11 +327,17 @@ class SimBackend:
         }
 
     def images(
-        self, rows: np.ndarray, gray: bool, into: np.ndarray | None = None
+        self,
+        rows: np.ndarray,
+        gray: bool,
+        into: np.ndarray | None = None,
+        extractor: FeatureExtractor | None = None,
     ) -> dict[int, np.ndarray]:
         """:meth:`Backend.images`; ``into``: the observation batch (N, H, W, C) to draw
         the images straight into, where they are drawn in one batch (no random draws,
-        no pictures kept): the returned :class:`Frames` then say ``in_place``."""
+        no pictures kept): the returned :class:`Frames` then say ``in_place``.
+        ``extractor``: read each image as it is drawn (where drawn in one batch, not
+        ``into``), the :class:`Frames` then holding their ``features``."""
         indices = np.nonzero(rows)[0]
         poses, camera = self._current_poses(), self.camera
         if not self._plain:  # jitter and photometric noise from each scene's stream
@@ -328,9 +353,22 @@ class SimBackend:
         for i in indices[self._tape_stale[indices]]:
             self.tapes.set(i, self.scenes[i].tape)
             self._tape_stale[i] = False
-        # The single env's image (tape_render.render) of every row, in one batch call.
+        # The single env's image (tape_render.render) of every row, in one batch call,
+        # and with an extractor its vision estimate (extract_batch) in the same loop.
+        if extractor is not None and into is None:
+            job = self._reading(indices, gray, extractor)
+            run_split(job.run, job.count, self.num_threads)
+            return self.frames(rows, job, gray)
         drawn = render_batch(**self._drawing(indices, gray, into), num_threads=self.num_threads)
         return self.frames(rows, drawn, gray, in_place=drawn is into)
+
+    def _reading(
+        self, indices: np.ndarray, gray: bool, extractor: FeatureExtractor
+    ) -> DrawnFeatures:
+        """The images of robots ``indices`` and their vision estimate, prepared."""
+        kw = self._drawing(indices, gray, None)
+        del kw["out"], kw["by_robot"]
+        return prepare_render_and_extract(**kw, extractor=extractor)
 
     def end_episode(self, rows: np.ndarray) -> None:
         """Nothing to stop: a finished robot ticks on until its reset."""

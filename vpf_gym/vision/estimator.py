@@ -8,11 +8,14 @@ is one stream's, a row of them.
 from __future__ import annotations
 
 import math
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from vpf_gym.vision.camera import Camera
+
+if TYPE_CHECKING:
+    from vpf_gym.vision.features import FeatureExtractor
 
 
 class Estimates:
@@ -41,24 +44,35 @@ class Estimates:
         self.held[rows] = 0.0
         self.visible[rows] = False
 
+    @property
+    def extractor(self) -> FeatureExtractor:
+        """The vision module's extractor of these streams (``extract_batch``'s for their
+        camera and window), for a backend that reads each image as it draws it."""
+        from vpf_gym.vision.features import cached_extractor  # compiled front end, on use
+
+        return cached_extractor(self.camera, self.window)
+
     def update(self, images: dict[int, np.ndarray], num_threads: int) -> None:
         """Update stream ``i`` with each ``i: image`` of ``images``: one image alone by
         ``extract``, more in one ``extract_batch`` over ``num_threads`` threads (the
         same estimates to the last bit: :func:`vpf_gym.vision.features.extract_batch`),
-        absorbed in array code."""
-        if len(images) <= 1:
+        or their ``features`` where the backend read them as it drew them (the
+        simulator's :class:`~vpf_gym.envs.backend.Frames`), absorbed in array code."""
+        batch = getattr(images, "features", None)
+        if batch is None and len(images) <= 1:
             for i, image in images.items():
                 self._streams[i].update(image)
             return
-        from vpf_gym.vision.features import extract_batch  # compiled front end, on use
+        if batch is None:
+            from vpf_gym.vision.features import extract_batch  # compiled front end, on use
 
-        stacked = getattr(images, "batch", None)  # (a backend's Frames: one array already)
-        batch = extract_batch(
-            np.stack(list(images.values())) if stacked is None else stacked,
-            self.camera,
-            window=self.window,
-            num_threads=num_threads,
-        )
+            stacked = getattr(images, "batch", None)  # (a backend's Frames: one array already)
+            batch = extract_batch(
+                np.stack(list(images.values())) if stacked is None else stacked,
+                self.camera,
+                window=self.window,
+                num_threads=num_threads,
+            )
         rows = np.fromiter(images, dtype=np.int64, count=len(images))
         z, theta, c = batch.Z, batch.theta_r, batch.curvature
         seen = batch.visible & np.isfinite(z) & np.isfinite(theta)

@@ -105,7 +105,7 @@ from __future__ import annotations
 import functools
 import logging
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Literal, overload
 
 import numpy as np
@@ -116,13 +116,15 @@ from vpf_gym.vision.camera import Camera
 from vpf_gym.vision.path_features import EMPTY1, EMPTY2, NAN, FeatureBatch, PathFeatures
 from vpf_gym.vision.row_tables import row_tables
 from vpf_gym.vision.tape import checked_image, flat_field
-from vpf_gym.vision.threads import check_num_threads
+from vpf_gym.vision.threads import check_num_threads, run_split
 
 __all__ = [
     "REASONS",
     "FeatureBatch",
     "FeatureExtractor",
+    "FrameBatch",
     "PathFeatures",
+    "cached_extractor",
     "extract",
     "extract_batch",
 ]
@@ -295,49 +297,44 @@ class FeatureExtractor:
         frame has in practice; a frame with more is recomputed alone, so every row's
         points are complete). Row i equals ``self(images[i], ...)`` to the last bit.
         """
-        la_s = self._lookahead_s(lookahead, lookahead_step, method)
         threads = check_num_threads("FeatureExtractor.batch", num_threads)
+        frames = self.frame_batch(
+            images,
+            lookahead=lookahead,
+            lookahead_step=lookahead_step,
+            method=method,
+            max_points=max_points,
+        )
+        run_split(frames.run, frames.count, threads)
+        return frames.result()
+
+    def frame_batch(
+        self,
+        images: np.ndarray,
+        *,
+        lookahead: int = 0,
+        lookahead_step: float = 0.05,
+        method: Method = "lsq",
+        max_points: int | None = None,
+    ) -> FrameBatch:
+        """:meth:`batch` in parts: the options checked and the outputs made now, the
+        compiled work left to :meth:`FrameBatch.run` (on any thread, in parts) and the
+        result to :meth:`FrameBatch.result`. ``images`` as for :meth:`batch`; a
+        C-contiguous uint8 (N, H, W, C) array is read in place, so its pixels may be
+        written until ``run``: a renderer can draw each frame just before it is read
+        (:mod:`~vpf_gym.vision.drawn_features`)."""
+        images = self._checked_batch(images)
+        la_s = self._lookahead_s(lookahead, lookahead_step, method)
         cap = 2 * self.camera.height if max_points is None else int(max_points)
         if cap < 0:
             raise ValueError(f"max_points must be >= 0 or None, got {max_points!r}")
-        stack = self._checked_batch(images)
-        kind = 0 if stack.shape[3] == 3 else 1
+        kind = 0 if images.shape[3] == 3 else 1
         if self.threshold == "adaptive":
-            stack = np.stack(
-                [
-                    flat_field(
-                        kernels.blurred_gray(im) if kind == 0 else kernels.blurred(im[:, :, 0]),
-                        self.closing_kernel,
-                    )
-                    for im in stack
-                ]
-            )[..., None]
-            kind = 2
-        iopts, fopts = self._options[method]
-        out, la_c, pts, npts = pipeline.batch(
-            stack, kind, self._kernel_tables, iopts, fopts, la_s, cap, threads
+            kind = 2  # flat-fielded in run() (Python and OpenCV: not for a worker thread)
+        alone = functools.partial(
+            self, lookahead=lookahead, lookahead_step=lookahead_step, method=method
         )
-        reasons = _Reasons(self, out)
-        points = [pts[i, : npts[i]] for i in range(len(out))]
-        for i in np.nonzero(npts > cap)[0]:  # more points than kept: this frame alone
-            points[i] = self(
-                images[i], lookahead=lookahead, lookahead_step=lookahead_step, method=method
-            ).points
-        return FeatureBatch(
-            Z=out[:, pipeline.OUT_Z],
-            theta_r=out[:, pipeline.OUT_THETA],
-            curvature=out[:, pipeline.OUT_CURVATURE],
-            visible=out[:, pipeline.OUT_STATUS] == pipeline.VISIBLE,
-            confidence=np.where(
-                out[:, pipeline.OUT_STATUS] == pipeline.VISIBLE,
-                out[:, pipeline.OUT_CONFIDENCE],
-                0.0,
-            ),
-            points=points,
-            lookahead_s=la_s,
-            lookahead_curvature=la_c,
-            reasons=reasons,
-        )
+        return FrameBatch(self, images, kind, self._options[method], la_s, cap, alone)
 
     # ------------------------------------------------------------------ helpers
     @staticmethod
@@ -385,6 +382,39 @@ class FeatureExtractor:
         return PathFeatures(NAN, NAN, NAN, False, 0.0, EMPTY2, la_s, la_c, reason)
 
 
+class _Points(Sequence[np.ndarray]):
+    """The ground points of a batch's frames, frame i's (K_i, 2) [m] sliced from the
+    batch's array when read (a vector env reads none of them), or ``alone[i]`` for a
+    frame that had more than the array keeps."""
+
+    def __init__(self, pts: np.ndarray, counts: np.ndarray, alone: dict[int, np.ndarray]) -> None:
+        self._pts, self._counts, self._alone = pts, counts, alone
+
+    def __len__(self) -> int:
+        return len(self._pts)
+
+    @overload
+    def __getitem__(self, i: int) -> np.ndarray: ...
+    @overload
+    def __getitem__(self, i: slice) -> list[np.ndarray]: ...
+    def __getitem__(self, i: int | slice) -> np.ndarray | list[np.ndarray]:
+        if isinstance(i, slice):
+            return [self[k] for k in range(*i.indices(len(self)))]
+        k = range(len(self))[i]  # (IndexError outside, negative from the end)
+        hit = self._alone.get(k)
+        return hit if hit is not None else self._pts[k, : self._counts[k]]
+
+    def __eq__(self, other: object) -> bool:
+        return (
+            isinstance(other, Sequence)
+            and len(self) == len(other)
+            and all(np.array_equal(a, b) for a, b in zip(self, other, strict=True))
+        )
+
+    def __repr__(self) -> str:
+        return repr(list(self))
+
+
 class _Reasons(Sequence[str]):
     """The messages of a batch's frames ("" where visible), each formatted when read:
     with random actions most frames of a vector env are not visible, and their
@@ -411,6 +441,75 @@ class _Reasons(Sequence[str]):
 
     def __repr__(self) -> str:
         return repr(list(self))
+
+
+class FrameBatch:
+    """The features of N frames in parts (:meth:`FeatureExtractor.frame_batch`):
+    :meth:`run` computes frames ``part`` (a slice of :attr:`count`) in one compiled
+    call, :meth:`result` gathers them into a :class:`FeatureBatch`. :meth:`kernel_args`
+    are the compiled loop's arguments for a part (``pipeline.batch_frames``'s), for a
+    caller that runs it inside its own compiled loop."""
+
+    def __init__(
+        self,
+        extractor: FeatureExtractor,
+        images: np.ndarray,
+        kind: int,
+        options: tuple[np.ndarray, np.ndarray],
+        la_s: np.ndarray,
+        max_points: int,
+        alone: Callable[[np.ndarray], PathFeatures],
+    ) -> None:
+        n = len(images)
+        self.count = n
+        self.images, self.kind = images, kind
+        self._extractor, self._options, self._la_s = extractor, options, la_s
+        self._alone = alone  # one frame's features, with these options
+        self._out = np.empty((n, pipeline.N_OUT))
+        self._la_out = np.empty((n, la_s.size))
+        self._pts = np.zeros((n, max_points, 2))
+        self._npts = np.zeros(n, np.int64)
+
+    def kernel_args(self, part: slice) -> tuple[object, ...]:
+        """Every argument of ``pipeline.batch_frames`` for frames ``part`` but the
+        images, which come first: (kind, tables..., options..., look-ahead, outputs...)."""
+        iopts, fopts = self._options
+        outputs = (self._out[part], self._la_out[part], self._pts[part], self._npts[part])
+        return (self.kind, *self._extractor._kernel_tables, iopts, fopts, self._la_s, *outputs)
+
+    def run(self, part: slice) -> None:
+        """The features of frames ``part``."""
+        images = self.images[part]
+        if self.kind == 2:  # the flat field first (uneven light), as __call__ does
+            ex, rgb = self._extractor, images.shape[3] == 3
+            images = np.stack(
+                [
+                    flat_field(
+                        kernels.blurred_gray(im) if rgb else kernels.blurred(im[:, :, 0]),
+                        ex.closing_kernel,
+                    )
+                    for im in images
+                ]
+            )[..., None]
+        pipeline.batch_frames(images, *self.kernel_args(part))
+
+    def result(self) -> FeatureBatch:
+        """The :class:`FeatureBatch` of the frames (after :meth:`run` of all of them)."""
+        out, npts, cap = self._out, self._npts, self._pts.shape[1]
+        # more points than kept: those frames alone, now (the caller may reuse images)
+        alone = {int(i): self._alone(self.images[i]).points for i in np.nonzero(npts > cap)[0]}
+        visible = out[:, pipeline.OUT_STATUS] == pipeline.VISIBLE
+        return FeatureBatch(
+            Z=out[:, pipeline.OUT_Z],
+            theta_r=out[:, pipeline.OUT_THETA],
+            curvature=out[:, pipeline.OUT_CURVATURE],
+            visible=visible,
+            confidence=np.where(visible, out[:, pipeline.OUT_CONFIDENCE], 0.0),
+            points=_Points(self._pts, npts, alone),
+            lookahead_s=self._la_s,
+            lookahead_curvature=self._la_out,
+            reasons=_Reasons(self._extractor, out),
+        )
 
 
 def _half_sample(n: int) -> np.ndarray:
@@ -455,6 +554,15 @@ def _extractor(owner: str, camera: Camera, window: object) -> FeatureExtractor:
             _RECENT.clear()
         _RECENT[key] = (camera, ex)  # type: ignore[index]
     return ex
+
+
+def cached_extractor(
+    camera: Camera, window: tuple[float, float] | None = PAPER_VIEW_WINDOW
+) -> FeatureExtractor:
+    """The default :class:`FeatureExtractor` of ``camera`` with view window ``window``
+    [m, rad], the one :func:`extract` and :func:`extract_batch` use (cached per camera
+    and window)."""
+    return _extractor("cached_extractor", camera, window)
 
 
 def extract(

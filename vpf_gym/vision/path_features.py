@@ -46,10 +46,10 @@ class FeatureBatch:
     :class:`PathFeatures` fields, row i being image i's.
 
     ``Z`` [m], ``theta_r`` [rad], ``curvature`` [1/m] (NaN where not visible),
-    ``visible`` bool, ``confidence`` [0..1]; ``points`` a list of N (K_i, 2) [m] ground
-    point arrays; ``lookahead_s`` (K,) [m] and ``lookahead_curvature`` (N, K) [1/m];
-    ``reasons`` the N messages ("" where visible; a sequence that formats each when
-    read).
+    ``visible`` bool, ``confidence`` [0..1]; ``points`` a sequence of N (K_i, 2) [m]
+    ground point arrays (each sliced from the batch when read); ``lookahead_s`` (K,)
+    [m] and ``lookahead_curvature`` (N, K) [1/m]; ``reasons`` the N messages ("" where
+    visible; a sequence that formats each when read).
     """
 
     Z: np.ndarray
@@ -57,7 +57,7 @@ class FeatureBatch:
     curvature: np.ndarray
     visible: np.ndarray
     confidence: np.ndarray
-    points: list[np.ndarray]
+    points: Sequence[np.ndarray]
     lookahead_s: np.ndarray
     lookahead_curvature: np.ndarray
     reasons: Sequence[str]

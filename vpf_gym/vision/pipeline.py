@@ -1,12 +1,13 @@
-"""The whole per-frame vision pipeline as one compiled call, and batches of frames on threads.
+"""The whole per-frame vision pipeline as one compiled call, and a batch of frames as one.
 
 :class:`~vpf_gym.vision.features.FeatureExtractor` runs steps 1-5 of ``features`` (grey
 image and blur, Otsu levels, dark runs, main point, circle fits, three-point and
 look-ahead estimates) as a single numba call per frame (:func:`frame_rgb`,
 :func:`frame_gray`, :func:`frame_blurred`), so a frame costs its arithmetic plus one
 dispatch instead of ~60 Python-level calls. A batch of N frames is the same per-frame
-function in a loop (:func:`batch`), on the calling thread or split over threads (the
-compiled loop releases the GIL, :mod:`~vpf_gym.vision.threads`): every frame is
+function in a loop (:func:`batch_frames`), which ``features`` runs on the calling thread
+or on parts of the batch at once on threads (the compiled loop releases the GIL,
+:mod:`~vpf_gym.vision.threads`): every frame is
 computed by the same code on its own data, so the result does not depend on the number
 of threads, and a batch row equals the single-frame call to the last bit
 (``tests/test_vision_batch.py``).
@@ -33,7 +34,6 @@ from vpf_gym.vision.kernels import (
     main_point,
     threshold_and_sums,
 )
-from vpf_gym.vision.threads import run_split
 
 __all__ = [
     "N_OUT",
@@ -43,7 +43,8 @@ __all__ = [
     "OUT_THETA",
     "OUT_Z",
     "VISIBLE",
-    "batch",
+    "batch_frame",
+    "batch_frames",
     "frame_blurred",
     "frame_gray",
     "frame_rgb",
@@ -289,7 +290,9 @@ def frame_blurred(g, rows, cols, packed, inv_u, iopts, fopts, la_s, la_out):
 
 
 @compiled_ieee
-def _one(images, i, kind, rows, cols, packed, inv_u, iopts, fopts, la_s, out, la_out, pts, npts):
+def batch_frame(
+    images, i, kind, rows, cols, packed, inv_u, iopts, fopts, la_s, out, la_out, pts, npts
+):
     """Frame ``i`` of a batch into row i of the outputs (points: at most pts.shape[1],
     the full count in npts[i])."""
     im = images[i]
@@ -308,56 +311,15 @@ def _one(images, i, kind, rows, cols, packed, inv_u, iopts, fopts, la_s, out, la
 
 
 @compiled_ieee
-def _batch_serial(
+def batch_frames(
     images, kind, rows, cols, packed, inv_u, iopts, fopts, la_s, out, la_out, pts, npts
 ):
+    """Frames ``images`` (N, H, W, C) uint8 into row i of the outputs: ``out`` (N, N_OUT),
+    look-ahead ``la_out`` (N, K), points ``pts`` (N, P, 2) [m] (at most P kept) and
+    their counts ``npts`` (N,). ``kind`` 0: RGB, 1: grey, 2: grey already blurred
+    (C = 1); (``rows``, ``cols``, ``packed``, ``inv_u``) the per-camera tables and
+    (``iopts``, ``fopts``) the options (:func:`pack_options`)."""
     for i in range(images.shape[0]):
-        _one(images, i, kind, rows, cols, packed, inv_u, iopts, fopts, la_s, out, la_out, pts, npts)
-
-
-def batch(
-    images: np.ndarray,
-    kind: int,
-    tables: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray],
-    iopts: np.ndarray,
-    fopts: np.ndarray,
-    la_s: np.ndarray,
-    max_points: int,
-    num_threads: int,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """Features of N frames ``images`` (N, H, W, C) uint8: (out (N, N_OUT), look-ahead
-    (N, K), points (N, max_points, 2) [m], point counts (N,)).
-
-    ``kind`` 0: RGB, 1: grey, 2: grey already blurred (C = 1); ``tables`` (sample rows,
-    sample columns, packed row tables, inv_u). ``num_threads`` 1 runs the frames in
-    a loop on the calling thread; more splits them into that many contiguous parts run
-    at once on threads (:func:`~vpf_gym.vision.threads.run_split`).
-    A frame with more than ``max_points`` fit points has its count in the counts and
-    only the first ``max_points`` points.
-    """
-    n = images.shape[0]
-    out = np.empty((n, N_OUT))
-    la_out = np.empty((n, la_s.size))
-    pts = np.zeros((n, max_points, 2))
-    npts = np.zeros(n, np.int64)
-    rows, cols, packed, inv_u = tables
-
-    def chunk(part: slice) -> None:
-        _batch_serial(
-            images[part],
-            kind,
-            rows,
-            cols,
-            packed,
-            inv_u,
-            iopts,
-            fopts,
-            la_s,
-            out[part],
-            la_out[part],
-            pts[part],
-            npts[part],
+        batch_frame(
+            images, i, kind, rows, cols, packed, inv_u, iopts, fopts, la_s, out, la_out, pts, npts
         )
-
-    run_split(chunk, n, num_threads)
-    return out, la_out, pts, npts

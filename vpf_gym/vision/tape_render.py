@@ -69,8 +69,10 @@ from vpf_gym.vision.threads import check_num_threads, run_split
 __all__ = [
     "FLOOR_RGB",
     "TAPE_RGB",
+    "ImageBatch",
     "SceneBatch",
     "TapeScene",
+    "draw_rows",
     "render",
     "render_batch",
     "render_view",
@@ -729,11 +731,12 @@ _NO_BASE = np.zeros((1, 1, 3), np.uint8)  # the floor image argument when none i
 
 
 @compiled_ieee
-def _draw_rows(xy, count, params, poses, index, to_ground, to_image, ramp, f_max, base, out, at):
+def draw_rows(xy, count, params, poses, index, to_ground, to_image, ramp, f_max, base, out, at):
     """:func:`_render_one` of robots ``index[k]`` into ``out[at[k]]`` for k in
     ``range(len(index))``, in one compiled call, where the compiled floor is OpenCV's
     (``floor`` 0 or 1: no ``cv2.resize``): the same :func:`_draw` of each image, without
-    a Python call per image."""
+    a Python call per image. :func:`render_batch`'s loop; its arguments for a part of a
+    batch are :meth:`ImageBatch.kernel_args`."""
     for k in range(index.shape[0]):
         n = index[k]
         floor = 0 if params[n, _P_STD] <= 0 else 1
@@ -900,7 +903,7 @@ def render_batch(
     vector env's observation batch, the other rows left as they are).
     """
     threads = check_num_threads("render_batch", num_threads)
-    drawing = _Drawing(scenes, poses, camera, gray, out, edge, rows, by_robot)
+    drawing = ImageBatch(scenes, poses, camera, gray, out, edge, rows, by_robot)
     run_split(drawing.part, drawing.count, threads)
     return drawing.out
 
@@ -921,13 +924,15 @@ def prepare_batch(
     returns them. That call runs little Python (at image sizes whose compiled floor is
     OpenCV's, one compiled call), so a worker thread running it hardly needs the GIL
     that the caller holds meanwhile."""
-    drawing = _Drawing(scenes, poses, camera, gray, out, edge, rows, by_robot)
+    drawing = ImageBatch(scenes, poses, camera, gray, out, edge, rows, by_robot)
     return drawing.all
 
 
-class _Drawing:
+class ImageBatch:
     """The arguments of :func:`render_batch` checked and packed: :meth:`part` draws
-    images ``part`` (a slice of the ``count``) into :attr:`out`."""
+    images ``part`` (a slice of the ``count``) into :attr:`out`, on any thread;
+    :meth:`kernel_args` are its compiled loop's arguments, for a caller that runs
+    that loop inside its own (:mod:`~vpf_gym.vision.drawn_features`)."""
 
     def __init__(
         self,
@@ -971,13 +976,29 @@ class _Drawing:
         self._tables = _camera_tables(camera, edge)
         self._at = index if by_robot else np.arange(len(index))  # the row of out of image k
 
+    def kernel_args(self, part: slice) -> tuple[object, ...] | None:
+        """The arguments of ``draw_rows`` for images ``part``, or None at image sizes
+        whose compiled floor is not OpenCV's (then :meth:`part` draws image by image)."""
+        batch, tables = self._batch, self._tables
+        if not tables[4]:
+            return None
+        scenes = (batch.xy, batch.count, batch.params)
+        return (
+            *scenes,
+            self._poses,
+            self._index[part],
+            *tables[:4],
+            _NO_BASE,
+            self.out,
+            self._at[part],
+        )
+
     def part(self, part: slice) -> None:
-        batch, index, tables = self._batch, self._index, self._tables
-        if tables[4]:  # the compiled floor is OpenCV's: the whole part in one call
-            scenes = (batch.xy, batch.count, batch.params)
-            args = (self._poses, index[part], *tables[:4], _NO_BASE, self.out, self._at[part])
-            _draw_rows(*scenes, *args)
+        args = self.kernel_args(part)
+        if args is not None:  # the compiled floor is OpenCV's: the whole part in one call
+            draw_rows(*args)
             return
+        batch, index, tables = self._batch, self._index, self._tables
         for k in range(part.start, part.stop):
             n = index[k]
             scene = (batch.xy[n], int(batch.count[n]), batch.params[n])
