@@ -12,6 +12,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from vpf_gym.compiled import compiled
 from vpf_gym.vision.camera import Camera
 
 if TYPE_CHECKING:
@@ -57,7 +58,7 @@ class Estimates:
         ``extract``, more in one ``extract_batch`` over ``num_threads`` threads (the
         same estimates to the last bit: :func:`vpf_gym.vision.features.extract_batch`),
         or their ``features`` where the backend read them as it drew them (the
-        simulator's :class:`~vpf_gym.envs.backend.Frames`), absorbed in array code."""
+        simulator's :class:`~vpf_gym.envs.backend.Frames`), absorbed in one compiled call."""
         batch = getattr(images, "features", None)
         if batch is None and len(images) <= 1:
             for i, image in images.items():
@@ -74,11 +75,25 @@ class Estimates:
                 num_threads=num_threads,
             )
         rows = np.fromiter(images, dtype=np.int64, count=len(images))
-        z, theta, c = batch.Z, batch.theta_r, batch.curvature
-        seen = batch.visible & np.isfinite(z) & np.isfinite(theta)
-        c = np.where(np.isfinite(c), c, self.held[rows, 2])
-        self.held[rows[seen]] = np.stack([z, theta, c], axis=1)[seen]
-        self.visible[rows] = seen
+        _absorb(
+            self.held, self.visible, rows, batch.Z, batch.theta_r, batch.curvature, batch.visible
+        )
+
+
+@compiled
+def _absorb(held, visible, rows, z, theta, c, shown) -> None:
+    """Stream ``rows[k]`` takes the estimate (``z[k]``, ``theta[k]``, ``c[k]``): held
+    where ``shown[k]`` (visible) with a finite Z and theta_r, a NaN curvature keeping
+    the last one; :class:`FeatureEstimator.absorb`'s rule for a batch, in one call."""
+    for k in range(rows.shape[0]):
+        i = rows[k]
+        seen = shown[k] and math.isfinite(z[k]) and math.isfinite(theta[k])
+        visible[i] = seen
+        if seen:
+            held[i, 0] = z[k]
+            held[i, 1] = theta[k]
+            if math.isfinite(c[k]):
+                held[i, 2] = c[k]
 
 
 class FeatureEstimator:
