@@ -31,15 +31,15 @@ def test_batched_tick_equals_scalar_tick_bit_for_bit(robot):
         pose = rng.uniform(-1.0, 1.0, 3)
         batch.reset(i, *pose)
         single.reset(*pose)
-    for tick in range(400):
-        if tick % 20 == 0:
-            refs = rng.uniform(-16.0, 16.0, (2, num))  # beyond the limit: clipped
-            batch.set_wheel_refs(refs)
-            for i, single in enumerate(singles):
-                single.set_wheel_refs(*refs[:, i])
-        batch.tick()
+    for block in range(20):  # 20 ticks on each set of references
+        refs = rng.uniform(-16.0, 16.0, (2, num))  # beyond the limit: clipped
+        batch.set_wheel_refs(refs)
+        for i, single in enumerate(singles):
+            single.set_wheel_refs(*refs[:, i])
+        for ticks in [20] if block % 2 else [1, 0, 4, 15]:  # one call, or several
+            batch.advance_ticks(ticks)
         for single in singles:
-            single._step_tick()
+            single.advance_ticks(20)
     poses = batch.poses()
     for i, single in enumerate(singles):
         assert tuple(poses[i]) == single.pose
@@ -144,10 +144,9 @@ def test_batched_placement_equals_pose_on_path_and_robot_reset_bit_for_bit():
         batch.set_wheel_refs(sign * refs)
         for i, single in enumerate(singles):
             single.set_wheel_refs(*(sign * refs[:, i]))
-        for _ in range(30):
-            batch.tick()
-            for single in singles:
-                single._step_tick()
+        batch.advance_ticks(30)
+        for single in singles:
+            single.advance_ticks(30)
         if sign > 0:
             rows = np.arange(0, num, 2)
             batch.reset_rows(rows, poses[rows])

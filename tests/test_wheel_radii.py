@@ -122,7 +122,7 @@ def test_batched_tick_equals_scalar_tick_bit_for_bit_with_mismatched_radii(robot
             scalar.reset_rows(half, poses[half])
             for i in half:
                 singles[i].reset(*poses[i])
-        batch.tick()
+        batch.advance_ticks(1)
         scalar.advance_ticks(1)
         for single in singles:
             single._step_tick()

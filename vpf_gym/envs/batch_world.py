@@ -20,6 +20,7 @@ right wheel (wheel 1), row 1 the left one. Each robot rolls on its own true whee
 
 from __future__ import annotations
 
+import ctypes
 import math
 
 import numpy as np
@@ -39,9 +40,24 @@ _WRITE = pb.BodyFields.FORCE | pb.BodyFields.TORQUE
 _each_body = lib.cpSpaceEachBody
 _set_position, _set_angle = lib.cpBodySetPosition, lib.cpBodySetAngle
 _set_velocity, _set_angular_velocity = lib.cpBodySetVelocity, lib.cpBodySetAngularVelocity
-_space_step = lib.cpSpaceStep
 _GET_FN = ffi.addressof(lib, "pmSpaceBodyGetIteratorFuncBatched")
 _SET_FN = ffi.addressof(lib, "pmSpaceBodySetIteratorFuncBatched")
+
+
+def _address(cdata: object) -> int:
+    """The address of a cffi pointer (a C struct, a function) as an int."""
+    return int(ffi.cast("uintptr_t", cdata))
+
+
+# The same two C functions for the compiled tick loop (numba calls ctypes functions):
+# their pointer parameters as size_t, an address (the width and the calling convention
+# of a pointer on every platform pymunk ships wheels for).
+_C_EACH_BODY = ctypes.CFUNCTYPE(None, ctypes.c_size_t, ctypes.c_size_t, ctypes.c_size_t)(
+    _address(ffi.addressof(lib, "cpSpaceEachBody"))
+)
+_C_SPACE_STEP = ctypes.CFUNCTYPE(None, ctypes.c_size_t, ctypes.c_double)(
+    _address(ffi.addressof(lib, "cpSpaceStep"))
+)
 
 
 def _batched_data(fields: pb.BodyFields, buffer: pb.Buffer) -> object:
@@ -140,6 +156,25 @@ def _tick_wheels(
         forces[slot, 2] = k.half * (f1 - f2)
 
 
+@compiled_ieee
+def _advance(ticks, c, state, each_body, space_step) -> None:
+    """``ticks`` inner-loop ticks of every robot and of the pymunk space, in one call:
+    what :meth:`RobotBatch.tick` does ``ticks`` times, the same C calls in the same
+    order. ``c`` the C side (space, the get and set iterators and their data, as
+    addresses; the fill counts of the read and write buffers, int32 views); ``state``
+    :func:`_tick_wheels`'s arguments."""
+    space, get_fn, get_data, set_fn, set_data, read_num, write_num, write_full = c
+    dt = state[0].tick
+    for _ in range(ticks):
+        read_num[0] = 0
+        each_body(space, get_fn, get_data)
+        _tick_wheels(*state)
+        write_num[0] = 0
+        each_body(space, set_fn, set_data)
+        write_num[0] = write_full
+        space_step(space, dt)
+
+
 class RobotBatch:
     """``num`` robots of ``config`` (one model, see the module docstring).
 
@@ -161,7 +196,7 @@ class RobotBatch:
         self.space.gravity = (0.0, 0.0)
         self.bodies = [pymunk.Body(cfg.mass, cfg.inertia) for _ in range(num)]
         self.space.add(*self.bodies)
-        self.space.step(0.0)  # pymunk's checks of the new bodies; tick() steps in C
+        self.space.step(0.0)  # pymunk's checks of the new bodies; the ticks step in C
         self._bind()
         k = self.constants
         shape = (2, num)
@@ -189,7 +224,7 @@ class RobotBatch:
     _UNBOUND: tuple[str, ...] = (
         *("_order", "_inverse", "_read", "_forces", "_write", "_get_data", "_set_data"),
         *("_read_arr", "_write_arr", "_space_ptr", "_rec", "_slots"),
-        *("_pose", "_pose_data", "_pose_arr", "_pose_rec"),
+        *("_pose", "_pose_data", "_pose_arr", "_pose_rec", "_c"),
     )
 
     def _bind(self) -> None:
@@ -221,6 +256,15 @@ class RobotBatch:
         self._pose_arr = self._pose._float_arr
         pb.get_space_bodies(self.space, _POSE, self._pose)
         self._pose_rec = np.frombuffer(self._pose.float_buf(), dtype=np.float64).reshape(num, 3)
+        # The compiled tick loop's C side: addresses, and the buffers' fill counts (the
+        # int num at the start of each pmFloatArray) as int32 views it writes.
+        count = ffi.sizeof("int")
+        read_num = np.frombuffer(ffi.buffer(self._read_arr, count), dtype=np.int32)
+        write_num = np.frombuffer(ffi.buffer(self._write_arr, count), dtype=np.int32)
+        self._c = (
+            *(_address(self._space_ptr), _address(_GET_FN), _address(self._get_data)),
+            *(_address(_SET_FN), _address(self._set_data), read_num, write_num, 3 * num),
+        )
 
     def __getstate__(self) -> dict[str, object]:
         return {k: v for k, v in self.__dict__.items() if k not in self._UNBOUND}
@@ -286,27 +330,25 @@ class RobotBatch:
             self.wheel_refs[:, mask] = clipped[:, mask]
 
     def advance_ticks(self, ticks: int) -> None:
-        """Simulate ``ticks`` inner-loop periods of all robots."""
-        for _ in range(ticks):
-            self.tick()
+        """Simulate ``ticks`` inner-loop periods of all robots, each
+        ``DiffDriveRobot._step_tick`` per robot, in one compiled call (:func:`_advance`).
+
+        Each tick reads the bodies' angles and velocities in bulk, runs the scalar
+        tick's equations in its order on each robot (:func:`_tick_wheels`; at N = 64 the
+        NumPy version's ~60 array calls cost ~1 us each, far more than the arithmetic),
+        writes the forces back in bulk and steps the pymunk space: the C calls that
+        ``pymunk.batch`` and ``Space.step`` make, without Python between them."""
+        if ticks > 0:
+            _advance(ticks, self._c, self._tick_state(), _C_EACH_BODY, _C_SPACE_STEP)
 
     def ticks_in(self, duration: float) -> int:
         """Number of inner-loop ticks nearest to ``duration`` [s]."""
         return round(duration / self.tick_length)
 
-    def tick(self) -> None:
-        """One inner-loop tick of every robot: ``DiffDriveRobot._step_tick`` per robot.
-
-        The bodies' angles and velocities are read in bulk, :func:`_tick_wheels` runs
-        the scalar tick's equations in its order on each robot (compiled: at N = 64 the
-        NumPy version's ~60 array calls cost ~1 us each, far more than the arithmetic),
-        and the forces are written back in bulk before pymunk steps the space.
-        """
-        k = self.constants
-        self._read_arr.num = 0
-        _each_body(self._space_ptr, _GET_FN, self._get_data)
-        _tick_wheels(
-            k,
+    def _tick_state(self) -> tuple[object, ...]:
+        """The arguments of :func:`_tick_wheels`."""
+        return (
+            self.constants,
             self._slots,
             self._rec,
             self.wheel_refs,
@@ -325,10 +367,6 @@ class RobotBatch:
             self._prev_error,
             self._forces,
         )
-        self._write_arr.num = 0
-        _each_body(self._space_ptr, _SET_FN, self._set_data)
-        self._write_arr.num = 3 * self.num
-        _space_step(self._space_ptr, k.tick)
 
     # ------------------------------------------------------------------ state
     def poses(self) -> np.ndarray:
