@@ -91,6 +91,35 @@ GOALS = (
     ),
 )
 MEMORY_GOAL_MB = 2.0  # [MB] per sub-env on random paths
+# The native vector env's rows beyond the plain sizes: (N, gym.make_vec's keywords).
+VECTOR_ROWS: dict[str, tuple[int, dict[str, Any]]] = {
+    "native vector env N=256, rgb, num_threads=2": (256, {"obs_type": "rgb", "num_threads": 2}),
+    "native vector env N=64, features": (64, {"obs_type": "features"}),
+    "native vector env N=64, features, num_threads=2": (
+        64,
+        {"obs_type": "features", "num_threads": 2},
+    ),
+    "native vector env N=64, rgb, random paths": (64, {"obs_type": "rgb", "path": "random"}),
+    "native vector env N=64, rgb, random paths, num_threads=2": (
+        64,
+        {"obs_type": "rgb", "path": "random", "num_threads": 2},
+    ),
+    "native vector env N=256, rgb, random paths, num_threads=2": (
+        256,
+        {"obs_type": "rgb", "path": "random", "num_threads": 2},
+    ),
+    "native vector env N=1024, state, random paths": (
+        1024,
+        {"obs_type": "state", "path": "random"},
+    ),
+}
+
+
+def goal_row_envs() -> dict[str, tuple[int, dict[str, Any]]]:
+    """(N, ``gym.make_vec`` keywords) of every row named in :data:`GOALS`."""
+    plain = {f"native vector env N={n}, state": (n, {"obs_type": "state"}) for n in STATE_SIZES}
+    known = {**plain, **VECTOR_ROWS}
+    return {name: known[name] for names, _ in GOALS for name in names}
 
 
 def _p_control(info: dict[str, Any], rng: np.random.Generator, shape: tuple[int, ...]) -> Any:
@@ -278,27 +307,7 @@ def _rows(steps: int, seed: int) -> list[tuple[str, Callable[[str], float | None
     ]
     for obs_type, sizes in (("state", STATE_SIZES), ("rgb", NATIVE_SIZES)):
         rows += [(f"native vector env N={n}, {obs_type}", vec(n, obs_type=obs_type)) for n in sizes]
-    rows += [
-        ("native vector env N=256, rgb, num_threads=2", vec(256, obs_type="rgb", num_threads=2)),
-        ("native vector env N=64, features", vec(64, obs_type="features")),
-        (
-            "native vector env N=64, features, num_threads=2",
-            vec(64, obs_type="features", num_threads=2),
-        ),
-        ("native vector env N=64, rgb, random paths", vec(64, obs_type="rgb", path="random")),
-        (
-            "native vector env N=64, rgb, random paths, num_threads=2",
-            vec(64, obs_type="rgb", path="random", num_threads=2),
-        ),
-        (
-            "native vector env N=256, rgb, random paths, num_threads=2",
-            vec(256, obs_type="rgb", path="random", num_threads=2),
-        ),
-        (
-            "native vector env N=1024, state, random paths",
-            vec(1024, obs_type="state", path="random"),
-        ),
-    ]
+    rows += [(name, vec(n, **kwargs)) for name, (n, kwargs) in VECTOR_ROWS.items()]
     for obs_type in ("state", "rgb"):
         for mode, n in (("sync", 8), ("async", 2)):
             name = f"{'Sync' if mode == 'sync' else 'Async'}VectorEnv N={n}, {obs_type}"

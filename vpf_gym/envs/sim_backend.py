@@ -336,8 +336,8 @@ class SimBackend:
         """:meth:`Backend.images`; ``into``: the observation batch (N, H, W, C) to draw
         the images straight into, where they are drawn in one batch (no random draws,
         no pictures kept): the returned :class:`Frames` then say ``in_place``.
-        ``extractor``: read each image as it is drawn (where drawn in one batch, not
-        ``into``), the :class:`Frames` then holding their ``features``."""
+        ``extractor``: read each image as it is drawn (more than one, drawn in one
+        batch, not ``into``), the :class:`Frames` then holding their ``features``."""
         indices = np.nonzero(rows)[0]
         poses, camera = self._current_poses(), self.camera
         if not self._plain:  # jitter and photometric noise from each scene's stream
@@ -354,8 +354,9 @@ class SimBackend:
             self.tapes.set(i, self.scenes[i].tape)
             self._tape_stale[i] = False
         # The single env's image (tape_render.render) of every row, in one batch call,
-        # and with an extractor its vision estimate (extract_batch) in the same loop.
-        if extractor is not None and into is None:
+        # and with an extractor its vision estimate (extract_batch) in the same loop
+        # (one image alone costs less as render_batch, then extract).
+        if extractor is not None and into is None and len(indices) > 1:
             job = self._reading(indices, gray, extractor)
             run_split(job.run, job.count, self.num_threads)
             return self.frames(rows, job, gray)
