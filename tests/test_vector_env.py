@@ -482,7 +482,7 @@ def test_one_thread_equals_many_with_the_worker_drawing_from_the_move(kwargs, wo
     from vpf_gym.envs import overlap
 
     if worker != "adaptive":
-        share = (lambda self, pending: pending) if worker == "all" else (lambda self, p: 0)
+        share = (lambda self, pending, total: pending) if worker == "all" else (lambda *a: 0)
         monkeypatch.setattr(overlap.StepOverlap, "worker_rows", share)
     runs = []
     for threads in (1, 2, 3):
@@ -518,21 +518,26 @@ def _assert_same(a, b) -> None:
         np.testing.assert_equal(a, b)
 
 
-def test_the_workers_share_is_what_it_draws_while_the_main_thread_works():
+def test_the_workers_share_ends_with_the_other_threads():
     from vpf_gym.envs.overlap import MIN_TIMED, MIN_WORK, StepOverlap
 
-    share = StepOverlap()
-    assert share.worker_rows(53) == 53  # all rows until a time per row is known
-    share.record(0.003, 53, 53 * 50e-6)  # 3 ms on the main thread, 50 us a row: 60 rows
-    assert share.worker_rows(53) == 53 and share.worker_rows(70) == 60
-    share.record(0.003, MIN_TIMED - 1, 1.0)  # too few rows to time: the time per row kept
+    share = StepOverlap(2)
+    assert share.worker_rows(53, 64) == 53  # all stepped rows until a time per row is known
+    share.record(0.00201, 53, 53 * 50e-6)  # 2.01 ms on the main thread, 50 us a row
+    # W r = t + (64 - W) r on two threads: W = (40.2 + 64) / 2
+    assert share.worker_rows(60, 64) == 52 and share.worker_rows(30, 64) == 30
+    # the rest: on the main thread alone while the worker observes its share; on both
+    # when the worker took none, or every stepped row (it may then end first)
+    assert share.pending_threads(52, 60) == 1
+    assert share.pending_threads(0, 60) == share.pending_threads(30, 30) == 2
+    share.record(0.00201, MIN_TIMED - 1, 1.0)  # too few rows to time: the time per row kept
     assert share.row_time == pytest.approx(50e-6)
-    for _ in range(40):  # a cheap rest of the step: 0.4 ms, 8 rows
-        share.record(0.0004, 0, 0.0)
-    assert share.worker_rows(53) == 8
-    for _ in range(40):  # cheaper still: not worth a hand-over
+    four = StepOverlap(4)  # three threads after the main thread's time: (3 * 40.2 + 64) / 4
+    four.record(0.00201, 53, 53 * 50e-6)
+    assert four.worker_rows(60, 64) == 46 and four.pending_threads(46, 60) == 3
+    for _ in range(40):  # a cheap rest of the step: not worth a hand-over
         share.record(0.0002, 0, 0.0)
-    assert 0.0002 < MIN_WORK and share.worker_rows(53) == 0
+    assert 0.0002 < MIN_WORK and share.worker_rows(53, 64) == 0
 
 
 def test_a_step_that_fails_while_the_worker_draws_frees_the_worker(monkeypatch):
@@ -542,7 +547,7 @@ def test_a_step_that_fails_while_the_worker_draws_frees_the_worker(monkeypatch):
     from vpf_gym.envs import overlap
     from vpf_gym.vision import threads
 
-    monkeypatch.setattr(overlap.StepOverlap, "worker_rows", lambda self, pending: pending)
+    monkeypatch.setattr(overlap.StepOverlap, "worker_rows", lambda self, pending, total: pending)
     vec = gym.make_vec("VisualPathFollow-v1", num_envs=4, num_threads=2, obs_type="rgb")
     vec.reset(seed=0)
     started = []
@@ -567,7 +572,7 @@ def test_a_step_that_fails_while_the_worker_draws_frees_the_worker(monkeypatch):
 def test_a_step_whose_robots_did_not_move_leaves_the_share_as_it_was():
     from vpf_gym.envs.overlap import StepOverlap
 
-    share = StepOverlap()
-    share.record(0.002, 40, 40 * 50e-6)
+    share = StepOverlap(2)
+    share.record(0.00201, 40, 40 * 50e-6)
     share.record(float("nan"), 0, 0.0)  # every row ended among the dropped frames
-    assert share.main_time == pytest.approx(0.002) and share.worker_rows(64) == 40
+    assert share.main_time == pytest.approx(0.00201) and share.worker_rows(64, 64) == 52

@@ -370,14 +370,15 @@ class TaskCore:
         return cols
 
     # ------------------------------------------------------------------ observations
-    def observe_pending(self, obs: Any) -> None:
+    def observe_pending(self, obs: Any, threads: int | None = None) -> None:
         """Write the observations that :meth:`step` and :meth:`begin` left pending into
         ``obs``: every such row's camera image drawn (and its vision estimate run) in one
-        batch. Each is the image of the robot where its step or reset left it, as when
-        observed at once (no robot moves in between, and each row's random draws come
-        from its own scene's stream)."""
+        batch, on ``threads`` threads (None: the backend's number). Each is the image
+        of the robot where its step or reset left it, as when observed at once (no
+        robot moves in between, and each row's random draws come from its own scene's
+        stream)."""
         if self._pending.any():
-            self._observe(obs, None, self._pending)
+            self._observe(obs, None, self._pending, threads)
             self._pending[:] = False
 
     def start_observing(self, obs: Any, rows: np.ndarray, count: int) -> None:
@@ -438,9 +439,12 @@ class TaskCore:
         images = self.backend.images(rows, gray=self.obs.image == "gray")
         self.estimates.update(images, self.num_threads)
 
-    def _observe(self, obs: Any, m: Measurement | None, rows: np.ndarray) -> None:
+    def _observe(
+        self, obs: Any, m: Measurement | None, rows: np.ndarray, threads: int | None = None
+    ) -> None:
         """Write the observations of ``rows`` (N,) bool at measurement ``m`` into ``obs``
-        (``m`` is read for the truth only: None for the image types)."""
+        (``m`` is read for the truth only: None for the image types); ``threads``: those
+        the simulator draws them on (None: its number)."""
         spec = self.obs
         if spec.name == "state":
             assert m is not None and m.truth is not None  # refused in __init__ without truth
@@ -450,13 +454,11 @@ class TaskCore:
             ).astype(np.float32)
             obs[rows] = np.clip(vector[rows], spec.vector_space.low, spec.vector_space.high)
             return
-        into, reader = self._image_target(obs), self._reader()
-        if reader is not None:  # a backend that reads each image as it draws it
-            images = self.backend.images(rows, spec.image == "gray", extractor=reader)  # type: ignore[call-arg]
-        elif into is None:
-            images = self.backend.images(rows, gray=spec.image == "gray")
-        else:  # a backend that draws into the observation batch (the simulator)
-            images = self.backend.images(rows, spec.image == "gray", into)  # type: ignore[call-arg]
+        into, reader, gray = self._image_target(obs), self._reader(), spec.image == "gray"
+        if reader is None and into is None:
+            images = self.backend.images(rows, gray=gray)
+        else:  # the simulator: it draws into the batch or reads each image as it draws
+            images = self.backend.images(rows, gray, into, reader, threads)  # type: ignore[call-arg]
         self._put(obs, images, self.num_threads)
 
     def _reader(self) -> FeatureExtractor | None:

@@ -332,12 +332,14 @@ class SimBackend:
         gray: bool,
         into: np.ndarray | None = None,
         extractor: FeatureExtractor | None = None,
+        num_threads: int | None = None,
     ) -> dict[int, np.ndarray]:
         """:meth:`Backend.images`; ``into``: the observation batch (N, H, W, C) to draw
         the images straight into, where they are drawn in one batch (no random draws,
         no pictures kept): the returned :class:`Frames` then say ``in_place``.
         ``extractor``: read each image as it is drawn (more than one, drawn in one
-        batch, not ``into``), the :class:`Frames` then holding their ``features``."""
+        batch, not ``into``), the :class:`Frames` then holding their ``features``.
+        ``num_threads``: threads to draw on (None: :attr:`num_threads`)."""
         indices = np.nonzero(rows)[0]
         poses, camera = self._current_poses(), self.camera
         if not self._plain:  # jitter and photometric noise from each scene's stream
@@ -353,14 +355,15 @@ class SimBackend:
         for i in indices[self._tape_stale[indices]]:
             self.tapes.set(i, self.scenes[i].tape)
             self._tape_stale[i] = False
+        threads = self.num_threads if num_threads is None else num_threads
         # The single env's image (tape_render.render) of every row, in one batch call,
         # and with an extractor its vision estimate (extract_batch) in the same loop
         # (one image alone costs less as render_batch, then extract).
         if extractor is not None and into is None and len(indices) > 1:
             job = self._reading(indices, gray, extractor)
-            run_split(job.run, job.count, self.num_threads)
+            run_split(job.run, job.count, threads)
             return self.frames(rows, job, gray)
-        drawn = render_batch(**self._drawing(indices, gray, into), num_threads=self.num_threads)
+        drawn = render_batch(**self._drawing(indices, gray, into), num_threads=threads)
         return self.frames(rows, drawn, gray, in_place=drawn is into)
 
     def _reading(

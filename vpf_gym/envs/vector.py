@@ -229,7 +229,9 @@ class VisualPathFollowVectorEnv(VectorEnv):
         self._last_cols: dict[str, Any] = {}  # the last info columns
         self._started = False
         # a worker draws stepped rows during the rest of a step (more than one thread)
-        self._overlap = StepOverlap() if self.backend.num_threads > 1 else None
+        self._overlap = (
+            StepOverlap(self.backend.num_threads) if self.backend.num_threads > 1 else None
+        )
 
     # ------------------------------------------------------------------ gym API
     def reset(
@@ -277,7 +279,9 @@ class VisualPathFollowVectorEnv(VectorEnv):
         # draws a share of the stepped rows from when the robots have moved until then
         # (vpf_gym.envs.overlap).
         overlap = self._overlap if self.backend.images_are_pure else None
-        early = overlap.worker_rows(int(stepped.sum())) if overlap is not None else 0
+        pending = int(stepped.sum())
+        early = overlap.worker_rows(pending, n) if overlap is not None else 0
+        threads = overlap.pending_threads(early, pending) if overlap is not None else None
         try:
             reward, terminated, _, cols = self._core.step(
                 a, stepped, obs, observe=False, early=early
@@ -285,7 +289,7 @@ class VisualPathFollowVectorEnv(VectorEnv):
             if resetting.any():
                 self._reset_rows(resetting, [None] * n, None, obs, cols, observe=False)
             main_time = self._core.time_since_moved()
-            self._core.observe_pending(obs)
+            self._core.observe_pending(obs, threads)
         except BaseException:  # (the worker ends its drawing before the error goes on)
             self._core.abandon_observing()
             raise
