@@ -5,15 +5,16 @@ best of a few rounds of each. This machine is shared: its speed drifts by tens o
 cent within minutes, and the compiled, vectorised loops of an image row slow more in
 a slow spell than CarRacing-v3 does, so that ratio moves with the drift. Here each
 goal row (the rows of ``throughput.GOALS``, random actions, resets included) and
-CarRacing-v3 (random actions) take turns in short bursts, both envs kept between
-them: each pair of bursts gives one ratio, over the same minute of the machine. The
+CarRacing-v3 (random actions, the first steps of the same seeded episode each time,
+as ``throughput.py`` times it) take turns in bursts, the vector env kept between its
+bursts: each pair of bursts gives one ratio, over the same seconds of the machine. The
 table gives per row the median ratio of the pairs, its quartiles, the share of pairs
 that reach the goal with a 95 % Wilson interval, and the median rates. A goal that
 names no number of threads is judged on the better of its rows, as in
 ``throughput.py``.
 
 Usage:
-  python benchmarks/goal_ratios.py [--rounds 20] [--car-steps 60] [--burst 25]
+  python benchmarks/goal_ratios.py [--rounds 10] [--car-steps 300] [--burst 50]
                                    [--seed 0] [--out benchmarks/results/goal_ratios.md]
 
 Needs box2d for CarRacing-v3 (``pip install -e .[bench]``).
@@ -36,17 +37,19 @@ from vpf_gym.stats import wilson_interval
 
 
 class _CarRacing:
-    """CarRacing-v3 stepped a burst at a time with random actions, reset at its ends."""
+    """CarRacing-v3 with random actions, each burst the same first steps of one seeded
+    episode (as ``throughput.py`` times it): its cost per step changes along an
+    episode (what the car sees), so only the same steps measure the machine alike."""
 
-    def __init__(self, seed: int, warmup: int) -> None:
-        self.env = gym.make("CarRacing-v3")
-        self.env.action_space.seed(seed)
-        self.env.reset(seed=seed)
-        self.burst(warmup)
+    def __init__(self, seed: int) -> None:
+        self.env, self.seed = gym.make("CarRacing-v3"), seed
+        self.burst(20)  # warm-up
 
     def burst(self, steps: int) -> float:
-        """Steps/s over ``steps`` steps."""
+        """Steps/s over the episode's first ``steps`` steps (its reset not timed)."""
         env = self.env
+        env.reset(seed=self.seed)
+        env.action_space.seed(self.seed)
         t0 = time.perf_counter()
         for _ in range(steps):
             _, _, terminated, truncated, _ = env.step(env.action_space.sample())
@@ -76,16 +79,16 @@ class _VectorRow:
 
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    p.add_argument("--rounds", type=int, default=20, help="burst pairs per row")
-    p.add_argument("--car-steps", type=int, default=60, help="CarRacing-v3 steps per burst")
-    p.add_argument("--burst", type=int, default=25, help="vector steps per burst")
+    p.add_argument("--rounds", type=int, default=10, help="burst pairs per row")
+    p.add_argument("--car-steps", type=int, default=300, help="CarRacing-v3 steps per burst")
+    p.add_argument("--burst", type=int, default=50, help="vector steps per burst")
     p.add_argument("--seed", type=int, default=0, help="seed of the resets and the actions")
     p.add_argument("--out", default="benchmarks/results/goal_ratios.md", help="Markdown file")
     args = p.parse_args(argv)
     if args.rounds < 1 or args.car_steps < 1 or args.burst < 1:
         p.error("--rounds, --car-steps and --burst must be >= 1")
     try:
-        car = _CarRacing(args.seed, warmup=20)
+        car = _CarRacing(args.seed)
     except (gym.error.DependencyNotInstalled, ImportError) as error:
         p.error(f"CarRacing-v3 needs box2d (pip install -e .[bench]): {error}")
     load0, t0 = os.getloadavg(), time.time()
