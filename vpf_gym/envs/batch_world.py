@@ -158,9 +158,10 @@ def _tick_wheels(
 
 @compiled_ieee
 def _advance(ticks, c, state, each_body, space_step) -> None:
-    """``ticks`` inner-loop ticks of every robot and of the pymunk space, in one call:
-    what :meth:`RobotBatch.tick` does ``ticks`` times, the same C calls in the same
-    order. ``c`` the C side (space, the get and set iterators and their data, as
+    """``ticks`` inner-loop ticks of every robot and of the pymunk space, in one call
+    (:meth:`RobotBatch.advance_ticks`): per tick the bulk read, :func:`_tick_wheels`,
+    the bulk write and the space step, the C calls of ``pymunk.batch`` and
+    ``Space.step``. ``c`` the C side (space, the get and set iterators and their data, as
     addresses; the fill counts of the read and write buffers, int32 views); ``state``
     :func:`_tick_wheels`'s arguments."""
     space, get_fn, get_data, set_fn, set_data, read_num, write_num, write_full = c

@@ -76,14 +76,13 @@ class DrawnFeatures:
     def __init__(self, drawing: ImageBatch, frames: FrameBatch) -> None:
         self._drawing, self._frames = drawing, frames
         self.count = drawing.count
-        # one compiled loop where both halves are compiled loops (the common image
-        # size, Otsu's threshold); else the two halves one after the other
-        self._fused = frames.kind != 2 and drawing.kernel_args(slice(0, 0)) is not None
 
     def run(self, part: slice) -> None:
-        """Draw and read images ``part``."""
+        """Draw and read images ``part``: in one compiled loop where both halves are
+        compiled loops (the common image size, Otsu's threshold), else one after the
+        other."""
         drawing, frames = self._drawing, self._frames
-        draw = drawing.kernel_args(part) if self._fused else None
+        draw = drawing.kernel_args(part) if frames.kind != 2 else None
         if draw is not None:
             read = (frames.images[part], *frames.kernel_args(part))
             _draw_and_read(*draw, *read)
